@@ -18,7 +18,7 @@ from linkwright import __version__, pipeline
 from rig import cli as rig_cli
 from sim import cli as sim_cli
 from synthesis import cli as synthesis_cli
-from synthesis.design import load_design
+from synthesis.design import read_design
 from synthesis.errors import InputError, LinkwrightError
 from synthesis.fileio import write_json_atomic, write_text_atomic
 from synthesis.linkage import load_linkage
@@ -46,7 +46,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Sweep the crank from the first to the last pose angle; write "
         "OUT/motion.json and OUT/animation.svg (open it in a browser).",
     )
-    sim.add_argument("design", type=Path, help="design.json")
+    sim.add_argument("design", type=Path, help="design.json, or the original tool's .xml")
     sim.add_argument("linkage", type=Path, help="linkage.json")
     sim.add_argument("-o", "--out", type=Path, required=True, help="output folder")
     sim.add_argument("--step-deg", type=float, default=1.0, help="crank step (default 1)")
@@ -61,7 +61,7 @@ def build_parser() -> argparse.ArgumentParser:
 def _simulate(args: argparse.Namespace) -> int:
     if not args.step_deg > 0:
         raise InputError("--step-deg", None, f"must be positive, got {args.step_deg}")
-    design = load_design(args.design)
+    design = read_design(args.design)
     linkage = load_linkage(args.linkage)
     motion = simulate_motion(design, linkage, args.step_deg)
     record = motion.to_json()

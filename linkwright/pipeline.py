@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from linkwright.report import ReportInput, StageOutcome, build_report, part_pictures
-from synthesis.design import load_design
+from synthesis.design import load_design, read_design
 from synthesis.errors import InputError, LinkwrightError
 from synthesis.fileio import write_text_atomic
 
@@ -142,7 +142,7 @@ def run_design(
 
     options = options or DesignOptions()
     get_servo(options.servo)  # an unknown servo is bad input, before any work
-    design = load_design(design_path)
+    design = read_design(design_path)  # design.json or the original tool's .xml
     out = Path(out)
     report = out / "report.html"
     stages: list[StageOutcome] = []
@@ -255,7 +255,7 @@ def register(subparsers: Any) -> None:
         "OUT/report.html, one self-contained page over the whole run. Stops at the first "
         "stage whose answer is no (exit 1, naming the stage); the report then says which.",
     )
-    p.add_argument("design", type=Path, help="design.json")
+    p.add_argument("design", type=Path, help="design.json, or the original tool's .xml")
     p.add_argument("-o", "--out", type=Path, required=True, help="output folder")
     _common(p, DEFAULT_SERVO, sorted(SERVOS))
     p.set_defaults(handler=_design)

@@ -1,13 +1,16 @@
-"""``linkwright synth``: argument parsing and printing over `synthesis.synth.run`."""
+"""``linkwright synth`` and ``linkwright import``: argument parsing and printing over
+`synthesis.synth.run` and `synthesis.design_xml`."""
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 from pathlib import Path
 from typing import Any
 
-from synthesis.design import load_design
+from synthesis.design import Design, read_design, save_design
+from synthesis.design_xml import DEFAULT_MM_PER_UNIT, load_xml_design
 from synthesis.errors import InputError
 
 
@@ -17,15 +20,15 @@ def _positive_int(option: str, value: int | None) -> None:
 
 
 def register(subparsers: Any) -> None:
-    """Add ``synth`` to the ``linkwright`` command line."""
+    """Add ``synth`` and ``import`` to the ``linkwright`` command line."""
     p = subparsers.add_parser(
         "synth",
-        help="synthesize a linkage for DESIGN.json into OUT",
+        help="synthesize a linkage for DESIGN.json (or the original tool's .xml) into OUT",
         description="Sample candidate linkages, reject defects and collisions, refine with a "
         "particle filter; write OUT/design.json, linkage.json, synthesis.json, preview.svg, "
         "motion.json and animation.svg. Exit 1 when no candidate survives.",
     )
-    p.add_argument("design", type=Path, help="design.json")
+    p.add_argument("design", type=Path, help="design.json, or the original tool's .xml")
     p.add_argument("-o", "--out", type=Path, required=True, help="output folder")
     p.add_argument("--samples", type=int, help="initial samples (default: the design's search)")
     p.add_argument("--seed", type=int, help="random seed (default: the design's search.seed)")
@@ -35,6 +38,29 @@ def register(subparsers: Any) -> None:
     p.add_argument("--json", action="store_true", help="print the synthesis record on stdout")
     p.set_defaults(handler=_synth)
 
+    i = subparsers.add_parser(
+        "import",
+        help="convert the original tool's DESIGN.xml (KinematicDesign) into a design.json",
+        description="Read a design file of the multi-pose paper's own tool (gnishida/"
+        "KinematicDesign) and write it as a design.json, whole or not at all: fixed bodies "
+        "fixed1, fixed2, ..., moving bodies body1, body2, ..., every linkage_avoidance "
+        "polygon in avoid_regions. Exit 2 when the file is not such a design.",
+    )
+    i.add_argument(
+        "design", type=Path, metavar="DESIGN.xml", help="the original tool's design file"
+    )
+    i.add_argument(
+        "-o", "--out", type=Path, required=True, metavar="DESIGN.json", help="the file to write"
+    )
+    i.add_argument(
+        "--mm-per-unit",
+        type=float,
+        metavar="MM",
+        default=DEFAULT_MM_PER_UNIT,
+        help=f"millimetres per scene unit (default {DEFAULT_MM_PER_UNIT:g}: desk-prototype size)",
+    )
+    i.set_defaults(handler=_import)
+
 
 def _synth(args: argparse.Namespace) -> int:
     from synthesis.synth.run import progress_bar, synthesize, write_output
@@ -43,9 +69,9 @@ def _synth(args: argparse.Namespace) -> int:
     _positive_int("--jobs", args.jobs)
     if args.seed is not None and args.seed < 0:
         raise InputError("--seed", None, f"must be >= 0, got {args.seed}")
-    design = load_design(args.design)
+    design = read_design(args.design)
     result = synthesize(design, args.samples, args.seed, args.jobs, progress_bar())
-    write_output(load_design(args.design), result, args.out, design.search.step_deg)
+    write_output(design, result, args.out, design.search.step_deg)
     record = result.record
     if args.json:
         print(json.dumps(record))
@@ -59,3 +85,34 @@ def _synth(args: argparse.Namespace) -> int:
             f"wrote {args.out}/linkage.json, synthesis.json, preview.svg, animation.svg"
         )
     return 0
+
+
+def _import(args: argparse.Namespace) -> int:
+    scale: float = args.mm_per_unit
+    if not (math.isfinite(scale) and scale > 0.0):
+        raise InputError("--mm-per-unit", None, f"must be a finite number > 0, got {scale:g}")
+    out: Path = args.out
+    if out.is_dir():
+        raise InputError("-o", None, f"{out} is a folder; give the design.json file to write")
+    design = load_xml_design(args.design, scale)
+    save_design(design, out)
+    print(f"wrote {out}: {_summary(design)} (1 unit = {scale:g} mm)")
+    return 0
+
+
+def _summary(design: Design) -> str:
+    """``bed, 1 fixed body, 1 moving body x 3 poses, 1 linkage region, 0 avoid regions``."""
+
+    def count(n: int, one: str, many: str) -> str:
+        return f"{n} {one if n == 1 else many}"
+
+    return ", ".join(
+        [
+            design.name,
+            count(len(design.fixed_bodies), "fixed body", "fixed bodies"),
+            f"{count(design.n_bodies, 'moving body', 'moving bodies')} x {design.n_poses} poses",
+            # One per moving body: design.json has no other kind.
+            count(design.n_bodies, "linkage region", "linkage regions"),
+            count(len(design.avoid_regions), "avoid region", "avoid regions"),
+        ]
+    )

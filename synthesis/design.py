@@ -11,6 +11,7 @@ import math
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
+from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -533,3 +534,17 @@ def load_design(path: str | os.PathLike[str]) -> Design:
 def save_design(design: Design, path: str | os.PathLike[str]) -> None:
     """Write `design` as ``design.json`` (indent 2), whole or not at all."""
     write_json_atomic(design.to_json(), path)
+
+
+def read_design(path: str | os.PathLike[str]) -> Design:
+    """A design file of either kind: the original tool's ``.xml`` (any case) or ``design.json``.
+
+    The XML is read by `synthesis.design_xml.load_xml_design` at its default scale (1 unit
+    = 10 mm); anything else is read by `load_design`. Every failure is a `DesignError`.
+    """
+    if Path(path).suffix.lower() == ".xml":
+        # Imported here: design_xml builds on parse_design, so it imports this module.
+        from synthesis.design_xml import load_xml_design
+
+        return load_xml_design(path)
+    return load_design(path)

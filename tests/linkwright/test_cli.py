@@ -27,6 +27,7 @@ DESIGN_COMMANDS = (
     "drive",
     "virtual-servo",
     "demo",
+    "import",
 )
 
 
