@@ -114,6 +114,8 @@ class BuiltModel:
     geom_labels: for every geom id, the part a report names (a moving or fixed body of
     the design, a link, ``avoid_regions[i]``), or None for visual-only geoms.
     sites: ``(joint, part) -> site name``, the pin as seen by each member part.
+    unchecked: pairs of MuJoCo bodies that may overlap (both orders): a moving body's own
+    avoid regions against the parts not held to them (`_Builder._add_avoid`).
     """
 
     spec: mujoco.MjSpec
@@ -127,9 +129,15 @@ class BuiltModel:
     geom_layers: tuple[tuple[float, float], ...]  # z range [mm] of every geom
     members: dict[str, tuple[str, ...]]  # joint -> parts sharing it
     meshes: dict[str, tuple[FloatArray, np.ndarray]]  # mesh name -> vertices [m], faces
+    unchecked: frozenset[tuple[str, str]] = frozenset()
 
     def part_of_body(self, body_id: int) -> str:
         return str(self.model.body(body_id).name)
+
+
+def members_parts(members: dict[str, tuple[str, ...]]) -> list[str]:
+    """Every part of the linkage named in ``members`` (links, the slider), world excluded."""
+    return sorted({p for parts in members.values() for p in parts} - {WORLD})
 
 
 def build_model(
@@ -160,6 +168,7 @@ class _Builder:
         self.geom_layers: dict[str, tuple[float, float]] = {}
         self.meshes: dict[str, tuple[FloatArray, np.ndarray]] = {}
         self.sites: dict[tuple[str, str], str] = {}
+        self.unchecked: frozenset[tuple[str, str]] = frozenset()
 
     # The whole build -------------------------------------------------------
 
@@ -172,7 +181,15 @@ class _Builder:
         for fixed in self.design.fixed_bodies:
             self._add_fixed(fixed.name, fixed.polygon)
         for i, region in enumerate(self.design.avoid_regions):
-            self._add_avoid(i, region)
+            self._add_avoid(f"avoid:{i}", f"avoid_regions[{i}]", region)
+        for k, moving in enumerate(self.design.moving_bodies):
+            for i, region in enumerate(moving.avoid_regions):
+                name = f"avoid:{moving.name}:{i}"
+                self._add_avoid(name, f"moving_bodies[{k}].avoid_regions[{i}]", region)
+                for part in members_parts(members):
+                    if self._owner(part) != moving.name:
+                        self.spec.add_exclude(bodyname1=name, bodyname2=part)
+                        self.unchecked |= {(name, part), (part, name)}
         self._add_pins(members)
         self._add_guide()
         for parts in members.values():
@@ -200,6 +217,7 @@ class _Builder:
             geom_layers=layers,
             members=members,
             meshes=self.meshes,
+            unchecked=self.unchecked,
         )
 
     def _options(self) -> None:
@@ -359,18 +377,31 @@ class _Builder:
             "body",
         )
 
-    def _add_avoid(self, index: int, region: FloatArray) -> None:
+    def _add_avoid(self, name: str, label: str, region: FloatArray) -> None:
         # No link may enter an avoid region: a static solid through every link layer.
-        name = f"avoid:{index}"
         body = self.spec.worldbody.add_body(name=name)
         self.bodies[name] = body
         self.origin_mm[name] = np.zeros(2)
         top = max(self.fab.layer_z_mm(layer)[1] for layer in self.layers.values())
         z = (self.fab.body_thickness_mm + 0.5 * self.fab.layer_gap_mm, top)
-        label = f"avoid_regions[{index}]"
         self._add_prisms(
             body, name, name, label, convex_pieces(region), z, (0.9, 0.2, 0.2, 0.25), "avoid"
         )
+
+    def _owner(self, part: str) -> str | None:
+        """The moving body whose own avoid regions hold part: the one body its joints are on
+        (besides the ground), as synthesis holds a link's bars; None for a part that joins
+        two bodies."""
+        body_of = {
+            joint: body for body, link in self.linkage.body_links().items() for joint in link.joints
+        }
+        if part == "slider":
+            assert self.linkage.slider is not None
+            joints: tuple[str, ...] = (self.linkage.slider.joint,)
+        else:
+            joints = next(link.joints for link in self.linkage.links if link.name == part)
+        on = {body_of[j] for j in joints if j in body_of}
+        return on.pop() if len(on) == 1 else None
 
     def _add_prisms(
         self,

@@ -252,7 +252,8 @@ def _distance_pairs(built: BuiltModel) -> list[tuple[int, int]]:
             b1, b2 = int(m.geom_bodyid[g1]), int(m.geom_bodyid[g2])
             if b1 == b2 or (m.body_weldid[b1] == 0 and m.body_weldid[b2] == 0):
                 continue
-            if (_part(built, b1), _part(built, b2)) in excluded:
+            pair = (_part(built, b1), _part(built, b2))
+            if pair in excluded or pair in built.unchecked:
                 continue
             z1, z2 = built.geom_layers[g1], built.geom_layers[g2]
             if z1[0] < z2[1] and z2[0] < z1[1]:

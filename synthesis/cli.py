@@ -43,8 +43,8 @@ def register(subparsers: Any) -> None:
         help="convert the original tool's DESIGN.xml (KinematicDesign) into a design.json",
         description="Read a design file of the multi-pose paper's own tool (gnishida/"
         "KinematicDesign) and write it as a design.json, whole or not at all: fixed bodies "
-        "fixed1, fixed2, ..., moving bodies body1, body2, ..., every linkage_avoidance "
-        "polygon in avoid_regions. Exit 2 when the file is not such a design.",
+        "fixed1, fixed2, ..., moving bodies body1, body2, ..., each body's linkage_avoidance "
+        "polygons in its own avoid_regions. Exit 2 when the file is not such a design.",
     )
     i.add_argument(
         "design", type=Path, metavar="DESIGN.xml", help="the original tool's design file"
@@ -113,6 +113,10 @@ def _summary(design: Design) -> str:
             f"{count(design.n_bodies, 'moving body', 'moving bodies')} x {design.n_poses} poses",
             # One per moving body: design.json has no other kind.
             count(design.n_bodies, "linkage region", "linkage regions"),
-            count(len(design.avoid_regions), "avoid region", "avoid regions"),
+            count(
+                len(design.avoid_regions) + sum(len(b.avoid_regions) for b in design.moving_bodies),
+                "avoid region",
+                "avoid regions",
+            ),
         ]
     )

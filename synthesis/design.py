@@ -12,7 +12,7 @@ import os
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, Literal, NamedTuple, cast
 
 import numpy as np
 import shapely
@@ -22,9 +22,13 @@ from shapely.geometry import LinearRing, MultiPoint, Polygon
 from synthesis.errors import DesignError
 from synthesis.fileio import read_json, write_json_atomic
 from synthesis.geometry import FloatArray, Pose, signed_area
+from synthesis.linkage import MECHANISMS as LINKAGE_MECHANISMS
+from synthesis.linkage import MechanismName
 
 DESIGN_FORMAT = "linkwright/design@1"
-MECHANISMS = ("auto", "multibar", "slider_crank")
+# What a design may ask for: a mechanism type, or "auto" (every type that can carry it).
+MechanismChoice = Literal["auto", MechanismName]
+MECHANISMS: tuple[MechanismChoice, ...] = ("auto", *LINKAGE_MECHANISMS)
 UNITS = ("mm",)
 
 # A polygon whose |area| (or its points' convex hull area) is below this fraction of its
@@ -83,17 +87,27 @@ class MovingBody:
     poses: the N poses of the body frame in the world frame.
     linkage_region: ``(R, 2) float64`` world-frame area [mm], counter-clockwise, where the
     joints attached to this body may be placed.
+    avoid_regions: each ``(R, 2) float64`` world frame [mm], counter-clockwise: areas this
+    body's own linkage keeps out of (the links whose joints are all on this body or the
+    ground), as the original tool's per-body linkage_avoidance; links that join two moving
+    bodies are not held to them.
     """
 
     name: str
     polygon: FloatArray
     poses: tuple[Pose, ...]
     linkage_region: FloatArray
+    avoid_regions: tuple[FloatArray, ...] = ()
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "polygon", _frozen_points(self.polygon, self.name, 3))
         region = _frozen_points(self.linkage_region, f"{self.name}.linkage_region", 3)
         object.__setattr__(self, "linkage_region", region)
+        avoid = tuple(
+            _frozen_points(r, f"{self.name}.avoid_regions[{i}]", 3)
+            for i, r in enumerate(self.avoid_regions)
+        )
+        object.__setattr__(self, "avoid_regions", avoid)
         object.__setattr__(self, "poses", tuple(self.poses))
         if len(self.poses) < 2:
             raise ValueError(f"{self.name}: expected at least 2 poses, got {len(self.poses)}")
@@ -106,6 +120,7 @@ class MovingBody:
             and self.poses == other.poses
             and np.array_equal(self.polygon, other.polygon)
             and np.array_equal(self.linkage_region, other.linkage_region)
+            and _arrays_equal(self.avoid_regions, other.avoid_regions)
         )
 
     def pose_array(self) -> FloatArray:
@@ -158,7 +173,7 @@ class Design:
     fixed_bodies: tuple[FixedBody, ...]
     moving_bodies: tuple[MovingBody, ...]
     avoid_regions: tuple[FloatArray, ...]
-    mechanism: str
+    mechanism: MechanismChoice
     weights: Weights
     search: SearchSettings
 
@@ -241,6 +256,11 @@ class Design:
                         for pose in body.poses
                     ],
                     "linkage_region": body.linkage_region.tolist(),
+                    **(
+                        {"avoid_regions": [r.tolist() for r in body.avoid_regions]}
+                        if body.avoid_regions
+                        else {}
+                    ),
                 }
                 for body in self.moving_bodies
             ],
@@ -298,7 +318,8 @@ _TOP_KEYS = (
 )
 _TOP_REQUIRED = ("format", "name", "fixed_bodies", "moving_bodies")
 _FIXED_KEYS = ("name", "polygon")
-_MOVING_KEYS = ("name", "polygon", "poses", "linkage_region")
+_MOVING_KEYS = ("name", "polygon", "poses", "linkage_region", "avoid_regions")
+_MOVING_REQUIRED = ("name", "polygon", "poses", "linkage_region")
 _POSE_KEYS = ("x", "y", "theta_deg")
 
 
@@ -459,7 +480,9 @@ def parse_design(data: object, source: str) -> Design:
 
     name = read.string(top["name"], "name")
     units = read.choice(top.get("units", "mm"), "units", UNITS)
-    mechanism = read.choice(top.get("mechanism", "auto"), "mechanism", MECHANISMS)
+    mechanism = cast(
+        MechanismChoice, read.choice(top.get("mechanism", "auto"), "mechanism", MECHANISMS)
+    )
 
     seen: dict[str, str] = {}  # body name -> path of its first use
 
@@ -490,7 +513,7 @@ def parse_design(data: object, source: str) -> Design:
     )
     for i, item in enumerate(moving_items):
         path = f"moving_bodies[{i}]"
-        body = read.mapping(item, path, _MOVING_KEYS, _MOVING_KEYS)
+        body = read.mapping(item, path, _MOVING_KEYS, _MOVING_REQUIRED)
         label = body_name(body["name"], f"{path}.name")
         polygon = read.polygon(body["polygon"], f"{path}.polygon")
         pose_items = read.items(
@@ -505,7 +528,11 @@ def parse_design(data: object, source: str) -> Design:
                 f"{len(first.poses)}; every moving body needs the same number of poses",
             )
         region = read.polygon(body["linkage_region"], f"{path}.linkage_region")
-        moving.append(MovingBody(label, polygon, poses, region))
+        own = read.items(
+            body.get("avoid_regions", []), f"{path}.avoid_regions", 0, "a list of polygons"
+        )
+        own_avoid = tuple(read.polygon(r, f"{path}.avoid_regions[{j}]") for j, r in enumerate(own))
+        moving.append(MovingBody(label, polygon, poses, region, own_avoid))
 
     region_items = read.items(
         top.get("avoid_regions", []), "avoid_regions", 0, "a list of polygons"

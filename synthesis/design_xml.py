@@ -308,7 +308,6 @@ def _convert(
         origins[f"fixed_bodies[{i}]"] = shape.path
         fixed_json.append({"name": f"fixed{i + 1}", "polygon": shape.world().tolist()})
     moving_json: list[dict[str, Any]] = []
-    avoid_json: list[list[list[float]]] = []
     for i, body in enumerate(moving):
         field = f"moving_bodies[{i}]"
         origins[field] = body.path
@@ -322,24 +321,26 @@ def _convert(
             # the same Design.
             theta_deg = round(math.degrees(theta), _THETA_DEG_DECIMALS)
             poses.append({"x": shape.pose.x_mm, "y": shape.pose.y_mm, "theta_deg": theta_deg})
+        avoid_json = []
+        for j, region in enumerate(body.avoid):
+            origins[f"{field}.avoid_regions[{j}]"] = region.path
+            avoid_json.append(region.world().tolist())
         moving_json.append(
             {
                 "name": f"body{i + 1}",
                 "polygon": body.shapes[0].local.tolist(),
                 "poses": poses,
                 "linkage_region": body.region.world().tolist(),
+                **({"avoid_regions": avoid_json} if avoid_json else {}),
             }
         )
-        for region in body.avoid:
-            origins[f"avoid_regions[{len(avoid_json)}]"] = region.path
-            avoid_json.append(region.world().tolist())
     data = {
         "format": DESIGN_FORMAT,
         "name": Path(path).stem,
         "units": "mm",
         "fixed_bodies": fixed_json,
         "moving_bodies": moving_json,
-        "avoid_regions": avoid_json,
+        "avoid_regions": [],
         "mechanism": "auto",
     }
     return data, origins
@@ -356,10 +357,10 @@ def load_xml_design(
     file order; the design is named after the file's stem, with mechanism ``auto`` and the
     default weights and search. A moving body's polygon is the outline of its shapes in
     their own frame and its pose i is its i-th shape's pose, the angles unwrapped so each
-    turns at most 180 degrees from the one before. design.json has one list of avoid
-    regions for every link, so the ``<linkage_avoidance>`` polygons of all moving bodies
-    go there. Attributes the reader does not use (author, date, subtype) are ignored, as
-    the tool ignores them; every attribute it uses is required.
+    turns at most 180 degrees from the one before. A body's ``<linkage_avoidance>``
+    polygons are its own ``avoid_regions``: the tool keeps that body's linkage out of
+    them. Attributes the reader does not use (author, date, subtype) are ignored, as the
+    tool ignores them; every attribute it uses is required.
 
     Raises `DesignError` naming the file and the element (``design/fixed_body[2]``), also
     for what `parse_design` rejects in the converted design (a self-intersecting polygon).

@@ -13,7 +13,7 @@ import math
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal, cast, get_args
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -23,7 +23,10 @@ from synthesis.fileio import read_json, write_json_atomic
 from synthesis.geometry import FloatArray, Pose
 
 LINKAGE_FORMAT = "linkwright/linkage@1"
-MECHANISMS = ("multibar", "slider_crank")
+# The mechanism types of linkage.json: the K-body chain (4R four-bar, Watt-I, ...) and the
+# RRRP slider-crank. One spelling for every stage: each has one module in synthesis/synth.
+MechanismName = Literal["multibar", "slider_crank"]
+MECHANISMS: tuple[MechanismName, ...] = get_args(MechanismName)
 
 # A slider direction this short is degenerate: the kinematics divides by it.
 _MIN_LENGTH_MM = 1e-6
@@ -106,7 +109,7 @@ class Linkage:
     a linkage not yet matched to a design.
     """
 
-    mechanism: str
+    mechanism: MechanismName
     joints: tuple[Joint, ...]
     links: tuple[Link, ...]
     crank: Crank
@@ -516,8 +519,18 @@ def parse_linkage(data: object, source: str) -> Linkage:
             )
         achieved[body] = tuple(parsed)
     mechanism = top.get("mechanism", "slider_crank" if slider is not None else "multibar")
+    if mechanism not in MECHANISMS:
+        raise r.fail(
+            "mechanism", f"unknown mechanism {mechanism!r}; allowed: {', '.join(MECHANISMS)}"
+        )
     linkage = Linkage(
-        mechanism, tuple(joints), tuple(links), crank, slider, np.array(angles), achieved
+        cast(MechanismName, mechanism),
+        tuple(joints),
+        tuple(links),
+        crank,
+        slider,
+        np.array(angles),
+        achieved,
     )
     linkage.validate(source)
     return linkage

@@ -1,7 +1,9 @@
 """Particle filter optimisation (the multi-pose paper, Sec. 6; Liu et al. 2016).
 
-Starts from the valid candidates, perturbs every particle's joints, re-checks each perturbed
-particle against every hard constraint, weights old and new by Eq. 15 and resamples.
+Starts from the valid candidates; every round perturbs each particle's joints and the
+intermediate poses it is fitted to, fits it again (so a particle stays a linkage that passes
+through its own poses, as in the original tool), re-checks it against every hard
+constraint, weights old and new by Eq. 15 and resamples.
 """
 
 from __future__ import annotations
@@ -11,10 +13,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from synthesis.design import SearchSettings, Weights
+from synthesis.design import SearchSettings
 from synthesis.geometry import FloatArray
-from synthesis.synth.constraints import Evaluation, evaluate
-from synthesis.synth.problem import Candidates, Family, Problem, joint_d_mm
+from synthesis.synth.evaluate import Evaluation, evaluate
+from synthesis.synth.mechanisms import Family
+from synthesis.synth.problem import Checks, Problem
+from synthesis.synth.sampling import Candidates, fit
 
 LAMBDA = 20.0  # Eq. 15's decay constant, the paper's value
 FINAL_SCALE = 0.1  # the last round's proposal, as a fraction of the first's (sigma * d)
@@ -25,12 +29,14 @@ ELITE = 64
 
 @dataclass(frozen=True, eq=False)
 class Scored:
-    """Valid candidates with their Eq. 14 costs ``(S,)`` and terms ``(S, 4)``."""
+    """Valid candidates with their Eq. 14 costs ``(S,)``, terms ``(S, 4)`` and the rest of
+    their `Evaluation` rows."""
 
     cand: Candidates
     total: FloatArray
     costs: FloatArray
     pose_angles_rad: FloatArray
+    pose_error: FloatArray
     min_transmission_rad: FloatArray
     stroke_mm: FloatArray
 
@@ -42,6 +48,7 @@ class Scored:
             ev.total[keep],
             ev.costs[keep],
             ev.pose_angles_rad[keep],
+            ev.pose_error[keep],
             ev.min_transmission_rad[keep],
             ev.stroke_mm[keep],
         )
@@ -52,6 +59,7 @@ class Scored:
             self.total[index],
             self.costs[index],
             self.pose_angles_rad[index],
+            self.pose_error[index],
             self.min_transmission_rad[index],
             self.stroke_mm[index],
         )
@@ -63,6 +71,7 @@ class Scored:
             np.concatenate([p.total for p in parts]),
             np.concatenate([p.costs for p in parts]),
             np.concatenate([p.pose_angles_rad for p in parts]),
+            np.concatenate([p.pose_error for p in parts]),
             np.concatenate([p.min_transmission_rad for p in parts]),
             np.concatenate([p.stroke_mm for p in parts]),
         )
@@ -86,19 +95,33 @@ class Scored:
 def perturb(
     problem: Problem, family: Family, cand: Candidates, rng: np.random.Generator, sigma: float
 ) -> Candidates:
-    """Gaussian proposal: every joint moves by sigma * d of its body (Sec. 6).
+    """Gaussian proposal of spread sigma * d: every joint moves by it (Sec. 6), and so does
+    every intermediate pose the particle is fitted to (by the rule of `perturbed_poses`
+    around its own value), so the filter can trade pose accuracy against the other costs.
 
     The slider's guide turns by sigma * d / (coupler length): the angle that moves the guide
-    line by sigma * d at the coupler's distance. The poses a particle was fitted to stay
-    with it: they define its pose angles and what "reaching a pose" means.
+    line by sigma * d at the coupler's distance.
     """
-    d = joint_d_mm(problem, family)
+    d = problem.d_mm[family.joint_region]
     xy = cand.xy + rng.normal(size=cand.xy.shape) * (sigma * d)[None, :, None]
-    phi = cand.slider_rad
-    if family.is_slider:
-        coupler = np.hypot(*(cand.xy[:, 2] - cand.xy[:, 1]).T)
-        phi = phi + rng.normal(size=phi.shape) * sigma * d[2] / np.maximum(coupler, d[2])
-    return Candidates(xy, cand.targets, phi)
+    targets = cand.targets.copy()
+    n_poses = targets.shape[2]
+    if n_poses > 2:
+        scale = sigma * problem.d_mm[None, :, None]
+        inner = slice(1, n_poses - 1)
+        targets[:, :, inner, :2] += (
+            rng.normal(size=(*targets[:, :, inner, 0].shape, 2)) * (scale[..., None])
+        )
+        targets[:, :, inner, 2] += rng.normal(size=targets[:, :, inner, 2].shape) * (
+            scale / problem.scene.extent[None, :, None]
+        )
+    phi = cand.phi
+    if family.has_slider:
+        tip, sj = family.arrays.crank[1], family.arrays.slider_joint
+        coupler = np.hypot(*(cand.xy[:, sj] - cand.xy[:, tip]).T)
+        ds = d[sj]
+        phi = phi + rng.normal(size=phi.shape) * sigma * ds / np.maximum(coupler, ds)
+    return Candidates(xy, targets, phi)
 
 
 def particle_filter(
@@ -107,19 +130,19 @@ def particle_filter(
     start: Scored,
     rng: np.random.Generator,
     search: SearchSettings,
-    weights: Weights,
+    checks: Checks,
+    jobs: int,
     on_iteration: Callable[[int], None] | None = None,
 ) -> tuple[Scored, list[float], dict[str, int]]:
     """Run ``search.iterations`` rounds of ``search.particles`` particles from ``start``.
 
     Returns the `ELITE` cheapest distinct valid linkages seen (starting set included),
     cheapest first; the best cost after each iteration; and how many perturbed particles
-    each constraint removed.
-    Eq. 15's normaliser is the largest cost of the starting set, so lambda means the same
-    for every design.
+    each constraint removed. Eq. 15's normaliser is the largest cost of the starting set,
+    so lambda means the same for every design.
     """
     removed: dict[str, int] = {}
-    history = [float(start.total.min())]
+    history = [float(start.total.min())] if len(start) else []
     if len(start) == 0:
         return start, history, removed
     scale = float(np.max(start.total)) or 1.0
@@ -134,11 +157,16 @@ def particle_filter(
     elite = start.ranked(ELITE)
     for it in range(search.iterations):
         # The paper's proposal is sigma * d throughout. On compact linkages (links of a few d)
-        # that leaves ~3% of perturbed particles valid and the filter stalls, so the proposal
+        # that leaves few perturbed particles valid and the filter stalls, so the proposal
         # starts at sigma * d and shrinks geometrically to FINAL_SCALE of it by the last round.
         shrink = FINAL_SCALE ** (it / max(1, search.iterations - 1))
-        proposal = perturb(problem, family, particles.cand, rng, search.sigma * shrink)
-        ev = evaluate(problem, family, proposal, search, weights)
+        proposal, _ = fit(
+            problem,
+            family,
+            perturb(problem, family, particles.cand, rng, search.sigma * shrink),
+            jobs,
+        )
+        ev = evaluate(problem, family, proposal, checks, jobs)
         for name, count in ev.removed().items():
             removed[name] = removed.get(name, 0) + count
         fresh = Scored.from_evaluation(proposal, ev)

@@ -1,142 +1,136 @@
-"""What synthesis needs of a design, precomputed once: bodies, sizes, regions, topologies.
-
-A `Problem` holds the design's arrays (input poses, the paper's d per body, interior points
-for the collision tests); a `Family` is one mechanism topology (the K-body chain or the
-slider-crank) as index arrays over its joints, and `Candidates` a batch of linkages of it.
+"""What synthesis needs of a design, computed once: the `Problem` (the design's arrays) and
+the `Scene` and `Checks` the compiled kernels read (packed polygons, distance fields of the
+fixed bodies and avoid regions, the bounds of the hard constraints).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any, NamedTuple
 
 import numpy as np
 import shapely
 
-from synthesis.design import Design
-from synthesis.geometry import FloatArray
-from synthesis.kinematics import KinematicPlan, compile_plan
-from synthesis.linkage import Linkage, chain_joint_names, chain_linkage, slider_crank_linkage
+from synthesis.design import Design, SearchSettings, Weights
+from synthesis.geometry import FloatArray, transform_points
+from synthesis.layering import LayeringSettings
+from synthesis.linkage import MIN_JOINT_SPACING_MM
+from synthesis.synth.geom import Field, Polygons, distance_field, pack_polygons
 from synthesis.synth.polygons import inner_point
 
-IntArray = np.ndarray
+# The paper's weights (1, 1, 10, 1) were tuned in its authors' scene units, where a moving
+# body's d is about 4 to 8 units (their published designs: the garbage truck's container has
+# d = 7.7, the sofa bed's backrest 4.3). Measuring lengths in units of d / 5 keeps the balance
+# those weights strike between E_acc (squared) and E_loc, E_size (linear) for any drawing's
+# units; with plain "lengths / d" a pose error costs ~25 times less against a link's length.
+SCENE_UNITS_PER_D = 5.0
+# E_acc alone is measured in units of d / 50. It is squared and the other terms are linear,
+# so the unit sets the pose error at which a shorter link and a truer pose break even:
+# about (unit of E_acc)^2 / (unit of the others) times the number of poses per erroneous
+# one. In d / 5 that is several tenths of d (the old winners missed poses by 5-20 mm and
+# 5-20 deg on 50 mm bodies); in d / 50 it is under 1% of d, so a linkage that can meet the
+# poses does, and one that cannot comes as close as the other costs allow.
+ACCURACY_UNITS_PER_D = 50.0
+# Two pins closer than fabrication's keep-out radius of a pin (with its spacers and cap)
+# cannot both be built; the depth ordering judges the rest.
+PIN_SPACING_MM = LayeringSettings().joint_radius_mm
+# A link shorter than this fraction of d is degenerate whatever the drawing's units.
+_MIN_LINK_D = 0.05
+# Consecutive poses at crank angles closer than this cannot be told apart (an order defect).
+MIN_POSE_STEP_RAD = 1e-3
+# The "reach" test: on its branch, every moving joint at each pose angle must lie within this
+# many d of where the candidate's (perturbed) poses put it. It separates the other assembly
+# branch (off by about a link length) from a merely inexact fit, which E_acc then scores.
+REACH_D = 0.5
+# The continuous collision test may leave a penetration this deep unseen between two crank
+# steps; MuJoCo reports contacts from 0.05 mm.
+CONTACT_DEPTH_MM = 0.02
+# The collision sweep runs this far past the first and the last pose angle: a servo holds an
+# end pose against the load with a proportional error and overshoots it (verify saw 0.11 deg
+# on the wall bed), and a body that ends its motion just clear of the floor must not then
+# reach it.
+END_MARGIN_DEG = 0.5
+# Bisections of a crank step whose two ends cannot prove it free (2**5 = 32 sub-steps).
+BISECTIONS = 5
+# Edges of a body are halved for the field's cull down to pieces this many field cells
+# long: a piece's bound is its midpoint's less half its length.
+_PIECE_CELLS = 2.0
 
 
-@dataclass(frozen=True, eq=False)
-class Family:
-    """One topology, as index arrays into its joints (``joint_names`` order).
+class Scene(NamedTuple):
+    """The design as the kernels read it (K bodies, N poses; mm and rad).
 
-    joint_body: ``(J,) int`` the moving body (design order) a joint is fixed to, -1 ground;
-        its first-pose position is carried to pose i by that body's motion (Eq. 3's affine
-        map p_k^i = T_k^i (T_k^1)^-1 p_k^1).
-    rigid_pairs: ``(P, 2) int`` joints of one link that sit on different bodies: the terms of
-        E_rigid (Eq. 3 for the chain, the crank term of Eq. 5 for the slider-crank).
-    link_pairs: ``(L, 2) int`` every pair of joints of every link: the bars of E_size, the
-        segments tested against avoid regions, and the degenerate-link test.
-    loops: ``(K, 4) int`` for the chain, the four-bar loop k as (q_{k-1}, p_k, q_k, r_{k-1}):
-        input link, coupler (body k), follower (rocker k), frame (ground or body k-1).
+    poses: ``(K, N, 3)`` input poses; d: ``(K,)`` the paper's d per body; d_ref: their mean;
+    centroid: ``(K, 2)`` and extent: ``(K,)`` each body's centroid (body frame) and the
+    largest distance of a vertex from it; bodies: body-frame outlines; piece_mm: the
+    shortest piece of an edge the fixed field's cull tries before the exact test (a few
+    field cells); fixed, avoid: world polygons, with their distance fields, and avoid_owner
+    ``(A,)`` the body an avoid region belongs to (-1: every link's);
+    regions: the linkage regions (one per body); tol: touching is not colliding below it.
+    inset, inset_owner: the parts of each body (body frame) and, fixed_inset and its owner,
+    of each fixed body that lie a connector's inset inside it, where connector columns
+    stand; plate_half_width_mm, pin_radius_mm, layer_margin_mm, guide_half_width_mm,
+    guide_reach_mm: the footprints of `synthesis.layering.LayeringSettings`
+    (`synthesis.synth.layers`).
     """
 
-    name: str  # "multibar" or "slider_crank"
-    template: Linkage
-    plan: KinematicPlan
-    joint_names: tuple[str, ...]
-    joint_body: IntArray
-    rigid_pairs: IntArray
-    link_pairs: IntArray
-    loops: IntArray
-    crank_ground: int
-    crank_tip: int
-
-    @property
-    def n_joints(self) -> int:
-        return len(self.joint_names)
-
-    @property
-    def is_slider(self) -> bool:
-        return self.name == "slider_crank"
-
-    @property
-    def moving_joints(self) -> IntArray:
-        return np.flatnonzero(self.joint_body >= 0)
-
-
-def chain_family(body_names: tuple[str, ...]) -> Family:
-    """The K-body chain of the paper's Fig. 3 (`synthesis.linkage.chain_linkage`)."""
-    k_bodies = len(body_names)
-    names = chain_joint_names(k_bodies)
-    # Any non-degenerate coordinates will do: the template only fixes the topology.
-    angle = np.linspace(0.0, 2.0 * np.pi, len(names), endpoint=False)
-    xy = np.stack([np.cos(angle), np.sin(angle)], axis=1) * 100.0
-    template = chain_linkage(xy, body_names)
-    body_of = {"q0": -1, "r0": -1}
-    for k in range(1, k_bodies + 1):
-        for stem in "pqr":
-            body_of[f"{stem}{k}"] = k - 1
-    loops = [
-        [names.index(n) for n in (f"q{k - 1}", f"p{k}", f"q{k}", f"r{k - 1}")]
-        for k in range(1, k_bodies + 1)
-    ]
-    return _family("multibar", template, body_of, np.array(loops, dtype=int))
+    poses: FloatArray
+    d: FloatArray
+    d_ref: float
+    centroid: FloatArray
+    extent: FloatArray
+    bodies: Polygons
+    piece_mm: float
+    fixed: Polygons
+    fixed_field: Field
+    avoid: Polygons
+    avoid_owner: np.ndarray
+    avoid_field: Field
+    regions: Polygons
+    tol: float
+    inset: Polygons
+    inset_owner: np.ndarray
+    fixed_inset: Polygons
+    fixed_inset_owner: np.ndarray
+    fixed_inset_exact: np.ndarray
+    plate_half_width_mm: float
+    pin_radius_mm: float
+    layer_margin_mm: float
+    guide_half_width_mm: float
+    guide_reach_mm: float
 
 
-def slider_family(body_name: str) -> Family:
-    """The RRRP slider-crank of Sec. 4.3: crank q0-p1, body p1-q1, q1 on a ground guide."""
-    template = slider_crank_linkage([100.0, 0.0], [0.0, 0.0], [200.0, 50.0], [1.0, 0.0], body_name)
-    body_of = {"q0": -1, "p1": 0, "q1": 0}
-    return _family("slider_crank", template, body_of, np.zeros((0, 4), dtype=int))
+class Checks(NamedTuple):
+    """The bounds of the hard constraints and the cost weights, as the kernels read them.
 
+    step_rad: the crank step of the sweep; min_transmission_rad: Sec. 5.4's bound;
+    shortest_mm: least distance between two joints; reach_d, min_pose_step_rad: see the
+    module constants; depth_mm, bisections, end_margin_rad: the continuous collision test
+    (`END_MARGIN_DEG`); units: scene
+    units per d, accuracy_units: E_acc's; weights: ``(4,)`` Eq. 14's (accuracy, smoothness,
+    location, size).
+    """
 
-def _family(name: str, template: Linkage, body_of: dict[str, int], loops: IntArray) -> Family:
-    names = template.joint_names
-    index = {n: i for i, n in enumerate(names)}
-    joint_body = np.array([body_of[n] for n in names], dtype=int)
-    rigid, every = [], []
-    for link in template.links:
-        ids = [index[n] for n in link.joints]
-        for a in range(len(ids)):
-            for b in range(a + 1, len(ids)):
-                every.append((ids[a], ids[b]))
-                if joint_body[ids[a]] != joint_body[ids[b]]:
-                    rigid.append((ids[a], ids[b]))
-    return Family(
-        name=name,
-        template=template,
-        plan=compile_plan(template),
-        joint_names=names,
-        joint_body=joint_body,
-        rigid_pairs=np.array(rigid, dtype=int).reshape(-1, 2),
-        link_pairs=np.array(every, dtype=int).reshape(-1, 2),
-        loops=loops,
-        crank_ground=index[template.crank.ground],
-        crank_tip=index[template.crank.tip],
-    )
+    step_rad: float
+    min_transmission_rad: float
+    shortest_mm: float
+    reach_d: float
+    min_pose_step_rad: float
+    depth_mm: float
+    bisections: int
+    end_margin_rad: float
+    units: float
+    accuracy_units: float
+    weights: FloatArray
 
 
 @dataclass(frozen=True, eq=False)
 class Problem:
-    """The design as arrays, in the design's body order (K bodies, N poses).
-
-    poses: ``(K, N, 3)`` input poses (x mm, y mm, theta rad).
-    d_mm: ``(K,)`` the paper's d, the shorter side of each body's bounding box.
-    extent_mm: ``(K,)`` the largest distance of a body's vertex from its centroid.
-    centroid: ``(K, 2)`` and inner: ``(K, 2)`` body-frame centroid and interior point.
-    tol_mm: contact tolerance of the collision tests (touching is not colliding).
-    """
+    """A design prepared for synthesis (design body order throughout)."""
 
     design: Design
     body_names: tuple[str, ...]
-    poses: FloatArray
-    d_mm: FloatArray
-    extent_mm: FloatArray
-    centroid: FloatArray
-    inner: FloatArray
-    polygons: tuple[FloatArray, ...]
-    fixed: tuple[FloatArray, ...]
-    fixed_inner: tuple[FloatArray, ...]
-    regions: tuple[FloatArray, ...]
-    avoid: tuple[FloatArray, ...]
-    avoid_inner: tuple[FloatArray, ...]
-    tol_mm: float
+    scene: Scene
 
     @property
     def n_bodies(self) -> int:
@@ -144,89 +138,177 @@ class Problem:
 
     @property
     def n_poses(self) -> int:
-        return int(self.poses.shape[1])
+        return int(self.scene.poses.shape[1])
+
+    @property
+    def poses(self) -> FloatArray:
+        return self.scene.poses
+
+    @property
+    def d_mm(self) -> FloatArray:
+        return self.scene.d
 
     @property
     def d_ref_mm(self) -> float:
         """One length scale for terms that mix bodies (E_size, E_rigid): the mean d."""
-        return float(np.mean(self.d_mm))
+        return self.scene.d_ref
+
+    def checks(self, search: SearchSettings, weights: Weights) -> Checks:
+        return Checks(
+            step_rad=float(np.radians(search.step_deg)),
+            min_transmission_rad=float(np.radians(search.min_transmission_deg)),
+            shortest_mm=max(_MIN_LINK_D * self.d_ref_mm, MIN_JOINT_SPACING_MM, PIN_SPACING_MM),
+            reach_d=REACH_D,
+            min_pose_step_rad=MIN_POSE_STEP_RAD,
+            depth_mm=CONTACT_DEPTH_MM,
+            bisections=BISECTIONS,
+            end_margin_rad=float(np.radians(END_MARGIN_DEG)),
+            units=SCENE_UNITS_PER_D,
+            accuracy_units=ACCURACY_UNITS_PER_D,
+            weights=np.array(
+                [weights.accuracy, weights.smoothness, weights.location, weights.size]
+            ),
+        )
 
 
 def make_problem(design: Design) -> Problem:
     bodies = design.moving_bodies
-    polygons = tuple(b.polygon for b in bodies)
+    polygons = [b.polygon for b in bodies]
     centroid = np.array(
         [shapely.get_coordinates(shapely.centroid(shapely.polygons(p)))[0] for p in polygons]
     )
     extent = np.array(
         [np.max(np.hypot(*(p - c).T)) for p, c in zip(polygons, centroid, strict=True)]
     )
+    poses = np.stack([b.pose_array() for b in bodies])
+    world = [transform_points(poses[k], p).reshape(-1, 2) for k, p in enumerate(polygons)]
     everything = np.concatenate(
-        [*polygons, *(b.polygon for b in design.fixed_bodies), *(b.linkage_region for b in bodies)]
+        [*world, *(b.polygon for b in design.fixed_bodies), *(b.linkage_region for b in bodies)]
     )
-    scene = float(np.max(np.ptp(everything, axis=0))) + float(np.max(extent))
-    return Problem(
-        design=design,
-        body_names=tuple(b.name for b in bodies),
-        poses=np.stack([b.pose_array() for b in bodies]),
-        d_mm=np.array([b.bounding_box_min_side_mm() for b in bodies]),
-        extent_mm=extent,
+    lo, hi = everything.min(axis=0), everything.max(axis=0)
+    span = float(np.max(hi - lo)) + float(np.max(extent))
+    # The fields cover where anything can be while the linkage moves it: the scene and a
+    # body's size around it (farther, the bound is the distance to the polygons' box).
+    scene_box = np.array([*(lo - 2 * extent.max()), *(hi + 2 * extent.max())])
+    fixed = pack_polygons(
+        [b.polygon for b in design.fixed_bodies],
+        [inner_point(b.polygon) for b in design.fixed_bodies],
+    )
+    # The design's shared avoid regions, then each body's own.
+    avoid_list = [(-1, r) for r in design.avoid_regions] + [
+        (k, r) for k, b in enumerate(bodies) for r in b.avoid_regions
+    ]
+    avoid = pack_polygons([r for _, r in avoid_list], [inner_point(r) for _, r in avoid_list])
+    fixed_field = distance_field(fixed, scene_box)
+    avoid_field = distance_field(avoid, scene_box)
+    d = np.array([b.bounding_box_min_side_mm() for b in bodies])
+    cells = [f.h for f in (fixed_field, avoid_field) if not f.empty]
+    body_polys = pack_polygons(polygons, [inner_point(p) for p in polygons])
+    scene = Scene(
+        poses=poses,
+        d=d,
+        d_ref=float(np.mean(d)),
         centroid=centroid,
-        inner=np.stack([inner_point(p) for p in polygons]),
-        polygons=polygons,
-        fixed=tuple(b.polygon for b in design.fixed_bodies),
-        fixed_inner=tuple(inner_point(b.polygon) for b in design.fixed_bodies),
-        regions=tuple(b.linkage_region for b in bodies),
-        avoid=design.avoid_regions,
-        avoid_inner=tuple(inner_point(r) for r in design.avoid_regions),
+        extent=extent,
+        bodies=body_polys,
+        piece_mm=_PIECE_CELLS * min(cells, default=0.1 * float(d.min())),
+        fixed=fixed,
+        fixed_field=fixed_field,
+        avoid=avoid,
+        avoid_owner=np.array([k for k, _ in avoid_list], dtype=np.int64),
+        avoid_field=avoid_field,
+        regions=pack_polygons(
+            [b.linkage_region for b in bodies], [inner_point(b.linkage_region) for b in bodies]
+        ),
         # Micrometres at a scene of metres: far below drawing precision, far above rounding.
-        tol_mm=1e-6 * scene,
+        tol=1e-6 * span,
+        **_insets(design),
     )
+    return Problem(design, tuple(b.name for b in bodies), scene)
 
 
-@dataclass(frozen=True, eq=False)
-class Candidates:
-    """S linkages of one family, each with the (perturbed) poses it was built for.
+def _insets(design: Design) -> dict[str, Any]:
+    """The Scene fields of `synthesis.synth.layers`, from the layering's own settings.
 
-    xy: ``(S, J, 2)`` joints at the first pose [mm], in ``Family.joint_names`` order.
-    targets: ``(S, K, N, 3)`` the poses the candidate was fitted to (the input poses with
-        the intermediate ones perturbed; the first and last are never perturbed).
-    slider_rad: ``(S,)`` guide direction angle for the slider-crank, zeros for the chain.
+    A body is shrunk where the layering shrinks it, at its first pose in the world (a thin
+    body's fallback inset depends on its world bounding box), then taken to its own frame.
     """
-
-    xy: FloatArray
-    targets: FloatArray
-    slider_rad: FloatArray
-
-    def __len__(self) -> int:
-        return int(self.xy.shape[0])
-
-    def take(self, index: IntArray) -> Candidates:
-        return Candidates(self.xy[index], self.targets[index], self.slider_rad[index])
-
-    @staticmethod
-    def concat(parts: list[Candidates]) -> Candidates:
-        return Candidates(
-            np.concatenate([p.xy for p in parts]),
-            np.concatenate([p.targets for p in parts]),
-            np.concatenate([p.slider_rad for p in parts]),
-        )
-
-    def direction(self) -> FloatArray:
-        """``(S, 2)`` unit slider guide directions."""
-        return np.stack([np.cos(self.slider_rad), np.sin(self.slider_rad)], axis=-1)
-
-
-def joint_region(problem: Problem, family: Family) -> IntArray:
-    """``(J,) int``: the design body whose linkage_region a joint is sampled in and scored by.
-
-    A moving joint uses its own body's region; the ground joints (q0, r0) use body 1's: they
-    anchor the first loop, which drives body 1, and the design has no ground region.
-    """
-    del problem
-    return np.maximum(family.joint_body, 0)
+    settings = LayeringSettings()
+    first = [b.poses[0] for b in design.moving_bodies]
+    world = [pose.apply(b.polygon) for pose, b in zip(first, design.moving_bodies, strict=True)]
+    inset, owner = _inset_pieces(world, settings.connector_inset_mm)
+    local = [
+        transform_points(_inverse(first[int(k)].as_array()), inset.xy[lo:hi])
+        for k, lo, hi in zip(owner, inset.start[:-1], inset.start[1:], strict=True)
+    ]
+    inset = pack_polygons(local, [inner_point(piece) for piece in local])
+    fixed = [b.polygon for b in design.fixed_bodies]
+    fixed_inset, fixed_owner = _inset_pieces(fixed, settings.connector_inset_mm)
+    # The slider guide's arm shrinks a fixed body without the thin-body fallback.
+    exact = [
+        not shapely.make_valid(shapely.polygons(f)).buffer(-settings.connector_inset_mm).is_empty
+        for f in fixed
+    ]
+    return {
+        "inset": inset,
+        "inset_owner": owner,
+        "fixed_inset": fixed_inset,
+        "fixed_inset_owner": fixed_owner,
+        "fixed_inset_exact": np.array(exact, dtype=np.bool_),
+        "plate_half_width_mm": 0.5 * settings.link_width_mm,
+        "pin_radius_mm": settings.joint_radius_mm,
+        "layer_margin_mm": settings.margin_mm,
+        "guide_half_width_mm": 0.5 * settings.guide_width_mm,
+        # The guide runs this far past either end of the slider's travel (`layering._guide`).
+        "guide_reach_mm": 0.5 * settings.carriage_length_mm + 0.5 * settings.link_width_mm,
+    }
 
 
-def joint_d_mm(problem: Problem, family: Family) -> FloatArray:
-    """``(J,)`` the d of the body each joint belongs to (body 1's for ground joints)."""
-    return problem.d_mm[joint_region(problem, family)]
+def _inverse(pose: FloatArray) -> FloatArray:
+    """The pose ``(3,)`` that undoes ``pose``: world to its frame."""
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    return np.array([-(c * pose[0] + s * pose[1]), s * pose[0] - c * pose[1], -pose[2]])
+
+
+def _inset_pieces(polygons: list[FloatArray], inset_mm: float) -> tuple[Polygons, np.ndarray]:
+    """Each polygon shrunk by ``inset_mm`` as `synthesis.layering.connector_attachment`
+    shrinks it (a quarter of the smaller side when too thin; a speck at the centroid of a
+    sliver), cut into its pieces (their outer rings, in shapely's order), with the index of
+    the polygon each piece came from."""
+    pieces: list[FloatArray] = []
+    owner: list[int] = []
+    for k, polygon in enumerate(polygons):
+        shape = shapely.make_valid(shapely.polygons(polygon))
+        inner = shape.buffer(-inset_mm) if inset_mm > 0 else shape
+        if inner.is_empty:
+            x0, y0, x1, y1 = shape.bounds
+            inner = shape.buffer(-0.25 * min(x1 - x0, y1 - y0))
+        if inner.is_empty:
+            inner = shape.centroid.buffer(1e-3, quad_segs=1)
+        for part in getattr(inner, "geoms", [inner]):
+            if part.geom_type != "Polygon" or part.is_empty:
+                continue
+            # The ring as shapely has it: `synthesis.synth.layers` follows its edge order where
+            # the layering's shapely calls do.
+            pieces.append(np.asarray(part.exterior.coords, dtype=np.float64)[:-1])
+            owner.append(k)
+    inner_points = [inner_point(p) for p in pieces]
+    return pack_polygons(pieces, inner_points), np.array(owner, dtype=np.int64)
+
+
+def _pieces(bodies: Polygons, length_mm: float) -> tuple[FloatArray, np.ndarray]:
+    """Every edge of every outline cut into equal pieces no longer than ``length_mm``."""
+    rows: list[tuple[float, float, float]] = []
+    start = [0]
+    for k in range(bodies.start.size - 1):
+        lo, hi = int(bodies.start[k]), int(bodies.start[k + 1])
+        for i in range(lo, hi):
+            a = bodies.xy[i]
+            b = bodies.xy[i + 1 if i + 1 < hi else lo]
+            length = float(np.hypot(*(b - a)))
+            n = max(1, int(np.ceil(length / length_mm)))
+            for m in range(n):
+                mid = a + (b - a) * (m + 0.5) / n
+                rows.append((float(mid[0]), float(mid[1]), length / (2 * n)))
+            start.append(len(rows))
+    return np.array(rows, dtype=np.float64).reshape(-1, 3), np.array(start, dtype=np.int64)

@@ -1,16 +1,16 @@
-"""The synthesis run: sampling in fixed seeded blocks across processes, the particle filter,
-the winning `Linkage`, the ``synthesis.json`` record, and the output folder.
+"""The synthesis run: sampling in fixed seeded blocks, the particle filter, the polish of
+the best linkages to the input poses, the depth-ordering check, the winning `Linkage`, the
+``synthesis.json`` record, and the output folder.
 
-Determinism: the samples are cut into blocks of `BLOCK` and block b of family f draws from
-``SeedSequence([seed, f, b])``, whatever process runs it; blocks are merged in order and the
-particle filter runs in the parent from its own seeded stream. So the same seed gives the
-same linkage.json for any ``--jobs``.
+Determinism: the samples are cut into blocks of `BLOCK` and block b of mechanism m draws
+from ``SeedSequence([seed, m, b])``; every kernel computes each candidate on its own, so
+the threads (``--jobs``) only share out the work, and the same seed gives the same
+linkage.json for any ``--jobs``.
 """
 
 from __future__ import annotations
 
 import math
-import multiprocessing
 import os
 import platform
 import shutil
@@ -29,17 +29,23 @@ from synthesis.fileio import write_json_atomic, write_text_atomic
 from synthesis.geometry import Pose
 from synthesis.kinematics import body_poses, solve
 from synthesis.layering import is_layerable
-from synthesis.linkage import Linkage, chain_linkage, save_linkage, slider_crank_linkage
+from synthesis.linkage import Linkage, MechanismName, save_linkage
 from synthesis.motion import simulate_motion
 from synthesis.render import motion_svg
-from synthesis.synth.constraints import CONSTRAINTS, COSTS, SCENE_UNITS_PER_D, evaluate
-from synthesis.synth.pfo import Scored, particle_filter
-from synthesis.synth.problem import Family, Problem, chain_family, make_problem, slider_family
-from synthesis.synth.sampling import sample_candidates
+from synthesis.synth.evaluate import evaluate
+from synthesis.synth.mechanisms import MECHANISMS, Family
+from synthesis.synth.pfo import ELITE, Scored, particle_filter
+from synthesis.synth.problem import (
+    ACCURACY_UNITS_PER_D,
+    SCENE_UNITS_PER_D,
+    Problem,
+    make_problem,
+)
+from synthesis.synth.sampling import Candidates, fit, sample_candidates
+from synthesis.synth.sweep import CONSTRAINTS, COSTS
 
-BLOCK = 2048  # samples per seeded block: the unit of work of a process
+BLOCK = 2048  # samples per seeded block
 SYNTHESIS_FORMAT = "linkwright/synthesis@1"
-_FAMILY_CODE = {"multibar": 0, "slider_crank": 1}
 _PFO_STREAM = 1 << 30  # a block number no sampling run reaches
 
 Progress = Callable[[str, float], None]
@@ -52,7 +58,7 @@ class FamilyRun:
     best: the winner; elite: the cheapest distinct valid linkages, cheapest first.
     """
 
-    family: str
+    family: MechanismName
     best: Scored | None
     removed: dict[str, int]
     pfo_removed: dict[str, int]
@@ -75,100 +81,100 @@ class SynthesisResult:
 
 
 def families_for(design: Design) -> list[Family]:
-    """``mechanism: auto`` with one body tries both families; K >= 2 only has the chain."""
+    """``mechanism: auto`` tries every type that can carry the design's bodies."""
     names = tuple(b.name for b in design.moving_bodies)
-    if design.mechanism == "slider_crank":
-        return [slider_family(names[0])]
-    if design.mechanism == "auto" and len(names) == 1:
-        return [chain_family(names), slider_family(names[0])]
-    return [chain_family(names)]
-
-
-# Worker state: set in the parent before the pool forks, so nothing large is pickled.
-_STATE: dict[str, Any] = {}
-
-
-def _run_block(
-    task: tuple[int, int, int],
-) -> tuple[Scored, dict[str, int], int, int, dict[str, float]]:
-    family_index, block, size = task
-    problem: Problem = _STATE["problem"]
-    family: Family = _STATE["families"][family_index]
-    design = problem.design
-    rng = np.random.default_rng(
-        np.random.SeedSequence([design.search.seed, _FAMILY_CODE[family.name], block])
-    )
-    t0 = time.perf_counter()
-    cand, _, redrawn = sample_candidates(problem, family, rng, size, design.search.sigma)
-    sampling_s = time.perf_counter() - t0
-    ev = evaluate(problem, family, cand, design.search, design.weights)
-    removed = ev.removed()
-    before_collision = int(ev.valid.sum()) + removed["collision"]
-    seconds = {"sampling": sampling_s, **ev.seconds}
-    return Scored.from_evaluation(cand, ev), removed, redrawn, before_collision, seconds
+    if design.mechanism == "auto":
+        kinds = [m for m in MECHANISMS.values() if m.supports(len(names))]
+    else:
+        kinds = [MECHANISMS[design.mechanism]]
+    return [m.family(names) for m in kinds]
 
 
 def _search_family(
-    problem: Problem,
-    families: list[Family],
-    family_index: int,
-    jobs: int,
-    pool: Any,
-    progress: Progress | None,
+    problem: Problem, family: Family, jobs: int, progress: Progress | None
 ) -> FamilyRun:
     design = problem.design
-    family = families[family_index]
-    samples = design.search.samples
-    tasks = [
-        (family_index, b, min(BLOCK, samples - b * BLOCK))
-        for b in range(math.ceil(samples / BLOCK))
-    ]
-    start = time.perf_counter()
-    results = []
-    mapper = pool.imap if pool is not None else map
-    for done, result in enumerate(mapper(_run_block, tasks), start=1):
-        results.append(result)
+    search = design.search
+    checks = problem.checks(search, design.weights)
+    seconds = dict.fromkeys(("sampling", "defects", "collision"), 0.0)
+    removed = dict.fromkeys(CONSTRAINTS, 0)
+    parts: list[Scored] = []
+    redrawn = 0
+    n_blocks = math.ceil(search.samples / BLOCK)
+    for block in range(n_blocks):
+        size = min(BLOCK, search.samples - block * BLOCK)
+        rng = np.random.default_rng(
+            np.random.SeedSequence([search.seed, family.mechanism.seed_code, block])
+        )
+        t0 = time.perf_counter()
+        cand, _, block_redrawn = sample_candidates(
+            problem, family, rng, size, search.sigma, jobs, checks
+        )
+        seconds["sampling"] += time.perf_counter() - t0
+        ev = evaluate(problem, family, cand, checks, jobs)
+        for name, n in ev.removed().items():
+            removed[name] += n
+        seconds["defects"] += ev.seconds["defects"]
+        seconds["collision"] += ev.seconds["collision"]
+        redrawn += block_redrawn
+        parts.append(Scored.from_evaluation(cand, ev))
         if progress is not None:
-            progress(f"{family.name}: sampling", done / len(tasks))
-    wall = time.perf_counter() - start
-    scored = Scored.concat([r[0] for r in results])
-    removed = {name: sum(r[1][name] for r in results) for name in CONSTRAINTS}
-    worker = {k: sum(r[4][k] for r in results) for k in ("sampling", "defects", "collision")}
-    # Stage times are worker seconds scaled to the wall clock of the parallel phase, so they
-    # add up to it whatever --jobs is.
-    share = wall / max(sum(worker.values()), 1e-12)
-    seconds = {k: v * share for k, v in worker.items()}
+            progress(f"{family.name}: sampling", (block + 1) / n_blocks)
+    scored = Scored.concat(parts)
     t0 = time.perf_counter()
     rng = np.random.default_rng(
-        np.random.SeedSequence([design.search.seed, _FAMILY_CODE[family.name], _PFO_STREAM])
+        np.random.SeedSequence([search.seed, family.mechanism.seed_code, _PFO_STREAM])
     )
-    best: Scored | None = None
     history: list[float] = []
     pfo_removed: dict[str, int] = {}
+    elite: Scored | None = None
     if len(scored):
 
         def tick(it: int) -> None:
             if progress is not None:
-                progress(f"{family.name}: particle filter", it / max(1, design.search.iterations))
+                progress(f"{family.name}: particle filter", it / max(1, search.iterations))
 
         elite, history, pfo_removed = particle_filter(
-            problem, family, scored, rng, design.search, design.weights, tick
+            problem, family, scored, rng, search, checks, jobs, tick
         )
-        best = elite.take(np.array([0]))
+        elite = _polish(problem, family, elite, checks, jobs)
+        history.append(float(elite.total[0]))
     seconds["pfo"] = time.perf_counter() - t0
     return FamilyRun(
         family=family.name,
-        best=best,
+        best=elite.take(np.array([0])) if elite is not None else None,
         removed=removed,
         pfo_removed=pfo_removed,
-        samples=samples,
-        redrawn=sum(r[2] for r in results),
-        valid_before_collision=sum(r[3] for r in results),
+        samples=search.samples,
+        redrawn=redrawn,
+        valid_before_collision=len(scored) + removed["collision"],
         valid=len(scored),
         seconds=seconds,
         history=history,
-        elite=elite if len(scored) else None,
+        elite=elite,
     )
+
+
+def _polish(problem: Problem, family: Family, elite: Scored, checks: Any, jobs: int) -> Scored:
+    """The elite, and each elite linkage fitted again to the input poses themselves.
+
+    A particle passes through its own, perturbed poses; fitted to the input poses from
+    where it is, it moves little and meets them as closely as its type allows: exactly, for
+    a four-bar through up to five poses; a chain's ternary rockers, fitted whole, reach the
+    isolated rockers that meet three poses exactly when they are near one, and otherwise
+    settle as a least-squares compromise. Whichever of the two costs less stays.
+    """
+    exact = Candidates(
+        elite.cand.xy,
+        np.ascontiguousarray(np.broadcast_to(problem.poses, elite.cand.targets.shape)),
+        elite.cand.phi,
+    )
+    refit, _ = fit(problem, family, exact, jobs)
+    if family.staged:
+        whole, _ = fit(problem, family, exact, jobs, whole=True)
+        refit = Candidates.concat([refit, whole])
+    ev = evaluate(problem, family, refit, checks, jobs)
+    return Scored.concat([elite, Scored.from_evaluation(refit, ev)]).ranked(ELITE)
 
 
 def default_jobs() -> int:
@@ -184,7 +190,7 @@ def synthesize(
 ) -> SynthesisResult:
     """The lowest-cost valid linkage for ``design`` (Sec. 4-6); `NoSolutionError` if none.
 
-    samples, seed override ``design.search``; jobs is the number of processes (default: all
+    samples, seed override ``design.search``; jobs is the number of threads (default: all
     cores). The result does not depend on jobs.
     """
     start = time.perf_counter()
@@ -197,20 +203,7 @@ def synthesize(
     jobs = max(1, jobs or default_jobs())
     problem = make_problem(design)
     families = families_for(design)
-    _STATE.update(problem=problem, families=families)
-    n_blocks = math.ceil(search.samples / BLOCK)
-    pool = None
-    if jobs > 1 and n_blocks > 1 and "fork" in multiprocessing.get_all_start_methods():
-        pool = multiprocessing.get_context("fork").Pool(min(jobs, n_blocks))
-    try:
-        runs = tuple(
-            _search_family(problem, families, i, jobs, pool, progress) for i in range(len(families))
-        )
-    finally:
-        if pool is not None:
-            pool.close()
-            pool.join()
-        _STATE.clear()
+    runs = tuple(_search_family(problem, f, jobs, progress) for f in families)
     winners = [r for r in runs if r.best is not None]
     if not winners:
         raise NoSolutionError(_no_solution_message(design, runs))
@@ -262,34 +255,30 @@ def build_linkage(problem: Problem, family: Family, best: Scored) -> Linkage:
     """The `Linkage` of the first entry of ``best``, with its pose angles and achieved poses."""
     xy = best.cand.xy[0]
     angles = best.pose_angles_rad[0]
-    direction = best.cand.direction()[0]
-    conf = solve(family.plan, xy, angles, direction if family.is_slider else None)
+    phi = float(best.cand.phi[0])
+    direction = np.array([np.cos(phi), np.sin(phi)])
+    conf = solve(family.plan, xy, angles, direction if family.has_slider else None)
     first = problem.poses[:, 0]
     achieved = body_poses(family.plan, conf.joints, first, xy)[0]  # (N, K, 3)
     poses = {
         name: tuple(Pose.from_array(achieved[i, k]) for i in range(achieved.shape[0]))
         for k, name in enumerate(problem.body_names)
     }
-    angles_deg = np.degrees(angles)
-    if family.is_slider:
-        lo, hi = best.stroke_mm[0]
-        return slider_crank_linkage(
-            xy[1],
-            xy[0],
-            xy[2],
-            direction,
-            problem.body_names[0],
-            (float(lo), float(hi)),
-            angles_deg,
-            poses,
-        )
-    return chain_linkage(xy, problem.body_names, angles_deg, poses)
+    lo, hi = best.stroke_mm[0]
+    return family.linkage(xy, phi, (float(lo), float(hi)), np.degrees(angles), poses)
 
 
 def _versions() -> dict[str, str]:
+    import numba
+
     from linkwright import __version__
 
-    return {"linkwright": __version__, "numpy": np.__version__, "python": platform.python_version()}
+    return {
+        "linkwright": __version__,
+        "numpy": np.__version__,
+        "numba": numba.__version__,
+        "python": platform.python_version(),
+    }
 
 
 def _run_record(run: FamilyRun) -> dict[str, Any]:
@@ -338,9 +327,11 @@ def _record(
         "rejected": {name: sum(r.removed[name] for r in runs) for name in CONSTRAINTS},
         "cost": {**costs, "total": float(run.best.total[0])},
         "cost_units": (
-            f"lengths in units of d / {SCENE_UNITS_PER_D:g}, d the shorter side of the "
-            "body's bounding box (the paper's scene units)"
+            f"lengths in units of d / {SCENE_UNITS_PER_D:g} (the paper's scene units), E_acc's "
+            f"in d / {ACCURACY_UNITS_PER_D:g}; d the shorter side of the body's bounding box"
         ),
+        "pose_errors": _pose_errors(problem, run.best),
+        "mean_link_mm": float(run.best.costs[0, 3]) * problem.d_ref_mm / SCENE_UNITS_PER_D,
         "min_transmission_deg": float(np.degrees(run.best.min_transmission_rad[0])),
         "min_transmission_bound_deg": design.search.min_transmission_deg,
         "search": {
@@ -355,6 +346,19 @@ def _record(
         "jobs": jobs,
         "seed": design.search.seed,
         "versions": _versions(),
+    }
+
+
+def _pose_errors(problem: Problem, best: Scored) -> dict[str, list[dict[str, float]]]:
+    """Per body and key pose: how far the winner leaves the body's frame origin [mm] and
+    how far it turns it [deg] from the input pose."""
+    error = best.pose_error[0]  # (K, N, 2)
+    return {
+        name: [
+            {"position_mm": float(e[0]), "angle_deg": float(np.degrees(abs(e[1])))}
+            for e in error[k]
+        ]
+        for k, name in enumerate(problem.body_names)
     }
 
 

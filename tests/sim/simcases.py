@@ -1,4 +1,5 @@
-"""Known linkages and designs for the sim tests: a Grashof four-bar, a slider-crank."""
+"""Known linkages and designs for the sim tests: a Grashof four-bar, a slider-crank, a
+Watt-I six-bar."""
 
 from __future__ import annotations
 
@@ -77,3 +78,62 @@ def fourbar_design(linkage: Linkage, fixed: dict[str, Any] | None = None) -> Des
 def slider_design(linkage: Linkage) -> Design:
     block = [[0, 0], [40, 0], [40, 15], [0, 15]]
     return design_for(linkage, "block", block, Pose(20.0, 20.0, 0.2), {"floor": FLOOR})
+
+
+# A Watt-I six-bar (bodies "top" and "tail") that moves freely over 70 deg of crank: body1
+# is p1-q1-r1; rocker1 (r0, q1, p2) is the ternary that joins it to body2 (p2-q2).
+SIXBAR_XY = {
+    "q0": [60.766, 106.623],
+    "r0": [14.821, 69.064],
+    "p1": [89.137, 89.049],
+    "q1": [38.657, 8.571],
+    "r1": [115.927, 111.269],
+    "p2": [39.597, 101.923],
+    "q2": [19.404, 35.491],
+}
+
+
+def sixbar() -> Linkage:
+    q0, p1 = SIXBAR_XY["q0"], SIXBAR_XY["p1"]
+    start = float(np.degrees(np.arctan2(p1[1] - q0[1], p1[0] - q0[0])))
+    return chain_linkage(SIXBAR_XY, ["top", "tail"], pose_angles_deg=[start, start + 70.0])
+
+
+def sixbar_design(
+    linkage: Linkage, shared: list[Any], own: dict[str, list[Any]] | None = None
+) -> Design:
+    """10 mm squares on each body's joints, through the linkage's poses; ``shared`` avoid
+    regions, and each body's ``own``."""
+    plan = compile_plan(linkage)
+    conf = solve(plan, linkage.xy, np.radians(linkage.pose_angles_deg))
+    links = linkage.body_links()
+    names = list(plan.bodies)
+    index = {n: i for i, n in enumerate(linkage.joint_names)}
+    first = np.array(
+        [[*linkage.xy[[index[j] for j in links[b].joints]].mean(axis=0), 0.0] for b in names]
+    )
+    poses = body_poses(plan, conf.joints, first, linkage.xy)[0]
+    bodies = []
+    for k, name in enumerate(names):
+        bodies.append(
+            {
+                "name": name,
+                "polygon": square((0.0, 0.0), 5.0),
+                "poses": [
+                    {"x": float(p[0]), "y": float(p[1]), "theta_deg": float(np.degrees(p[2]))}
+                    for p in poses[:, k]
+                ],
+                "linkage_region": [[-500, -500], [500, -500], [500, 500], [-500, 500]],
+                "avoid_regions": (own or {}).get(name, []),
+            }
+        )
+    data = {
+        "format": "linkwright/design@1",
+        "name": "sixbar",
+        "units": "mm",
+        "fixed_bodies": [],
+        "moving_bodies": bodies,
+        "avoid_regions": shared,
+        "mechanism": "multibar",
+    }
+    return parse_design(data, "sixbar")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -75,6 +76,34 @@ def test_a_fixed_body_across_the_path_is_caught_and_without_it_the_linkage_passe
     assert result.contacts[0].crank_deg == pytest.approx(expected_deg, abs=1.0)
     assert any("bed touches obstacle" in f for f in result.failures)
     assert verify(clear, linkage, FAST).passed
+
+
+def _square_on_bar(linkage: Linkage, a: str, b: str, along: float) -> list[list[float]]:
+    """A 4 mm square on bar a-b, ``along`` of the way from a, half-way through the motion."""
+    plan = compile_plan(linkage)
+    mid = np.radians(np.mean(linkage.pose_angles_deg[[0, -1]]))
+    joints = solve(plan, linkage.xy, np.array([mid])).joints[0, 0]
+    pa, pb = joints[linkage.joint_index(a)], joints[linkage.joint_index(b)]
+    return simcases.square(pa + along * (pb - pa), 2.0)
+
+
+def test_a_bodys_own_avoid_regions_hold_only_the_links_on_that_body() -> None:
+    """The original tool's per-body linkage_avoidance: the crank (ground and body "top")
+    is held to top's regions, the ternary rocker1 (top and "tail") to the shared ones
+    only. Each square lies where only that one link passes."""
+    linkage = simcases.sixbar()
+    crank = _square_on_bar(linkage, "q0", "p1", 0.1)
+    rocker = _square_on_bar(linkage, "r0", "q1", 0.1)
+
+    def contacts(shared: list[Any], own: dict[str, list[Any]]) -> list[tuple[str, str]]:
+        result = verify(simcases.sixbar_design(linkage, shared, own), linkage, FAST)
+        return [c.pair for c in result.contacts]
+
+    assert contacts([], {}) == []
+    assert contacts([], {"top": [crank]}) == [("crank", "moving_bodies[0].avoid_regions[0]")]
+    assert contacts([], {"tail": [crank]}) == []
+    assert ("avoid_regions[0]", "rocker1") in contacts([rocker], {})
+    assert contacts([], {"tail": [rocker], "top": [rocker]}) == []
 
 
 def test_a_crank_driven_past_the_dead_centre_is_reported() -> None:

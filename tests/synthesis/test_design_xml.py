@@ -82,7 +82,8 @@ def with_fixed(shape: str) -> str:
 def design_xml(design: Design, mm_per_unit: float = 10.0) -> str:
     """`design` written as the tool writes it: every polygon as <point>s, in scene units.
 
-    The fixed bodies and regions at the zero pose; every avoid region on the first body.
+    The fixed bodies and regions at the zero pose; each body's own avoid regions (the tool
+    has no other kind).
     """
 
     def points(polygon: np.ndarray) -> str:
@@ -95,7 +96,7 @@ def design_xml(design: Design, mm_per_unit: float = 10.0) -> str:
     parts = ["<design>"]
     for body in design.fixed_bodies:
         parts.append(f'<fixed_body type="polygon">{zero}{points(body.polygon)}</fixed_body>')
-    for k, body in enumerate(design.moving_bodies):
+    for body in design.moving_bodies:
         parts.append("<moving_body>")
         for pose in body.poses:
             x, y = float(pose.x_mm) / mm_per_unit, float(pose.y_mm) / mm_per_unit
@@ -105,7 +106,7 @@ def design_xml(design: Design, mm_per_unit: float = 10.0) -> str:
             )
         region = points(body.linkage_region)
         parts.append(f'<linkage_region type="polygon">{zero}{region}</linkage_region>')
-        for avoid in design.avoid_regions if k == 0 else ():
+        for avoid in body.avoid_regions:
             parts.append(f'<linkage_avoidance type="polygon">{zero}{points(avoid)}')
             parts.append("</linkage_avoidance>")
         parts.append("</moving_body>")
@@ -205,7 +206,7 @@ def test_angles_turn_at_most_half_a_turn_from_the_one_before(tmp_path: Path) -> 
     np.testing.assert_allclose(thetas, expected, atol=1e-10)
 
 
-def test_avoidance_regions_of_every_body_go_to_avoid_regions(tmp_path: Path) -> None:
+def test_avoidance_regions_are_each_bodys_own(tmp_path: Path) -> None:
     def avoid(x: float) -> str:
         return (
             f'<linkage_avoidance type="rectangle"><pose x="{x}" y="0" theta="0"/>'
@@ -216,11 +217,14 @@ def test_avoidance_regions_of_every_body_go_to_avoid_regions(tmp_path: Path) -> 
     one = MOVING.replace("</moving_body>", avoid(7) + "</moving_body>")
     design = load_xml_design(write(tmp_path, BED.replace(MOVING, two + "\n" + one)))
     assert [b.name for b in design.moving_bodies] == ["body1", "body2"]
-    # In file order, body1's two then body2's: each a 20 x 10 mm box hanging from y = 0,
+    # In file order, body1's two and body2's one: each a 20 x 10 mm box hanging from y = 0,
     # drawn clockwise (height < 0) and turned counter-clockwise from its first corner.
-    for region, x in zip(design.avoid_regions, (10.0, 40.0, 70.0), strict=True):
-        assert region.tolist() == [[x, 0.0], [x, -10.0], [x + 20, -10.0], [x + 20, 0.0]]
-    assert len(design.avoid_regions) == 3
+    own = [design.moving_bodies[0].avoid_regions, design.moving_bodies[1].avoid_regions]
+    for regions, xs in zip(own, ((10.0, 40.0), (70.0,)), strict=True):
+        assert len(regions) == len(xs)
+        for region, x in zip(regions, xs, strict=True):
+            assert region.tolist() == [[x, 0.0], [x, -10.0], [x + 20, -10.0], [x + 20, 0.0]]
+    assert design.avoid_regions == ()
 
 
 def test_mm_per_unit_scales_lengths_not_angles(tmp_path: Path) -> None:
@@ -255,6 +259,7 @@ def test_a_design_written_as_xml_reads_back(tmp_path: Path) -> None:
                         {"x": 280.125, "y": 220.75, "theta_deg": -160},
                     ],
                     "linkage_region": [[180, -90], [360, -90], [360, 70], [180, 70]],
+                    "avoid_regions": [[[500, 500], [600, 500], [600, 600]]],
                 },
                 {
                     "name": "body2",
@@ -267,7 +272,6 @@ def test_a_design_written_as_xml_reads_back(tmp_path: Path) -> None:
                     "linkage_region": [[0, 0], [100, 0], [100, 100], [0, 100]],
                 },
             ],
-            "avoid_regions": [[[500, 500], [600, 500], [600, 600]]],
         },
         "test",
     )

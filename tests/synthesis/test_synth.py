@@ -1,5 +1,6 @@
-"""Motion synthesis (issue 3): E_rigid's Jacobian, the hard constraints one by one, problems
-with a known answer re-checked by the tests' own Newton solver, determinism, the CLI."""
+"""Motion synthesis (issues 3, 11): E_rigid's Jacobians, the hard constraints one by one,
+problems with a known answer re-checked by the tests' own Newton solver and met to 0.5 mm
+and 0.5 deg, determinism, the CLI."""
 
 from __future__ import annotations
 
@@ -15,10 +16,14 @@ from linkwright.cli import main
 from synthesis.design import Design, load_design, parse_design
 from synthesis.kinematics import body_poses, compile_plan, slider_direction, solve
 from synthesis.linkage import Linkage, chain_linkage, load_linkage
-from synthesis.synth.constraints import CONSTRAINTS, evaluate
-from synthesis.synth.problem import Candidates, chain_family, make_problem, slider_family
+from synthesis.synth.defects import carry
+from synthesis.synth.evaluate import evaluate
+from synthesis.synth.fit import piece_residuals, rigidity_residuals
+from synthesis.synth.mechanisms import MECHANISMS
+from synthesis.synth.problem import make_problem
 from synthesis.synth.run import synthesize
-from synthesis.synth.sampling import Rigidity, perturb_poses
+from synthesis.synth.sampling import Candidates, fit
+from synthesis.synth.sweep import CONSTRAINTS
 from tests.synthesis.newton import NewtonSolver, continuation, slider_crank
 
 SQUARE = [[-5.0, -5.0], [5.0, -5.0], [5.0, 5.0], [-5.0, 5.0]]  # d = 10 mm
@@ -37,6 +42,7 @@ def _design_from(
     weights: dict[str, Any] | None = None,
     region_pad: float = 15.0,
     avoid: list[list[list[float]]] | None = None,
+    own_avoid: dict[str, list[list[list[float]]]] | None = None,
 ) -> Design:
     """A design whose poses are read off ``linkage`` at ``crank_deg``: an exact answer exists.
 
@@ -66,6 +72,7 @@ def _design_from(
                     for p in poses[:, k]
                 ],
                 "linkage_region": _box(xy[own], region_pad),
+                "avoid_regions": (own_avoid or {}).get(name, []),
             }
         )
     data: dict[str, Any] = {
@@ -107,8 +114,10 @@ def transform(pose: np.ndarray, polygon: np.ndarray) -> np.ndarray:
     return polygon @ np.array([[c, s], [-s, c]]) + pose[:2]
 
 
-def _recheck(design: Design, linkage: Linkage) -> None:
-    """The answer, followed with the generic Newton solver: rigid, in order, accurate, free."""
+def _recheck(design: Design, linkage: Linkage, rms_d: float = 0.02) -> np.ndarray:
+    """The answer, followed with the generic Newton solver: rigid, in order, accurate to
+    ``rms_d`` (RMS joint error over d), free of collisions. Returns each body's error at
+    each pose ``(K, N, 2)``: its frame origin [mm] and angle [deg] against the input."""
     angles = linkage.pose_angles_deg
     steps = np.diff(angles)
     assert np.all(steps > 0) or np.all(steps < 0)
@@ -130,7 +139,7 @@ def _recheck(design: Design, linkage: Linkage) -> None:
                 local = _to_body(start, path[0, index[j]])
                 wanted = body.poses[n_pose].apply(local[None])[0]
                 errors.append(np.sum((path[a, index[j]] - wanted) ** 2) / 100.0)  # d = 10
-    assert np.sqrt(np.mean(errors)) < 0.02
+    assert np.sqrt(np.mean(errors)) < rms_d
     # Collisions along the Newton path: body poses from their links' first two joints.
     poses = np.empty((len(sweep), len(design.moving_bodies), 3))
     for k, body in enumerate(design.moving_bodies):
@@ -145,6 +154,14 @@ def _recheck(design: Design, linkage: Linkage) -> None:
         poses[:, k, 1] = path[:, i0, 1] + s * rel[0] + c * rel[1]
         poses[:, k, 2] = body.poses[0].theta_rad + turn
     assert not _bodies_overlap(design, poses)
+    out = np.empty((len(design.moving_bodies), len(at), 2))
+    for k, body in enumerate(design.moving_bodies):
+        for n_pose, a in enumerate(at):
+            want = body.poses[n_pose]
+            out[k, n_pose, 0] = np.hypot(poses[a, k, 0] - want.x_mm, poses[a, k, 1] - want.y_mm)
+            turn = (poses[a, k, 2] - want.theta_rad + np.pi) % (2 * np.pi) - np.pi
+            out[k, n_pose, 1] = abs(np.degrees(turn))
+    return out
 
 
 def _to_body(pose: Any, point: np.ndarray) -> np.ndarray:
@@ -176,29 +193,73 @@ def _random_chain(seed: int, k_bodies: int, span_deg: float) -> tuple[Linkage, n
 # E_rigid's Jacobian ---------------------------------------------------------
 
 
-@pytest.mark.parametrize("slider", [False, True])
-def test_rigidity_jacobian_matches_finite_differences(slider: bool) -> None:
-    linkage, angles = _random_chain(1, 1 if slider else 2, 80.0)
-    design = _design_from(linkage, angles, search={"sigma": 0.5})
+@pytest.mark.parametrize(
+    ("mechanism", "k_bodies"),
+    [("multibar", 1), ("multibar", 2), ("multibar", 3), ("slider_crank", 1)],
+)
+def test_rigidity_jacobian_matches_finite_differences(mechanism: str, k_bodies: int) -> None:
+    """Every piece of E_rigid the Levenberg-Marquardt fits."""
+    rng = np.random.default_rng(k_bodies)
+    family = MECHANISMS[mechanism].family([f"body{k}" for k in range(k_bodies)])  # type: ignore[index]
+    arrays = family.arrays
+    targets = np.zeros((k_bodies, 4, 3))
+    targets[..., :2] = rng.uniform(0.0, 100.0, (k_bodies, 4, 2))
+    targets[..., 2] = rng.uniform(-1.0, 1.0, (k_bodies, 4))
+    xy = rng.uniform(0.0, 100.0, (family.n_joints, 2))
+    xs, _, jacs = rigidity_residuals(xy, 0.3, targets, arrays, 50.0)
+    fitted = [c for c in range(len(arrays.comp_free)) if arrays.comp_free[c] < 0]
+    assert len(xs) == len(fitted) == k_bodies + 1  # the crank and a rocker per body
+    h = 1e-6
+    for c, x, jac in zip(fitted, xs, jacs, strict=True):
+        numeric = np.empty_like(jac)
+        for v in range(x.size):
+            up, down = x.copy(), x.copy()
+            up[v] += h
+            down[v] -= h
+            numeric[:, v] = (
+                piece_residuals(c, up, xy, targets, arrays, 50.0)[0]
+                - piece_residuals(c, down, xy, targets, arrays, 50.0)[0]
+            ) / (2 * h)
+        assert np.abs(jac).max() > 1e-3
+        np.testing.assert_allclose(jac, numeric, atol=1e-6 * np.abs(jac).max())
+
+
+@pytest.mark.parametrize("n_poses", [3, 5])
+def test_attachment_rides_the_rocker(n_poses: int) -> None:
+    """A ternary's top joint, fitted to its rocker in closed form: through a known six-bar's
+    own poses it lands on the six-bar's joint and leaves the poses alone; through perturbed
+    intermediate poses it keeps its bars rigid, and the first and last poses stay."""
+    linkage, _ = _random_chain(4, 2, 70.0)
+    angles = linkage.first_crank_angle_deg + np.linspace(0.0, 70.0, n_poses)
+    design = _design_from(linkage, angles)
     problem = make_problem(design)
-    family = slider_family(problem.body_names[0]) if slider else chain_family(problem.body_names)
+    family = MECHANISMS["multibar"].family(problem.body_names)
+    names = family.joint_names
+    truth = np.array([linkage.xy[linkage.joint_index(n)] for n in names])
+    top = names.index("p2")
+    start = truth.copy()
+    start[top] += 30.0  # where sampling drew it: the fit does not read it
+    cand = Candidates(start[None], np.ascontiguousarray(problem.poses[None]), np.zeros(1))
+    got, cost = fit(problem, family, cand, 1)
+    np.testing.assert_allclose(got.xy[0, top], truth[top], atol=1e-6)
+    np.testing.assert_allclose(got.targets[0], problem.poses, atol=1e-9)
+    assert cost[0] < 1e-16
+
+    # Body 2's intermediate poses moved: its rocker (on body 1) still fits exactly.
     rng = np.random.default_rng(0)
-    targets, _ = perturb_poses(problem, rng, 6, 0.5)
-    rigidity = Rigidity(problem, family, targets)
-    x = rng.uniform(0.0, 120.0, (6, rigidity.n_vars))
-    if slider:
-        x[:, -1] = rng.uniform(0.0, np.pi, 6)
-    everyone = np.arange(6)
-    _, jac = rigidity(x, everyone)
-    numeric = np.empty_like(jac)
-    h = 1e-5
-    for v in range(rigidity.n_vars):
-        up, down = x.copy(), x.copy()
-        up[:, v] += h
-        down[:, v] -= h
-        numeric[:, :, v] = (rigidity(up, everyone)[0] - rigidity(down, everyone)[0]) / (2 * h)
-    assert np.abs(jac).max() > 0.1
-    np.testing.assert_allclose(jac, numeric, atol=1e-6 * np.abs(jac).max())
+    moved = problem.poses.copy()
+    moved[1, 1:-1, :2] += rng.normal(0.0, 2.0, moved[1, 1:-1, :2].shape)
+    moved[1, 1:-1, 2] += rng.normal(0.0, 0.03, n_poses - 2)
+    cand = Candidates(start[None], np.ascontiguousarray(moved[None]), np.zeros(1))
+    got, _ = fit(problem, family, cand, 1)
+    np.testing.assert_array_equal(got.targets[0][:, [0, -1]], moved[:, [0, -1]])
+    np.testing.assert_array_equal(got.targets[0][0], moved[0])  # body 1 is no attachment's
+    assert np.abs(got.targets[0][1] - moved[1]).max() > 1e-3  # body 2 rides the rocker
+    carried = np.empty((n_poses, len(names), 2))
+    carry(got.xy[0], got.targets[0], family.arrays.joint_body, carried)
+    for a, b in (("p2", "q1"), ("p2", "r0"), ("q1", "r0")):
+        length = np.hypot(*(carried[:, names.index(a)] - carried[:, names.index(b)]).T)
+        np.testing.assert_allclose(length, length[0], rtol=1e-9)
 
 
 # Hard constraints, one at a time --------------------------------------------
@@ -211,10 +272,10 @@ NON_GRASHOF = {"q0": [0.0, 0.0], "r0": [60.0, 0.0], "p1": [40.0, 30.0], "q1": [7
 def _judge(design: Design, linkage: Linkage, poses_override: np.ndarray | None = None) -> str:
     """The first constraint the exact candidate ``linkage`` fails, or "kept"."""
     problem = make_problem(design)
-    family = chain_family(problem.body_names)
+    family = MECHANISMS["multibar"].family(problem.body_names)
     targets = problem.poses[None] if poses_override is None else poses_override[None]
-    cand = Candidates(linkage.xy[None], targets, np.zeros(1))
-    ev = evaluate(problem, family, cand, design.search, design.weights)
+    cand = Candidates(linkage.xy[None], np.ascontiguousarray(targets), np.zeros(1))
+    ev = evaluate(problem, family, cand, problem.checks(design.search, design.weights), 1)
     return "kept" if ev.valid[0] else CONSTRAINTS[ev.failed[0]]
 
 
@@ -283,6 +344,35 @@ def test_poor_transmission_is_rejected() -> None:
     assert _judge(above, linkage) == "transmission"
 
 
+def test_a_bodys_own_avoid_regions_hold_only_the_links_on_that_body() -> None:
+    """As the original tool's per-body linkage_avoidance (and as verify models them): the
+    crank (the ground and body1) keeps out of body1's regions, the ternary rocker1 (body1
+    and body2) only out of the shared ones."""
+    linkage, angles = _random_chain(4, 2, 70.0)
+    mid = np.radians(np.mean(angles[[0, -1]]))
+    at = solve(compile_plan(linkage), linkage.xy, np.array([mid])).joints[0, 0]
+
+    def square_on(a: str, b: str) -> list[list[float]]:
+        pa, pb = at[linkage.joint_index(a)], at[linkage.joint_index(b)]
+        centre = pa + 0.1 * (pb - pa)
+        return _box(centre[None], 2.0)
+
+    crank, rocker = square_on("q0", "p1"), square_on("r0", "q1")
+    family = MECHANISMS["multibar"].family(["body1", "body2"])
+    owner = dict(zip(map(tuple, family.arrays.link_pairs), family.arrays.bar_owner, strict=True))
+    index = {n: i for i, n in enumerate(family.joint_names)}
+    assert owner[(index["q0"], index["p1"])] == 0 and owner[(index["r0"], index["q1"])] == -2
+
+    def judge(shared: list[Any], own: dict[str, Any]) -> str:
+        return _judge(_design_from(linkage, angles, avoid=shared, own_avoid=own), linkage)
+
+    assert judge([], {}) == "kept"
+    assert judge([], {"body1": [crank]}) == "collision"
+    assert judge([], {"body2": [crank]}) == "kept"
+    assert judge([rocker], {}) == "collision"
+    assert judge([], {"body1": [rocker], "body2": [rocker]}) == "kept"
+
+
 def test_collision_with_a_fixed_body_and_an_avoid_region_is_rejected() -> None:
     linkage = chain_linkage(GRASHOF, ["body1"])
     start = linkage.first_crank_angle_deg
@@ -310,6 +400,30 @@ def test_generated_chain_problems_are_solved(seed: int, k_bodies: int) -> None:
     result = synthesize(design, jobs=1)
     assert result.record["mechanism"] == "multibar"
     _recheck(design, result.linkage)
+
+
+ACCURACY_ONLY = {"accuracy": 1.0, "smoothness": 0.0, "location": 0.0, "size": 0.0}
+
+
+@pytest.mark.parametrize(
+    ("seed", "k_bodies", "n_poses"), [(3, 1, 4), (8, 1, 5), (4, 2, 3), (5, 3, 3)]
+)
+def test_accuracy_only_meets_every_pose_of_an_exact_problem(
+    seed: int, k_bodies: int, n_poses: int
+) -> None:
+    """The paper's Fig. 11a weights, poses read off a known chain, the default pose noise:
+    every pose within 0.5 mm and 0.5 deg, as the Newton solver finds the answer."""
+    linkage, _ = _random_chain(seed, k_bodies, 70.0)
+    start = linkage.first_crank_angle_deg
+    angles = start + np.linspace(0.0, 70.0, n_poses)
+    design = _design_from(linkage, angles, search={"sigma": 0.5}, weights=ACCURACY_ONLY)
+    result = synthesize(design, jobs=2)
+    errors = _recheck(design, result.linkage)
+    assert errors[..., 0].max() < 0.5 and errors[..., 1].max() < 0.5, errors
+    reported = result.record["pose_errors"]
+    for k, body in enumerate(design.moving_bodies):
+        got = np.array([[e["position_mm"], e["angle_deg"]] for e in reported[body.name]])
+        np.testing.assert_allclose(got, errors[k], atol=0.05)
 
 
 def test_generated_slider_crank_problem_is_solved() -> None:

@@ -1,0 +1,133 @@
+"""The verdict on a batch of candidates: every hard constraint (Sec. 5) and the soft costs
+(Sec. 6), from the compiled kernels of `synthesis.synth.sweep`, cheapest first: the
+kinematic pass on every candidate, the collision sweep on its survivors only.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from synthesis.geometry import FloatArray
+from synthesis.synth.mechanisms import Family
+from synthesis.synth.problem import Checks, Problem
+from synthesis.synth.sampling import Candidates
+from synthesis.synth.sweep import CONSTRAINTS, collision_batch, kinematic_batch
+from synthesis.synth.threads import run_chunks
+
+
+@dataclass(frozen=True, eq=False)
+class Evaluation:
+    """The verdict on S candidates.
+
+    failed: ``(S,) int`` index into `CONSTRAINTS` of the constraint a candidate failed, -1
+        when it passed all.
+    pose_angles_rad: ``(S, N)`` crank angle at each pose (unwrapped atan2 of the crank with
+        the candidate's poses applied to its tip).
+    costs: ``(S, 4)`` E_acc, E_smooth, E_loc, E_size (NaN where failed); total: ``(S,)``
+        Eq. 14 (inf where failed).
+    pose_error: ``(S, K, N, 2)`` the bodies' frame origin error [mm] and angle error [rad]
+        against the input poses (NaN where failed).
+    min_transmission_rad: ``(S,)`` worst transmission angle of the sweep (NaN unswept).
+    stroke_mm: ``(S, 2)`` slider travel along its guide from the first pose (zeros).
+    seconds: time spent in ``defects`` (the kinematic pass) and ``collision`` (the
+        collision sweep, with the layering's necessary condition).
+    """
+
+    failed: np.ndarray
+    pose_angles_rad: FloatArray
+    costs: FloatArray
+    total: FloatArray
+    pose_error: FloatArray
+    min_transmission_rad: FloatArray
+    stroke_mm: FloatArray
+    seconds: dict[str, float]
+
+    @property
+    def valid(self) -> np.ndarray:
+        return np.asarray(self.failed < 0, dtype=bool)
+
+    def removed(self) -> dict[str, int]:
+        """How many candidates each constraint removed."""
+        counts = np.bincount(self.failed[self.failed >= 0], minlength=len(CONSTRAINTS))
+        return {name: int(c) for name, c in zip(CONSTRAINTS, counts, strict=True)}
+
+
+def evaluate(
+    problem: Problem, family: Family, cand: Candidates, checks: Checks, jobs: int
+) -> Evaluation:
+    """Check S candidates against every hard constraint and score the survivors, on ``jobs``
+    threads."""
+    start = time.perf_counter()
+    n, k_bodies, n_poses = len(cand), problem.n_bodies, problem.n_poses
+    xy = np.ascontiguousarray(cand.xy, dtype=np.float64)
+    phi = np.ascontiguousarray(cand.phi, dtype=np.float64)
+    targets = np.ascontiguousarray(cand.targets, dtype=np.float64)
+    failed = np.full(n, -1, dtype=np.int64)
+    angles = np.zeros((n, n_poses))
+    costs = np.full((n, 4), np.nan)
+    pose_error = np.full((n, k_bodies, n_poses, 2), np.nan)
+    stroke = np.zeros((n, 2))
+    worst = np.full(n, np.nan)
+    scene, arrays = problem.scene, family.arrays
+
+    def kinematic(lo: int, hi: int) -> None:
+        kinematic_batch(
+            xy[lo:hi],
+            phi[lo:hi],
+            targets[lo:hi],
+            arrays,
+            scene,
+            checks,
+            failed[lo:hi],
+            angles[lo:hi],
+            costs[lo:hi],
+            pose_error[lo:hi],
+            stroke[lo:hi],
+            worst[lo:hi],
+        )
+
+    run_chunks(kinematic, n, jobs)
+    middle = time.perf_counter()
+    alive = np.flatnonzero(failed < 0)
+    if alive.size:
+        verdict = np.full(alive.size, -1, dtype=np.int64)
+        a_xy, a_phi = xy[alive], phi[alive]
+        # The sweep goes on past both end poses by the servo's margin (`END_MARGIN_DEG`).
+        ends = angles[alive][:, [0, -1]]
+        past = checks.end_margin_rad * np.sign(ends[:, 1] - ends[:, 0])
+        a_angles = np.concatenate(
+            [(ends[:, 0] - past)[:, None], angles[alive], (ends[:, 1] + past)[:, None]], axis=1
+        )
+
+        def collision(lo: int, hi: int) -> None:
+            collision_batch(
+                a_xy[lo:hi],
+                a_phi[lo:hi],
+                a_angles[lo:hi],
+                arrays,
+                scene,
+                checks,
+                verdict[lo:hi],
+            )
+
+        # Survivors are few and each is a whole sweep: smaller chunks keep both cores busy.
+        run_chunks(collision, alive.size, jobs, chunk=8)
+        failed[alive] = verdict
+    done = time.perf_counter()
+    valid = failed < 0
+    costs[~valid] = np.nan
+    pose_error[~valid] = np.nan
+    total = np.where(valid, costs @ checks.weights, np.inf)
+    return Evaluation(
+        failed,
+        angles,
+        costs,
+        total,
+        pose_error,
+        np.where(failed < 0, worst, np.nan),
+        stroke,
+        {"defects": middle - start, "collision": done - middle},
+    )

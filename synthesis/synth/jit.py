@@ -1,0 +1,44 @@
+"""The one numba configuration of the compiled kernels: the decorators and their disk cache.
+
+numba compiles a cached kernel again when the kernel's own file changes, but not when a
+kernel it calls, in another file, does: a cache kept across versions would run stale code
+(and read arrays with the layout of another version). So the cache lives in a folder named
+after a hash of every module of this package, unless NUMBA_CACHE_DIR says otherwise.
+Import this module before any kernel is defined.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+
+import numba
+
+_PACKAGE = Path(__file__).resolve().parent
+
+
+def kernel_sources_hash() -> str:
+    """A short hash of the source of every module of `synthesis.synth` (the kernels')."""
+    digest = hashlib.sha256()
+    for path in sorted(_PACKAGE.rglob("*.py")):
+        digest.update(path.relative_to(_PACKAGE).as_posix().encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+def _cache_dir() -> Path:
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "linkwright" / f"numba-{kernel_sources_hash()}"
+
+
+if "NUMBA_CACHE_DIR" not in os.environ:
+    numba.config.CACHE_DIR = str(_cache_dir())  # type: ignore[attr-defined]
+
+# nogil: the batches are split over threads (`synthesis.synth.threads`), one per core.
+jit = numba.njit(cache=True, nogil=True)
+# The functions of the innermost loops (a field lookup, a polygon test, a kinematic step)
+# allocate nothing and are compiled without numba's reference counting: with it, every call
+# that passes arrays (or a tuple of them, like `Scene`) pays two atomic operations per array,
+# ten times the cost of a field lookup. They take their scratch arrays from the caller.
+leaf = numba.njit(cache=True, nogil=True, _nrt=False)  # type: ignore[call-overload]

@@ -1,0 +1,120 @@
+"""The K-body chain of the multi-pose paper's Fig. 3 (K = 1: the 4R four-bar, K = 2: the
+Watt-I six-bar): its topology, and its order-independent defect test (Sec. 5.2-5.3).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from synthesis.geometry import FloatArray, Pose
+from synthesis.linkage import Linkage, chain_joint_names, chain_linkage
+from synthesis.synth.jit import jit
+from synthesis.synth.mechanisms.base import DEFECT_CHAIN, Family, Mechanism
+
+
+def _template(body_names: Sequence[str]) -> Linkage:
+    names = chain_joint_names(len(body_names))
+    # Any non-degenerate coordinates will do: the template only fixes the topology.
+    angle = np.linspace(0.0, 2.0 * np.pi, len(names), endpoint=False)
+    return chain_linkage(np.stack([np.cos(angle), np.sin(angle)], axis=1) * 100.0, body_names)
+
+
+def _body_of(joint: str) -> int:
+    """q0 and r0 are on the ground; p_k, q_k, r_k on body k (index k - 1)."""
+    return -1 if joint in ("q0", "r0") else int(joint[1:]) - 1
+
+
+def _loops(body_names: Sequence[str]) -> list[tuple[str, ...]]:
+    """Loop k as (q_{k-1}, p_k, q_k, r_{k-1}): input link, coupler (body k), follower
+    (rocker k), frame (the ground or body k - 1)."""
+    return [(f"q{k - 1}", f"p{k}", f"q{k}", f"r{k - 1}") for k in range(1, len(body_names) + 1)]
+
+
+def _build(
+    family: Family,
+    xy: FloatArray,
+    phi_rad: float,
+    stroke_mm: tuple[float, float],
+    pose_angles_deg: FloatArray,
+    achieved: dict[str, tuple[Pose, ...]],
+) -> Linkage:
+    del phi_rad, stroke_mm
+    bodies = [link.body for link in family.template.links if link.body is not None]
+    return chain_linkage(xy, bodies, pose_angles_deg, achieved)
+
+
+# Few random chains pass every loop's checks, and fitted to four or five poses a four-bar's
+# two dyads often settle on the same of the few Burmester pairs (a crank and a rocker in one
+# place, rejected as degenerate): each piece that completes a check gets this many starts,
+# the next taken when the check fails. An attachment, solved from its rocker, has none of
+# its own.
+CHAIN_TRIES = 8
+
+CHAIN = Mechanism(
+    name="multibar",
+    seed_code=0,
+    max_bodies=None,
+    template=_template,
+    body_of=_body_of,
+    loops=_loops,
+    defect_kind=DEFECT_CHAIN,
+    build=_build,
+    tries=lambda n_bodies, n_fitted, attached: 1 if attached else CHAIN_TRIES,
+)
+
+
+@jit
+def _cross_at(q: FloatArray, v: int, n: int) -> float:
+    """Signed angle sense at vertex v of quad ``q (N, 4, 2)`` at pose n: cross(prev, next)."""
+    p, x = (v + 3) % 4, (v + 1) % 4
+    ax, ay = q[n, p, 0] - q[n, v, 0], q[n, p, 1] - q[n, v, 1]
+    bx, by = q[n, x, 0] - q[n, v, 0], q[n, x, 1] - q[n, v, 1]
+    return ax * by - ay * bx
+
+
+@jit
+def _same_sign(q: FloatArray, v: int) -> bool:
+    first = _cross_at(q, v, 0)
+    if first == 0.0:
+        return False
+    for n in range(1, q.shape[0]):
+        if _cross_at(q, v, n) * first <= 0.0:
+            return False
+    return True
+
+
+@jit
+def chain_defect(carried: FloatArray, loops: np.ndarray) -> int:
+    """0, or 1 for a circuit defect, 2 for a branch defect; carried: ``(N, J, 2)`` joints at
+    the poses, loops: ``(K, 4)`` (A, B, C, D) = (q_{k-1}, p_k, q_k, r_{k-1}).
+
+    A Grashof loop (Eq. 6) must keep the sign of the two angles at the ends of the link
+    opposite its shortest over the poses, or the poses lie on different circuits. A loop
+    that is not Grashof must keep the sign of its transmission angle (at C = q_k), or it
+    passes a stationary configuration between poses. A circuit defect in any loop is
+    reported before a branch defect in another.
+    """
+    n_poses = carried.shape[0]
+    quad = np.empty((n_poses, 4, 2))
+    lengths = np.empty(4)
+    branch = False
+    for k in range(loops.shape[0]):
+        for n in range(n_poses):
+            for v in range(4):
+                quad[n, v, 0] = carried[n, loops[k, v], 0]
+                quad[n, v, 1] = carried[n, loops[k, v], 1]
+        for e in range(4):
+            dx = quad[0, (e + 1) % 4, 0] - quad[0, e, 0]
+            dy = quad[0, (e + 1) % 4, 1] - quad[0, e, 1]
+            lengths[e] = np.sqrt(dx * dx + dy * dy)
+        ordered = np.sort(lengths)
+        grashof = ordered[0] + ordered[3] <= ordered[1] + ordered[2]
+        if grashof:
+            opposite = (int(np.argmin(lengths)) + 2) % 4
+            if not (_same_sign(quad, opposite) and _same_sign(quad, (opposite + 1) % 4)):
+                return 1
+        elif not _same_sign(quad, 2):
+            branch = True
+    return 2 if branch else 0

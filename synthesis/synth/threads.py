@@ -1,0 +1,38 @@
+"""Batches of candidates split over threads: the kernels are compiled without the GIL
+(``nogil``), so each thread runs its chunk on its own core, and every candidate's result is
+its own whatever the number of threads.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+
+# Candidates per chunk: small enough that cores stay busy to the end of a batch (candidates
+# differ a lot in cost: most fail early, survivors are swept), large enough that the call
+# overhead of a chunk (about 15 microseconds) is nothing.
+CHUNK = 64
+
+# One pool per thread count, kept for the process: starting threads for every batch cost
+# more than some batches (a particle filter round is a few milliseconds).
+_POOLS: dict[int, ThreadPoolExecutor] = {}
+_LOCK = threading.Lock()
+
+
+def _pool(jobs: int) -> ThreadPoolExecutor:
+    with _LOCK:
+        if jobs not in _POOLS:
+            _POOLS[jobs] = ThreadPoolExecutor(max_workers=jobs, thread_name_prefix="synth")
+        return _POOLS[jobs]
+
+
+def run_chunks(work: Callable[[int, int], object], n: int, jobs: int, chunk: int = CHUNK) -> None:
+    """Call ``work(lo, hi)`` over ``[0, n)`` in chunks, on ``jobs`` threads."""
+    bounds = [(lo, min(lo + chunk, n)) for lo in range(0, n, chunk)]
+    if jobs <= 1 or len(bounds) <= 1:
+        for lo, hi in bounds:
+            work(lo, hi)
+        return
+    for _ in _pool(jobs).map(lambda b: work(*b), bounds):
+        pass
