@@ -307,7 +307,7 @@ def _carriage(linkage: Linkage, guide: Component, level: int, params: FabParams)
         flange0 + geo.FUSE_MM,
     )
     flange = geo.slab(
-        geo.rectangle(centre, u, params.carriage_length_mm, params.carriage_width_mm + 5.0),
+        geo.rectangle(centre, u, params.carriage_length_mm, params.carriage_flange_width_mm),
         flange0,
         flange1,
     )

@@ -147,6 +147,11 @@ class FabParams:
         return 2.0 * (self.hole_radius_mm + 1.6)
 
     @property
+    def carriage_flange_width_mm(self) -> float:
+        """The flange over the guide's slot that keeps the carriage in it."""
+        return self.carriage_width_mm + 5.0
+
+    @property
     def carriage_length_mm(self) -> float:
         return 1.4 * self.link_width_mm
 
@@ -170,6 +175,7 @@ class FabParams:
             hub_radius_mm=self.hub_radius_mm if self.servo_hub else 0.0,
             guide_width_mm=self.guide_width_mm,
             carriage_length_mm=self.carriage_length_mm,
+            carriage_width_mm=self.carriage_flange_width_mm,
             margin_mm=self.gap_mm,
         )
 

@@ -279,7 +279,7 @@ def register(subparsers: Any) -> None:
 def _common(p: argparse.ArgumentParser, default_servo: str, servos: list[str]) -> None:
     p.add_argument("--samples", type=int, help="initial samples (default: the design's search)")
     p.add_argument("--seed", type=int, help="random seed (default: the design's search.seed)")
-    p.add_argument("--jobs", type=int, help="processes for synth (default: all cores)")
+    p.add_argument("--jobs", type=int, help="threads for synth (default: all cores)")
     p.add_argument(
         "--servo",
         choices=servos,

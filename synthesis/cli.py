@@ -33,7 +33,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--samples", type=int, help="initial samples (default: the design's search)")
     p.add_argument("--seed", type=int, help="random seed (default: the design's search.seed)")
     p.add_argument(
-        "--jobs", type=int, help="processes (default: all cores; the result does not depend on it)"
+        "--jobs", type=int, help="threads (default: all cores; the result does not depend on it)"
     )
     p.add_argument("--json", action="store_true", help="print the synthesis record on stdout")
     p.set_defaults(handler=_synth)

@@ -43,7 +43,8 @@ class LayeringSettings:
     connector_inset_mm: the paper's epsilon: attachment points lie this far inside the body.
     hub_radius_mm: the servo-horn hub on the crank's ground pin (0: no hub); everything
         that passes under it must sit below the crank.
-    guide_width_mm, carriage_length_mm: the slider guide plate and the carriage in it.
+    guide_width_mm, carriage_length_mm, carriage_width_mm: the slider guide plate, and the
+        carriage in it (its widest part, the flange over the slot).
     margin_mm: footprints closer than this count as overlapping (printing tolerance).
     max_step_mm: sweep resolution, the largest joint travel between two samples.
     merge_tol_mm: ground joints closer than this share one pin.
@@ -55,6 +56,7 @@ class LayeringSettings:
     hub_radius_mm: float = 0.0
     guide_width_mm: float = 18.0
     carriage_length_mm: float = 14.0
+    carriage_width_mm: float = 12.6
     margin_mm: float = 0.4
     max_step_mm: float = 0.5
     merge_tol_mm: float = 0.01
@@ -675,6 +677,21 @@ def _constraints(
                     Below(c.name, other.name, f"passes over its attachment, {when(hits)}"),
                 )
 
+    # The carriage slides in the guide's slot, over the columns of the body the guide is
+    # fused to: the guide (with it) sits above a connector whose column it passes over.
+    guide = by_name.get("guide")
+    if guide is not None and linkage.slider is not None:
+        carriage = _carriage_footprint(linkage, pins, world, settings)
+        for c in components:
+            if c.attachment is None or c.name == "guide" or not c.fused_with(guide):
+                continue
+            hits = _clearance(carriage, _disc(world.attachments[c.name], column)) < margin
+            if np.any(hits):
+                below.setdefault(
+                    (c.name, "guide"),
+                    Below(c.name, "guide", f"the carriage passes over its column, {when(hits)}"),
+                )
+
     # Eq. 17: a plate over a pin it is not on lies below or above the pin's whole stack.
     for pin in pins:
         pin_fp = _disc(world.pins[pin.name], settings.joint_radius_mm)
@@ -712,6 +729,19 @@ def _constraints(
     ordered = {frozenset(k) for k in below}
     kept = [d for key, d in differ.items() if key not in ordered]
     return (*below.values(), *kept, *outside)
+
+
+def _carriage_footprint(
+    linkage: Linkage, pins: tuple[Pin, ...], world: _World, settings: LayeringSettings
+) -> tuple[FloatArray, FloatArray]:
+    """``(A, 1, 2, 2)``, ``(1,)``: the carriage over the sweep, a capsule along the guide
+    around the slider's pin that covers its rectangle."""
+    slider = linkage.slider
+    assert slider is not None
+    centre = world.pins[next(p.name for p in pins if slider.joint in p.joints)]
+    along = 0.5 * settings.carriage_length_mm * slider.direction
+    ends = np.stack([centre - along, centre + along], axis=1)[:, None]
+    return ends, np.array([0.5 * settings.carriage_width_mm])
 
 
 def _crank_component(linkage: Linkage, components: Iterable[Component]) -> str:

@@ -41,6 +41,9 @@ _MIN_RELATIVE_DECREASE = 1e-6
 # Residuals are length changes over d: 1e-20 is a link length steady to about 1e-10 d, an
 # exact solution for every purpose.
 _EXACT_COST = 1e-20
+# A fit keeps its joints this many times the degenerate test's least spacing apart, so that
+# what it settles on passes the test with room to spare.
+_KEEP_OUT = 1.25
 # A bar shorter than this [mm] counts as this long in the residuals' derivatives.
 _TINY = 1e-12
 
@@ -100,6 +103,9 @@ def _residuals(
     n_pairs: int,
     line: int,
     d: float,
+    keep: FloatArray,
+    n_keep: int,
+    spacing: float,
     res: FloatArray,
     jac: FloatArray,
     at: FloatArray,
@@ -108,6 +114,12 @@ def _residuals(
 
     x: the piece's fitted joints (2 each), then the guide angle if it has one; its held
     joints are read from ``xy``. at: ``(3, 6)`` scratch.
+
+    After the rigidity rows, the keep-out rows: for each fitted joint and each of the
+    ``keep[:n_keep]`` joints placed before (and each other fitted joint),
+    max(0, spacing - distance) / d. Where a placed joint moves as a fitted one could (a
+    rocker's pin, seen from the body it rides on), putting the two together is an exact
+    answer the degenerate test rejects, and the one least squares finds most often.
     """
     n_poses = targets.shape[1]
     jac[:, :] = 0.0
@@ -147,6 +159,27 @@ def _residuals(
             jac[row, 2 * line] = ((c - 1.0) * uy - s * ux) / d
             jac[row, 2 * line + 1] = (-s * uy - (c - 1.0) * ux) / d
             jac[row, phi_var] = (ax * ux + ay * uy) / d
+            row += 1
+    for lj in range(n_vars):
+        jx, jy = x[2 * lj], x[2 * lj + 1]
+        for o in range(n_keep + n_vars):
+            if o >= n_keep and o - n_keep <= lj:
+                continue  # each pair of fitted joints once
+            if o < n_keep:
+                ox, oy = keep[o, 0], keep[o, 1]
+            else:
+                ox, oy = x[2 * (o - n_keep)], x[2 * (o - n_keep) + 1]
+            gap = max(math.hypot(jx - ox, jy - oy), _TINY)
+            r = max(0.0, spacing - gap) / d
+            res[row] = r
+            total += r * r
+            if r > 0.0:
+                ex, ey = (jx - ox) / (gap * d), (jy - oy) / (gap * d)
+                jac[row, 2 * lj] -= ex
+                jac[row, 2 * lj + 1] -= ey
+                if o >= n_keep:
+                    jac[row, 2 * (o - n_keep)] += ex
+                    jac[row, 2 * (o - n_keep) + 1] += ey
             row += 1
     return total
 
@@ -195,6 +228,9 @@ def _levenberg_marquardt(
     n_pairs: int,
     line: int,
     d: float,
+    keep: FloatArray,
+    n_keep: int,
+    spacing: float,
     n_res: int,
     iterations: int,
 ) -> float:
@@ -222,6 +258,9 @@ def _levenberg_marquardt(
         n_pairs,
         line,
         d,
+        keep,
+        n_keep,
+        spacing,
         res,
         jac,
         at,
@@ -266,6 +305,9 @@ def _levenberg_marquardt(
             n_pairs,
             line,
             d,
+            keep,
+            n_keep,
+            spacing,
             res_new,
             jac_new,
             at,
@@ -406,9 +448,11 @@ def _fit_piece(
     outline: Polygons,
     d: float,
     iterations: int,
+    spacing: float,
 ) -> tuple[float, float]:
     """Fit piece c of E_rigid in place (its joints of ``xy``; phi if it holds the guide;
-    an attachment's body's intermediate poses of ``targets``); return the new phi and the
+    an attachment's body's intermediate poses of ``targets``), its joints kept ``spacing``
+    mm from the joints placed before and from each other; return the new phi and the
     piece's final cost."""
     if arrays.comp_free[c] >= 0:
         return phi, _attach(c, xy, targets, arrays, outline, d)
@@ -418,7 +462,14 @@ def _fit_piece(
     line = arrays.comp_line[c]
     x = np.empty(2 * n_vars + (1 if line >= 0 else 0))
     _piece_vector(c, xy, phi, arrays, x)
-    n_res = (targets.shape[1] - 1) * (n_pairs + (1 if line >= 0 else 0))
+    keep = np.empty((xy.shape[0], 2))
+    n_keep = 0
+    if spacing > 0.0:
+        for o in range(xy.shape[0]):
+            if arrays.comp_of[o] < c:  # placed before (or, at -1, known from the start)
+                keep[n_keep, 0], keep[n_keep, 1] = xy[o, 0], xy[o, 1]
+                n_keep += 1
+    n_res = _n_residuals(n_pairs, line, targets.shape[1], n_vars, n_keep)
     cost = 0.0
     if n_res > 0:
         cost = _levenberg_marquardt(
@@ -433,12 +484,22 @@ def _fit_piece(
             n_pairs,
             line,
             d,
+            keep,
+            n_keep,
+            spacing,
             n_res,
             iterations,
         )
     for lj in range(n_vars):
         xy[joints[lj], 0], xy[joints[lj], 1] = x[2 * lj], x[2 * lj + 1]
     return (x[2 * n_vars] if line >= 0 else phi), cost
+
+
+@leaf
+def _n_residuals(n_pairs: int, line: int, n_poses: int, n_vars: int, n_keep: int) -> int:
+    """Rows of `_residuals`: rigidity (and guide) per pose after the first, then keep-out."""
+    rigid = (n_poses - 1) * (n_pairs + (1 if line >= 0 else 0))
+    return rigid + n_vars * n_keep + n_vars * (n_vars - 1) // 2
 
 
 @leaf
@@ -546,6 +607,7 @@ def fit_candidate(
     """
     n_poses = targets.shape[1]
     n_pieces = arrays.comp_joints.shape[0]
+    spacing = _KEEP_OUT * tests[3]
     carried = np.empty((n_poses, xy.shape[0], 2))
     angles = np.empty(n_poses)
     start = targets.copy()
@@ -572,7 +634,9 @@ def fit_candidate(
                         phi = redraw_phi[attempt - 1]
                     if arrays.comp_free[u] >= 0:
                         targets[arrays.comp_free[u]] = start[arrays.comp_free[u]]
-                phi, costs[u] = _fit_piece(u, xy, phi, targets, arrays, outline, d, iterations)
+                phi, costs[u] = _fit_piece(
+                    u, xy, phi, targets, arrays, outline, d, iterations, spacing
+                )
             if tries == 1 or _unit_passes(
                 first, c, xy, phi, targets, arrays, tests, d_body, carried, angles
             ):
@@ -617,7 +681,13 @@ def fit_batch(
 
 
 def rigidity_residuals(
-    xy: FloatArray, phi: float, targets: FloatArray, arrays: FamilyArrays, d: float
+    xy: FloatArray,
+    phi: float,
+    targets: FloatArray,
+    arrays: FamilyArrays,
+    d: float,
+    keep: FloatArray | None = None,
+    spacing: float = 0.0,
 ) -> tuple[list[FloatArray], list[FloatArray], list[FloatArray]]:
     """Each fitted piece's variables, residuals and Jacobian at one candidate (for tests
     against finite differences, through `piece_residuals`); attachments, solved in closed
@@ -628,7 +698,7 @@ def rigidity_residuals(
             continue
         x = np.empty(2 * int(arrays.comp_vars[c]) + (1 if arrays.comp_line[c] >= 0 else 0))
         _piece_vector(c, xy, phi, arrays, x)
-        res, jac = piece_residuals(c, x, xy, targets, arrays, d)
+        res, jac = piece_residuals(c, x, xy, targets, arrays, d, keep, spacing)
         xs.append(x)
         rows.append(res)
         jacs.append(jac)
@@ -636,13 +706,22 @@ def rigidity_residuals(
 
 
 def piece_residuals(
-    c: int, x: FloatArray, xy: FloatArray, targets: FloatArray, arrays: FamilyArrays, d: float
+    c: int,
+    x: FloatArray,
+    xy: FloatArray,
+    targets: FloatArray,
+    arrays: FamilyArrays,
+    d: float,
+    keep: FloatArray | None = None,
+    spacing: float = 0.0,
 ) -> tuple[FloatArray, FloatArray]:
     """Residuals ``(M,)`` and Jacobian ``(M, V)`` of piece c at its variables ``x (V,)``
-    (its held joints read from ``xy (J, 2)``)."""
+    (its held joints read from ``xy (J, 2)``), keep-out rows against ``keep (P, 2)``."""
     n_joints, n_pairs = _piece_shape(c, arrays)
     line = int(arrays.comp_line[c])
-    n_res = (targets.shape[1] - 1) * (n_pairs + (1 if line >= 0 else 0))
+    keep = np.zeros((0, 2)) if keep is None else np.ascontiguousarray(keep, dtype=np.float64)
+    n_vars = int(arrays.comp_vars[c])
+    n_res = _n_residuals(n_pairs, line, targets.shape[1], n_vars, len(keep))
     res, jac = np.empty(n_res), np.empty((n_res, x.size))
     _residuals(
         np.asarray(x, dtype=np.float64),
@@ -651,11 +730,14 @@ def piece_residuals(
         arrays.joint_body,
         arrays.comp_joints[c],
         n_joints,
-        int(arrays.comp_vars[c]),
+        n_vars,
         arrays.comp_pairs[c],
         n_pairs,
         line,
         d,
+        keep,
+        len(keep),
+        spacing,
         res,
         jac,
         np.empty((3, 6)),

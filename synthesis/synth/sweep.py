@@ -452,12 +452,14 @@ def _held_to(scene: Scene, region: int, owner: int) -> bool:
 
 @leaf
 def _bar_vs_avoid(ax: float, ay: float, bx: float, by: float, owner: int, scene: Scene) -> float:
-    """Clearance [mm] of the segment a-b (a bar of a link) from the avoid regions it is held
-    to (`_held_to`); -1 if it enters one. The field covers every region, so its bound is
-    low for a bar near a region it is not held to: the exact test then decides."""
-    avoid, tol = scene.avoid, scene.tol
+    """Clearance [mm] of the plate along the segment a-b (a bar of a link, as wide as
+    ``scene.plate_half_width_mm`` either side: the plate verify and fabrication build) from
+    the avoid regions it is held to (`_held_to`); -1 if it enters one. The field covers
+    every region, so its bound is low for a bar near a region it is not held to: the exact
+    test then decides."""
+    avoid, tol, width = scene.avoid, scene.tol, scene.plate_half_width_mm
     half = 0.5 * math.hypot(bx - ax, by - ay)
-    bound = field_lower_bound(scene.avoid_field, 0.5 * (ax + bx), 0.5 * (ay + by)) - half
+    bound = field_lower_bound(scene.avoid_field, 0.5 * (ax + bx), 0.5 * (ay + by)) - half - width
     if bound > tol:
         return bound
     best = _FAR
@@ -466,11 +468,11 @@ def _bar_vs_avoid(ax: float, ay: float, bx: float, by: float, owner: int, scene:
             continue
         lo, hi = avoid.start[r], avoid.start[r + 1]
         gap = segment_polygon_gap(ax, ay, bx, by, avoid.xy, lo, hi, True, tol)
-        if gap < 0.0:
+        if gap < 0.0 or gap < width - tol:
             return -1.0
         if point_in_polygon(0.5 * (ax + bx), 0.5 * (ay + by), avoid.xy, lo, hi):
             return -1.0
-        best = min(best, gap)
+        best = min(best, gap - width)
     return best
 
 
@@ -715,6 +717,10 @@ def _swept_subject(
             quad,
         )
     q -= n_bodies * (n_bodies - 1) // 2
+    if scene.plate_half_width_mm > 0.0:
+        # A plate sweeps more than its centre line: no proof here, the step is bisected
+        # and the plate's clearance (`_bar_vs_avoid`) measured in between.
+        return True
     i, j = fam.link_pairs[q, 0], fam.link_pairs[q, 1]
     chords[0, 0], chords[0, 1], chords[0, 2], chords[0, 3] = ja[i, 0], ja[i, 1], jb[i, 0], jb[i, 1]
     chords[1, 0], chords[1, 1], chords[1, 2], chords[1, 3] = ja[j, 0], ja[j, 1], jb[j, 0], jb[j, 1]

@@ -164,3 +164,42 @@ def test_coincident_ground_joints_share_a_pin() -> None:
     merged = linkage.with_xy(xy)
     problem = layering_problem(design, merged)
     assert [p.name for p in problem.pins if p.ground] == ["q0+r0"]
+
+
+def test_the_carriage_keeps_the_guide_above_the_columns_it_passes_over() -> None:
+    """The crank's ground pin is held by a connector on a column that rises from the base;
+    the carriage slides in the guide (fused to the base) over that column. The guide must
+    sit above the connector, and the printed parts then do not meet (fabrication's own 3D
+    check)."""
+    from fabrication.params import FabParams
+    from fabrication.pipeline import check_angles_deg, collisions, plan_assembly
+    from synthesis.design import FixedBody
+    from synthesis.geometry import Pose
+    from synthesis.linkage import slider_crank_linkage
+
+    # Crank 20 mm from 40 to 100 deg, coupler 28 mm, the guide 4 mm below the crank's pin,
+    # the base's top edge 8 mm below it. (Without the rule, this ordering puts the guide
+    # under the pin's connector and the carriage cuts 12.7 mm3 out of the base's column.)
+    q0 = np.array([0.0, 0.0])
+    p1 = 20.0 * np.array([np.cos(np.radians(40.0)), np.sin(np.radians(40.0))])
+    q1 = np.array([p1[0] + np.sqrt(28.0**2 - (p1[1] + 4.0) ** 2), -4.0])
+    linkage = slider_crank_linkage(p1, q0, q1, [1.0, 0.0], "block")
+    base = FixedBody("base", np.array([[-40.0, -40.0], [90.0, -40.0], [90.0, -8.0], [-40.0, -8.0]]))
+    block = np.array([[0.0, 30.0], [30.0, 30.0], [30.0, 45.0], [0.0, 45.0]])
+    design, linkage = cases._design(
+        "carriage", linkage, [base], {"block": block}, {"block": Pose(0.0, 0.0, 0.0)}, 60.0
+    )
+    params = FabParams(servo_hub=False).snapped()  # (a hub over q0 leaves no ordering here)
+    settings = params.layering_settings()
+    problem = layering_problem(design, linkage, settings)
+    rule = [
+        c
+        for c in problem.constraints
+        if isinstance(c, Below) and (c.lower, c.upper) == ("connector:base@q0", "guide")
+    ]
+    assert rule and "carriage" in rule[0].reason
+    levels = solve_layering(problem).levels
+    assert levels["guide"] > levels["connector:base@q0"]
+    assembly, _ = plan_assembly(design, linkage, params)
+    hits = collisions(assembly, check_angles_deg(linkage, 9))
+    assert [h for h in hits if "carriage" in h[1:3]] == []

@@ -45,11 +45,11 @@ def _build(
     return chain_linkage(xy, bodies, pose_angles_deg, achieved)
 
 
-# Few random chains pass every loop's checks, and fitted to four or five poses a four-bar's
-# two dyads often settle on the same of the few Burmester pairs (a crank and a rocker in one
-# place, rejected as degenerate): each piece that completes a check gets this many starts,
-# the next taken when the check fails. An attachment, solved from its rocker, has none of
-# its own.
+# Few random chains of K >= 2 bodies pass every loop's checks: each of their pieces that
+# completes a check gets this many starts, the next taken when the check fails. An
+# attachment, solved from its rocker, has none of its own. A four-bar draws once, as the
+# paper does: more starts find more valid four-bars (three starts: the table design's cost
+# 20.2 -> 12.6 at 10k samples) but cost what the speed goal does not have (0.61 -> 1.05 s).
 CHAIN_TRIES = 8
 
 CHAIN = Mechanism(
@@ -61,7 +61,7 @@ CHAIN = Mechanism(
     loops=_loops,
     defect_kind=DEFECT_CHAIN,
     build=_build,
-    tries=lambda n_bodies, n_fitted, attached: 1 if attached else CHAIN_TRIES,
+    tries=lambda n_bodies, n_fitted, attached: 1 if attached or n_bodies == 1 else CHAIN_TRIES,
 )
 
 
