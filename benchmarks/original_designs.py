@@ -13,10 +13,12 @@ origin [mm] and its angle [deg], as the C++ figures measure it; it is re-measure
 against what synthesis.json reports.
 
 Times are of `synthesize` alone, in one process, after a warm-up run that loads the
-compiled kernels (numba's cache: ~1 s when cached, ~45 s to compile on a fresh machine).
+compiled kernels (numba's cache: ~1 s when cached, ~45 s to compile on a fresh machine),
+the best of ``--repeat`` runs (the same seed: the same linkage each time): on this virtual
+machine one run of the same work can take up to 1.5 times another.
 
     .venv/bin/python benchmarks/original_designs.py [--settings 10k 100k] [--jobs 1 2]
-        [--designs NAME ...]
+        [--repeat 3] [--designs NAME ...]
 """
 
 from __future__ import annotations
@@ -129,6 +131,7 @@ def main() -> None:
     parser.add_argument("--settings", nargs="+", choices=list(SETTINGS), default=list(SETTINGS))
     parser.add_argument("--jobs", nargs="+", type=int, default=[1, 2])
     parser.add_argument("--designs", nargs="+", choices=ORDER, default=list(ORDER))
+    parser.add_argument("--repeat", type=int, default=3, help="runs per cell; the best counts")
     args = parser.parse_args()
 
     run("chair", 200, 1, 1)  # loads (or compiles) the kernels
@@ -150,7 +153,11 @@ def main() -> None:
         for name in args.designs:
             cpp = CPP[name]
             cpp_s = cpp[column]
-            results = {j: run(name, samples, iterations, j) for j in args.jobs}
+            results = {}
+            for j in args.jobs:
+                runs = [run(name, samples, iterations, j) for _ in range(args.repeat)]
+                best = min(float(r["seconds"]) for r in runs)  # type: ignore[arg-type]
+                results[j] = {**runs[-1], "seconds": best}
             cells = []
             for res in results.values():
                 s = float(res["seconds"])  # type: ignore[arg-type]

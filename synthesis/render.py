@@ -85,7 +85,7 @@ class _Scene:
             for b, body in enumerate(design.moving_bodies)
             for i, pose in enumerate(body.poses)
         ]
-        extent = [b.polygon for b in design.fixed_bodies] + list(design.avoid_regions)
+        extent = [b.polygon for b in design.fixed_bodies] + _all_avoid_regions(design)
         extent += [b.linkage_region for b in design.moving_bodies]
         extent += [poly for _, _, poly in self.outlines] + [motion.joints.reshape(-1, 2)]
         extent += [w.reshape(-1, 2) for w in self.bodies_world.values()]
@@ -115,7 +115,7 @@ class _Scene:
                     "stroke-dasharray": w(4),
                 },
             )
-            for region in design.avoid_regions
+            for region in _all_avoid_regions(design)
         ]
         out += [
             _element(
@@ -292,3 +292,9 @@ class _Scene:
             f'fill="white"/>'
         )
         return header + "".join(body) + "</svg>\n"
+
+
+def _all_avoid_regions(design: Design) -> list[FloatArray]:
+    """The shared avoid regions and every moving body's own (drawn alike)."""
+    own = [r for body in design.moving_bodies for r in body.avoid_regions]
+    return [*design.avoid_regions, *own]

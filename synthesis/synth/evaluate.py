@@ -94,13 +94,7 @@ def evaluate(
     alive = np.flatnonzero(failed < 0)
     if alive.size:
         verdict = np.full(alive.size, -1, dtype=np.int64)
-        a_xy, a_phi = xy[alive], phi[alive]
-        # The sweep goes on past both end poses by the servo's margin (`END_MARGIN_DEG`).
-        ends = angles[alive][:, [0, -1]]
-        past = checks.end_margin_rad * np.sign(ends[:, 1] - ends[:, 0])
-        a_angles = np.concatenate(
-            [(ends[:, 0] - past)[:, None], angles[alive], (ends[:, 1] + past)[:, None]], axis=1
-        )
+        a_xy, a_phi, a_angles = xy[alive], phi[alive], angles[alive]
 
         def collision(lo: int, hi: int) -> None:
             collision_batch(

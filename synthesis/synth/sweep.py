@@ -792,8 +792,9 @@ def collision_pass(
     checks: Checks,
 ) -> int:
     """-1, or `COLLISION` where one candidate (which passed `kinematic_pass`) collides
-    through the crank angles ``angles (N,)`` (its pose angles, with the end margins), or
-    `LAYERING` where its links could not be stacked (`synthesis.synth.layers`).
+    from its first pose angle to its last (``angles (N,)``) and ``checks.end_margin_rad``
+    past either end, or `LAYERING` where its links could not be stacked between its first
+    and last pose (`synthesis.synth.layers`), or `ASSEMBLY` where a loop opens in a margin.
 
     The linkage is placed at every crank step (cheap); the clearances, which cost more, are
     measured at every 16th step first, so that a gross collision is found at once. Then the
@@ -809,7 +810,14 @@ def collision_pass(
     ux, uy = math.cos(phi), math.sin(phi)
     consts = prepare(fam.steps, xy, ux, uy)
     first = scene.poses[:, 0]
-    theta = sweep_angles(angles, checks.step_rad)
+    # The end margins: one crank step of their own before the first pose and after the last.
+    margin = checks.end_margin_rad if angles[-1] >= angles[0] else -checks.end_margin_rad
+    ends = 1 if margin != 0.0 else 0
+    inner = sweep_angles(angles, checks.step_rad)
+    theta = np.empty(inner.size + 2 * ends)
+    theta[ends : ends + inner.size] = inner
+    if ends:
+        theta[0], theta[-1] = angles[0] - margin, angles[-1] + margin
     n_steps = theta.size
     extra = 2**checks.bisections  # slots a bisection of one step can fill
     slots = n_steps + extra
@@ -886,7 +894,8 @@ def collision_pass(
             top += 1
             stack[top, 0], stack[top, 1], stack[top, 2] = sa, mid, level + 1
         bound[:] = clear[b]
-    if layering_conflict(xy, ux, uy, joints[:n_steps], frame[:n_steps], fam, scene):
+    last = n_steps - ends
+    if layering_conflict(xy, ux, uy, joints[ends:last], frame[ends:last], fam, scene):
         return LAYERING
     return -1
 

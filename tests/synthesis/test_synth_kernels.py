@@ -1,0 +1,200 @@
+"""The compiled kernels of synthesis against independent references (issue 11): the stepper
+against `synthesis.kinematics`, the distance field and the collision tests against shapely,
+the compiled depth-ordering condition against the SCIP model."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import shapely
+
+from synthesis.design import load_design
+from synthesis.geometry import Pose
+from synthesis.kinematics import body_poses, compile_plan, slider_direction, solve
+from synthesis.layering import is_layerable
+from synthesis.linkage import Linkage, chain_linkage
+from synthesis.synth.evaluate import evaluate
+from synthesis.synth.geom import (
+    distance_field,
+    field_lower_bound,
+    field_upper_bound,
+    pack_polygons,
+)
+from synthesis.synth.mechanisms import MECHANISMS
+from synthesis.synth.polygons import inner_point
+from synthesis.synth.problem import END_MARGIN_DEG, make_problem
+from synthesis.synth.sampling import Candidates, sample_candidates
+from synthesis.synth.stepper import place, prepare
+from synthesis.synth.sweep import COLLISION, LAYERING, collision_pass, poses_collide
+from tests.synthesis.newton import slider_crank
+from tests.synthesis.test_synth import _design_from, _random_chain, transform
+
+EXAMPLES = Path(__file__).parents[2] / "examples"
+
+
+@pytest.mark.parametrize(("seed", "k_bodies"), [(3, 1), (4, 2), (5, 3)])
+def test_stepper_places_chains_as_the_reference_kinematics(seed: int, k_bodies: int) -> None:
+    linkage, _ = _random_chain(seed, k_bodies, 70.0)
+    family = MECHANISMS["multibar"].family([f"body{k}" for k in range(1, k_bodies + 1)])
+    assert family.joint_names == linkage.joint_names
+    crank = np.radians(linkage.first_crank_angle_deg + np.linspace(0.0, 70.0, 15))
+    conf = solve(compile_plan(linkage), linkage.xy, crank)
+    consts = prepare(family.arrays.steps, linkage.xy, 1.0, 0.0)
+    for a, theta in enumerate(crank):
+        joints = linkage.xy.copy()
+        ok, worst = place(family.arrays.steps, consts, float(theta), joints, True)
+        assert ok
+        np.testing.assert_allclose(joints, conf.joints[0, a], atol=1e-9)
+        np.testing.assert_allclose(worst, conf.worst_transmission_rad()[0, a], atol=1e-9)
+
+
+def test_stepper_places_a_slider_crank_as_the_reference_kinematics() -> None:
+    linkage, _ = slider_crank(np.random.default_rng(7), 30.0, 80.0, 10.0, 0.4, True)
+    family = MECHANISMS["slider_crank"].family(list(linkage.body_links()))
+    names = family.joint_names
+    xy = np.array([linkage.xy[linkage.joint_index(n)] for n in names])
+    u = np.asarray(slider_direction(linkage), dtype=float).reshape(-1)
+    crank = np.radians(linkage.first_crank_angle_deg + np.linspace(0.0, 80.0, 9))
+    conf = solve(compile_plan(linkage), linkage.xy, crank, slider_direction(linkage))
+    consts = prepare(family.arrays.steps, xy, float(u[0]), float(u[1]))
+    for a, theta in enumerate(crank):
+        joints = xy.copy()
+        ok, _ = place(family.arrays.steps, consts, float(theta), joints, False)
+        assert ok
+        for j, name in enumerate(names):
+            np.testing.assert_allclose(
+                joints[j], conf.joints[0, a, linkage.joint_index(name)], atol=1e-9
+            )
+
+
+def _random_polygons(rng: np.random.Generator, n: int) -> list[np.ndarray]:
+    """Star-shaped (often not convex) polygons, counter-clockwise."""
+    out = []
+    for _ in range(n):
+        k = int(rng.integers(4, 9))
+        angle = np.sort(rng.uniform(0.0, 2.0 * np.pi, k))
+        radius = rng.uniform(5.0, 30.0, k)
+        centre = rng.uniform(-60.0, 60.0, 2)
+        out.append(centre + radius[:, None] * np.stack([np.cos(angle), np.sin(angle)], axis=1))
+    return out
+
+
+def test_distance_field_bounds_bracket_the_signed_distance() -> None:
+    rng = np.random.default_rng(0)
+    polygons = _random_polygons(rng, 3)
+    packed = pack_polygons(polygons, [inner_point(p) for p in polygons])
+    field = distance_field(packed, np.array([-100.0, -100.0, 100.0, 100.0]))
+    union = shapely.union_all([shapely.polygons(p) for p in polygons])
+    points = rng.uniform(-150.0, 150.0, (3000, 2))
+    inside = shapely.contains_xy(union, points[:, 0], points[:, 1])
+    boundary = shapely.distance(union.boundary, shapely.points(points))
+    signed = np.where(inside, -boundary, boundary)
+    lower = np.array([field_lower_bound(field, x, y) for x, y in points])
+    upper = np.array([field_upper_bound(field, x, y) for x, y in points])
+    # The lower bound is of the distance (0 inside): below the signed one outside, <= 0 in.
+    assert np.all(lower <= np.maximum(signed, 0.0) + 1e-9)
+    assert np.all(upper >= signed - 1e-9)
+    near = np.abs(signed) < 50.0
+    assert np.median((upper - lower)[near]) < 4.0 * field.h  # tight where it matters
+
+
+def test_poses_collide_agrees_with_shapely() -> None:
+    """A body at random poses among two fixed bodies, each pose also judged by shapely."""
+    rng = np.random.default_rng(1)
+    linkage = chain_linkage(
+        {"q0": [0.0, 0.0], "r0": [100.0, 0.0], "p1": [18.0, 24.0], "q1": [110.0, 90.0]},
+        ["body1"],
+    )
+    start = linkage.first_crank_angle_deg
+    fixed_polygons = _random_polygons(rng, 2)
+    fixed = [{"name": f"f{i}", "polygon": p.tolist()} for i, p in enumerate(fixed_polygons)]
+    design = _design_from(linkage, start + np.array([0.0, 30.0, 60.0]), fixed=fixed)
+    scene = make_problem(design).scene
+    body = design.moving_bodies[0].polygon
+    fixed_union = shapely.union_all([shapely.polygons(p) for p in fixed_polygons])
+    agree = hits = 0
+    for _ in range(400):
+        pose = np.array([*rng.uniform(-80.0, 80.0, 2), rng.uniform(-np.pi, np.pi)])
+        c, s = np.cos(pose[2]), np.sin(pose[2])
+        world = body @ np.array([[c, s], [-s, c]]) + pose[:2]
+        truth = shapely.polygons(world).intersection(fixed_union).area > 1e-6
+        got = poses_collide(pose[None, None, :], scene)
+        agree += got == truth
+        hits += truth
+    assert agree == 400 and 20 < hits < 380
+
+
+def test_continuous_collision_finds_what_a_dense_shapely_sweep_finds() -> None:
+    """Small fixed blocks near a four-bar body's path, at random places: the kernel's sweep
+    (1 deg steps, continuous in between, 0.5 deg past either end pose) reports a collision
+    exactly when shapely, at 0.01 deg steps over the same range, finds the body overlapping
+    the block by more than a graze."""
+    linkage = chain_linkage(
+        {"q0": [0.0, 0.0], "r0": [100.0, 0.0], "p1": [18.0, 24.0], "q1": [110.0, 90.0]},
+        ["body1"],
+    )
+    angles = linkage.first_crank_angle_deg + np.array([0.0, 60.0, 120.0])
+    body = _design_from(linkage, angles).moving_bodies[0]
+    plan = compile_plan(linkage)
+    margin = float(END_MARGIN_DEG)
+    fine = np.radians(np.linspace(angles[0] - margin, angles[-1] + margin, 12101))
+    conf = solve(plan, linkage.xy, fine)
+    poses = body_poses(plan, conf.joints, body.poses[0].as_array()[None], linkage.xy)[0, :, 0]
+    outlines = [transform(p, body.polygon) for p in poses]  # (A) world outlines
+    family = MECHANISMS["multibar"].family(["body1"])
+    rng = np.random.default_rng(2)
+    outcomes = []
+    for _ in range(24):
+        centre = poses[int(rng.integers(0, fine.size)), :2] + rng.normal(0.0, 6.0, 2)
+        block = centre + np.array([[-2.0, -2.0], [2.0, -2.0], [2.0, 2.0], [-2.0, 2.0]])
+        design = _design_from(linkage, angles, fixed=[{"name": "b", "polygon": block.tolist()}])
+        problem = make_problem(design)
+        checks = problem.checks(design.search, design.weights)
+        verdict = collision_pass(
+            linkage.xy, 0.0, np.radians(angles), family.arrays, problem.scene, checks
+        )
+        shape = shapely.polygons(block)
+        overlap = max(shapely.polygons(w).intersection(shape).area for w in outlines)
+        if overlap == 0.0 or overlap > 0.5:  # a graze (< 0.5 mm2) either may call
+            outcomes.append((verdict == COLLISION, overlap > 0.0))
+    assert len(outcomes) >= 16
+    assert all(got == truth for got, truth in outcomes), outcomes
+    assert 3 <= sum(truth for _, truth in outcomes) <= len(outcomes) - 3
+
+
+def test_the_compiled_layering_condition_never_rejects_an_orderable_linkage() -> None:
+    """Wall-bed candidates the compiled condition rejects (`LAYERING`), judged again by the
+    SCIP model of the depth ordering: none has an ordering. And it rejects most of those
+    that have none: of the candidates it lets through, most are orderable."""
+    design = load_design(EXAMPLES / "wall-bed" / "design.json")
+    problem = make_problem(design)
+    family = MECHANISMS["multibar"].family(problem.body_names)
+    checks = problem.checks(design.search, design.weights)
+    cand, _, _ = sample_candidates(
+        problem, family, np.random.default_rng(3), 3000, design.search.sigma, 2, checks
+    )
+    ev = evaluate(problem, family, cand, checks, 2)
+    rejected = np.flatnonzero(ev.failed == LAYERING)
+    passed = np.flatnonzero(ev.failed < 0)
+    assert rejected.size >= 5 and passed.size >= 5
+    for i in rejected[:20]:
+        assert not is_layerable(design, _linkage(problem, family, cand, ev, int(i)))
+    orderable = [
+        is_layerable(design, _linkage(problem, family, cand, ev, int(i))) for i in passed[:20]
+    ]
+    assert sum(orderable) >= 0.8 * len(orderable)
+
+
+def _linkage(problem: Any, family: Any, cand: Candidates, ev: Any, i: int) -> Linkage:
+    """Candidate i as a `Linkage`, as synthesis writes a winner."""
+    xy, angles = cand.xy[i], ev.pose_angles_rad[i]
+    conf = solve(family.plan, xy, angles)
+    achieved = body_poses(family.plan, conf.joints, problem.poses[:, 0], xy)[0]
+    poses = {
+        name: tuple(Pose.from_array(achieved[n, k]) for n in range(achieved.shape[0]))
+        for k, name in enumerate(problem.body_names)
+    }
+    return family.linkage(xy, 0.0, (0.0, 0.0), np.degrees(angles), poses)
