@@ -155,24 +155,34 @@ def _search_family(
     )
 
 
+# How far the polish moves each elite's poses from its own to the input ones (`_polish`).
+POLISH_STEPS = (0.5, 0.75, 1.0)
+
+
 def _polish(problem: Problem, family: Family, elite: Scored, checks: Any, jobs: int) -> Scored:
-    """The elite, and each elite linkage fitted again to the input poses themselves.
+    """The elite, and each elite linkage fitted again to poses moved from its own towards
+    the input ones: half-way, three quarters of the way, and all the way.
 
     A particle passes through its own, perturbed poses; fitted to the input poses from
     where it is, it moves little and meets them as closely as its type allows: exactly, for
-    a four-bar through up to five poses; a chain's ternary rockers, fitted whole, reach the
-    isolated rockers that meet three poses exactly when they are near one, and otherwise
-    settle as a least-squares compromise. Whichever of the two costs less stays.
+    a four-bar through up to five poses. Moving that little can still break a hard
+    constraint it only just met (most often the depth ordering); the part-way fits, closer
+    to the particle, often keep it and still gain most of the accuracy. A chain's ternary
+    rockers are also fitted whole to the input poses: they meet three poses exactly only
+    at isolated rockers, which that fit reaches from nearby. Whichever costs least stays.
     """
-    exact = Candidates(
-        elite.cand.xy,
-        np.ascontiguousarray(np.broadcast_to(problem.poses, elite.cand.targets.shape)),
-        elite.cand.phi,
-    )
-    refit, _ = fit(problem, family, exact, jobs)
+    own = elite.cand.targets
+    poses = np.ascontiguousarray(np.broadcast_to(problem.poses, own.shape))
+    refits = []
+    for t in POLISH_STEPS:
+        toward = np.ascontiguousarray(own + t * (poses - own))
+        refits.append(
+            fit(problem, family, Candidates(elite.cand.xy, toward, elite.cand.phi), jobs)[0]
+        )
     if family.staged:
-        whole, _ = fit(problem, family, exact, jobs, whole=True)
-        refit = Candidates.concat([refit, whole])
+        exact = Candidates(elite.cand.xy, poses, elite.cand.phi)
+        refits.append(fit(problem, family, exact, jobs, whole=True)[0])
+    refit = Candidates.concat(refits)
     ev = evaluate(problem, family, refit, checks, jobs)
     return Scored.concat([elite, Scored.from_evaluation(refit, ev)]).ranked(ELITE)
 
