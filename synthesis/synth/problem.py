@@ -42,6 +42,15 @@ MIN_POSE_STEP_RAD = 1e-3
 # many d of where the candidate's (perturbed) poses put it. It separates the other assembly
 # branch (off by about a link length) from a merely inexact fit, which E_acc then scores.
 REACH_D = 0.5
+# The winner must come near every key pose: no body's outline, RMS over its vertices, may
+# sit farther than this fraction of the body's extent (its farthest vertex from its
+# centroid; not d, which is a few mm for a thin panel) from where its input pose puts it:
+# about a 30 deg turn, or a shift by half the body's half-length. It is a floor, not the
+# measure of accuracy (E_acc is): the sampled poses drift by sigma * d and E_acc prices
+# the drift, but a chain that cannot carry a body through its poses otherwise ends "valid"
+# with the body far from them (bed2 as one Watt-I chain, before this test: 405 mm and
+# 166 deg from its last pose, 3.4 extents).
+POSE_MISS_EXTENT = 0.5
 # The continuous collision test may leave a penetration this deep unseen between two crank
 # steps; MuJoCo reports contacts from 0.05 mm.
 CONTACT_DEPTH_MM = 0.02
@@ -152,6 +161,19 @@ class Problem:
     def d_ref_mm(self) -> float:
         """One length scale for terms that mix bodies (E_size, E_rigid): the mean d."""
         return self.scene.d_ref
+
+    def outline_miss_mm(self, achieved: FloatArray) -> FloatArray:
+        """``(K, N)``: RMS over each body's outline vertices of how far the poses ``achieved
+        (K, N, 3)`` (mm, rad) put them from where the input poses do."""
+        bodies = self.scene.bodies
+        n_bodies, n_poses = achieved.shape[0], achieved.shape[1]
+        miss = np.empty((n_bodies, n_poses))
+        for k in range(n_bodies):
+            outline = bodies.xy[bodies.start[k] : bodies.start[k + 1]]
+            there = transform_points(achieved[k], outline)
+            wanted = transform_points(self.poses[k], outline)
+            miss[k] = np.sqrt(np.mean(np.sum((there - wanted) ** 2, axis=-1), axis=-1))
+        return miss
 
     def checks(self, search: SearchSettings, weights: Weights) -> Checks:
         return Checks(

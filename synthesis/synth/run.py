@@ -26,7 +26,7 @@ import numpy as np
 from synthesis.design import Design, save_design
 from synthesis.errors import NoSolutionError
 from synthesis.fileio import write_json_atomic, write_text_atomic
-from synthesis.geometry import Pose
+from synthesis.geometry import FloatArray, Pose
 from synthesis.kinematics import body_poses, solve
 from synthesis.layering import is_layerable
 from synthesis.linkage import Linkage, MechanismName, save_linkage
@@ -37,6 +37,7 @@ from synthesis.synth.mechanisms import MECHANISMS, Family
 from synthesis.synth.pfo import ELITE, Scored, particle_filter
 from synthesis.synth.problem import (
     ACCURACY_UNITS_PER_D,
+    POSE_MISS_EXTENT,
     SCENE_UNITS_PER_D,
     Problem,
     make_problem,
@@ -137,7 +138,11 @@ def _search_family(
         elite, history, pfo_removed = particle_filter(
             problem, family, scored, rng, search, checks, jobs, tick
         )
-        elite = _polish(problem, family, elite, checks, jobs)
+        # The filter's elite clusters round its best particle; the sampled elite keeps the
+        # variety, and a sample far from its poses can polish to the cheaper linkage
+        # (garbage truck, 20,000 samples, seed 10: 11.75 from the filter's, 6.29 from it).
+        polished = Scored.concat([elite, scored.ranked(ELITE)]).ranked(2 * ELITE)
+        elite = _polish(problem, family, polished, checks, jobs)
         history.append(float(elite.total[0]))
     seconds["pfo"] = time.perf_counter() - t0
     return FamilyRun(
@@ -231,12 +236,16 @@ def _pick_layerable(
     runs: tuple[FamilyRun, ...],
     progress: Progress | None,
 ) -> tuple[FamilyRun, Linkage, bool]:
-    """The cheapest elite linkage that has a collision-free depth ordering (Sec. 7.2).
+    """The cheapest elite linkage that meets every key pose and has a collision-free depth
+    ordering (Sec. 7.2).
 
     The ordering is an integer program per linkage, too costly for every particle, so it
     is the last hard constraint: checked on the elites of every family in cost order. If
-    none passes, the cheapest linkage is returned with False (synthesis.json says so, and
-    `fabricate` will name the conflicting parts).
+    none passes, the cheapest linkage that meets the poses is returned with False
+    (synthesis.json says so, and `fabricate` will name the conflicting parts). A linkage
+    that leaves a body farther than `POSE_MISS_EXTENT` of its extent from a key pose is no
+    answer at all:
+    `NoSolutionError` if every elite does.
     """
     entries = sorted(
         (float(run.elite.total[i]), r, i)
@@ -245,20 +254,64 @@ def _pick_layerable(
         for i in range(len(run.elite))
     )
     chosen: tuple[FamilyRun, Linkage, bool] | None = None
+    closest: tuple[float, str, str, int] | None = None
     for n, (_, r, i) in enumerate(entries):
         run = runs[r]
         assert run.elite is not None
         family = families[[f.name for f in families].index(run.family)]
         pick = run.elite.take(np.array([i]))
         linkage = build_linkage(problem, family, pick)
-        if chosen is None:
-            chosen = (replace(run, best=pick), linkage, False)
         if progress is not None:
             progress("depth ordering", (n + 1) / len(entries))
+        miss = _pose_miss(problem, linkage)
+        k, pose = np.unravel_index(int(np.argmax(miss)), miss.shape)
+        if miss[k, pose] > POSE_MISS_EXTENT:
+            if closest is None or miss[k, pose] < closest[0]:
+                closest = (float(miss[k, pose]), run.family, problem.body_names[k], int(pose))
+            continue
+        if chosen is None:
+            chosen = (replace(run, best=pick), linkage, False)
         if is_layerable(design, linkage):
             return replace(run, best=pick), linkage, True
-    assert chosen is not None
+    if chosen is None:
+        assert closest is not None
+        raise NoSolutionError(_missed_poses_message(design, problem, runs, closest))
     return chosen
+
+
+def _pose_miss(problem: Problem, linkage: Linkage) -> FloatArray:
+    """``(K, N)``: how far the linkage leaves each body's outline from each key pose, as a
+    fraction of the body's extent."""
+    achieved = np.array(
+        [[p.as_array() for p in linkage.achieved_poses[name]] for name in problem.body_names]
+    )
+    return problem.outline_miss_mm(achieved) / problem.scene.extent[:, None]
+
+
+def _missed_poses_message(
+    design: Design,
+    problem: Problem,
+    runs: tuple[FamilyRun, ...],
+    closest: tuple[float, str, str, int],
+) -> str:
+    miss, family, body, pose = closest
+    extent = float(problem.scene.extent[problem.body_names.index(body)])
+    found = ", ".join(f"{r.family} {r.valid}" for r in runs if r.valid)
+    # How far each body turns against the one before it in the chain, over the poses.
+    turn = problem.poses[:, :, 2] - problem.poses[:, :1, 2]
+    against = [
+        f"{problem.body_names[j]!r} turns {np.degrees(np.max(np.abs(turn[j] - turn[j - 1]))):.0f}"
+        f" deg against {problem.body_names[j - 1]!r}"
+        for j in range(1, len(problem.body_names))
+    ]
+    return (
+        f"no linkage for {design.name!r} meets its key poses: of the valid linkages found "
+        f"({found}), the closest leaves {body!r} {miss * extent:.0f} mm (RMS over its outline) "
+        f"from its pose {pose + 1}, more than {POSE_MISS_EXTENT:g} of its extent = "
+        f"{POSE_MISS_EXTENT * extent:.0f} mm ({family}{'; ' if against else ''}"
+        f"{', '.join(against)}). Try more samples (--samples), larger linkage regions, poses "
+        "that turn the bodies less against each other, or one design per body"
+    )
 
 
 def build_linkage(problem: Problem, family: Family, best: Scored) -> Linkage:

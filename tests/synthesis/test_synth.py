@@ -14,6 +14,7 @@ import shapely
 
 from linkwright.cli import main
 from synthesis.design import Design, load_design, parse_design
+from synthesis.errors import NoSolutionError
 from synthesis.kinematics import body_poses, compile_plan, slider_direction, solve
 from synthesis.linkage import Linkage, chain_linkage, load_linkage
 from synthesis.synth.defects import carry
@@ -21,7 +22,7 @@ from synthesis.synth.evaluate import evaluate
 from synthesis.synth.fit import piece_residuals, rigidity_residuals
 from synthesis.synth.mechanisms import MECHANISMS
 from synthesis.synth.problem import make_problem
-from synthesis.synth.run import synthesize
+from synthesis.synth.run import _pick_layerable, families_for, synthesize
 from synthesis.synth.sampling import Candidates, fit
 from synthesis.synth.sweep import CONSTRAINTS
 from tests.synthesis.newton import NewtonSolver, continuation, slider_crank
@@ -431,6 +432,24 @@ def test_accuracy_only_meets_every_pose_of_an_exact_problem(
     for k, body in enumerate(design.moving_bodies):
         got = np.array([[e["position_mm"], e["angle_deg"]] for e in reported[body.name]])
         np.testing.assert_allclose(got, errors[k], atol=0.05)
+
+
+def test_a_linkage_that_misses_a_key_pose_is_no_answer() -> None:
+    """Valid elites of a known problem meet its poses; judged against the same problem with
+    one intermediate pose moved by the body's extent, none does, and the error says which."""
+    linkage, angles = _random_chain(4, 2, 70.0)
+    design = _design_from(linkage, angles)
+    result = synthesize(design, jobs=1)
+    problem = make_problem(design)
+    families = families_for(design)
+    run, _, _ = _pick_layerable(design, problem, families, result.runs, None)
+    assert run.best is not None
+    data = design.to_json()
+    moved = data["moving_bodies"][1]["poses"][1]
+    moved["x"] += float(problem.scene.extent[1])
+    shifted = parse_design(data, "shifted")
+    with pytest.raises(NoSolutionError, match=r"leaves 'body2' \d+ mm .* from its pose 2"):
+        _pick_layerable(shifted, make_problem(shifted), families, result.runs, None)
 
 
 def test_generated_slider_crank_problem_is_solved() -> None:
