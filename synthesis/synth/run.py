@@ -425,16 +425,40 @@ def _pose_errors(problem: Problem, best: Scored) -> dict[str, list[dict[str, flo
     }
 
 
+# What to relax when a constraint removed the candidates that got furthest (the last, in
+# `CONSTRAINTS` order, that removed any).
+_RELAX = {
+    "degenerate": "larger linkage regions, the fitted joints crowd together",
+    "order": "poses spread more evenly along the motion",
+    "circuit": "fewer poses, or poses that ask less of one linkage",
+    "branch": "fewer poses, or poses that ask less of one linkage",
+    "assembly": "larger linkage regions, the loops cannot close between poses",
+    "reach": "larger linkage regions, the linkage is on another branch",
+    "transmission": "a lower search.min_transmission_deg, or larger linkage regions",
+    "collision": "more room between the bodies, the fixed bodies and the avoid regions "
+    "along the motion, not only at the poses, or linkage regions away from them",
+    "layering": "linkage regions that let the links spread apart, so that a depth "
+    "ordering keeps them from colliding",
+}
+
+
 def _no_solution_message(design: Design, runs: tuple[FamilyRun, ...]) -> str:
     parts = []
+    removed = dict.fromkeys(CONSTRAINTS, 0)
     for r in runs:
         counts = ", ".join(f"{name} {n}" for name, n in r.removed.items() if n)
         parts.append(f"{r.family}: {r.samples} samples, removed by {counts or 'nothing'}")
-    return (
-        f"no valid linkage for {design.name!r} ({'; '.join(parts)}); try more samples "
-        "(--samples), larger linkage regions, fewer poses, or a lower "
-        "search.min_transmission_deg"
-    )
+        for name, n in r.removed.items():
+            removed[name] += n
+    # The last two constraints that removed any: those the candidates that got furthest met.
+    late = [name for name in CONSTRAINTS if removed[name]][-2:][::-1]
+    if late:
+        relax = "; ".join(f"{name}: {_RELAX[name]}" for name in late)
+        advice = f"the candidates that got furthest failed {' and, before it, '.join(late)}"
+        advice += f" (to relax {relax}); or try more samples (--samples)"
+    else:
+        advice = "try more samples (--samples)"
+    return f"no valid linkage for {design.name!r} ({'; '.join(parts)}); {advice}"
 
 
 def write_output(design: Design, result: SynthesisResult, out: Path, step_deg: float) -> None:

@@ -518,5 +518,7 @@ def test_cli_exits_1_with_counts_when_nothing_survives(
     out = tmp_path / "out"
     assert main(["synth", str(src), "-o", str(out), "--samples", "500", "--jobs", "1"]) == 1
     err = capsys.readouterr().err
-    assert "no valid linkage" in err and "collision" in err and "--samples" in err
+    assert "no valid linkage" in err and "--samples" in err
+    # The candidates that got furthest collided with the wall, and the advice says so.
+    assert "furthest failed collision" in err and "collision: more room between" in err
     assert not out.exists()
