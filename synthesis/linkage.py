@@ -568,11 +568,38 @@ def chain_linkage(
     ground. Links (the terms of Eq. 3): the crank q0-p1; body k, the rigid
     p_k q_k r_k (p_K q_K for the last); and rocker k, r_{k-1} q_k extended to the
     ternary r_{k-1} q_k p_{k+1} that drives the next loop. K = 1 is the 4R
-    four-bar, K = 2 the Watt-I six-bar.
+    four-bar, K = 2 the Watt-I six-bar: loop k's frame is body k - 1.
 
     xy: a mapping joint name -> (2,) mm, or a ``(3K+1, 2)`` array in
     `chain_joint_names` order.
     """
+    return _chain(xy, body_names, pose_angles_deg, achieved_poses, series=False)
+
+
+def series_linkage(
+    xy: Mapping[str, ArrayLike] | ArrayLike,
+    body_names: Sequence[str],
+    pose_angles_deg: ArrayLike = (),
+    achieved_poses: Mapping[str, tuple[Pose, ...]] | None = None,
+) -> Linkage:
+    """The K-body chain with every loop on the ground: four-bars in series.
+
+    The joints and rockers of `chain_linkage`, but r_k (k >= 1) is a ground pivot, not a
+    joint of body k: body k is the binary p_k q_k, the coupler of loop k, which rocker
+    k - 1 drives from the ground (K = 2: the Watt-II six-bar). Body k then turns against
+    the ground, not against body k - 1, which a chain of bodies that turn against each
+    other needs.
+    """
+    return _chain(xy, body_names, pose_angles_deg, achieved_poses, series=True)
+
+
+def _chain(
+    xy: Mapping[str, ArrayLike] | ArrayLike,
+    body_names: Sequence[str],
+    pose_angles_deg: ArrayLike,
+    achieved_poses: Mapping[str, tuple[Pose, ...]] | None,
+    series: bool,
+) -> Linkage:
     k_bodies = len(body_names)
     if k_bodies < 1:
         raise ValueError("a chain needs at least one body")
@@ -585,10 +612,11 @@ def chain_linkage(
         raise ValueError(
             f"expected {len(names)} joints (shape ({len(names)}, 2)), got {coords.shape}"
         )
-    joints = tuple(Joint(n, coords[i], n in ("q0", "r0")) for i, n in enumerate(names))
+    ground = {"q0", "r0"} | ({f"r{k}" for k in range(k_bodies)} if series else set())
+    joints = tuple(Joint(n, coords[i], n in ground) for i, n in enumerate(names))
     links = [Link("crank", ("q0", "p1"))]
     for k in range(1, k_bodies + 1):
-        body_joints = (f"p{k}", f"q{k}") + ((f"r{k}",) if k < k_bodies else ())
+        body_joints = (f"p{k}", f"q{k}") + ((f"r{k}",) if k < k_bodies and not series else ())
         links.append(Link(body_names[k - 1], body_joints, body_names[k - 1]))
         rocker = (f"r{k - 1}", f"q{k}") + ((f"p{k + 1}",) if k < k_bodies else ())
         links.append(Link(f"rocker{k}", rocker))
@@ -601,7 +629,7 @@ def chain_linkage(
         np.asarray(pose_angles_deg, dtype=np.float64),
         dict(achieved_poses or {}),
     )
-    linkage.validate("chain_linkage")
+    linkage.validate("series_linkage" if series else "chain_linkage")
     return linkage
 
 

@@ -60,6 +60,7 @@ class FamilyRun:
     """
 
     family: MechanismName
+    topology: str
     best: Scored | None
     removed: dict[str, int]
     pfo_removed: dict[str, int]
@@ -84,10 +85,11 @@ class SynthesisResult:
 def families_for(design: Design) -> list[Family]:
     """``mechanism: auto`` tries every type that can carry the design's bodies."""
     names = tuple(b.name for b in design.moving_bodies)
-    if design.mechanism == "auto":
-        kinds = [m for m in MECHANISMS.values() if m.supports(len(names))]
-    else:
-        kinds = [MECHANISMS[design.mechanism]]
+    kinds = [
+        m
+        for m in MECHANISMS.values()
+        if design.mechanism in ("auto", m.name) and m.supports(len(names))
+    ]
     return [m.family(names) for m in kinds]
 
 
@@ -120,7 +122,7 @@ def _search_family(
         redrawn += block_redrawn
         parts.append(Scored.from_evaluation(cand, ev))
         if progress is not None:
-            progress(f"{family.name}: sampling", (block + 1) / n_blocks)
+            progress(f"{family.topology}: sampling", (block + 1) / n_blocks)
     scored = Scored.concat(parts)
     t0 = time.perf_counter()
     rng = np.random.default_rng(
@@ -133,7 +135,7 @@ def _search_family(
 
         def tick(it: int) -> None:
             if progress is not None:
-                progress(f"{family.name}: particle filter", it / max(1, search.iterations))
+                progress(f"{family.topology}: particle filter", it / max(1, search.iterations))
 
         elite, history, pfo_removed = particle_filter(
             problem, family, scored, rng, search, checks, jobs, tick
@@ -147,6 +149,7 @@ def _search_family(
     seconds["pfo"] = time.perf_counter() - t0
     return FamilyRun(
         family=family.name,
+        topology=family.topology,
         best=elite.take(np.array([0])) if elite is not None else None,
         removed=removed,
         pfo_removed=pfo_removed,
@@ -258,7 +261,7 @@ def _pick_layerable(
     for n, (_, r, i) in enumerate(entries):
         run = runs[r]
         assert run.elite is not None
-        family = families[[f.name for f in families].index(run.family)]
+        family = families[[f.topology for f in families].index(run.topology)]
         pick = run.elite.take(np.array([i]))
         linkage = build_linkage(problem, family, pick)
         if progress is not None:
@@ -267,7 +270,7 @@ def _pick_layerable(
         k, pose = np.unravel_index(int(np.argmax(miss)), miss.shape)
         if miss[k, pose] > POSE_MISS_EXTENT:
             if closest is None or miss[k, pose] < closest[0]:
-                closest = (float(miss[k, pose]), run.family, problem.body_names[k], int(pose))
+                closest = (float(miss[k, pose]), run.topology, problem.body_names[k], int(pose))
             continue
         if chosen is None:
             chosen = (replace(run, best=pick), linkage, False)
@@ -296,7 +299,7 @@ def _missed_poses_message(
 ) -> str:
     miss, family, body, pose = closest
     extent = float(problem.scene.extent[problem.body_names.index(body)])
-    found = ", ".join(f"{r.family} {r.valid}" for r in runs if r.valid)
+    found = ", ".join(f"{r.topology} {r.valid}" for r in runs if r.valid)
     # How far each body turns against the one before it in the chain, over the poses.
     turn = problem.poses[:, :, 2] - problem.poses[:, :1, 2]
     against = [
@@ -347,6 +350,7 @@ def _versions() -> dict[str, str]:
 def _run_record(run: FamilyRun) -> dict[str, Any]:
     out: dict[str, Any] = {
         "mechanism": run.family,
+        "topology": run.topology,
         "counts": {
             "samples": run.samples,
             "valid_before_collision": run.valid_before_collision,
@@ -381,6 +385,7 @@ def _record(
         "format": SYNTHESIS_FORMAT,
         "design": design.name,
         "mechanism": run.family,
+        "topology": run.topology,
         "times_s": {**{k: round(v, 4) for k, v in times.items()}, "total": round(total_s, 4)},
         "counts": {
             "samples": sum(r.samples for r in runs),
@@ -447,7 +452,7 @@ def _no_solution_message(design: Design, runs: tuple[FamilyRun, ...]) -> str:
     removed = dict.fromkeys(CONSTRAINTS, 0)
     for r in runs:
         counts = ", ".join(f"{name} {n}" for name, n in r.removed.items() if n)
-        parts.append(f"{r.family}: {r.samples} samples, removed by {counts or 'nothing'}")
+        parts.append(f"{r.topology}: {r.samples} samples, removed by {counts or 'nothing'}")
         for name, n in r.removed.items():
             removed[name] += n
     # The last two constraints that removed any: those the candidates that got furthest met.

@@ -16,13 +16,13 @@ from linkwright.cli import main
 from synthesis.design import Design, load_design, parse_design
 from synthesis.errors import NoSolutionError
 from synthesis.kinematics import body_poses, compile_plan, slider_direction, solve
-from synthesis.linkage import Linkage, chain_linkage, load_linkage
+from synthesis.linkage import Linkage, chain_linkage, load_linkage, series_linkage
 from synthesis.synth.defects import carry
 from synthesis.synth.evaluate import evaluate
 from synthesis.synth.fit import piece_residuals, rigidity_residuals
 from synthesis.synth.mechanisms import MECHANISMS
 from synthesis.synth.problem import make_problem
-from synthesis.synth.run import _pick_layerable, families_for, synthesize
+from synthesis.synth.run import _pick_layerable, build_linkage, families_for, synthesize
 from synthesis.synth.sampling import Candidates, fit
 from synthesis.synth.sweep import CONSTRAINTS
 from tests.synthesis.newton import NewtonSolver, continuation, slider_crank
@@ -62,8 +62,9 @@ def _design_from(
     bodies = []
     for k, name in enumerate(names):
         own = [index[j] for j in links[name].joints]
-        if k == 0:
-            own += [index[j.name] for j in linkage.joints if j.ground]
+        # A ground pivot anchors body 1's loop (q0, r0) or, four-bars in series, body
+        # k + 1's (r_k): it is drawn in that body's region.
+        own += [index[j.name] for j in linkage.joints if j.ground and _anchored(j.name) == k]
         bodies.append(
             {
                 "name": name,
@@ -171,8 +172,15 @@ def _to_body(pose: Any, point: np.ndarray) -> np.ndarray:
     return np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1]])
 
 
-def _random_chain(seed: int, k_bodies: int, span_deg: float) -> tuple[Linkage, np.ndarray]:
-    """A K-body chain that moves freely over ``span_deg`` of crank with good transmission."""
+def _anchored(ground_joint: str) -> int:
+    return 0 if ground_joint in ("q0", "r0") else int(ground_joint[1:])
+
+
+def _random_chain(
+    seed: int, k_bodies: int, span_deg: float, make: Any = chain_linkage
+) -> tuple[Linkage, np.ndarray]:
+    """A K-body chain (or, ``make=series_linkage``, four-bars in series) that moves freely
+    over ``span_deg`` of crank with good transmission."""
     rng = np.random.default_rng(seed)
     names = [f"body{k}" for k in range(1, k_bodies + 1)]
     for _ in range(2000):
@@ -180,7 +188,7 @@ def _random_chain(seed: int, k_bodies: int, span_deg: float) -> tuple[Linkage, n
         bars = [np.hypot(*(xy[a] - xy[b])) for a in range(len(xy)) for b in range(a)]
         if min(bars) <= 15.0:  # (also keeps chain_linkage's least joint spacing)
             continue
-        linkage = chain_linkage(xy, names)
+        linkage = make(xy, names)
         start = linkage.first_crank_angle_deg
         crank = start + np.linspace(0.0, span_deg, 60)
         plan = compile_plan(linkage)
@@ -196,12 +204,12 @@ def _random_chain(seed: int, k_bodies: int, span_deg: float) -> tuple[Linkage, n
 
 @pytest.mark.parametrize(
     ("mechanism", "k_bodies"),
-    [("multibar", 1), ("multibar", 2), ("multibar", 3), ("slider_crank", 1)],
+    [("chain", 1), ("chain", 2), ("chain", 3), ("series", 2), ("series", 3), ("slider-crank", 1)],
 )
 def test_rigidity_jacobian_matches_finite_differences(mechanism: str, k_bodies: int) -> None:
     """Every piece of E_rigid the Levenberg-Marquardt fits, its keep-out rows included."""
     rng = np.random.default_rng(k_bodies)
-    family = MECHANISMS[mechanism].family([f"body{k}" for k in range(k_bodies)])  # type: ignore[index]
+    family = MECHANISMS[mechanism].family([f"body{k}" for k in range(k_bodies)])
     arrays = family.arrays
     targets = np.zeros((k_bodies, 4, 3))
     targets[..., :2] = rng.uniform(0.0, 100.0, (k_bodies, 4, 2))
@@ -238,7 +246,7 @@ def test_attachment_rides_the_rocker(n_poses: int) -> None:
     angles = linkage.first_crank_angle_deg + np.linspace(0.0, 70.0, n_poses)
     design = _design_from(linkage, angles)
     problem = make_problem(design)
-    family = MECHANISMS["multibar"].family(problem.body_names)
+    family = MECHANISMS["chain"].family(problem.body_names)
     names = family.joint_names
     truth = np.array([linkage.xy[linkage.joint_index(n)] for n in names])
     top = names.index("p2")
@@ -277,7 +285,7 @@ NON_GRASHOF = {"q0": [0.0, 0.0], "r0": [60.0, 0.0], "p1": [40.0, 30.0], "q1": [7
 def _judge(design: Design, linkage: Linkage, poses_override: np.ndarray | None = None) -> str:
     """The first constraint the exact candidate ``linkage`` fails, or "kept"."""
     problem = make_problem(design)
-    family = MECHANISMS["multibar"].family(problem.body_names)
+    family = MECHANISMS["chain"].family(problem.body_names)
     targets = problem.poses[None] if poses_override is None else poses_override[None]
     cand = Candidates(linkage.xy[None], np.ascontiguousarray(targets), np.zeros(1))
     ev = evaluate(problem, family, cand, problem.checks(design.search, design.weights), 1)
@@ -363,7 +371,7 @@ def test_a_bodys_own_avoid_regions_hold_only_the_links_on_that_body() -> None:
         return _box(centre[None], 2.0)
 
     crank, rocker = square_on("q0", "p1"), square_on("r0", "q1")
-    family = MECHANISMS["multibar"].family(["body1", "body2"])
+    family = MECHANISMS["chain"].family(["body1", "body2"])
     owner = dict(zip(map(tuple, family.arrays.link_pairs), family.arrays.bar_owner, strict=True))
     index = {n: i for i, n in enumerate(family.joint_names)}
     assert owner[(index["q0"], index["p1"])] == 0 and owner[(index["r0"], index["q1"])] == -2
@@ -405,6 +413,41 @@ def test_generated_chain_problems_are_solved(seed: int, k_bodies: int) -> None:
     result = synthesize(design, jobs=1)
     assert result.record["mechanism"] == "multibar"
     _recheck(design, result.linkage)
+
+
+@pytest.mark.parametrize(("seed", "k_bodies"), [(3, 2), (6, 3)])
+def test_four_bars_in_series_keep_their_exact_answer(seed: int, k_bodies: int) -> None:
+    """The series family's loops, plan and defect test accept the linkage a problem was
+    read off, at its own poses, with no pose error; and the chain topology's arrays do not
+    (its bodies carry joints the series linkage puts on the ground)."""
+    linkage, angles = _random_chain(seed, k_bodies, 70.0, make=series_linkage)
+    design = _design_from(linkage, angles)
+    problem = make_problem(design)
+    family = MECHANISMS["series"].family(problem.body_names)
+    assert family.joint_names == linkage.joint_names
+    cand = Candidates(linkage.xy[None], np.ascontiguousarray(problem.poses[None]), np.zeros(1))
+    ev = evaluate(problem, family, cand, problem.checks(design.search, design.weights), 1)
+    assert ev.valid[0], CONSTRAINTS[ev.failed[0]]
+    assert ev.pose_error[0].max() < 1e-6
+    assert family.topology == "series" and family.name == "multibar"
+    ground = {j.name for j in linkage.joints if j.ground}
+    assert ground == {"q0", *(f"r{k}" for k in range(k_bodies))}
+
+
+@pytest.mark.parametrize("seed", [3, 11])
+def test_problems_read_off_four_bars_in_series_are_solved(seed: int) -> None:
+    """Poses read off a Watt-II six-bar: the series family's own best meets them, and so
+    does the winner, whichever topology it is (seed 3: the chain's, 11: the series')."""
+    linkage, angles = _random_chain(seed, 2, 70.0, make=series_linkage)
+    design = _design_from(linkage, angles)
+    result = synthesize(design, jobs=2)
+    _recheck(design, result.linkage)
+    problem = make_problem(design)
+    families = {f.topology: f for f in families_for(design)}
+    assert set(families) == {"chain", "series"}
+    (series,) = [r for r in result.runs if r.topology == "series"]
+    assert series.best is not None
+    _recheck(design, build_linkage(problem, families["series"], series.best))
 
 
 ACCURACY_ONLY = {"accuracy": 1.0, "smoothness": 0.0, "location": 0.0, "size": 0.0}

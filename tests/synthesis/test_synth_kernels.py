@@ -15,7 +15,7 @@ from synthesis.design import load_design
 from synthesis.geometry import Pose
 from synthesis.kinematics import body_poses, compile_plan, slider_direction, solve
 from synthesis.layering import is_layerable
-from synthesis.linkage import Linkage, chain_linkage
+from synthesis.linkage import Linkage, chain_linkage, series_linkage
 from synthesis.synth.evaluate import evaluate
 from synthesis.synth.geom import (
     distance_field,
@@ -35,10 +35,16 @@ from tests.synthesis.test_synth import _design_from, _random_chain, transform
 EXAMPLES = Path(__file__).parents[2] / "examples"
 
 
-@pytest.mark.parametrize(("seed", "k_bodies"), [(3, 1), (4, 2), (5, 3)])
-def test_stepper_places_chains_as_the_reference_kinematics(seed: int, k_bodies: int) -> None:
-    linkage, _ = _random_chain(seed, k_bodies, 70.0)
-    family = MECHANISMS["multibar"].family([f"body{k}" for k in range(1, k_bodies + 1)])
+@pytest.mark.parametrize(
+    ("topology", "seed", "k_bodies"),
+    [("chain", 3, 1), ("chain", 4, 2), ("chain", 5, 3), ("series", 3, 2), ("series", 6, 3)],
+)
+def test_stepper_places_chains_as_the_reference_kinematics(
+    topology: str, seed: int, k_bodies: int
+) -> None:
+    make = series_linkage if topology == "series" else chain_linkage
+    linkage, _ = _random_chain(seed, k_bodies, 70.0, make=make)
+    family = MECHANISMS[topology].family([f"body{k}" for k in range(1, k_bodies + 1)])
     assert family.joint_names == linkage.joint_names
     crank = np.radians(linkage.first_crank_angle_deg + np.linspace(0.0, 70.0, 15))
     conf = solve(compile_plan(linkage), linkage.xy, crank)
@@ -53,7 +59,7 @@ def test_stepper_places_chains_as_the_reference_kinematics(seed: int, k_bodies: 
 
 def test_stepper_places_a_slider_crank_as_the_reference_kinematics() -> None:
     linkage, _ = slider_crank(np.random.default_rng(7), 30.0, 80.0, 10.0, 0.4, True)
-    family = MECHANISMS["slider_crank"].family(list(linkage.body_links()))
+    family = MECHANISMS["slider-crank"].family(list(linkage.body_links()))
     names = family.joint_names
     xy = np.array([linkage.xy[linkage.joint_index(n)] for n in names])
     u = np.asarray(slider_direction(linkage), dtype=float).reshape(-1)
@@ -144,7 +150,7 @@ def test_continuous_collision_finds_what_a_dense_shapely_sweep_finds() -> None:
     conf = solve(plan, linkage.xy, fine)
     poses = body_poses(plan, conf.joints, body.poses[0].as_array()[None], linkage.xy)[0, :, 0]
     outlines = [transform(p, body.polygon) for p in poses]  # (A) world outlines
-    family = MECHANISMS["multibar"].family(["body1"])
+    family = MECHANISMS["chain"].family(["body1"])
     rng = np.random.default_rng(2)
     outcomes = []
     for _ in range(24):
@@ -171,7 +177,7 @@ def test_the_compiled_layering_condition_never_rejects_an_orderable_linkage() ->
     that have none: of the candidates it lets through, most are orderable."""
     design = load_design(EXAMPLES / "wall-bed" / "design.json")
     problem = make_problem(design)
-    family = MECHANISMS["multibar"].family(problem.body_names)
+    family = MECHANISMS["chain"].family(problem.body_names)
     checks = problem.checks(design.search, design.weights)
     cand, _, _ = sample_candidates(
         problem, family, np.random.default_rng(3), 3000, design.search.sigma, 2, checks

@@ -4,11 +4,12 @@
 
 from __future__ import annotations
 
-from synthesis.linkage import MechanismName
 from synthesis.synth.mechanisms.base import Family, FamilyArrays, Mechanism
 from synthesis.synth.mechanisms.chain import CHAIN
+from synthesis.synth.mechanisms.series import SERIES
 from synthesis.synth.mechanisms.slider_crank import SLIDER_CRANK
 
-MECHANISMS: dict[MechanismName, Mechanism] = {m.name: m for m in (CHAIN, SLIDER_CRANK)}
+# By topology; several topologies may share a design.json spelling (`Mechanism.name`).
+MECHANISMS: dict[str, Mechanism] = {m.topology: m for m in (CHAIN, SERIES, SLIDER_CRANK)}
 
 __all__ = ["MECHANISMS", "Family", "FamilyArrays", "Mechanism"]

@@ -106,6 +106,10 @@ class Family:
         return self.mechanism.name
 
     @property
+    def topology(self) -> str:
+        return self.mechanism.topology
+
+    @property
     def joint_names(self) -> tuple[str, ...]:
         return self.template.joint_names
 
@@ -144,13 +148,18 @@ Builder = Callable[
 class Mechanism:
     """One mechanism type.
 
-    name: its spelling in design.json and linkage.json; seed_code: its stream in the seeds
-    (`SeedSequence([seed, seed_code, block])`); bodies: how many moving bodies it can carry
-    (None: any); template: the topology for the design's body names; build: a candidate's
-    `Linkage`; defect_kind: its defect test in the kernels.
+    name: its spelling in design.json and linkage.json; topology: its own name among the
+    types of that spelling (what synthesis.json and the messages call it); seed_code: its
+    stream in the seeds (`SeedSequence([seed, seed_code, block])`); min_bodies, max_bodies:
+    how many moving bodies it can carry (None: any); template: the topology for the design's
+    body names; body_of: the moving body (design order) a joint is fixed to, -1 the ground;
+    region_of: the body whose linkage region a joint is drawn in (default: its own, and
+    body 1's for a ground joint); build: a candidate's `Linkage`; defect_kind: its defect
+    test in the kernels.
     """
 
     name: MechanismName
+    topology: str
     seed_code: int
     max_bodies: int | None
     template: Callable[[Sequence[str]], Linkage]
@@ -158,6 +167,8 @@ class Mechanism:
     loops: Callable[[Sequence[str]], list[tuple[str, ...]]]
     defect_kind: int
     build: Builder
+    min_bodies: int = 1
+    region_of: Callable[[str], int] | None = None
     line_joint: str | None = None  # the joint on a guide line of unknown direction
     # Starts sampling gives a piece of E_rigid, for a design of K bodies, a piece fitting so
     # many joints, and whether it attaches to held ones (see `FamilyArrays.comp_tries`):
@@ -165,7 +176,9 @@ class Mechanism:
     tries: Callable[[int, int, bool], int] = lambda n_bodies, n_fitted, attached: 1
 
     def supports(self, n_bodies: int) -> bool:
-        return self.max_bodies is None or n_bodies <= self.max_bodies
+        return n_bodies >= self.min_bodies and (
+            self.max_bodies is None or n_bodies <= self.max_bodies
+        )
 
     def family(self, body_names: Sequence[str]) -> Family:
         """The family of this type for the design's moving bodies (in design order)."""
@@ -233,9 +246,14 @@ class Mechanism:
 
         staged = arrays_of(_pieces(components, joint_body))
         whole = arrays_of([(joints, []) for joints in components])
-        # A moving joint is drawn in its own body's region; the ground joints in body 1's:
-        # they anchor the first loop, which drives body 1, and a design has no ground region.
-        return Family(self, template, plan, staged, whole, np.maximum(joint_body, 0))
+        # By default a moving joint is drawn in its own body's region, the ground joints in
+        # body 1's: they anchor the first loop, which drives body 1, and a design has no
+        # ground region.
+        if self.region_of is None:
+            region = np.maximum(joint_body, 0)
+        else:
+            region = np.array([self.region_of(n) for n in names], dtype=np.int64)
+        return Family(self, template, plan, staged, whole, region)
 
 
 def _piece_arrays(

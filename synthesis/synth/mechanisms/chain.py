@@ -4,21 +4,26 @@ Watt-I six-bar): its topology, and its order-independent defect test (Sec. 5.2-5
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
 from synthesis.geometry import FloatArray, Pose
 from synthesis.linkage import Linkage, chain_joint_names, chain_linkage
 from synthesis.synth.jit import jit
-from synthesis.synth.mechanisms.base import DEFECT_CHAIN, Family, Mechanism
+from synthesis.synth.mechanisms.base import DEFECT_CHAIN, Builder, Family, Mechanism
 
 
-def _template(body_names: Sequence[str]) -> Linkage:
-    names = chain_joint_names(len(body_names))
-    # Any non-degenerate coordinates will do: the template only fixes the topology.
-    angle = np.linspace(0.0, 2.0 * np.pi, len(names), endpoint=False)
-    return chain_linkage(np.stack([np.cos(angle), np.sin(angle)], axis=1) * 100.0, body_names)
+def template_of(make: Callable[..., Linkage]) -> Callable[[Sequence[str]], Linkage]:
+    """The template of a chain-like topology built by ``make(xy, body_names, ...)``."""
+
+    def template(body_names: Sequence[str]) -> Linkage:
+        names = chain_joint_names(len(body_names))
+        # Any non-degenerate coordinates will do: the template only fixes the topology.
+        angle = np.linspace(0.0, 2.0 * np.pi, len(names), endpoint=False)
+        return make(np.stack([np.cos(angle), np.sin(angle)], axis=1) * 100.0, body_names)
+
+    return template
 
 
 def _body_of(joint: str) -> int:
@@ -32,17 +37,22 @@ def _loops(body_names: Sequence[str]) -> list[tuple[str, ...]]:
     return [(f"q{k - 1}", f"p{k}", f"q{k}", f"r{k - 1}") for k in range(1, len(body_names) + 1)]
 
 
-def _build(
-    family: Family,
-    xy: FloatArray,
-    phi_rad: float,
-    stroke_mm: tuple[float, float],
-    pose_angles_deg: FloatArray,
-    achieved: dict[str, tuple[Pose, ...]],
-) -> Linkage:
-    del phi_rad, stroke_mm
-    bodies = [link.body for link in family.template.links if link.body is not None]
-    return chain_linkage(xy, bodies, pose_angles_deg, achieved)
+def builder_of(make: Callable[..., Linkage]) -> Builder:
+    """A candidate's `Linkage`, for a chain-like topology built by ``make``."""
+
+    def build(
+        family: Family,
+        xy: FloatArray,
+        phi_rad: float,
+        stroke_mm: tuple[float, float],
+        pose_angles_deg: FloatArray,
+        achieved: dict[str, tuple[Pose, ...]],
+    ) -> Linkage:
+        del phi_rad, stroke_mm
+        bodies = [link.body for link in family.template.links if link.body is not None]
+        return make(xy, bodies, pose_angles_deg, achieved)
+
+    return build
 
 
 # Few random chains of K >= 2 bodies pass every loop's checks: each of their pieces that
@@ -54,13 +64,14 @@ CHAIN_TRIES = 8
 
 CHAIN = Mechanism(
     name="multibar",
+    topology="chain",
     seed_code=0,
     max_bodies=None,
-    template=_template,
+    template=template_of(chain_linkage),
     body_of=_body_of,
     loops=_loops,
     defect_kind=DEFECT_CHAIN,
-    build=_build,
+    build=builder_of(chain_linkage),
     tries=lambda n_bodies, n_fitted, attached: 1 if attached or n_bodies == 1 else CHAIN_TRIES,
 )
 

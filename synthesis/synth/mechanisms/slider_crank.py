@@ -53,6 +53,7 @@ def _build(
 
 SLIDER_CRANK = Mechanism(
     name="slider_crank",
+    topology="slider-crank",
     seed_code=1,
     max_bodies=1,
     template=_template,
