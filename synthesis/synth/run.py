@@ -188,8 +188,12 @@ def _polish(problem: Problem, family: Family, elite: Scored, checks: Any, jobs: 
             fit(problem, family, Candidates(elite.cand.xy, toward, elite.cand.phi), jobs)[0]
         )
     if family.staged:
-        exact = Candidates(elite.cand.xy, poses, elite.cand.phi)
-        refits.append(fit(problem, family, exact, jobs, whole=True)[0])
+        # From the elite's own joints and from each staged refit's: the isolated exact
+        # rockers have small basins, and the refits start nearer some of them.
+        starts = [elite.cand, *refits]
+        for start in starts:
+            exact = Candidates(start.xy, poses, start.phi)
+            refits.append(fit(problem, family, exact, jobs, whole=True)[0])
     refit = Candidates.concat(refits)
     ev = evaluate(problem, family, refit, checks, jobs)
     return Scored.concat([elite, Scored.from_evaluation(refit, ev)]).ranked(ELITE)

@@ -453,21 +453,32 @@ def test_problems_read_off_four_bars_in_series_are_solved(seed: int) -> None:
 ACCURACY_ONLY = {"accuracy": 1.0, "smoothness": 0.0, "location": 0.0, "size": 0.0}
 
 
-# K = 3 is not held to 0.5 mm: each of its two ternaries meets its poses exactly only at
-# isolated rockers that move far for a small change of the poses, and on these problems the
-# winner misses its intermediate poses by 0.2-1.7 mm and up to 2.7 deg (seeds 5 and 6).
+# The paper's settings are 100,000 samples; these problems get 2,048, and 20,000 where a
+# ternary rocker is isolated (K = 3, or K = 2 through four poses): at 2,048 the winner of
+# those misses by 0.6-1.2 mm and up to 1.7 deg (seeds 5, 6, 10), at 20,000 by nothing.
 @pytest.mark.parametrize(
-    ("seed", "k_bodies", "n_poses"), [(3, 1, 4), (8, 1, 5), (4, 2, 3), (9, 2, 3)]
+    ("seed", "k_bodies", "n_poses", "samples"),
+    [
+        (3, 1, 4, 2048),
+        (8, 1, 5, 2048),
+        (4, 2, 3, 2048),
+        (9, 2, 3, 2048),
+        (10, 2, 4, 20000),
+        (5, 3, 3, 20000),
+    ],
 )
 def test_accuracy_only_meets_every_pose_of_an_exact_problem(
-    seed: int, k_bodies: int, n_poses: int
+    seed: int, k_bodies: int, n_poses: int, samples: int
 ) -> None:
     """The paper's Fig. 11a weights, poses read off a known chain, the default pose noise:
     every pose within 0.5 mm and 0.5 deg, as the Newton solver finds the answer."""
     linkage, _ = _random_chain(seed, k_bodies, 70.0)
     start = linkage.first_crank_angle_deg
     angles = start + np.linspace(0.0, 70.0, n_poses)
-    design = _design_from(linkage, angles, search={"sigma": 0.5}, weights=ACCURACY_ONLY)
+    search = {"sigma": 0.5, "samples": samples}
+    if samples > 2048:
+        search |= {"particles": 100, "iterations": 10}
+    design = _design_from(linkage, angles, search=search, weights=ACCURACY_ONLY)
     result = synthesize(design, jobs=2)
     errors = _recheck(design, result.linkage)
     assert errors[..., 0].max() < 0.5 and errors[..., 1].max() < 0.5, errors
