@@ -4,6 +4,8 @@ the compiled depth-ordering condition against the SCIP model."""
 
 from __future__ import annotations
 
+import os
+import time
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +25,7 @@ from synthesis.synth.geom import (
     field_upper_bound,
     pack_polygons,
 )
+from synthesis.synth.jit import STALE_CACHE_S, prune_stale_caches
 from synthesis.synth.mechanisms import MECHANISMS
 from synthesis.synth.polygons import inner_point
 from synthesis.synth.problem import END_MARGIN_DEG, make_problem
@@ -204,3 +207,24 @@ def _linkage(problem: Any, family: Any, cand: Candidates, ev: Any, i: int) -> Li
         for k, name in enumerate(problem.body_names)
     }
     return family.linkage(xy, 0.0, (0.0, 0.0), np.degrees(angles), poses)
+
+
+def test_stale_kernel_caches_of_other_versions_are_pruned(tmp_path: Path) -> None:
+    """Another version's cache unused for longer than the limit goes; a recent one, the
+    current one and anything that is not a kernel cache stay."""
+    current, recent, stale, marked_stale = (
+        tmp_path / f"numba-{n}" for n in ("now", "recent", "old", "oldmark")
+    )
+    other = tmp_path / "not-a-cache"
+    for folder in (recent, stale, marked_stale, other):
+        folder.mkdir()
+        (folder / "kernel.nbi").write_text("x")
+    old = time.time() - STALE_CACHE_S - 3600.0
+    os.utime(stale, (old, old))
+    os.utime(other, (old, old))
+    (marked_stale / ".last-used").touch()
+    os.utime(marked_stale / ".last-used", (old, old))
+    removed = prune_stale_caches(current)
+    assert sorted(removed) == sorted([stale, marked_stale])
+    assert {p.name for p in tmp_path.iterdir()} == {"numba-now", "numba-recent", "not-a-cache"}
+    assert (current / ".last-used").exists()
