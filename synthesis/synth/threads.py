@@ -18,6 +18,8 @@ CHUNK = 64
 # more than some batches (a particle filter round is a few milliseconds).
 _POOLS: dict[int, ThreadPoolExecutor] = {}
 _LOCK = threading.Lock()
+# The code of every ``work`` run so far: a call site's first batch compiles its kernels.
+_RUN: set[object] = set()
 
 
 def _pool(jobs: int) -> ThreadPoolExecutor:
@@ -34,5 +36,23 @@ def run_chunks(work: Callable[[int, int], object], n: int, jobs: int, chunk: int
         for lo, hi in bounds:
             work(lo, hi)
         return
-    for _ in _pool(jobs).map(lambda b: work(*b), bounds):
-        pass
+    code = getattr(work, "__code__", None)
+    with _LOCK:
+        first = code not in _RUN
+        _RUN.add(code)
+    if first:
+        # The first batch through a call site runs its first chunk here, alone: on a
+        # machine's first run that compiles the kernels in this thread, where a Ctrl-C
+        # stops the compiler, instead of in a worker that the process must wait for.
+        work(*bounds[0])
+        bounds = bounds[1:]
+    futures = [_pool(jobs).submit(work, lo, hi) for lo, hi in bounds]
+    try:
+        for future in futures:
+            future.result()
+    except BaseException:
+        # Ctrl-C (or a failed chunk): the chunks not yet started are dropped, so that the
+        # workers are idle within a chunk's time and the process can exit.
+        for future in futures:
+            future.cancel()
+        raise

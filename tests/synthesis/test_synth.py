@@ -5,6 +5,10 @@ and 0.5 deg, determinism, the CLI."""
 from __future__ import annotations
 
 import json
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -575,4 +579,33 @@ def test_cli_exits_1_with_counts_when_nothing_survives(
     assert "no valid linkage" in err and "--samples" in err
     # The candidates that got furthest collided with the wall, and the advice says so.
     assert "furthest failed collision" in err and "collision: more room between" in err
+    assert not out.exists()
+
+
+def test_ctrl_c_stops_a_threaded_synth_at_once(tmp_path: Path) -> None:
+    """SIGINT in the middle of sampling on two threads: exit 130 within 2 s, one line, no
+    traceback, no output folder (issue 15's "has not exited after 150 s")."""
+    # The kernels compiled (and cached on disk) first: a Ctrl-C during the first-run
+    # compile is also heard (`synthesis.synth.threads`), but may take longer than 2 s.
+    linkage, angles = _random_chain(5, 3, 70.0)
+    synthesize(_design_from(linkage, angles, search={"samples": 300}), jobs=2)
+    out = tmp_path / "out"
+    example = Path(__file__).parents[2] / "examples" / "power-shovel" / "design.json"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "linkwright", "synth", str(example), "-o", str(out), "--jobs", "2"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        # A background job of a non-interactive shell inherits SIGINT ignored.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+    time.sleep(4.0)  # imports, the kernels loaded, sampling under way (a run takes ~15 s)
+    assert proc.poll() is None, proc.communicate()
+    sent = time.perf_counter()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=30)
+    took = time.perf_counter() - sent
+    assert proc.returncode == 130, err
+    assert took < 2.0, took
+    assert "Traceback" not in err and err.strip().endswith("interrupted"), err
     assert not out.exists()
