@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import json
 import re
-import shutil
-import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,6 +19,7 @@ from manifold3d import Manifold
 
 from fabrication.assembly import Assembly, PartInstance
 from fabrication.parts import as_trimesh_arrays
+from synthesis.fileio import write_stage
 
 FABRICATION_FORMAT = "linkwright/fabrication@1"
 PLATE_SPACING_MM = 5.0  # between parts on a plate
@@ -209,26 +208,12 @@ def write_outputs(
     record: dict[str, Any],
     record_name: str = "fabrication.json",
 ) -> None:
-    """Run each writer into a temporary folder in ``out``, then move the results into place.
+    """`synthesis.fileio.write_stage` of ``files`` and, last, the record (``record_name``)."""
 
-    ``files`` maps a top-level name in ``out`` (a file, or a folder like ``parts``) to a
-    function writing it at the given path. The record (``record_name``) goes last.
-    """
-    out.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=".fabricate-", dir=out))
-    try:
-        for name, write in files.items():
-            write(tmp / name)
-        (tmp / record_name).write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")
-        trash = tmp / ".old"
-        trash.mkdir()
-        for name in [*files, record_name]:
-            target = out / name
-            if target.is_dir() and not target.is_symlink():
-                target.rename(trash / name)
-            (tmp / name).replace(target)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+    def write_record(path: Path) -> None:
+        path.write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")
+
+    write_stage(out, {**files, record_name: write_record})
 
 
 def write_stl_folder(parts: Sequence[PrintPart]) -> Callable[[Path], None]:

@@ -20,7 +20,7 @@ from sim import cli as sim_cli
 from synthesis import cli as synthesis_cli
 from synthesis.design import read_design
 from synthesis.errors import InputError, LinkwrightError
-from synthesis.fileio import write_json_atomic, write_text_atomic
+from synthesis.fileio import check_output_folder, write_json_atomic, write_text_atomic
 from synthesis.linkage import load_linkage
 from synthesis.motion import simulate_motion
 from synthesis.path import cli as path_cli
@@ -61,6 +61,7 @@ def build_parser() -> argparse.ArgumentParser:
 def _simulate(args: argparse.Namespace) -> int:
     if not args.step_deg > 0:
         raise InputError("--step-deg", None, f"must be positive, got {args.step_deg}")
+    check_output_folder(args.out)
     design = read_design(args.design)
     linkage = load_linkage(args.linkage)
     motion = simulate_motion(design, linkage, args.step_deg)

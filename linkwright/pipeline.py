@@ -20,7 +20,7 @@ from typing import Any, TextIO
 from linkwright.report import ReportInput, StageOutcome, build_report, part_pictures
 from synthesis.design import load_design, read_design
 from synthesis.errors import InputError, LinkwrightError
-from synthesis.fileio import write_text_atomic
+from synthesis.fileio import check_output_folder, write_text_atomic
 
 STAGES = ("synth", "verify", "fabricate")
 # Share of the whole run's progress bar per stage (synth dominates; see benchmarks).
@@ -144,6 +144,7 @@ def run_design(
     get_servo(options.servo)  # an unknown servo is bad input, before any work
     design = read_design(design_path)  # design.json or the original tool's .xml
     out = Path(out)
+    check_output_folder(out)
     report = out / "report.html"
     stages: list[StageOutcome] = []
     state: dict[str, Any] = {"linkage": None, "pictures": {}}

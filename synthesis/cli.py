@@ -12,6 +12,7 @@ from typing import Any
 from synthesis.design import Design, read_design, save_design
 from synthesis.design_xml import DEFAULT_MM_PER_UNIT, load_xml_design
 from synthesis.errors import InputError
+from synthesis.fileio import check_output_folder
 
 
 def _positive_int(option: str, value: int | None) -> None:
@@ -69,6 +70,7 @@ def _synth(args: argparse.Namespace) -> int:
     _positive_int("--jobs", args.jobs)
     if args.seed is not None and args.seed < 0:
         raise InputError("--seed", None, f"must be >= 0, got {args.seed}")
+    check_output_folder(args.out)
     design = read_design(args.design)
     result = synthesize(design, args.samples, args.seed, args.jobs, progress_bar())
     write_output(design, result, args.out, design.search.step_deg)

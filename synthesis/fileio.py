@@ -1,7 +1,10 @@
 """Writing output files whole or not at all.
 
 Each file goes to a temporary name in its own folder and is renamed into
-place, so a crash or a full disk never leaves a half-written file behind.
+place, so a crash or a full disk never leaves a half-written file behind. A
+stage's outputs (`write_stage`) are all written before the first is moved into
+the output folder, and only the names the stage owns are replaced there: the
+user's files and other stages' stay.
 """
 
 from __future__ import annotations
@@ -9,6 +12,9 @@ from __future__ import annotations
 import json
 import os
 import secrets
+import shutil
+import tempfile
+from collections.abc import Callable, Mapping
 from pathlib import Path
 
 from synthesis.errors import InputError
@@ -38,6 +44,45 @@ def write_text_atomic(text: str, path: str | os.PathLike[str]) -> None:
 def write_json_atomic(data: object, path: str | os.PathLike[str]) -> None:
     """Write ``data`` as indented JSON (NaN refused: it is not JSON), atomically."""
     write_text_atomic(json.dumps(data, indent=2, allow_nan=False) + "\n", path)
+
+
+def check_output_folder(out: Path, option: str = "-o") -> None:
+    """Refuse an output folder that is a file, or the working folder or one of its
+    parents (a stage writes its files into ``out``, beside whatever else is there)."""
+    if out.exists() and not out.is_dir():
+        raise InputError(option, None, f"{str(out)!r} is a file, not a folder")
+    resolved, here = out.resolve(), Path.cwd().resolve()
+    if here == resolved or here.is_relative_to(resolved):
+        raise InputError(
+            option,
+            None,
+            f"{str(out)!r} is the working folder or one of its parents; name a folder for "
+            "this run's files",
+        )
+
+
+def write_stage(out: Path, files: Mapping[str, Callable[[Path], None]]) -> None:
+    """Write a stage's outputs into ``out``: all of them, or none.
+
+    ``files`` maps each top-level name the stage owns in ``out`` (a file, or a folder like
+    ``parts``) to a function writing it at the path given. Every writer runs into a
+    temporary folder inside ``out`` first; only then is each name moved into place,
+    replacing the earlier run's. Names the stage does not own are never touched.
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=".linkwright-", dir=out))
+    try:
+        for name, write in files.items():
+            write(tmp / name)
+        trash = tmp / ".old"
+        trash.mkdir()
+        for name in files:
+            target = out / name
+            if target.is_dir() and not target.is_symlink():
+                target.rename(trash / name)
+            (tmp / name).replace(target)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def read_json(path: str | os.PathLike[str], error: type[InputError]) -> object:

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from synthesis.errors import InputError, LinkwrightError, NoSolutionError
-from synthesis.fileio import write_bytes_atomic, write_json_atomic
+from synthesis.fileio import check_output_folder, write_bytes_atomic, write_json_atomic
 from synthesis.linkage import save_linkage
 from synthesis.path.curve import load_curve
 from synthesis.path.fourbar import save_fourbar
@@ -47,6 +47,7 @@ def _path(args: argparse.Namespace) -> int:
         raise InputError("--threshold", None, f"must be positive, got {args.threshold}")
     if args.jobs < 1:
         raise InputError("--jobs", None, f"must be at least 1, got {args.jobs}")
+    check_output_folder(args.out)
     curve = load_curve(args.curve)
     settings = PathSettings(args.method, args.time_limit, args.threshold, args.jobs, args.seed)
     result = synthesize(curve, settings)

@@ -13,7 +13,6 @@ from __future__ import annotations
 import math
 import os
 import platform
-import shutil
 import sys
 import time
 from collections.abc import Callable
@@ -25,7 +24,7 @@ import numpy as np
 
 from synthesis.design import Design, save_design
 from synthesis.errors import NoSolutionError
-from synthesis.fileio import write_json_atomic, write_text_atomic
+from synthesis.fileio import write_json_atomic, write_stage, write_text_atomic
 from synthesis.geometry import FloatArray, Pose
 from synthesis.kinematics import body_poses, solve
 from synthesis.layering import is_layerable
@@ -470,33 +469,34 @@ def _no_solution_message(design: Design, runs: tuple[FamilyRun, ...]) -> str:
     return f"no valid linkage for {design.name!r} ({'; '.join(parts)}); {advice}"
 
 
+# The files synth owns in its output folder (`write_output`).
+SYNTH_FILES = (
+    "design.json",
+    "linkage.json",
+    "synthesis.json",
+    "preview.svg",
+    "motion.json",
+    "animation.svg",
+)
+
+
 def write_output(design: Design, result: SynthesisResult, out: Path, step_deg: float) -> None:
-    """Write the whole folder or nothing: build it beside ``out``, then swap it in."""
+    """Write synth's files into ``out``, all or none (`synthesis.fileio.write_stage`): the
+    design as used, the linkage, the record, the motion and the pictures. The folder's
+    other files (the user's, a later stage's, the bench's logs) stay."""
     from synthesis.synth.preview import preview_svg
 
     motion = simulate_motion(design, result.linkage, step_deg)
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.parent / f".{out.name}.{os.getpid()}.tmp"
-    old = out.parent / f".{out.name}.{os.getpid()}.old"
-    shutil.rmtree(tmp, ignore_errors=True)
-    try:
-        tmp.mkdir()
-        save_design(design, tmp / "design.json")
-        save_linkage(result.linkage, tmp / "linkage.json")
-        write_json_atomic(result.record, tmp / "synthesis.json")
-        write_text_atomic(preview_svg(design, result.linkage, motion), tmp / "preview.svg")
-        write_json_atomic(motion.to_json(), tmp / "motion.json")
-        write_text_atomic(motion_svg(design, result.linkage, motion), tmp / "animation.svg")
-        if out.exists():
-            out.rename(old)
-        tmp.rename(out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        if old.exists() and not out.exists():
-            old.rename(out)
-        raise
-    shutil.rmtree(old, ignore_errors=True)
+    writers: dict[str, Callable[[Path], None]] = {
+        "design.json": lambda p: save_design(design, p),
+        "linkage.json": lambda p: save_linkage(result.linkage, p),
+        "synthesis.json": lambda p: write_json_atomic(result.record, p),
+        "preview.svg": lambda p: write_text_atomic(preview_svg(design, result.linkage, motion), p),
+        "motion.json": lambda p: write_json_atomic(motion.to_json(), p),
+        "animation.svg": lambda p: write_text_atomic(motion_svg(design, result.linkage, motion), p),
+    }
+    assert tuple(writers) == SYNTH_FILES
+    write_stage(Path(out), writers)
 
 
 def progress_bar(stream: Any = None) -> Progress | None:

@@ -559,6 +559,52 @@ def test_cli_writes_the_whole_folder(tmp_path: Path) -> None:
     assert len(result.pose_angles_deg) == 3
 
 
+def test_a_rerun_replaces_only_synths_files(tmp_path: Path) -> None:
+    """A second synth into the same folder replaces its own files and keeps the rest: the
+    user's notes, a later stage's verify.json and parts/, the bench's rig/ logs."""
+    linkage = chain_linkage(GRASHOF, ["body1"])
+    start = linkage.first_crank_angle_deg
+    design = _design_from(linkage, start + np.array([0.0, 60.0, 120.0]), search={"sigma": 0.5})
+    src = tmp_path / "design.json"
+    src.write_text(json.dumps(design.to_json()))
+    out = tmp_path / "out"
+    args = ["synth", str(src), "-o", str(out), "--samples", "1000", "--jobs", "1"]
+    assert main([*args, "--seed", "1"]) == 0
+    first = (out / "linkage.json").read_text()
+    keep = {"notes.txt": "mine", "verify.json": "{}", "parts/a.stl": "solid", "rig/run.csv": "t"}
+    for name, text in keep.items():
+        (out / name).parent.mkdir(exist_ok=True)
+        (out / name).write_text(text)
+    assert main([*args, "--seed", "2"]) == 0
+    assert (out / "linkage.json").read_text() != first
+    for name, text in keep.items():
+        assert (out / name).read_text() == text, name
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temporary left
+
+
+@pytest.mark.parametrize("target", ["file", "cwd", "parent"])
+def test_cli_refuses_an_output_that_is_a_file_or_holds_the_working_folder(
+    tmp_path: Path,
+    target: str,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    linkage = chain_linkage(GRASHOF, ["body1"])
+    design = _design_from(linkage, linkage.first_crank_angle_deg + np.array([0.0, 60.0]))
+    src = tmp_path / "design.json"
+    src.write_text(json.dumps(design.to_json()))
+    work = tmp_path / "work"
+    work.mkdir()
+    (work / "mine.txt").write_text("mine")
+    monkeypatch.chdir(work)
+    out = {"file": str(src), "cwd": ".", "parent": ".."}[target]
+    assert main(["synth", str(src), "-o", out, "--samples", "300", "--jobs", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "-o" in err and ("is a file" in err if target == "file" else "working folder" in err)
+    assert json.loads(src.read_text())["name"] == "generated"  # the design is untouched
+    assert sorted(p.name for p in work.iterdir()) == ["mine.txt"]
+
+
 def test_cli_exits_1_with_counts_when_nothing_survives(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
