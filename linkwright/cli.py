@@ -20,7 +20,7 @@ from sim import cli as sim_cli
 from synthesis import cli as synthesis_cli
 from synthesis.design import read_design
 from synthesis.errors import InputError, LinkwrightError
-from synthesis.fileio import check_output_folder, write_json_atomic, write_text_atomic
+from synthesis.fileio import check_output_folder, write_json_atomic, write_stage, write_text_atomic
 from synthesis.linkage import load_linkage
 from synthesis.motion import simulate_motion
 from synthesis.path import cli as path_cli
@@ -68,8 +68,13 @@ def _simulate(args: argparse.Namespace) -> int:
     record = motion.to_json()
     svg = motion_svg(design, linkage, motion)
     out: Path = args.out
-    write_json_atomic(record, out / "motion.json")
-    write_text_atomic(svg, out / "animation.svg")
+    write_stage(
+        out,
+        {
+            "motion.json": lambda p: write_json_atomic(record, p),
+            "animation.svg": lambda p: write_text_atomic(svg, p),
+        },
+    )
     first, last = float(motion.crank_deg[0]), float(motion.crank_deg[-1])
     worst = float(motion.transmission_deg.min())
     summary = {

@@ -27,7 +27,7 @@ from sim.verify import (
 )
 from synthesis.design import load_design
 from synthesis.errors import InputError
-from synthesis.fileio import write_json_atomic
+from synthesis.fileio import write_json_atomic, write_stage
 from synthesis.linkage import load_linkage
 
 
@@ -118,6 +118,17 @@ def _verify(args: argparse.Namespace) -> int:
     return 0
 
 
+# The files verify owns in its folder (`write_verification`).
+VERIFY_FILES = (
+    "model.xml",
+    "meshes",
+    "torque.png",
+    "clearance.png",
+    "animation.gif",
+    "verify.json",
+)
+
+
 def write_verification(
     result: Verification,
     out: Path,
@@ -125,31 +136,37 @@ def write_verification(
     progress: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """Write OUT/model.xml (+ meshes), torque.png, clearance.png, animation.gif (``render``)
-    and verify.json for ``result``; returns the record written to verify.json."""
-    save_model(result.built, out)
+    and verify.json for ``result``, all or none (`synthesis.fileio.write_stage`: the
+    folder's other files stay, and an earlier run's animation goes when this one has
+    none); returns the record written to verify.json."""
     record = result.to_json()
-    # Plots and the animation import matplotlib and OpenGL: only when they are wanted.
-    from sim.plots import plot_clearance, plot_torque
 
-    plot_torque(result, out / "torque.png")
-    plot_clearance(result, out / "clearance.png")
-    record["files"] = {
-        "model": "model.xml",
-        "torque_plot": "torque.png",
-        "clearance_plot": "clearance.png",
-        "animation": None,
-    }
-    if render:
-        from sim.render import RenderError, render_animation
+    def write(folder: Path) -> None:
+        save_model(result.built, folder)
+        # Plots and the animation import matplotlib and OpenGL: only when they are wanted.
+        from sim.plots import plot_clearance, plot_torque
 
-        if progress is not None:
-            progress("verify: rendering")
-        try:
-            render_animation(result, out / "animation.gif")
-            record["files"]["animation"] = "animation.gif"
-        except RenderError as exc:
-            print(f"linkwright verify: no animation: {exc}", file=sys.stderr)
-    write_json_atomic(record, out / "verify.json")
+        plot_torque(result, folder / "torque.png")
+        plot_clearance(result, folder / "clearance.png")
+        record["files"] = {
+            "model": "model.xml",
+            "torque_plot": "torque.png",
+            "clearance_plot": "clearance.png",
+            "animation": None,
+        }
+        if render:
+            from sim.render import RenderError, render_animation
+
+            if progress is not None:
+                progress("verify: rendering")
+            try:
+                render_animation(result, folder / "animation.gif")
+                record["files"]["animation"] = "animation.gif"
+            except RenderError as exc:
+                print(f"linkwright verify: no animation: {exc}", file=sys.stderr)
+        write_json_atomic(record, folder / "verify.json")
+
+    write_stage(out, VERIFY_FILES, write)
     return record
 
 

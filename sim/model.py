@@ -9,6 +9,7 @@ the first pose (every ``qpos0`` is zero there), in metres.
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -592,8 +593,17 @@ def save_model(built: BuiltModel, out: Path) -> Path:
     mesh_dir = out / "meshes"
     mesh_dir.mkdir(parents=True, exist_ok=True)
     spec = built.spec.copy()
+    used: set[str] = set()
     for name, (vertices, faces) in built.meshes.items():
-        file = f"{name.replace(':', '_').replace('#', '_')}.stl"
+        # A mesh is named after a body or a link, which the design names: its file name
+        # keeps only a safe set of characters (no "/" or "..": it stays in meshes/), and a
+        # number makes it unique.
+        stem = re.sub(r"[^A-Za-z0-9_-]", "_", name)[:80] or "mesh"
+        file, n = f"{stem}.stl", 1
+        while file in used:
+            n += 1
+            file = f"{stem}_{n}.stl"
+        used.add(file)
         trimesh.Trimesh(vertices, faces, process=False).export(mesh_dir / file)
         mesh = spec.mesh(name)
         mesh.uservert = []

@@ -14,7 +14,7 @@ import os
 import secrets
 import shutil
 import tempfile
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 from synthesis.errors import InputError
@@ -61,26 +61,40 @@ def check_output_folder(out: Path, option: str = "-o") -> None:
         )
 
 
-def write_stage(out: Path, files: Mapping[str, Callable[[Path], None]]) -> None:
+def write_stage(
+    out: Path,
+    files: Mapping[str, Callable[[Path], None]] | Sequence[str],
+    write: Callable[[Path], None] | None = None,
+) -> None:
     """Write a stage's outputs into ``out``: all of them, or none.
 
-    ``files`` maps each top-level name the stage owns in ``out`` (a file, or a folder like
-    ``parts``) to a function writing it at the path given. Every writer runs into a
-    temporary folder inside ``out`` first; only then is each name moved into place,
-    replacing the earlier run's. Names the stage does not own are never touched.
+    Either ``files`` maps each top-level name the stage owns in ``out`` (a file, or a
+    folder like ``parts``) to a function writing it at the path given; or ``files`` lists
+    the names and ``write(folder)`` writes them into ``folder``. Everything is written into
+    a temporary folder inside ``out`` first; only then is each name moved into place,
+    replacing the earlier run's, and an owned name this run did not write is removed (an
+    earlier run's stale file). Names the stage does not own are never touched.
     """
+    owned = list(files)
     out.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=".linkwright-", dir=out))
     try:
-        for name, write in files.items():
-            write(tmp / name)
+        if write is None:
+            assert isinstance(files, Mapping)
+            for name, writer in files.items():
+                writer(tmp / name)
+        else:
+            write(tmp)
         trash = tmp / ".old"
         trash.mkdir()
-        for name in files:
-            target = out / name
+        for name in owned:
+            target, new = out / name, tmp / name
             if target.is_dir() and not target.is_symlink():
                 target.rename(trash / name)
-            (tmp / name).replace(target)
+            if new.exists():
+                new.replace(target)
+            elif target.exists() or target.is_symlink():
+                target.unlink()
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 

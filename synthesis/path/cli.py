@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from synthesis.errors import InputError, LinkwrightError, NoSolutionError
-from synthesis.fileio import check_output_folder, write_bytes_atomic, write_json_atomic
+from synthesis.fileio import check_output_folder, write_bytes_atomic, write_json_atomic, write_stage
 from synthesis.linkage import save_linkage
 from synthesis.path.curve import load_curve
 from synthesis.path.fourbar import save_fourbar
@@ -40,6 +40,10 @@ def register(sub: Any) -> None:
     p.set_defaults(handler=_path)
 
 
+# The files path owns in its folder.
+PATH_FILES = ("fourbar.json", "fourbar.png", "linkage.json", "design.json")
+
+
 def _path(args: argparse.Namespace) -> int:
     if not args.time_limit > 0:
         raise InputError("--time-limit", None, f"must be positive, got {args.time_limit}")
@@ -53,18 +57,27 @@ def _path(args: argparse.Namespace) -> int:
     result = synthesize(curve, settings)
     fb = result.fourbar
     out: Path = args.out
-    save_fourbar(fb, out / "fourbar.json")
     samples = result.samples[min(result.samples)]
-    write_bytes_atomic(fourbar_png(curve.points, fb, samples), out / "fourbar.png")
     written = [str(out / "fourbar.json"), str(out / "fourbar.png")]
     note = ""
-    try:
-        save_linkage(fb.to_linkage(), out / "linkage.json")
-        write_json_atomic(fb.design_json(curve.name), out / "design.json")
-        written += [str(out / "linkage.json"), str(out / "design.json")]
-    except LinkwrightError as exc:
-        # A curve drawn a few mm wide gives links under the linkage model's 1 mm pin spacing.
-        note = f"no linkage.json: {exc}"
+
+    def write(folder: Path) -> None:
+        nonlocal note
+        save_fourbar(fb, folder / "fourbar.json")
+        write_bytes_atomic(fourbar_png(curve.points, fb, samples), folder / "fourbar.png")
+        try:
+            linkage = fb.to_linkage()
+        except LinkwrightError as exc:
+            # A curve drawn a few mm wide gives links under the linkage model's 1 mm pin
+            # spacing; an earlier run's linkage.json and design.json then go too.
+            note = f"no linkage.json: {exc}"
+            return
+        save_linkage(linkage, folder / "linkage.json")
+        write_json_atomic(fb.design_json(curve.name), folder / "design.json")
+        written.extend([str(out / "linkage.json"), str(out / "design.json")])
+
+    # The folder's other files stay (`synthesis.fileio.write_stage`).
+    write_stage(out, PATH_FILES, write)
     summary = {
         "Q": fb.Q,
         "threshold": args.threshold,

@@ -213,3 +213,23 @@ def test_units_round_trip() -> None:
     assert mm_to_m(1234.5) == pytest.approx(1.2345)
     values = np.array([0.1, 3.0, -7.5])
     assert np.allclose(m_to_mm(mm_to_m(values)), values)
+
+
+def test_mesh_files_stay_in_meshes_whatever_the_names(tmp_path: Path) -> None:
+    """Body names become mesh file names: a name with "/" and ".." writes nothing outside
+    OUT/meshes, and names that clean to the same stem stay distinct files."""
+    evil = "x/../../../../elsewhere/pwned"
+    linkage = chain_linkage(simcases.FOURBAR_XY, [evil], pose_angles_deg=[90.0, 150.0])
+    design = simcases.design_for(
+        linkage, evil, simcases.BED, simcases.BED_POSE, {"x/floor": simcases.FLOOR}
+    )
+    built = build_model(design, linkage)
+    out = tmp_path / "deep" / "out"
+    path = save_model(built, out)
+    written = {p.relative_to(tmp_path) for p in tmp_path.rglob("*") if p.is_file()}
+    assert all(p.parts[:2] == ("deep", "out") for p in written), written
+    meshes = list((out / "meshes").glob("*.stl"))
+    assert len(meshes) == built.model.nmesh
+    assert all("/" not in m.name and ".." not in m.stem for m in meshes)
+    reloaded = mujoco.MjModel.from_xml_path(str(path))
+    assert reloaded.nmesh == built.model.nmesh

@@ -1,0 +1,77 @@
+"""`synthesis.fileio.write_stage`: a stage's outputs all or none, and only its own."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+
+from synthesis.fileio import write_stage
+
+
+def _text(value: str) -> Callable[[Path], None]:
+    def write(path: Path) -> None:
+        path.write_text(value)
+
+    return write
+
+
+def _folder(files: dict[str, str]) -> Callable[[Path], None]:
+    def write(path: Path) -> None:
+        path.mkdir()
+        for name, value in files.items():
+            (path / name).write_text(value)
+
+    return write
+
+
+def _in(names: list[str], value: str) -> Callable[[Path], None]:
+    """Write each of ``names`` into the stage's folder."""
+
+    def write(folder: Path) -> None:
+        for name in names:
+            (folder / name).write_text(value)
+
+    return write
+
+
+def _state(out: Path) -> dict[str, str]:
+    return {str(p.relative_to(out)): p.read_text() for p in out.rglob("*") if p.is_file()}
+
+
+def test_a_rerun_replaces_its_own_names_and_keeps_the_rest(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    write_stage(out, {"a.json": _text("1"), "parts": _folder({"x.stl": "1", "y.stl": "1"})})
+    (out / "mine.txt").write_text("mine")
+    (out / "rig").mkdir()
+    (out / "rig" / "log.csv").write_text("log")
+    write_stage(out, {"a.json": _text("2"), "parts": _folder({"x.stl": "2"})})
+    # parts/ is replaced whole: y.stl of the first run does not linger in it.
+    assert _state(out) == {
+        "a.json": "2",
+        "parts/x.stl": "2",
+        "mine.txt": "mine",
+        "rig/log.csv": "log",
+    }
+
+
+def test_an_owned_name_this_run_does_not_write_is_removed(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    owned = ["a.json", "anim.gif"]
+    write_stage(out, owned, _in(owned, "1"))
+    write_stage(out, owned, _in(["a.json"], "2"))
+    assert _state(out) == {"a.json": "2"}
+
+
+def test_a_failing_writer_changes_nothing(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    write_stage(out, {"a.json": _text("1"), "b.json": _text("1")})
+
+    def fail(path: Path) -> None:
+        raise OSError("disk full")
+
+    with pytest.raises(OSError, match="disk full"):
+        write_stage(out, {"a.json": _text("2"), "b.json": fail})
+    assert _state(out) == {"a.json": "1", "b.json": "1"}
+    assert [p.name for p in out.iterdir() if p.name.startswith(".")] == []
