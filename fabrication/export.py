@@ -51,7 +51,14 @@ def print_parts(assembly: Assembly) -> list[PrintPart]:
         key = f"spacer-{part.note.replace(' ', '')}" if part.kind == "spacer" else part.name
         groups.setdefault(key, []).append(part)
     out = []
+    files: set[str] = set()
     for key, instances in groups.items():
+        # Part names come from the design's names: two that slug alike get numbers.
+        file, n = f"parts/{_slug(key)}.stl", 1
+        while file in files:
+            n += 1
+            file = f"parts/{_slug(key)}-{n}.stl"
+        files.add(file)
         first = instances[0]
         solid = first.solid.rotate((180.0, 0.0, 0.0)) if first.flip else first.solid
         x0, y0, z0, _, _, _ = solid.bounding_box()
@@ -59,7 +66,7 @@ def print_parts(assembly: Assembly) -> list[PrintPart]:
         out.append(
             PrintPart(
                 key,
-                f"parts/{_slug(key)}.stl",
+                file,
                 first.kind,
                 first.layer,
                 len(instances),

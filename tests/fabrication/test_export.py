@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -12,8 +13,10 @@ import pytest
 import trimesh
 
 from fabrication import pipeline
+from fabrication.assembly import Assembly
 from fabrication.cli import register
 from fabrication.coupon import COUPON_CLEARANCES_MM, coupon_assembly, coupon_parts
+from fabrication.export import print_parts
 from fabrication.params import FabParams
 from fabrication.parts import as_trimesh_arrays
 from synthesis.errors import InputError
@@ -166,3 +169,17 @@ def test_missing_folder_is_an_input_error(tmp_path: Path) -> None:
         _run(["fabricate", str(tmp_path / "nope")])
     with pytest.raises(InputError):
         _run(["fabricate", "--coupon"])
+
+
+def test_part_files_are_distinct_when_names_slug_alike(assembly: Assembly) -> None:
+    """Part names come from the design: "a b", "a/b" and "a-b" all slug to "a-b", and each
+    still gets its own file, inside parts/."""
+    movable = [i for i, p in enumerate(assembly.parts) if p.kind != "spacer"][:3]
+    assert len(movable) == 3
+    parts = list(assembly.parts)
+    for i, name in zip(movable, ("a b", "a/b", "a-b"), strict=True):
+        parts[i] = replace(parts[i], name=name)
+    files = [p.file for p in print_parts(replace(assembly, parts=tuple(parts)))]
+    assert len(files) == len(set(files))
+    assert {"parts/a-b.stl", "parts/a-b-2.stl", "parts/a-b-3.stl"} <= set(files)
+    assert all(f.count("/") == 1 and f.startswith("parts/") for f in files)
