@@ -9,6 +9,7 @@ from typing import Any
 
 from fabrication.params import FabParams
 from synthesis.errors import InputError
+from synthesis.fileio import folder_lock
 
 # option -> (FabParams field, help); every length in mm.
 _LENGTHS = {
@@ -98,7 +99,8 @@ def run(args: argparse.Namespace) -> int:
                 "fabricate", None, "give OUT, the folder holding design.json and linkage.json"
             )
         where = args.output or args.out
-        result = fabricate(args.out, params, where, args.check_angles, not args.no_pictures)
+        with folder_lock(args.out):
+            result = fabricate(args.out, params, where, args.check_angles, not args.no_pictures)
         record = result.record
     if args.json:
         json.dump(record, sys.stdout, indent=2)

@@ -20,7 +20,7 @@ from typing import Any, TextIO
 from linkwright.report import ReportInput, StageOutcome, build_report, part_pictures
 from synthesis.design import load_design, read_design
 from synthesis.errors import InputError, LinkwrightError
-from synthesis.fileio import check_output_folder, write_text_atomic
+from synthesis.fileio import check_output_folder, folder_lock, write_text_atomic
 
 STAGES = ("synth", "verify", "fabricate")
 # Share of the whole run's progress bar per stage (synth dominates; see benchmarks).
@@ -235,10 +235,14 @@ def run_design(
                 progress.message("fabricate: part pictures")
             state["pictures"] = part_pictures(out, sorted({p["file"] for p in record["parts"]}))
 
-    attempt("synth", synth)
-    attempt("verify", check)
-    attempt("fabricate", make)
-    path = page(failed=False)
+    # The folder is this run's until it ends: a verify or a second design into it meanwhile
+    # stops at once (`folder_lock`); the report is written even when synth fails.
+    out.mkdir(parents=True, exist_ok=True)
+    with folder_lock(out):
+        attempt("synth", synth)
+        attempt("verify", check)
+        attempt("fabricate", make)
+        path = page(failed=False)
     return PipelineResult(design.name, out, path, tuple(stages), records)
 
 

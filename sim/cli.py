@@ -27,7 +27,7 @@ from sim.verify import (
 )
 from synthesis.design import load_design
 from synthesis.errors import InputError
-from synthesis.fileio import write_json_atomic, write_stage
+from synthesis.fileio import folder_lock, write_json_atomic, write_stage
 from synthesis.linkage import load_linkage
 
 
@@ -96,6 +96,13 @@ def parse_payloads(values: list[str]) -> dict[str, float]:
 
 
 def _verify(args: argparse.Namespace) -> int:
+    # From reading the linkage to writing verify.json, the folder is this command's: a
+    # re-synth into it meanwhile stops, so the verdict lands beside the linkage it is of.
+    with folder_lock(args.out):
+        return _verify_locked(args)
+
+
+def _verify_locked(args: argparse.Namespace) -> int:
     out: Path = args.out
     design = load_design(out / "design.json")
     linkage = load_linkage(out / "linkage.json")

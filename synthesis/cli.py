@@ -12,7 +12,7 @@ from typing import Any
 from synthesis.design import Design, read_design, save_design
 from synthesis.design_xml import DEFAULT_MM_PER_UNIT, load_xml_design
 from synthesis.errors import InputError
-from synthesis.fileio import check_output_folder
+from synthesis.fileio import check_output_folder, folder_lock
 
 
 def _positive_int(option: str, value: int | None) -> None:
@@ -72,8 +72,9 @@ def _synth(args: argparse.Namespace) -> int:
         raise InputError("--seed", None, f"must be >= 0, got {args.seed}")
     check_output_folder(args.out)
     design = read_design(args.design)
-    result = synthesize(design, args.samples, args.seed, args.jobs, progress_bar())
-    write_output(design, result, args.out, design.search.step_deg)
+    with folder_lock(args.out):  # an existing folder: nothing else writes it meanwhile
+        result = synthesize(design, args.samples, args.seed, args.jobs, progress_bar())
+        write_output(design, result, args.out, design.search.step_deg)
     record = result.record
     if args.json:
         print(json.dumps(record))

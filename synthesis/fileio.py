@@ -9,12 +9,14 @@ user's files and other stages' stay.
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import secrets
 import shutil
 import tempfile
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 
 from synthesis.errors import InputError
@@ -46,9 +48,10 @@ def write_json_atomic(data: object, path: str | os.PathLike[str]) -> None:
     write_text_atomic(json.dumps(data, indent=2, allow_nan=False) + "\n", path)
 
 
-def check_output_folder(out: Path, option: str = "-o") -> None:
+def check_output_folder(out: str | os.PathLike[str], option: str = "-o") -> None:
     """Refuse an output folder that is a file, or the working folder or one of its
     parents (a stage writes its files into ``out``, beside whatever else is there)."""
+    out = Path(out)
     if out.exists() and not out.is_dir():
         raise InputError(option, None, f"{str(out)!r} is a file, not a folder")
     resolved, here = out.resolve(), Path.cwd().resolve()
@@ -59,6 +62,47 @@ def check_output_folder(out: Path, option: str = "-o") -> None:
             f"{str(out)!r} is the working folder or one of its parents; name a folder for "
             "this run's files",
         )
+
+
+# Folders this process holds (`folder_lock`): resolved path -> [fd, depth].
+_HELD: dict[Path, list[int]] = {}
+
+
+@contextmanager
+def folder_lock(folder: str | os.PathLike[str]) -> Iterator[None]:
+    """Hold ``folder`` for this command: another linkwright command that reads or writes it
+    meanwhile stops with exit 2 instead of mixing its files with this one's (a verify of
+    the old linkage landing beside a new one). The lock is the folder's own (flock on the
+    directory: no lock file), released when the process ends however it ends; taken again
+    by this process it nests. A folder that does not exist yet is not locked."""
+    folder = Path(folder)
+    key = folder.resolve()
+    if key in _HELD:
+        _HELD[key][1] += 1
+        try:
+            yield
+        finally:
+            _HELD[key][1] -= 1
+        return
+    if not folder.is_dir():
+        yield
+        return
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        raise InputError(
+            str(folder),
+            None,
+            "another linkwright command is using this folder; run this one when it has finished",
+        ) from None
+    _HELD[key] = [fd, 1]
+    try:
+        yield
+    finally:
+        del _HELD[key]
+        os.close(fd)  # releases the flock
 
 
 def write_stage(
@@ -76,7 +120,18 @@ def write_stage(
     earlier run's stale file). Names the stage does not own are never touched.
     """
     owned = list(files)
+    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    with folder_lock(out):
+        _write_stage(out, owned, files, write)
+
+
+def _write_stage(
+    out: Path,
+    owned: list[str],
+    files: Mapping[str, Callable[[Path], None]] | Sequence[str],
+    write: Callable[[Path], None] | None,
+) -> None:
     tmp = Path(tempfile.mkdtemp(prefix=".linkwright-", dir=out))
     try:
         if write is None:

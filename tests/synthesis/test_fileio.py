@@ -1,13 +1,18 @@
-"""`synthesis.fileio.write_stage`: a stage's outputs all or none, and only its own."""
+"""`synthesis.fileio`: a stage's outputs all or none and only its own (`write_stage`), and
+one command at a time in a folder (`folder_lock`)."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 
-from synthesis.fileio import write_stage
+from linkwright.cli import main
+from synthesis.errors import InputError
+from synthesis.fileio import folder_lock, write_stage
 
 
 def _text(value: str) -> Callable[[Path], None]:
@@ -75,3 +80,45 @@ def test_a_failing_writer_changes_nothing(tmp_path: Path) -> None:
         write_stage(out, {"a.json": _text("2"), "b.json": fail})
     assert _state(out) == {"a.json": "1", "b.json": "1"}
     assert [p.name for p in out.iterdir() if p.name.startswith(".")] == []
+
+
+HOLD = """
+import fcntl, os, sys, time
+fd = os.open(sys.argv[1], os.O_RDONLY)
+fcntl.flock(fd, fcntl.LOCK_EX)
+print("held", flush=True)
+time.sleep(30)
+"""
+
+
+def test_a_folder_another_command_holds_is_exit_2_for_every_writer(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Another process holds the folder: verify, fabricate, synth and design into it stop at
+    once with exit 2 and the reason, and write nothing; once it is free, the lock nests."""
+    folder = tmp_path / "out"
+    folder.mkdir()
+    (folder / "mine.txt").write_text("mine")
+    holder = subprocess.Popen(
+        [sys.executable, "-c", HOLD, str(folder)], stdout=subprocess.PIPE, text=True
+    )
+    try:
+        assert holder.stdout is not None and holder.stdout.readline().strip() == "held"
+        design = Path(__file__).parents[2] / "examples" / "garbage-truck" / "design.json"
+        for argv in (
+            ["verify", str(folder)],
+            ["fabricate", str(folder)],
+            ["synth", str(design), "-o", str(folder), "--samples", "100", "--jobs", "1"],
+            ["design", str(design), "-o", str(folder), "--samples", "100", "--jobs", "1"],
+        ):
+            assert main(argv) == 2, argv
+            assert "another linkwright command is using this folder" in capsys.readouterr().err
+        with pytest.raises(InputError, match="another linkwright command"), folder_lock(folder):
+            pass
+        assert sorted(p.name for p in folder.iterdir()) == ["mine.txt"]
+    finally:
+        holder.kill()
+        holder.wait()
+    with folder_lock(folder), folder_lock(folder):  # free now; taken again it nests
+        write_stage(folder, {"a.json": _text("1")})
+    assert (folder / "a.json").read_text() == "1"
