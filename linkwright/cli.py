@@ -9,9 +9,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
+import threading
 from collections.abc import Sequence
 from pathlib import Path
+from types import FrameType
 
 from fabrication import cli as fabrication_cli
 from linkwright import __version__, pipeline
@@ -19,7 +22,7 @@ from rig import cli as rig_cli
 from sim import cli as sim_cli
 from synthesis import cli as synthesis_cli
 from synthesis.design import read_design
-from synthesis.errors import InputError, LinkwrightError
+from synthesis.errors import InputError, LinkwrightError, Terminated
 from synthesis.fileio import check_output_folder, write_json_atomic, write_stage, write_text_atomic
 from synthesis.linkage import load_linkage
 from synthesis.motion import simulate_motion
@@ -95,14 +98,35 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _terminate(signum: int, frame: FrameType | None) -> None:
+    raise Terminated
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    # SIGTERM stops a command as Ctrl-C does (exit 143 rather than 130). Only the main
+    # thread of the main interpreter may set handlers: in-process callers elsewhere keep
+    # theirs.
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _terminate)
+    try:
+        return _run(args)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _run(args: argparse.Namespace) -> int:
     try:
         status: int = args.handler(args)
     except LinkwrightError as exc:
         print(f"linkwright {args.command}: {exc}", file=sys.stderr)
         return exc.exit_status
+    except Terminated:
+        print(f"linkwright {args.command}: terminated (SIGTERM)", file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
         print(f"linkwright {args.command}: interrupted", file=sys.stderr)
         return 130

@@ -24,7 +24,7 @@ from rig.session import DriveOptions, RunResult, drive, dry_run, new_log_paths, 
 from rig.torque import load_predicted_torque
 from rig.trajectory import CrankPlan
 from rig.virtual_servo import VirtualServo, add_arguments, parse_fault, serve_forever
-from synthesis.errors import InputError
+from synthesis.errors import InputError, Terminated
 from synthesis.linkage import load_linkage
 
 
@@ -225,8 +225,9 @@ def _report(result: RunResult, args: argparse.Namespace) -> int:
 
 
 def _raise_interrupt(signum: int, frame: FrameType | None) -> None:
-    # SIGTERM takes the same path as Ctrl-C: the run stops with the torque off.
-    raise KeyboardInterrupt
+    # SIGTERM takes the same path as Ctrl-C (Terminated is a KeyboardInterrupt): the run
+    # stops with the torque off, and is reported as SIGTERM.
+    raise Terminated
 
 
 def _resolve_port(port: str, baud: int, dxl_id: int) -> str:

@@ -39,7 +39,7 @@ from rig.trajectory import (
     profile_acceleration_units,
     profile_velocity_units,
 )
-from synthesis.errors import InputError
+from synthesis.errors import InputError, Terminated
 
 LOG_COLUMNS = (
     "time_s",
@@ -244,6 +244,8 @@ def drive(
     with RunLog(log_path) as log:
         try:
             completed, why = _loop(servo, run, monitor, log, start)
+        except Terminated:
+            why = "terminated (SIGTERM)"
         except KeyboardInterrupt:
             why = "interrupted (Ctrl-C)"
         stop_s = time.monotonic() - start

@@ -51,3 +51,8 @@ class AssemblyError(LinkwrightError):
 
 class NoSolutionError(LinkwrightError):
     """The work ran, and found no answer (no valid linkage, a failed check)."""
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread like Ctrl-C (every path that stops cleanly on a
+    Ctrl-C, the servo's torque-off included, stops the same way), reported as itself."""

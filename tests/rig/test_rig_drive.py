@@ -182,6 +182,14 @@ def test_ctrl_c_stops_the_run(linkage_dir: Path, servo: VirtualServo) -> None:
     assert servo.read_item("torque_enable") == 0
 
 
+def test_sigterm_stops_the_run_and_says_so(linkage_dir: Path, servo: VirtualServo) -> None:
+    message, took_s = _stop_run(linkage_dir, servo, lambda: os.kill(os.getpid(), signal.SIGTERM))
+    assert "terminated (SIGTERM)" in message and "torque off" in message
+    assert took_s < 0.5
+    assert servo.read_item("torque_enable") == 0
+    assert read_log(linkage_dir)[1]["reason"] == message
+
+
 def test_dry_run_plays_the_plan_without_a_port(linkage_dir: Path) -> None:
     args = parse("drive", str(linkage_dir), "--dry-run", "--cycles", "2", "--dwell-s", "0.5")
     assert cli.run_drive(args) == 0

@@ -628,9 +628,16 @@ def test_cli_exits_1_with_counts_when_nothing_survives(
     assert not out.exists()
 
 
-def test_ctrl_c_stops_a_threaded_synth_at_once(tmp_path: Path) -> None:
-    """SIGINT in the middle of sampling on two threads: exit 130 within 2 s, one line, no
-    traceback, no output folder (issue 15's "has not exited after 150 s")."""
+@pytest.mark.parametrize(
+    ("signum", "status", "word"),
+    [(signal.SIGINT, 130, "interrupted"), (signal.SIGTERM, 143, "terminated (SIGTERM)")],
+)
+def test_ctrl_c_and_sigterm_stop_a_threaded_synth_at_once(
+    tmp_path: Path, signum: int, status: int, word: str
+) -> None:
+    """SIGINT (or SIGTERM) in the middle of sampling on two threads: exit 130 (143) within
+    2 s, one line, no traceback, no output folder (issue 15's "has not exited after 150 s",
+    and SIGTERM "reported as Ctrl-C")."""
     # The kernels compiled (and cached on disk) first: a Ctrl-C during the first-run
     # compile is also heard (`synthesis.synth.threads`), but may take longer than 2 s.
     linkage, angles = _random_chain(5, 3, 70.0)
@@ -648,10 +655,10 @@ def test_ctrl_c_stops_a_threaded_synth_at_once(tmp_path: Path) -> None:
     time.sleep(4.0)  # imports, the kernels loaded, sampling under way (a run takes ~15 s)
     assert proc.poll() is None, proc.communicate()
     sent = time.perf_counter()
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(signum)
     _, err = proc.communicate(timeout=30)
     took = time.perf_counter() - sent
-    assert proc.returncode == 130, err
+    assert proc.returncode == status, err
     assert took < 2.0, took
-    assert "Traceback" not in err and err.strip().endswith("interrupted"), err
+    assert "Traceback" not in err and err.strip().endswith(word), err
     assert not out.exists()
