@@ -21,7 +21,7 @@ from rig.control_table import BAUD_RATES_BPS, MODELS_BY_NAME
 from rig.driver import Servo, latency_timer_warning, scan
 from rig.errors import RunStoppedError, ServoError
 from rig.session import DriveOptions, RunResult, drive, dry_run, new_log_paths, prepare_servo
-from rig.torque import load_predicted_torque
+from rig.torque import PredictedTorque, load_predicted_torque
 from rig.trajectory import CrankPlan
 from rig.virtual_servo import VirtualServo, add_arguments, parse_fault, serve_forever
 from synthesis.errors import InputError, Terminated
@@ -179,6 +179,24 @@ def run_drive(args: argparse.Namespace) -> int:
     )
     prediction = load_predicted_torque(out_dir)
     log_path, summary_path = new_log_paths(out_dir)
+    try:
+        return _drive(args, options, angles, plan, prediction, log_path, summary_path)
+    except BaseException:
+        # A run that stopped before its log began leaves no empty log behind.
+        if log_path.exists() and log_path.stat().st_size == 0:
+            log_path.unlink()
+        raise
+
+
+def _drive(
+    args: argparse.Namespace,
+    options: DriveOptions,
+    angles: np.ndarray,
+    plan: CrankPlan,
+    prediction: PredictedTorque | None,
+    log_path: Path,
+    summary_path: Path,
+) -> int:
     if args.dry_run:
         if args.port:
             raise InputError("--port", None, "--dry-run drives no servo; leave --port out")
@@ -249,7 +267,11 @@ def _prompt_calibration(first_pose_deg: float) -> Callable[[], None]:
             f"{first_pose_deg:.1f} deg), then press Enter (Ctrl-C aborts).",
             flush=True,
         )
-        sys.stdin.readline()
+        if not sys.stdin.readline():  # end of input (Ctrl-D) is not a yes
+            raise RunStoppedError(
+                "no confirmation (end of input at the prompt): the crank was not homed, the "
+                "servo did not move, torque off"
+            )
 
     return confirm
 

@@ -106,12 +106,20 @@ class RunResult:
 def new_log_paths(out_dir: Path) -> tuple[Path, Path]:
     """``OUT/rig/<timestamp>.csv`` and ``.json``, never overwriting an earlier run."""
     log_dir = out_dir / "rig"
-    log_dir.mkdir(parents=True, exist_ok=True)
     stamp = datetime.now().strftime("%Y%m%dT%H%M%S")
     stem, n = stamp, 1
-    while (log_dir / f"{stem}.csv").exists():
-        n += 1
-        stem = f"{stamp}-{n}"
+    try:
+        log_dir.mkdir(parents=True, exist_ok=True)
+        while (log_dir / f"{stem}.csv").exists():
+            n += 1
+            stem = f"{stamp}-{n}"
+        # Made now, before any servo is touched: a folder the log cannot go to stops the
+        # run here, not after the torque is on.
+        (log_dir / f"{stem}.csv").open("x").close()
+    except OSError as exc:
+        raise InputError(
+            str(log_dir), None, f"cannot write the run's log there ({exc.strerror or exc})"
+        ) from exc
     return log_dir / f"{stem}.csv", log_dir / f"{stem}.json"
 
 

@@ -190,6 +190,41 @@ def test_sigterm_stops_the_run_and_says_so(linkage_dir: Path, servo: VirtualServ
     assert read_log(linkage_dir)[1]["reason"] == message
 
 
+class _EndOfInput:
+    """A terminal whose user pressed Ctrl-D at the prompt."""
+
+    def isatty(self) -> bool:
+        return True
+
+    def readline(self) -> str:
+        return ""
+
+
+def test_end_of_input_at_the_calibration_prompt_is_no(
+    linkage_dir: Path, servo: VirtualServo, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    before = servo.crank_angle_deg
+    monkeypatch.setattr("sys.stdin", _EndOfInput())
+    args = drive_args(linkage_dir, servo.port_name)
+    args.assume_calibrated = False
+    with pytest.raises(RunStoppedError, match="no confirmation"):
+        cli.run_drive(args)
+    assert servo.read_item("torque_enable") == 0
+    assert abs(servo.crank_angle_deg - before) < 0.5  # not homed, not moved
+    assert list((linkage_dir / "rig").glob("*.csv")) == []  # no empty log left behind
+
+
+def test_a_log_folder_that_cannot_be_written_stops_before_the_servo(
+    linkage_dir: Path, servo: VirtualServo
+) -> None:
+    (linkage_dir / "rig").write_text("a file where the log folder goes")
+    before = servo.crank_angle_deg
+    with pytest.raises(InputError, match="cannot write the run's log"):
+        cli.run_drive(drive_args(linkage_dir, servo.port_name))
+    assert servo.read_item("torque_enable") == 0
+    assert abs(servo.crank_angle_deg - before) < 0.5
+
+
 def test_dry_run_plays_the_plan_without_a_port(linkage_dir: Path) -> None:
     args = parse("drive", str(linkage_dir), "--dry-run", "--cycles", "2", "--dwell-s", "0.5")
     assert cli.run_drive(args) == 0
