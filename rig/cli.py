@@ -7,10 +7,13 @@ Argument checking, the calibration prompt and printing over `rig.session` and
 from __future__ import annotations
 
 import argparse
+import fcntl
 import math
+import os
 import signal
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from types import FrameType
 from typing import Any
@@ -217,7 +220,10 @@ def _drive(
         )
     previous = signal.signal(signal.SIGTERM, _raise_interrupt)
     try:
-        with Servo(port, args.baud, args.dxl_id, expected_model=args.model) as servo:
+        with (
+            port_lock(port),
+            Servo(port, args.baud, args.dxl_id, expected_model=args.model) as servo,
+        ):
             prepare_servo(
                 servo,
                 options,
@@ -229,6 +235,29 @@ def _drive(
     finally:
         signal.signal(signal.SIGTERM, previous)
     return _report(result, args)
+
+
+@contextmanager
+def port_lock(port: str) -> Iterator[None]:
+    """Hold the serial port for this run: a second `drive` on it meanwhile stops with exit 2
+    before it talks to the servo (it would home the servo under the first). An flock on
+    the device itself, through a descriptor of our own (the SDK opens the port unchanged);
+    released when the process ends, however it ends."""
+    try:
+        fd = os.open(port, os.O_RDONLY | os.O_NONBLOCK | os.O_NOCTTY)
+    except OSError:
+        yield  # the SDK's open reports a missing or forbidden port in its own words
+        return
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise InputError(
+                "--port", None, f"{port} is in use by another linkwright drive; one run per servo"
+            ) from None
+        yield
+    finally:
+        os.close(fd)
 
 
 def _report(result: RunResult, args: argparse.Namespace) -> int:

@@ -9,6 +9,8 @@ import json
 import os
 import re
 import signal
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -223,6 +225,36 @@ def test_a_log_folder_that_cannot_be_written_stops_before_the_servo(
         cli.run_drive(drive_args(linkage_dir, servo.port_name))
     assert servo.read_item("torque_enable") == 0
     assert abs(servo.crank_angle_deg - before) < 0.5
+
+
+HOLD_PORT = """
+import fcntl, os, sys, time
+fd = os.open(sys.argv[1], os.O_RDONLY | os.O_NONBLOCK | os.O_NOCTTY)
+fcntl.flock(fd, fcntl.LOCK_EX)
+print("held", flush=True)
+time.sleep(30)
+"""
+
+
+def test_a_second_drive_on_a_held_port_stops_before_the_servo(
+    linkage_dir: Path, servo: VirtualServo
+) -> None:
+    """Another run holds the port: this one is exit 2 naming it, and the servo is left as
+    it was (not homed, torque off); once the port is free, a run goes through."""
+    holder = subprocess.Popen(
+        [sys.executable, "-c", HOLD_PORT, servo.port_name], stdout=subprocess.PIPE, text=True
+    )
+    try:
+        assert holder.stdout is not None and holder.stdout.readline().strip() == "held"
+        before = servo.crank_angle_deg
+        with pytest.raises(InputError, match="in use by another linkwright drive"):
+            cli.run_drive(drive_args(linkage_dir, servo.port_name, "--cycles", "1"))
+        assert servo.read_item("torque_enable") == 0
+        assert abs(servo.crank_angle_deg - before) < 0.5
+    finally:
+        holder.kill()
+        holder.wait()
+    assert cli.run_drive(drive_args(linkage_dir, servo.port_name, "--cycles", "1")) == 0
 
 
 def test_dry_run_plays_the_plan_without_a_port(linkage_dir: Path) -> None:
