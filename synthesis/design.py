@@ -292,18 +292,38 @@ class _Range(NamedTuple):
         if self.high is None:
             return f"{kind} {'>' if self.low_open else '>='} {self.low:g}"
         left, right = "(" if self.low_open else "[", ")" if self.high_open else "]"
-        return f"{kind} in {left}{self.low:g}, {self.high:g}{right}"
+        low, high = (
+            (str(int(self.low)), str(int(self.high)))
+            if self.integer
+            else (f"{self.low:g}", f"{self.high:g}")
+        )
+        return f"{kind} in {left}{low}, {high}{right}"
 
 
-_WEIGHT_RANGE = _Range(integer=False, low=0.0)
+# Upper bounds, so that one number cannot ask for unbounded work or memory: each far beyond
+# any design (the paper's settings are 100,000 samples, 100 particles, 20 iterations, 1 deg
+# steps) and within what this machine kind can run (README, "design.json").
+MAX_SAMPLES = 10_000_000
+MAX_PARTICLES = 100_000
+MAX_ITERATIONS = 10_000
+MIN_STEP_DEG = 0.01
+MAX_SEED = 2**63 - 1
+MAX_WEIGHT = 1e6
+MAX_SIGMA = 10.0
+# Coordinates within a kilometre, pose angles within ten turns, outlines of at most this
+# many points.
+MAX_COORD_MM = 1e6
+MAX_THETA_DEG = 3600.0
+MAX_POLYGON_POINTS = 10_000
+_WEIGHT_RANGE = _Range(integer=False, low=0.0, high=MAX_WEIGHT)
 _SEARCH_RANGES = {
-    "samples": _Range(integer=True, low=1),
-    "sigma": _Range(integer=False, low=0.0),
-    "particles": _Range(integer=True, low=1),
-    "iterations": _Range(integer=True, low=0),
+    "samples": _Range(integer=True, low=1, high=MAX_SAMPLES),
+    "sigma": _Range(integer=False, low=0.0, high=MAX_SIGMA),
+    "particles": _Range(integer=True, low=1, high=MAX_PARTICLES),
+    "iterations": _Range(integer=True, low=0, high=MAX_ITERATIONS),
     "min_transmission_deg": _Range(integer=False, low=0.0, high=90.0, high_open=True),
-    "step_deg": _Range(integer=False, low=0.0, high=45.0, low_open=True),
-    "seed": _Range(integer=True, low=0),
+    "step_deg": _Range(integer=False, low=MIN_STEP_DEG, high=45.0),
+    "seed": _Range(integer=True, low=0, high=MAX_SEED),
 }
 _TOP_KEYS = (
     "format",
@@ -393,10 +413,13 @@ class _Reader:
             raise self.fail(path, f"expected one of {options}, got {_describe(value)}")
         return value
 
-    def number(self, value: object, path: str) -> float:
+    def number(self, value: object, path: str, limit: float = MAX_COORD_MM) -> float:
+        """A finite number within +-limit (default: a coordinate's, in mm)."""
         number = _finite(value)
         if number is None:
             raise self.fail(path, f"expected a finite number, got {_describe(value)}")
+        if abs(number) > limit:
+            raise self.fail(path, f"expected a number within +-{limit:g}, got {number:g}")
         return number
 
     def ranged(self, value: object, path: str, allowed: _Range) -> int | float:
@@ -413,6 +436,8 @@ class _Reader:
     def polygon(self, value: object, path: str) -> FloatArray:
         """A simple polygon as ``(P, 2) float64``, turned counter-clockwise if it was not."""
         items = self.items(value, path, 3, "a list of at least 3 points [x, y]")
+        if len(items) > MAX_POLYGON_POINTS:
+            raise self.fail(path, f"expected at most {MAX_POLYGON_POINTS} points, got {len(items)}")
         points = np.empty((len(items), 2), dtype=np.float64)
         for i, item in enumerate(items):
             point_path = f"{path}[{i}]"
@@ -455,7 +480,9 @@ class _Reader:
         return Pose(
             x_mm=self.number(pose["x"], _key(path, "x")),
             y_mm=self.number(pose["y"], _key(path, "y")),
-            theta_rad=math.radians(self.number(pose["theta_deg"], _key(path, "theta_deg"))),
+            theta_rad=math.radians(
+                self.number(pose["theta_deg"], _key(path, "theta_deg"), MAX_THETA_DEG)
+            ),
         )
 
     def settings(self, value: object, path: str, ranges: dict[str, _Range]) -> dict[str, Any]:

@@ -33,6 +33,10 @@ _MIN_LENGTH_MM = 1e-6
 # Two joints of one link closer than this cannot both be printed (each needs
 # its own pin) and leave the link's rotation ill-defined: rejected.
 MIN_JOINT_SPACING_MM = 1.0
+# Bounds, so that one number cannot ask for unbounded work: crank angles within ten turns
+# (a sweep of 1e6 deg ran verify for minutes), every number within a kilometre in mm.
+MAX_CRANK_DEG = 3600.0
+MAX_LINKAGE_NUMBER = 1e6
 # The first entry of pose_angles_deg must be the crank angle of the joint
 # coordinates (they are both "the first pose"); files carry about 6 digits.
 _ANGLE_TOL_DEG = 1e-3
@@ -293,6 +297,15 @@ class Linkage:
             )
         n = self.pose_angles_deg.size
         if n:
+            far = np.flatnonzero(~(np.abs(self.pose_angles_deg) <= MAX_CRANK_DEG))
+            if far.size:
+                i = int(far[0])
+                raise LinkageError(
+                    source,
+                    f"pose_angles_deg[{i}]",
+                    f"expected a crank angle within +-{MAX_CRANK_DEG:g} deg (ten turns), got "
+                    f"{self.pose_angles_deg[i]:g}",
+                )
             steps = np.diff(self.pose_angles_deg)
             if not (np.all(steps >= 0) or np.all(steps <= 0)):
                 raise LinkageError(source, "pose_angles_deg", "crank angles must be monotonic")
@@ -428,6 +441,10 @@ class _Reader:
             or not math.isfinite(value)
         ):
             raise self.fail(path, f"expected a finite number, got {value!r}")
+        if abs(value) > MAX_LINKAGE_NUMBER:
+            raise self.fail(
+                path, f"expected a number within +-{MAX_LINKAGE_NUMBER:g}, got {float(value):g}"
+            )
         return float(value)
 
     def string(self, value: object, path: str) -> str:

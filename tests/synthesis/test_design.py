@@ -14,6 +14,7 @@ import pytest
 
 from synthesis.design import (
     DESIGN_FORMAT,
+    MAX_POLYGON_POINTS,
     SearchSettings,
     Weights,
     load_design,
@@ -422,27 +423,42 @@ FIELD_CASES = [
     (("moving_bodies", 0, "poses", 1, "x"), [1], "moving_bodies[0].poses[1].x", "got [1]"),
     # weights
     (("weights", "speed"), 1, "weights.speed", "allowed: accuracy, smoothness, location, size"),
-    (("weights", "location"), -1, "weights.location", "number >= 0, got -1"),
-    (("weights", "size"), math.nan, "weights.size", "number >= 0, got NaN"),
+    (("weights", "location"), -1, "weights.location", "number in [0, 1e+06], got -1"),
+    (("weights", "size"), math.nan, "weights.size", "in [0, 1e+06], got NaN"),
     (("weights", "accuracy"), "1", "weights.accuracy", "got '1'"),
     (("weights", "smoothness"), False, "weights.smoothness", "got false"),
     # search
     (("search", "jobs"), 2, "search.jobs", "allowed: samples, sigma, particles, iterations"),
-    (("search", "samples"), 0, "search.samples", "integer >= 1, got 0"),
-    (("search", "samples"), True, "search.samples", "integer >= 1, got true"),
-    (("search", "samples"), 10.0, "search.samples", "integer >= 1, got 10.0"),
+    (("search", "samples"), 0, "search.samples", "integer in [1, 10000000], got 0"),
+    (("search", "samples"), True, "search.samples", "integer in [1, 10000000], got true"),
+    (("search", "samples"), 10.0, "search.samples", "integer in [1, 10000000], got 10.0"),
     (("search", "samples"), "10", "search.samples", "got '10'"),
-    (("search", "sigma"), -0.1, "search.sigma", "number >= 0, got -0.1"),
+    (("search", "sigma"), -0.1, "search.sigma", "number in [0, 10], got -0.1"),
     (("search", "sigma"), math.inf, "search.sigma", "got Infinity"),
-    (("search", "particles"), 0, "search.particles", "integer >= 1"),
-    (("search", "iterations"), -1, "search.iterations", "integer >= 0, got -1"),
-    (("search", "iterations"), 2.5, "search.iterations", "integer >= 0"),
+    (("search", "particles"), 0, "search.particles", "integer in [1, 100000]"),
+    (("search", "iterations"), -1, "search.iterations", "integer in [0, 10000], got -1"),
+    (("search", "iterations"), 2.5, "search.iterations", "integer in [0, 10000]"),
     (("search", "min_transmission_deg"), 90, "search.min_transmission_deg", "in [0, 90), got 90"),
     (("search", "min_transmission_deg"), -1, "search.min_transmission_deg", "in [0, 90)"),
-    (("search", "step_deg"), 0, "search.step_deg", "in (0, 45], got 0"),
-    (("search", "step_deg"), 45.5, "search.step_deg", "in (0, 45], got 45.5"),
-    (("search", "seed"), -1, "search.seed", "integer >= 0, got -1"),
-    (("search", "seed"), 1.5, "search.seed", "integer >= 0"),
+    (("search", "step_deg"), 0, "search.step_deg", "in [0.01, 45], got 0"),
+    (("search", "step_deg"), 45.5, "search.step_deg", "in [0.01, 45], got 45.5"),
+    (("search", "seed"), -1, "search.seed", "integer in [0, 9223372036854775807], got -1"),
+    (("search", "seed"), 1.5, "search.seed", "integer in [0, "),
+    # bounds: one number must not ask for unbounded work (issue 15)
+    (("search", "samples"), 10**12, "search.samples", "in [1, 10000000], got 1000000000000"),
+    (("search", "step_deg"), 1e-9, "search.step_deg", "in [0.01, 45], got 1e-09"),
+    (("search", "particles"), 10**9, "search.particles", "in [1, 100000]"),
+    (("search", "iterations"), 10**9, "search.iterations", "in [0, 10000]"),
+    (("weights", "accuracy"), 1e308, "weights.accuracy", "in [0, 1e+06], got 1e+308"),
+    (("search", "sigma"), 1e200, "search.sigma", "in [0, 10]"),
+    (("moving_bodies", 0, "poses", 1, "x"), 1e200, "moving_bodies[0].poses[1].x", "+-1e+06"),
+    (
+        ("moving_bodies", 0, "poses", 1, "theta_deg"),
+        1e6,
+        "moving_bodies[0].poses[1].theta_deg",
+        "within +-3600, got 1e+06",
+    ),
+    (("fixed_bodies", 0, "polygon", 0, 0), -2e6, "fixed_bodies[0].polygon[0][0]", "+-1e+06"),
 ]
 
 
@@ -564,3 +580,15 @@ def test_dataclasses_check_their_own_invariants() -> None:
         replace(bed, linkage_region=np.zeros((4, 3)))
     with pytest.raises(ValueError, match="unique"):
         replace(design, moving_bodies=(bed, replace(lid, name="bed")))
+
+
+def test_an_outline_of_too_many_points_is_rejected() -> None:
+    """A 2.3M-point polygon ran without end; outlines stop at MAX_POLYGON_POINTS."""
+    data = full()
+    t = np.linspace(0.0, 2.0 * np.pi, MAX_POLYGON_POINTS + 1, endpoint=False)
+    set_at(data, ("fixed_bodies", 0, "polygon"), np.c_[np.cos(t), np.sin(t)].tolist())
+    error = rejected(data)
+    assert error.field == "fixed_bodies[0].polygon"
+    assert f"at most {MAX_POLYGON_POINTS} points, got {MAX_POLYGON_POINTS + 1}" in error.reason
+    set_at(data, ("fixed_bodies", 0, "polygon"), (100 * np.c_[np.cos(t), np.sin(t)])[::2].tolist())
+    parse_design(data, "fine")  # half as many: accepted

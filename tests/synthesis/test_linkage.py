@@ -393,3 +393,20 @@ def test_ground_pivots_closer_than_a_pin_are_rejected() -> None:
     ) as info:
         chain_linkage(xy, ["bed"])
     assert info.value.field == "joints.r0"
+
+
+def test_one_number_cannot_ask_for_unbounded_work() -> None:
+    """A crank angle of 1e6 deg ran verify for minutes and drive --dry-run without end; a
+    coordinate of 1e200 overflowed downstream. Both are rejected with the field named."""
+    xy = {"q0": [0.0, 0.0], "r0": [100.0, 0.0], "p1": [18.0, 24.0], "q1": [110.0, 90.0]}
+    lk = chain_linkage(xy, ["bed"], [53.13010235415598, 90.0])
+    data = lk.to_json()
+    data["pose_angles_deg"] = [53.13010235415598, 1e6]
+    with pytest.raises(LinkageError) as err:
+        parse_linkage(data, "far.json")
+    assert err.value.field == "pose_angles_deg[1]" and "ten turns" in err.value.reason
+    data = lk.to_json()
+    data["joints"]["q1"]["xy"] = [1e200, 0.0]
+    with pytest.raises(LinkageError) as err:
+        parse_linkage(data, "huge.json")
+    assert err.value.field == "joints.q1.xy[0]" and "within +-1e+06" in err.value.reason
