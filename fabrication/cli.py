@@ -11,6 +11,9 @@ from fabrication.params import FabParams
 from synthesis.errors import InputError
 from synthesis.fileio import folder_lock
 
+# Crank angles the fabrication check may step through: a tenth of a degree over a turn.
+MAX_CHECK_ANGLES = 3600
+
 # option -> (FabParams field, help); every length in mm.
 _LENGTHS = {
     "--link-height": ("link_height_mm", "LD, height of a link plate"),
@@ -77,7 +80,8 @@ def params_from_args(args: argparse.Namespace) -> FabParams:
         return FabParams(**values, segments=args.segments, servo_hub=not args.no_servo_hub)
     except ValueError as exc:
         field = str(exc).split(" ", 1)[0]
-        option = next((o for o, (n, _) in _LENGTHS.items() if n == field), "fabricate")
+        options = {n: o for o, (n, _) in _LENGTHS.items()} | {"segments": "--segments"}
+        option = options.get(field, "fabricate")
         raise InputError(option, None, str(exc)) from exc
 
 
@@ -86,8 +90,12 @@ def run(args: argparse.Namespace) -> int:
     from fabrication.pipeline import fabricate
 
     params = params_from_args(args)
-    if args.check_angles < 1:
-        raise InputError("--check-angles", None, f"expected at least 1, got {args.check_angles}")
+    if not 1 <= args.check_angles <= MAX_CHECK_ANGLES:
+        raise InputError(
+            "--check-angles",
+            None,
+            f"expected 1 to {MAX_CHECK_ANGLES} (a tenth of a degree), got {args.check_angles}",
+        )
     if args.coupon:
         if args.output is None:
             raise InputError("--coupon", None, "give the folder to write with -o DIR")

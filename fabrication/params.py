@@ -28,6 +28,12 @@ HORN_SCREW_HEAD_MM = 4.2
 HORN_SCREW_HEAD_DEPTH_MM = 2.2
 
 
+# Bounds of the settings: no printed part is a metre long, and a circle of more sides than
+# this is finer than any printer (a million sides ran out of memory building the solids).
+MAX_LENGTH_MM = 1000.0
+MIN_SEGMENTS, MAX_SEGMENTS = 12, 512
+
+
 @dataclass(frozen=True, slots=True)
 class FabParams:
     """The parametric model, every length in mm.
@@ -69,8 +75,12 @@ class FabParams:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a positive number of mm, got {value!r}")
-        if self.segments < 12:
-            raise ValueError(f"segments must be at least 12, got {self.segments}")
+            if value > MAX_LENGTH_MM:
+                raise ValueError(f"{name} must be at most {MAX_LENGTH_MM:g} mm, got {value:g}")
+        if not MIN_SEGMENTS <= self.segments <= MAX_SEGMENTS:
+            raise ValueError(
+                f"segments must be in [{MIN_SEGMENTS}, {MAX_SEGMENTS}], got {self.segments}"
+            )
         if self.clearance_mm >= self.gap_mm:
             raise ValueError(
                 f"clearance_mm ({self.clearance_mm}) must be smaller than gap_mm "

@@ -97,12 +97,18 @@ def test_options_reach_the_parts(stage_folder: Path, tmp_path: Path) -> None:
         (["--gap", "0.1"], "--clearance"),  # clearance must be smaller than the gap
         (["--link-height", "-1"], "--link-height"),
         (["--link-width", "5"], "--link-width"),
+        # one number must not ask for unbounded work (issue 15)
+        (["--link-height", "1e308"], "--link-height"),
+        (["--segments", "100000"], "--segments"),
+        (["--segments", "4"], "--segments"),
+        (["--check-angles", "100000"], "--check-angles"),
     ],
 )
 def test_bad_options_name_themselves(stage_folder: Path, argv: list[str], option: str) -> None:
     with pytest.raises(InputError) as info:
         _run(["fabricate", str(stage_folder), *argv])
-    assert option in str(info.value) or option.lstrip("-").replace("-", "_") in str(info.value)
+    assert info.value.source == option or option.lstrip("-").replace("-", "_") in str(info.value)
+    assert not (stage_folder / "fabrication.json").exists()
 
 
 def test_heights_snap_to_layers() -> None:
