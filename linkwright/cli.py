@@ -9,9 +9,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
 import sys
 import threading
+import traceback
 from collections.abc import Sequence
 from pathlib import Path
 from types import FrameType
@@ -134,6 +136,21 @@ def _run(args: argparse.Namespace) -> int:
         # The reader of stdout went away (`| head`): nothing left to say, and no traceback.
         sys.stderr.close()
         return 1
+    except Exception as exc:
+        # A bug, not bad input nor a "no": exit 3, so that a script can tell the three apart.
+        if os.environ.get("LINKWRIGHT_TRACEBACK"):
+            traceback.print_exc()
+        where = (
+            ""
+            if os.environ.get("LINKWRIGHT_TRACEBACK")
+            else ("; run again with LINKWRIGHT_TRACEBACK=1 for the traceback")
+        )
+        print(
+            f"linkwright {args.command}: internal error: {type(exc).__name__}: {exc}{where}; "
+            "please report it with the command and its input files",
+            file=sys.stderr,
+        )
+        return 3
     return status
 
 

@@ -124,3 +124,26 @@ def test_step_must_be_positive(tmp_path: Path, capsys: pytest.CaptureFixture[str
     )  # fmt: skip
     assert status == 2
     assert "--step-deg: must be positive" in capsys.readouterr().err
+
+
+def test_an_internal_error_is_exit_3_in_one_line(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    """A bug (not bad input, not a "no") is exit 3 with one line and how to report it; the
+    traceback only on request."""
+    from synthesis import cli as synthesis_cli
+
+    def boom(args: object) -> int:
+        raise ZeroDivisionError("a bug")
+
+    monkeypatch.setattr(synthesis_cli, "_synth", boom)
+    argv = ["synth", str(ROOT / "examples" / "garbage-truck" / "design.json"), "-o", "o"]
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("LINKWRIGHT_TRACEBACK", raising=False)
+    assert cli.main(argv) == 3
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "internal error: ZeroDivisionError: a bug" in err
+    assert "please report it" in err and "Traceback" not in err
+    monkeypatch.setenv("LINKWRIGHT_TRACEBACK", "1")
+    assert cli.main(argv) == 3
+    assert "Traceback" in capsys.readouterr().err
