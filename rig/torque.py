@@ -6,7 +6,6 @@ compare) and the conversion of the servo's current (or load) to torque.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -15,6 +14,7 @@ from numpy.typing import NDArray
 
 from rig.control_table import ServoModel
 from synthesis.errors import InputError
+from synthesis.fileio import read_json
 
 FloatArray = NDArray[np.float64]
 
@@ -43,10 +43,7 @@ def load_predicted_torque(out_dir: Path) -> PredictedTorque | None:
     path = out_dir / "verify.json"
     if not path.is_file():
         return None
-    try:
-        verify = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise InputError(str(path), None, f"not readable JSON: {exc}") from exc
+    verify = read_json(path, InputError)  # not UTF-8, too deep, not JSON: exit 2, named
     torque = verify.get("torque") if isinstance(verify, dict) else None
     if not isinstance(torque, dict) or "crank_deg" not in torque or "torque_Nm" not in torque:
         return None  # a verify.json without a torque prediction: nothing to compare

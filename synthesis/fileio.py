@@ -121,9 +121,14 @@ def write_stage(
     """
     owned = list(files)
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    with folder_lock(out):
-        _write_stage(out, owned, files, write)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with folder_lock(out):
+            _write_stage(out, owned, files, write)
+    except OSError as exc:
+        # A parent that is a file, a read-only folder, /proc, a full disk: the place is at
+        # fault, not the work, and nothing of this run was left there.
+        raise InputError(str(out), None, f"cannot write there: {exc.strerror or exc}") from exc
 
 
 def _write_stage(

@@ -8,18 +8,16 @@ the one `Linkage` model (A -> q0, B -> r0, C -> p1, D -> q1) for the later stage
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from synthesis.errors import CurveError
-from synthesis.fileio import write_json_atomic
+from synthesis.fileio import read_json, write_json_atomic
 from synthesis.geometry import FloatArray, Pose
 from synthesis.linkage import Linkage, chain_linkage
 
@@ -250,7 +248,7 @@ def parse_fourbar(data: object, source: str) -> FourBar:
 
 
 def load_fourbar(path: str | os.PathLike[str]) -> FourBar:
-    return parse_fourbar(json.loads(Path(path).read_text(encoding="utf-8")), str(path))
+    return parse_fourbar(read_json(path, CurveError), str(path))
 
 
 def save_fourbar(fourbar: FourBar, path: str | os.PathLike[str]) -> None:

@@ -280,3 +280,21 @@ def test_bad_arguments_are_input_errors(linkage_dir: Path, servo: VirtualServo) 
     with pytest.raises(InputError, match=r"linkage\.json"):
         cli.run_drive(drive_args(linkage_dir / "missing", servo.port_name))
     assert servo.read_item("torque_enable") == 0
+
+
+@pytest.mark.parametrize(
+    ("content", "reason"),
+    [
+        (b"\xff\xfe{}", "not UTF-8"),
+        (b"[" * 100_000 + b"]" * 100_000, "nested too deeply"),
+        (b'{"torque": ', "not valid JSON"),
+    ],
+)
+def test_a_broken_verify_json_is_exit_2_before_the_servo(
+    linkage_dir: Path, servo: VirtualServo, content: bytes, reason: str
+) -> None:
+    (linkage_dir / "verify.json").write_bytes(content)
+    with pytest.raises(InputError, match=reason) as info:
+        cli.run_drive(drive_args(linkage_dir, servo.port_name))
+    assert info.value.source == str(linkage_dir / "verify.json")
+    assert servo.read_item("torque_enable") == 0

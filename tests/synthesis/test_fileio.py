@@ -76,7 +76,7 @@ def test_a_failing_writer_changes_nothing(tmp_path: Path) -> None:
     def fail(path: Path) -> None:
         raise OSError("disk full")
 
-    with pytest.raises(OSError, match="disk full"):
+    with pytest.raises(InputError, match="cannot write there: disk full"):
         write_stage(out, {"a.json": _text("2"), "b.json": fail})
     assert _state(out) == {"a.json": "1", "b.json": "1"}
     assert [p.name for p in out.iterdir() if p.name.startswith(".")] == []
@@ -122,3 +122,18 @@ def test_a_folder_another_command_holds_is_exit_2_for_every_writer(
     with folder_lock(folder), folder_lock(folder):  # free now; taken again it nests
         write_stage(folder, {"a.json": _text("1")})
     assert (folder / "a.json").read_text() == "1"
+
+
+@pytest.mark.parametrize("where", ["under-a-file", "proc"])
+def test_a_place_that_cannot_be_written_is_exit_2(
+    tmp_path: Path, where: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    blocker = tmp_path / "a-file"
+    blocker.write_text("mine")
+    out = blocker / "out" if where == "under-a-file" else Path("/proc/linkwright-test/out")
+    design = Path(__file__).parents[2] / "examples" / "garbage-truck" / "design.json"
+    argv = ["synth", str(design), "-o", str(out), "--samples", "200", "--jobs", "1"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert f"{out}: cannot write there" in err and "Traceback" not in err
+    assert blocker.read_text() == "mine"
