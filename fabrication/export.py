@@ -85,11 +85,11 @@ def layout_plates(
     Tallest first in rows; a part larger than the bed gets a plate of its own.
     """
     copies = [p for p in parts for _ in range(p.count)]
-    copies.sort(key=lambda p: -_size(p)[1])
+    copies.sort(key=lambda p: -footprint_mm(p)[1])
     placed: list[tuple[PrintPart, int, float, float]] = []
     plate, x, y, row = 0, 0.0, 0.0, 0.0
     for p in copies:
-        w, h = _size(p)
+        w, h = footprint_mm(p)
         if w > bed_mm or h > bed_mm:
             plate += 1 if (x or y) else 0
             placed.append((p, plate, 0.0, 0.0))
@@ -105,7 +105,8 @@ def layout_plates(
     return placed
 
 
-def _size(p: PrintPart) -> tuple[float, float]:
+def footprint_mm(p: PrintPart) -> tuple[float, float]:
+    """Width and depth of a part as it lies on the print bed [mm]."""
     b = p.solid.bounding_box()
     return b[3] - b[0], b[4] - b[1]
 
@@ -122,7 +123,7 @@ def plate_offsets_mm(
     n_plates = 1 + max((k for _, k, _, _ in placed), default=0)
     widths = [bed_mm] * n_plates
     for p, k, x, _ in placed:
-        widths[k] = max(widths[k], x + _size(p)[0])
+        widths[k] = max(widths[k], x + footprint_mm(p)[0])
     return [float(sum(widths[:k])) + k * PLATE_GAP_MM for k in range(n_plates)]
 
 

@@ -184,7 +184,17 @@ def fabricate(
 
     start = time.perf_counter()
     parts = export.print_parts(assembly)
-    plates = export.plate_solids(parts, params.bed_size_mm)
+    bed = params.bed_size_mm
+    oversize = [
+        f"part {p.name} is {w:.0f} x {h:.0f} mm, larger than the {bed:g} mm print bed "
+        "(--bed-size): it gets a plate of its own and will not fit the printer in one piece"
+        for p in parts
+        for w, h in [export.footprint_mm(p)]
+        if w > bed or h > bed
+    ]
+    if oversize:
+        assembly = replace(assembly, warnings=(*assembly.warnings, *oversize))
+    plates = export.plate_solids(parts, bed)
     files: dict[str, Callable[[Path], None]] = {
         "parts": export.write_stl_folder(parts),
         "assembly.3mf": export.write_3mf([(p.name, p.solid) for p in assembly.parts]),

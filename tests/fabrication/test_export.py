@@ -189,3 +189,21 @@ def test_part_files_are_distinct_when_names_slug_alike(assembly: Assembly) -> No
     assert len(files) == len(set(files))
     assert {"parts/a-b.stl", "parts/a-b-2.stl", "parts/a-b-3.stl"} <= set(files)
     assert all(f.count("/") == 1 and f.startswith("parts/") for f in files)
+
+
+def test_a_part_larger_than_the_bed_is_a_warning(
+    stage_folder: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The default bed takes every part of the four-bar; a 40 mm bed does not, and each part
+    too large for it is named in a warning with its size."""
+    assert _run(["fabricate", str(stage_folder), "--no-pictures"]) == 0
+    record = json.loads((stage_folder / "fabrication.json").read_text())
+    assert not [w for w in record["warnings"] if "print bed" in w]
+    big = [p for p in record["parts"] if max(p["print_size_mm"][:2]) > 40.0]
+    assert big  # the test means something: some part is over 40 mm
+    capsys.readouterr()
+    assert _run(["fabricate", str(stage_folder), "--no-pictures", "--bed-size", "40"]) == 0
+    record = json.loads((stage_folder / "fabrication.json").read_text())
+    bed = [w for w in record["warnings"] if "larger than the 40 mm print bed" in w]
+    assert {w.split()[1] for w in bed} == {p["name"] for p in big}
+    assert "larger than the 40 mm print bed" in capsys.readouterr().err
