@@ -6,8 +6,11 @@ Everything is written into a temporary folder inside OUT and moved into place at
 
 from __future__ import annotations
 
+import io
 import json
 import re
+import uuid
+import zipfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -238,9 +241,42 @@ def write_3mf(named: Sequence[tuple[str, Manifold]]) -> Callable[[Path], None]:
         scene = trimesh.Scene()
         for name, solid in named:
             scene.add_geometry(to_trimesh(solid), node_name=name, geom_name=name)
-        path.write_bytes(scene.export(file_type="3mf"))
+        path.write_bytes(deterministic_3mf(scene.export(file_type="3mf")))
 
     return write
+
+
+_UUID = re.compile(rb"[0-9a-f]{8}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{12}")
+
+
+def deterministic_3mf(data: bytes) -> bytes:
+    """The same 3MF with its random UUIDs (trimesh draws one per object and build item)
+    replaced by ones derived from their order, so that identical runs write identical
+    files: the n-th UUID becomes uuid5(NAMESPACE_URL, "linkwright-3mf/n")."""
+    source = zipfile.ZipFile(io.BytesIO(data))
+    out = io.BytesIO()
+    with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as target:
+        for info in source.infolist():
+            content = source.read(info)
+            if info.filename.endswith(".model"):
+                content = _stable_uuids(content)
+            fixed = zipfile.ZipInfo(info.filename, date_time=(1980, 1, 1, 0, 0, 0))
+            fixed.compress_type = zipfile.ZIP_DEFLATED
+            target.writestr(fixed, content)
+    return out.getvalue()
+
+
+def _stable_uuids(content: bytes) -> bytes:
+    names: dict[bytes, bytes] = {}
+
+    def stable(match: re.Match[bytes]) -> bytes:
+        key = match.group(0)
+        if key not in names:
+            name = f"linkwright-3mf/{len(names)}"
+            names[key] = str(uuid.uuid5(uuid.NAMESPACE_URL, name)).encode()
+        return names[key]
+
+    return _UUID.sub(stable, content)
 
 
 def write_text(text: str) -> Callable[[Path], None]:

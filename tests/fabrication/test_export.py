@@ -207,3 +207,16 @@ def test_a_part_larger_than_the_bed_is_a_warning(
     bed = [w for w in record["warnings"] if "larger than the 40 mm print bed" in w]
     assert {w.split()[1] for w in bed} == {p["name"] for p in big}
     assert "larger than the 40 mm print bed" in capsys.readouterr().err
+
+
+def test_identical_runs_write_identical_3mf_files(stage_folder: Path, tmp_path: Path) -> None:
+    """trimesh draws a random UUID per object; the written 3MF replaces them by stable ones,
+    so two runs are byte-identical, and the file still loads with every part."""
+    first = tmp_path / "first"
+    assert _run(["fabricate", str(stage_folder), "--no-pictures", "-o", str(first)]) == 0
+    assert _run(["fabricate", str(stage_folder), "--no-pictures"]) == 0
+    for name in ("assembly.3mf", "plate.3mf"):
+        assert (first / name).read_bytes() == (stage_folder / name).read_bytes(), name
+    record = json.loads((stage_folder / "fabrication.json").read_text())
+    loaded = trimesh.load(stage_folder / "assembly.3mf", file_type="3mf")
+    assert len(loaded.geometry) == sum(p["count"] for p in record["parts"])
