@@ -114,13 +114,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     if threading.current_thread() is threading.main_thread():
         previous = signal.signal(signal.SIGTERM, _terminate)
     try:
-        return _run(args)
+        return _handle(args)
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
 
 
-def _run(args: argparse.Namespace) -> int:
+def _handle(args: argparse.Namespace) -> int:
     try:
         status: int = args.handler(args)
     except LinkwrightError as exc:
@@ -138,15 +138,12 @@ def _run(args: argparse.Namespace) -> int:
         return 1
     except Exception as exc:
         # A bug, not bad input nor a "no": exit 3, so that a script can tell the three apart.
+        hint = "; run again with LINKWRIGHT_TRACEBACK=1 for the traceback"
         if os.environ.get("LINKWRIGHT_TRACEBACK"):
             traceback.print_exc()
-        where = (
-            ""
-            if os.environ.get("LINKWRIGHT_TRACEBACK")
-            else ("; run again with LINKWRIGHT_TRACEBACK=1 for the traceback")
-        )
+            hint = ""
         print(
-            f"linkwright {args.command}: internal error: {type(exc).__name__}: {exc}{where}; "
+            f"linkwright {args.command}: internal error: {type(exc).__name__}: {exc}{hint}; "
             "please report it with the command and its input files",
             file=sys.stderr,
         )

@@ -64,8 +64,9 @@ def prune_stale_caches(current: Path, max_age_s: float = STALE_CACHE_S) -> list[
 
 
 if "NUMBA_CACHE_DIR" not in os.environ:
-    numba.config.CACHE_DIR = str(_cache_dir())  # type: ignore[attr-defined]
-    prune_stale_caches(_cache_dir())
+    _CACHE = _cache_dir()  # hashes every source file: once
+    numba.config.CACHE_DIR = str(_CACHE)  # type: ignore[attr-defined]
+    prune_stale_caches(_CACHE)
 
 # nogil: the batches are split over threads (`synthesis.synth.threads`), one per core.
 jit = numba.njit(cache=True, nogil=True)

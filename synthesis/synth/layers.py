@@ -228,6 +228,19 @@ def _segment_polygon_distance(
 
 
 @leaf
+def _within(
+    px: float, py: float, seg: FloatArray, n_seg: int, radius: FloatArray, reach: float
+) -> bool:
+    """Whether point p lies within ``radius[k] + reach`` of segment k of a plate, for some
+    k < n_seg (``seg (.., 4)``: x0, y0, x1, y1)."""
+    for k in range(n_seg):
+        r = radius[k] + reach
+        if point_segment_dist2(px, py, seg[k, 0], seg[k, 1], seg[k, 2], seg[k, 3]) < r * r:
+            return True
+    return False
+
+
+@leaf
 def _close_below(below: np.ndarray) -> bool:
     """Close ``below (P, P)`` transitively in place; whether a plate ends below itself."""
     n = below.shape[0]
@@ -362,51 +375,19 @@ def layering_conflict(
             for j in range(n_joints):
                 if on[p, j] or over_pin[p, j]:
                     continue
-                for k in range(n_seg[p]):
-                    reach = radius[p, k] + scene.pin_radius_mm + margin
-                    d2 = point_segment_dist2(
-                        joints[a, j, 0],
-                        joints[a, j, 1],
-                        seg[p, k, 0],
-                        seg[p, k, 1],
-                        seg[p, k, 2],
-                        seg[p, k, 3],
-                    )
-                    if d2 < reach * reach:
-                        over_pin[p, j] = True
-                        break
+                reach = scene.pin_radius_mm + margin
+                if _within(joints[a, j, 0], joints[a, j, 1], seg[p], n_seg[p], radius[p], reach):
+                    over_pin[p, j] = True
             for j in range(n_joints):
                 q = conn[j]
                 if q < 0 or q == p or over_column[p, q] or fused(p, q):
                     continue
-                for k in range(n_seg[p]):
-                    reach = radius[p, k] + w + margin
-                    d2 = point_segment_dist2(
-                        column[j, 0],
-                        column[j, 1],
-                        seg[p, k, 0],
-                        seg[p, k, 1],
-                        seg[p, k, 2],
-                        seg[p, k, 3],
-                    )
-                    if d2 < reach * reach:
-                        over_column[p, q] = True
-                        break
+                if _within(column[j, 0], column[j, 1], seg[p], n_seg[p], radius[p], w + margin):
+                    over_column[p, q] = True
             # The guide's own column, where its arm meets its fixed body.
-            if has_arm and p != guide and not over_column[p, guide] and not fused(p, guide):
-                for k in range(n_seg[p]):
-                    reach = radius[p, k] + w + margin
-                    d2 = point_segment_dist2(
-                        guide_arm[0],
-                        guide_arm[1],
-                        seg[p, k, 0],
-                        seg[p, k, 1],
-                        seg[p, k, 2],
-                        seg[p, k, 3],
-                    )
-                    if d2 < reach * reach:
-                        over_column[p, guide] = True
-                        break
+            arm = has_arm and p != guide and not over_column[p, guide] and not fused(p, guide)
+            if arm and _within(guide_arm[0], guide_arm[1], seg[p], n_seg[p], radius[p], w + margin):
+                over_column[p, guide] = True
     below = np.zeros((n_plates, n_plates), dtype=np.bool_)
     for j in range(n_joints):
         if conn[j] >= 0:

@@ -584,7 +584,6 @@ def _point_in_quad(px: float, py: float, q: FloatArray) -> bool:
 def _swept_hits(
     chords: FloatArray,
     n: int,
-    closed: bool,
     xy: FloatArray,
     lo: int,
     hi: int,
@@ -596,7 +595,7 @@ def _swept_hits(
     """Whether the area swept by a moving outline meets the polygon ``xy[lo:hi]``.
 
     chords: ``(n, 4)`` each vertex's positions at the two ends of a step (x0, y0, x1, y1),
-    the outline's vertices in order (``closed``: back to the first). The swept area of
+    the outline's vertices in order, back to the first. The swept area of
     vertices moving along their chords is bounded by the outline at both ends (tested
     already) and the chords: it meets the polygon if a chord crosses it, or if the polygon
     lies inside the quadrilateral an edge sweeps. The true motion leaves the chords by its
@@ -610,8 +609,7 @@ def _swept_hits(
             < 0.0
         ):
             return True
-    edges = n if closed else n - 1
-    for v in range(edges):
+    for v in range(n):
         w = v + 1 if v + 1 < n else 0
         quad[0, 0], quad[0, 1] = chords[v, 0], chords[v, 1]
         quad[1, 0], quad[1, 1] = chords[w, 0], chords[w, 1]
@@ -649,17 +647,15 @@ def _body_chords(
 @leaf
 def _swept_subject(
     q: int,
-    ja: FloatArray,
     fa: FloatArray,
-    jb: FloatArray,
     fb: FloatArray,
-    fam: FamilyArrays,
     scene: Scene,
     chords: FloatArray,
     quad: FloatArray,
 ) -> bool:
     """Whether subject q (numbered as in `_clearances`) may meet its obstacle within a step
-    from joints/frames (ja, fa) to (jb, fb), by the swept-area test of `_swept_hits`."""
+    from frames fa to fb, by the swept-area test of `_swept_hits` (a link's plate: always
+    may, and the step is bisected)."""
     n_bodies = fa.shape[0]
     tol = scene.tol
     if q < n_bodies:
@@ -672,7 +668,6 @@ def _swept_subject(
             if _swept_hits(
                 chords,
                 n,
-                True,
                 fixed.xy,
                 fixed.start[f],
                 fixed.start[f + 1],
@@ -707,7 +702,6 @@ def _swept_subject(
         return _swept_hits(
             chords,
             hi - lo,
-            True,
             bodies.xy,
             bodies.start[m],
             bodies.start[m + 1],
@@ -716,32 +710,10 @@ def _swept_subject(
             tol,
             quad,
         )
-    q -= n_bodies * (n_bodies - 1) // 2
-    if scene.plate_half_width_mm > 0.0:
-        # A plate sweeps more than its centre line: no proof here, the step is bisected
-        # and the plate's clearance (`_bar_vs_avoid`) measured in between.
-        return True
-    i, j = fam.link_pairs[q, 0], fam.link_pairs[q, 1]
-    chords[0, 0], chords[0, 1], chords[0, 2], chords[0, 3] = ja[i, 0], ja[i, 1], jb[i, 0], jb[i, 1]
-    chords[1, 0], chords[1, 1], chords[1, 2], chords[1, 3] = ja[j, 0], ja[j, 1], jb[j, 0], jb[j, 1]
-    avoid = scene.avoid
-    for r in range(avoid.box.shape[0]):
-        if not _held_to(scene, r, fam.bar_owner[q]):
-            continue
-        if _swept_hits(
-            chords,
-            2,
-            False,
-            avoid.xy,
-            avoid.start[r],
-            avoid.start[r + 1],
-            avoid.inner[r, 0],
-            avoid.inner[r, 1],
-            tol,
-            quad,
-        ):
-            return True
-    return False
+    # A link's plate sweeps more than its centre line (and every plate has width: the
+    # layering settings demand it): no proof here, the step is bisected and the plate's
+    # clearance (`_bar_vs_avoid`) measured in between.
+    return True
 
 
 @jit
@@ -875,9 +847,7 @@ def collision_pass(
             for q in range(n_subj):
                 if clear[sa, q] + clear[sb, q] + depth2 >= travel[q]:
                     continue
-                if _swept_subject(
-                    q, joints[sa], frame[sa], joints[sb], frame[sb], fam, scene, chords, quad
-                ):
+                if _swept_subject(q, frame[sa], frame[sb], scene, chords, quad):
                     free = False
                     break
             if free or level >= checks.bisections:
