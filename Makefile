@@ -7,7 +7,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint types unit bench clean
+.PHONY: demo test lint types unit fuzz bench clean
 
 # MuJoCo renders on the CPU through EGL; no display is needed.
 export MUJOCO_GL := egl
@@ -34,6 +34,11 @@ types: $(STAMP)
 unit: $(STAMP)
 	.ci/system-deps egl chromium
 	$(BIN)/pytest -q
+
+# The fuzzing suite's long profile (tests/fuzz/conftest.py); `unit` runs its short one.
+fuzz: $(STAMP)
+	.ci/system-deps egl
+	LINKWRIGHT_FUZZ=long $(BIN)/pytest -q tests/fuzz
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/kinematics.py

@@ -23,8 +23,8 @@ from linkwright import __version__, pipeline
 from rig import cli as rig_cli
 from sim import cli as sim_cli
 from synthesis import cli as synthesis_cli
-from synthesis.design import read_design
-from synthesis.errors import InputError, LinkwrightError, Terminated
+from synthesis.design import MAX_STEP_DEG, MIN_STEP_DEG, read_design
+from synthesis.errors import LinkwrightError, Terminated, check_option
 from synthesis.fileio import check_output_folder, write_json_atomic, write_stage, write_text_atomic
 from synthesis.linkage import load_linkage
 from synthesis.motion import simulate_motion
@@ -64,8 +64,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    if not args.step_deg > 0:
-        raise InputError("--step-deg", None, f"must be positive, got {args.step_deg}")
+    check_option("--step-deg", args.step_deg, MIN_STEP_DEG, MAX_STEP_DEG)
     check_output_folder(args.out)
     design = read_design(args.design)
     linkage = load_linkage(args.linkage)

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from linkwright.report import ReportInput, StageOutcome, build_report, part_pictures
+from synthesis.cli import check_synth_options
 from synthesis.design import load_design, read_design
 from synthesis.errors import InputError, LinkwrightError
 from synthesis.fileio import check_output_folder, folder_lock, write_text_atomic
@@ -300,11 +301,7 @@ def _common(p: argparse.ArgumentParser, default_servo: str, servos: list[str]) -
 
 
 def _options(args: argparse.Namespace) -> DesignOptions:
-    for option, value in (("--samples", args.samples), ("--jobs", args.jobs)):
-        if value is not None and value < 1:
-            raise InputError(option, None, f"must be a positive integer, got {value}")
-    if args.seed is not None and args.seed < 0:
-        raise InputError("--seed", None, f"must be >= 0, got {args.seed}")
+    check_synth_options(args.samples, args.seed, args.jobs)
     return DesignOptions(args.samples, args.seed, args.jobs, args.servo, not args.no_render)
 
 

@@ -11,6 +11,7 @@ import fcntl
 import math
 import os
 import signal
+import stat
 import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -20,10 +21,23 @@ from typing import Any
 
 import numpy as np
 
-from rig.control_table import BAUD_RATES_BPS, MODELS_BY_NAME
-from rig.driver import Servo, latency_timer_warning, scan
+from rig.control_table import (
+    ACCEL_REV_PER_MIN2_PER_UNIT,
+    BAUD_RATES_BPS,
+    MODELS_BY_NAME,
+    VELOCITY_RPM_PER_UNIT,
+)
+from rig.driver import Servo, candidate_ports, latency_timer_warning, scan
 from rig.errors import RunStoppedError, ServoError
-from rig.session import DriveOptions, RunResult, drive, dry_run, new_log_paths, prepare_servo
+from rig.session import (
+    DRY_RUN_RATE_HZ,
+    DriveOptions,
+    RunResult,
+    drive,
+    dry_run,
+    new_log_paths,
+    prepare_servo,
+)
 from rig.torque import PredictedTorque, load_predicted_torque
 from rig.trajectory import CrankPlan
 from rig.virtual_servo import VirtualServo, add_arguments, parse_fault, serve_forever
@@ -115,20 +129,41 @@ def register(subparsers: Any) -> None:
     servo_parser.set_defaults(handler=run_virtual_servo)
 
 
+# Upper bounds, so that one number cannot ask for a run (or a dry-run log) without end.
+MAX_CYCLES = 10_000
+MAX_SPEED_RPM = 100.0  # above any X-series servo's no-load speed (XL430-W250: 61 rpm)
+MAX_ACCEL_RPM_PER_S = 10_000.0
+MAX_DWELL_S = 3600.0
+MAX_RATE_HZ = 1000.0
+MAX_FOLLOWING_ERROR_DEG = 360.0
+MAX_RUN_S = 24 * 3600.0
+MAX_DRY_RUN_ROWS = 1_000_000
+
+
 def drive_options(args: argparse.Namespace) -> DriveOptions:
     """`DriveOptions` from the arguments, each checked with a message naming its option."""
-    _positive_int(args.cycles, "--cycles")
-    for value, option in (
-        (args.speed_rpm, "--speed-rpm"),
-        (args.accel_rpm_per_s, "--accel-rpm-per-s"),
-        (args.max_following_error_deg, "--max-following-error-deg"),
+    if not 1 <= args.cycles <= MAX_CYCLES:
+        raise InputError("--cycles", None, f"must be 1..{MAX_CYCLES}, got {args.cycles}")
+    # The registers count 0.229 rpm and 3.58 rpm/s: a smaller value would run faster
+    # than asked.
+    lowest_accel = ACCEL_REV_PER_MIN2_PER_UNIT / 60.0
+    for value, option, low, high in (
+        (args.speed_rpm, "--speed-rpm", VELOCITY_RPM_PER_UNIT, MAX_SPEED_RPM),
+        (args.accel_rpm_per_s, "--accel-rpm-per-s", lowest_accel, MAX_ACCEL_RPM_PER_S),
+        (args.dwell_s, "--dwell-s", 0.0, MAX_DWELL_S),
+        (args.rate_hz, "--rate-hz", 0.0, MAX_RATE_HZ),
     ):
-        if not (math.isfinite(value) and value > 0):
-            raise InputError(option, None, f"must be a positive number, got {value}")
-    if not (math.isfinite(args.dwell_s) and args.dwell_s >= 0):
-        raise InputError("--dwell-s", None, f"must be >= 0, got {args.dwell_s}")
-    if not (math.isfinite(args.rate_hz) and args.rate_hz >= 0):
-        raise InputError("--rate-hz", None, f"must be >= 0, got {args.rate_hz}")
+        if not (math.isfinite(value) and low <= value <= high):
+            raise InputError(option, None, f"must be in [{low:g}, {high:g}], got {value:g}")
+    if not (
+        math.isfinite(args.max_following_error_deg)
+        and 0 < args.max_following_error_deg <= MAX_FOLLOWING_ERROR_DEG
+    ):
+        raise InputError(
+            "--max-following-error-deg",
+            None,
+            f"must be in (0, {MAX_FOLLOWING_ERROR_DEG:g}], got {args.max_following_error_deg:g}",
+        )
     if not (0 < args.torque_limit_pct <= 100):
         raise InputError(
             "--torque-limit-pct", None, f"must be in (0, 100], got {args.torque_limit_pct}"
@@ -147,11 +182,6 @@ def drive_options(args: argparse.Namespace) -> DriveOptions:
         bus_watchdog_ms=args.bus_watchdog_ms,
         reverse=args.reverse,
     )
-
-
-def _positive_int(value: int, option: str) -> None:
-    if value < 1:
-        raise InputError(option, None, f"must be >= 1, got {value}")
 
 
 def load_pose_angles_deg(out_dir: Path) -> np.ndarray:
@@ -180,6 +210,13 @@ def run_drive(args: argparse.Namespace) -> int:
     plan = CrankPlan.through_poses(
         angles, cycles=options.cycles, profile=options.profile(), dwell_s=options.dwell_s
     )
+    if plan.total_s > MAX_RUN_S:
+        raise InputError(
+            "--cycles",
+            None,
+            f"the run would take {plan.total_s / 3600:.1f} h, more than {MAX_RUN_S / 3600:g} h: "
+            "fewer --cycles, a higher --speed-rpm or a shorter --dwell-s",
+        )
     prediction = load_predicted_torque(out_dir)
     log_path, summary_path = new_log_paths(out_dir)
     try:
@@ -203,6 +240,14 @@ def _drive(
     if args.dry_run:
         if args.port:
             raise InputError("--port", None, "--dry-run drives no servo; leave --port out")
+        rows = plan.total_s * (options.rate_hz or DRY_RUN_RATE_HZ)
+        if rows > MAX_DRY_RUN_ROWS:
+            raise InputError(
+                "--rate-hz",
+                None,
+                f"the dry run's log would have {rows:.3g} rows, more than {MAX_DRY_RUN_ROWS:g} "
+                "(about 100 MB): a lower --rate-hz or fewer --cycles",
+            )
         return _report(dry_run(plan, options, log_path), args)
     if not args.port:
         raise InputError("--port", None, "required (or --dry-run); try --port auto")
@@ -218,7 +263,14 @@ def _drive(
             "stdin is not a terminal, so the crank position cannot be confirmed: put the crank "
             "at the first pose and pass --assume-calibrated (or --keep-homing)",
         )
-    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    # Ctrl-C must stop the servo however drive was started. A process started in the
+    # background by a non-interactive shell (a CI job, `cmd &` in a script) inherits
+    # SIGINT ignored, and Python then installs no KeyboardInterrupt handler: a
+    # `kill -INT` would be dropped and the run would play to its end.
+    previous = {
+        signal.SIGTERM: signal.signal(signal.SIGTERM, _raise_interrupt),
+        signal.SIGINT: signal.signal(signal.SIGINT, signal.default_int_handler),
+    }
     try:
         with (
             port_lock(port),
@@ -233,7 +285,8 @@ def _drive(
             )
             result = drive(servo, plan, options, log_path, summary_path, prediction=prediction)
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
     return _report(result, args)
 
 
@@ -279,6 +332,7 @@ def _raise_interrupt(signum: int, frame: FrameType | None) -> None:
 
 def _resolve_port(port: str, baud: int, dxl_id: int) -> str:
     if port != "auto":
+        _check_port(port)
         return port
     found = scan(baud_rates_bps=[baud], ids=[dxl_id])
     if not found:
@@ -287,6 +341,19 @@ def _resolve_port(port: str, baud: int, dxl_id: int) -> str:
             "/dev/ttyACM*; check power and wiring, or give --port"
         )
     return found[0].port
+
+
+def _check_port(port: str) -> None:
+    """A --port that names no serial device is bad input (exit 2), not a servo failure."""
+    try:
+        mode = Path(port).stat().st_mode
+    except OSError as exc:
+        here = ", ".join(candidate_ports()) or "none found"
+        raise InputError(
+            "--port", None, f"{port}: {exc.strerror}; serial ports here: {here} (or --port auto)"
+        ) from None
+    if not stat.S_ISCHR(mode):
+        raise InputError("--port", None, f"{port} is not a serial device (a character device)")
 
 
 def _prompt_calibration(first_pose_deg: float) -> Callable[[], None]:

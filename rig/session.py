@@ -510,9 +510,13 @@ def _write_summary(result: RunResult, servo: Servo, plan: CrankPlan, options: Dr
     result.summary_path.write_text(json.dumps(summary, indent=2) + "\n")
 
 
+# The rate of a dry run's log when --rate-hz is 0 (as fast as the bus allows: no bus here).
+DRY_RUN_RATE_HZ = 100.0
+
+
 def dry_run(plan: CrankPlan, options: DriveOptions, log_path: Path) -> RunResult:
     """The run's goal and expected trajectory at ``rate_hz``, without a servo (not in real time)."""
-    period_s = 1.0 / (options.rate_hz if options.rate_hz > 0 else 100.0)
+    period_s = 1.0 / (options.rate_hz if options.rate_hz > 0 else DRY_RUN_RATE_HZ)
     t = 0.0
     with RunLog(log_path) as log:
         per_cycle = len(plan.moves) // plan.cycles

@@ -20,6 +20,7 @@ from sim.servo import DEFAULT_SERVO, SERVOS
 from sim.verify import (
     DEFAULT_SAFETY_FACTOR,
     DEFAULT_SPEED_RPM,
+    MAX_PAYLOAD_G,
     Verification,
     VerificationError,
     VerifySettings,
@@ -87,9 +88,11 @@ def parse_payloads(values: list[str]) -> dict[str, float]:
             mass = float(grams)
         except ValueError:
             mass = math.nan
-        if not sep or not name or not math.isfinite(mass) or mass <= 0:
+        if not sep or not name or not (math.isfinite(mass) and 0 < mass <= MAX_PAYLOAD_G):
             raise InputError(
-                "--payload", None, f"expected BODY=GRAMS with GRAMS > 0, got {value!r}"
+                "--payload",
+                None,
+                f"expected BODY=GRAMS with 0 < GRAMS <= {MAX_PAYLOAD_G:g}, got {value!r}",
             )
         payloads[name] = payloads.get(name, 0.0) + mass
     return payloads

@@ -61,6 +61,12 @@ class VerificationError(NoSolutionError):
     """The physics ran and the linkage does not pass (exit status 1)."""
 
 
+# Bounds, so that one number cannot ask for a simulation without end.
+MAX_SIMULATED_S = 600.0
+MAX_SAFETY_FACTOR = 100.0
+MAX_PAYLOAD_G = 1e6
+
+
 @dataclass(frozen=True, slots=True)
 class VerifySettings:
     """How to drive the crank: which servo, how fast, in which gravity, with what load."""
@@ -139,9 +145,11 @@ def verify(
             f"must be in (0, {servo.no_load_speed_rpm:g}] for the {servo.name} "
             f"(its no-load speed), got {settings.speed_rpm:g}",
         )
-    if not settings.safety_factor >= 1.0:
+    if not 1.0 <= settings.safety_factor <= MAX_SAFETY_FACTOR:
         raise InputError(
-            "--safety-factor", None, f"must be at least 1, got {settings.safety_factor:g}"
+            "--safety-factor",
+            None,
+            f"must be in [1, {MAX_SAFETY_FACTOR:g}], got {settings.safety_factor:g}",
         )
     angles = linkage.pose_angles_deg
     if angles.size < 2:
@@ -153,6 +161,14 @@ def verify(
     t_built = time.perf_counter()
     plan = compile_plan(linkage)
     profile = _Profile(float(angles[0]), float(angles[-1]), settings.speed_rpm)
+    if profile.duration_s > MAX_SIMULATED_S:
+        raise InputError(
+            "--speed-rpm",
+            None,
+            f"{settings.speed_rpm:g} rpm over the crank's {abs(angles[-1] - angles[0]):.0f} deg "
+            f"is {profile.duration_s:.0f} s of motion to simulate, more than "
+            f"{MAX_SIMULATED_S:g} s: raise the speed",
+        )
     run = _simulate(built, profile)
     t_simulated = time.perf_counter()
     verification = _judge(

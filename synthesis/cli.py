@@ -9,15 +9,10 @@ import math
 from pathlib import Path
 from typing import Any
 
-from synthesis.design import Design, read_design, save_design
+from synthesis.design import MAX_SAMPLES, MAX_SEED, Design, read_design, save_design
 from synthesis.design_xml import DEFAULT_MM_PER_UNIT, load_xml_design
-from synthesis.errors import InputError
+from synthesis.errors import MAX_JOBS, InputError, check_option
 from synthesis.fileio import check_output_folder, folder_lock
-
-
-def _positive_int(option: str, value: int | None) -> None:
-    if value is not None and value < 1:
-        raise InputError(option, None, f"must be a positive integer, got {value}")
 
 
 def register(subparsers: Any) -> None:
@@ -63,13 +58,17 @@ def register(subparsers: Any) -> None:
     i.set_defaults(handler=_import)
 
 
+def check_synth_options(samples: int | None, seed: int | None, jobs: int | None) -> None:
+    """``--samples``, ``--seed`` and ``--jobs`` (None: not given) within their limits."""
+    check_option("--samples", samples, 1, MAX_SAMPLES)
+    check_option("--seed", seed, 0, MAX_SEED)
+    check_option("--jobs", jobs, 1, MAX_JOBS)
+
+
 def _synth(args: argparse.Namespace) -> int:
     from synthesis.synth.run import progress_bar, synthesize, write_output
 
-    _positive_int("--samples", args.samples)
-    _positive_int("--jobs", args.jobs)
-    if args.seed is not None and args.seed < 0:
-        raise InputError("--seed", None, f"must be >= 0, got {args.seed}")
+    check_synth_options(args.samples, args.seed, args.jobs)
     check_output_folder(args.out)
     design = read_design(args.design)
     with folder_lock(args.out):  # an existing folder: nothing else writes it meanwhile

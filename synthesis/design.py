@@ -307,6 +307,7 @@ MAX_SAMPLES = 10_000_000
 MAX_PARTICLES = 100_000
 MAX_ITERATIONS = 10_000
 MIN_STEP_DEG = 0.01
+MAX_STEP_DEG = 45.0
 MAX_SEED = 2**63 - 1
 MAX_WEIGHT = 1e6
 MAX_SIGMA = 10.0
@@ -315,6 +316,9 @@ MAX_SIGMA = 10.0
 MAX_COORD_MM = 1e6
 MAX_THETA_DEG = 3600.0
 MAX_POLYGON_POINTS = 10_000
+MAX_POSES = 100
+MAX_MOVING_BODIES = 16
+MAX_ITEMS = 1000  # fixed bodies, avoid regions (each list)
 _WEIGHT_RANGE = _Range(integer=False, low=0.0, high=MAX_WEIGHT)
 _SEARCH_RANGES = {
     "samples": _Range(integer=True, low=1, high=MAX_SAMPLES),
@@ -322,7 +326,7 @@ _SEARCH_RANGES = {
     "particles": _Range(integer=True, low=1, high=MAX_PARTICLES),
     "iterations": _Range(integer=True, low=0, high=MAX_ITERATIONS),
     "min_transmission_deg": _Range(integer=False, low=0.0, high=90.0, high_open=True),
-    "step_deg": _Range(integer=False, low=MIN_STEP_DEG, high=45.0),
+    "step_deg": _Range(integer=False, low=MIN_STEP_DEG, high=MAX_STEP_DEG),
     "seed": _Range(integer=True, low=0, high=MAX_SEED),
 }
 _TOP_KEYS = (
@@ -397,9 +401,18 @@ class _Reader:
                 raise self.fail(_key(path, key), "required key is missing")
         return value
 
-    def items(self, value: object, path: str, min_items: int, what: str) -> list[object]:
+    def items(
+        self,
+        value: object,
+        path: str,
+        min_items: int,
+        what: str,
+        max_items: int | None = MAX_ITEMS,
+    ) -> list[object]:
         if not isinstance(value, list) or len(value) < min_items:
             raise self.fail(path, f"expected {what}, got {_describe(value)}")
+        if max_items is not None and len(value) > max_items:
+            raise self.fail(path, f"expected at most {max_items} items, got {len(value)}")
         return value
 
     def string(self, value: object, path: str) -> str:
@@ -435,7 +448,7 @@ class _Reader:
 
     def polygon(self, value: object, path: str) -> FloatArray:
         """A simple polygon as ``(P, 2) float64``, turned counter-clockwise if it was not."""
-        items = self.items(value, path, 3, "a list of at least 3 points [x, y]")
+        items = self.items(value, path, 3, "a list of at least 3 points [x, y]", None)
         if len(items) > MAX_POLYGON_POINTS:
             raise self.fail(path, f"expected at most {MAX_POLYGON_POINTS} points, got {len(items)}")
         points = np.empty((len(items), 2), dtype=np.float64)
@@ -491,6 +504,26 @@ class _Reader:
         return {key: self.ranged(item, _key(path, key), ranges[key]) for key, item in given.items()}
 
 
+# Two key poses closer than this are one pose.
+_SAME_POSE_MM = 1e-6
+_SAME_POSE_RAD = math.radians(1e-6)
+
+
+def _check_every_step_moves(moving: Sequence[MovingBody], read: _Reader) -> None:
+    """Consecutive key poses where no body moves ask for a motion of length zero: the
+    synthesis would pass them with any linkage at all (it used to, with a full sweep)."""
+    poses = np.stack([body.pose_array() for body in moving])  # (K, N, 3)
+    step = np.abs(np.diff(poses, axis=1))  # (K, N - 1, 3)
+    still = np.all(step[..., :2] <= _SAME_POSE_MM, axis=-1) & (step[..., 2] <= _SAME_POSE_RAD)
+    for j in np.flatnonzero(np.all(still, axis=0)):
+        which = "every moving body" if len(moving) > 1 else f"body {moving[0].name!r}"
+        raise read.fail(
+            f"moving_bodies[0].poses[{j + 1}]",
+            f"the same as poses[{j}] for {which}: consecutive key poses must differ "
+            "(nothing moves between them); delete the repeated pose",
+        )
+
+
 def parse_design(data: object, source: str) -> Design:
     """Validate a decoded ``design.json`` value; `source` names the file in messages.
 
@@ -536,7 +569,11 @@ def parse_design(data: object, source: str) -> Design:
 
     moving: list[MovingBody] = []
     moving_items = read.items(
-        top["moving_bodies"], "moving_bodies", 1, "a non-empty list of moving bodies"
+        top["moving_bodies"],
+        "moving_bodies",
+        1,
+        "a non-empty list of moving bodies",
+        MAX_MOVING_BODIES,
     )
     for i, item in enumerate(moving_items):
         path = f"moving_bodies[{i}]"
@@ -544,7 +581,11 @@ def parse_design(data: object, source: str) -> Design:
         label = body_name(body["name"], f"{path}.name")
         polygon = read.polygon(body["polygon"], f"{path}.polygon")
         pose_items = read.items(
-            body["poses"], f"{path}.poses", 2, "a list of at least 2 poses {x, y, theta_deg}"
+            body["poses"],
+            f"{path}.poses",
+            2,
+            "a list of at least 2 poses {x, y, theta_deg}",
+            MAX_POSES,
         )
         poses = tuple(read.pose(p, f"{path}.poses[{j}]") for j, p in enumerate(pose_items))
         if moving and len(poses) != len(moving[0].poses):
@@ -560,6 +601,8 @@ def parse_design(data: object, source: str) -> Design:
         )
         own_avoid = tuple(read.polygon(r, f"{path}.avoid_regions[{j}]") for j, r in enumerate(own))
         moving.append(MovingBody(label, polygon, poses, region, own_avoid))
+
+    _check_every_step_moves(moving, read)
 
     region_items = read.items(
         top.get("avoid_regions", []), "avoid_regions", 0, "a list of polygons"

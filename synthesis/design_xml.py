@@ -39,6 +39,7 @@ _LENGTH_DECIMALS = 6
 # it, so the points agree exactly, but a hand edit may round them. Relative to the
 # outline's bounding-box diagonal.
 _OUTLINE_TOLERANCE = 1e-6
+_MAX_NUMBER = 1e6
 # A decimal number as Qt writes it (QString::number) and as a person types it; float()
 # alone would also take '1_000' and non-ASCII digits. inf and nan match so that they are
 # reported as non-finite rather than as not numbers.
@@ -131,6 +132,10 @@ class _Reader:
         value = float(text)
         if not math.isfinite(value):  # inf, nan, or a literal too large like 1e999
             raise self.fail(path, f"attribute {name!r}: expected a finite number, got {text!r}")
+        if abs(value) > _MAX_NUMBER:  # (design.json's own bounds apply after scaling)
+            raise self.fail(
+                path, f"attribute {name!r}: expected a number within +-{_MAX_NUMBER:g}, got {text}"
+            )
         return value
 
     def numbers(self, element: ET.Element, path: str, names: Sequence[str]) -> list[float]:

@@ -56,3 +56,14 @@ class NoSolutionError(LinkwrightError):
 class Terminated(KeyboardInterrupt):
     """SIGTERM, raised in the main thread like Ctrl-C (every path that stops cleanly on a
     Ctrl-C, the servo's torque-off included, stops the same way), reported as itself."""
+
+
+# Threads or processes one --jobs may ask for.
+MAX_JOBS = 256
+
+
+def check_option(option: str, value: float | None, low: float, high: float) -> None:
+    """`InputError` naming ``option`` unless ``value`` (None: not given) is finite and in
+    ``[low, high]``: one number on a command line must not ask for unbounded work."""
+    if value is not None and not low <= value <= high:  # also False for NaN
+        raise InputError(option, None, f"must be in [{low:g}, {high:g}], got {value:g}")

@@ -159,16 +159,26 @@ def _write_stage(
         shutil.rmtree(tmp, ignore_errors=True)
 
 
+# Every file linkwright reads is far smaller: a 10,000-point polygon is about 0.4 MB.
+MAX_FILE_BYTES = 64 * 1024 * 1024
+
+
 def read_json(path: str | os.PathLike[str], error: type[InputError]) -> object:
     """Read and decode a JSON file people may have edited; every failure is ``error``.
 
     ``error(source, None, message)`` says why: the file cannot be read, is not UTF-8 text
     (a byte-order mark is fine: some editors write one), is not JSON (with the line and
     column), repeats a key within an object (JSON allows it, but the second value would
-    silently win), or nests too deeply.
+    silently win), nests too deeply, holds an integer of more than 4300 digits, or is
+    larger than `MAX_FILE_BYTES`.
     """
     source = str(path)
     try:
+        size = Path(path).stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise error(
+                source, None, f"{size} bytes is more than the {MAX_FILE_BYTES} a file may have"
+            )
         text = Path(path).read_text(encoding="utf-8-sig")
     except OSError as exc:
         raise error(source, None, f"cannot read the file: {exc.strerror or exc}") from exc
@@ -186,6 +196,8 @@ def read_json(path: str | os.PathLike[str], error: type[InputError]) -> object:
         raise error(source, None, message) from exc
     except RecursionError as exc:
         raise error(source, None, "not valid JSON: nested too deeply") from exc
+    except ValueError as exc:  # an integer of more than 4300 digits
+        raise error(source, None, f"not valid JSON here: {str(exc).split(';')[0]}") from exc
 
 
 class _DuplicateKeyError(ValueError):

@@ -36,6 +36,7 @@ MIN_JOINT_SPACING_MM = 1.0
 # Bounds, so that one number cannot ask for unbounded work: crank angles within ten turns
 # (a sweep of 1e6 deg ran verify for minutes), every number within a kilometre in mm.
 MAX_CRANK_DEG = 3600.0
+MAX_POSE_ANGLES = 100  # as many as a design may have poses
 MAX_LINKAGE_NUMBER = 1e6
 # The first entry of pose_angles_deg must be the crank angle of the joint
 # coordinates (they are both "the first pose"); files carry about 6 digits.
@@ -296,6 +297,10 @@ class Linkage:
                 f"the mechanism has {dof} degrees of freedom by the Gruebler count; it must have 1",
             )
         n = self.pose_angles_deg.size
+        if n > MAX_POSE_ANGLES:
+            raise LinkageError(
+                source, "pose_angles_deg", f"expected at most {MAX_POSE_ANGLES} angles, got {n}"
+            )
         if n:
             far = np.flatnonzero(~(np.abs(self.pose_angles_deg) <= MAX_CRANK_DEG))
             if far.size:

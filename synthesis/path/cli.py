@@ -13,7 +13,8 @@ import os
 from pathlib import Path
 from typing import Any
 
-from synthesis.errors import InputError, LinkwrightError, NoSolutionError
+from synthesis.design import MAX_SEED
+from synthesis.errors import MAX_JOBS, LinkwrightError, NoSolutionError, check_option
 from synthesis.fileio import check_output_folder, write_bytes_atomic, write_json_atomic, write_stage
 from synthesis.linkage import save_linkage
 from synthesis.path.curve import load_curve
@@ -40,17 +41,17 @@ def register(sub: Any) -> None:
     p.set_defaults(handler=_path)
 
 
+MAX_TIME_LIMIT_S = 24 * 3600.0
+
 # The files path owns in its folder.
 PATH_FILES = ("fourbar.json", "fourbar.png", "linkage.json", "design.json")
 
 
 def _path(args: argparse.Namespace) -> int:
-    if not args.time_limit > 0:
-        raise InputError("--time-limit", None, f"must be positive, got {args.time_limit}")
-    if not args.threshold > 0:
-        raise InputError("--threshold", None, f"must be positive, got {args.threshold}")
-    if args.jobs < 1:
-        raise InputError("--jobs", None, f"must be at least 1, got {args.jobs}")
+    check_option("--time-limit", args.time_limit, 0.1, MAX_TIME_LIMIT_S)
+    check_option("--threshold", args.threshold, 1e-6, 100.0)
+    check_option("--jobs", args.jobs, 1, MAX_JOBS)
+    check_option("--seed", args.seed, 0, MAX_SEED)
     check_output_folder(args.out)
     curve = load_curve(args.curve)
     settings = PathSettings(args.method, args.time_limit, args.threshold, args.jobs, args.seed)

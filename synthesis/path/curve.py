@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from synthesis.errors import CurveError
-from synthesis.fileio import read_json, write_json_atomic
+from synthesis.fileio import MAX_FILE_BYTES, read_json, write_json_atomic
 from synthesis.geometry import FloatArray
 
 CURVE_FORMAT = "linkwright/curve@1"
@@ -30,6 +30,10 @@ _DUPLICATE_FRACTION = 1e-9
 _SVG_CLOSE_FRACTION = 0.02
 # Points taken along an SVG path; far finer than any feature the sampling looks for.
 _SVG_SAMPLES = 1000
+# Bounds, so that one number cannot ask for unbounded work or overflow the solvers.
+MAX_COORD_MM = 1e6
+MAX_CURVE_POINTS = 100_000
+MIN_EXTENT_MM = 1e-3
 # The solvers' frame: the paper's benchmark curves fit a 4 x 4 box centred at the origin.
 NORMALISED_SIZE = 4.0
 
@@ -114,9 +118,22 @@ def curve_from_points(points: ArrayLike, source: str, field: str, name: str = "c
     if not np.all(np.isfinite(pts)):
         bad = int(np.flatnonzero(~np.all(np.isfinite(pts), axis=1))[0])
         raise CurveError(source, f"{field}[{bad}]", "expected finite coordinates")
+    if len(pts) > MAX_CURVE_POINTS:
+        raise CurveError(
+            source, field, f"expected at most {MAX_CURVE_POINTS} points, got {len(pts)}"
+        )
+    if len(pts) and np.max(np.abs(pts)) > MAX_COORD_MM:
+        bad = int(np.flatnonzero(np.max(np.abs(pts), axis=1) > MAX_COORD_MM)[0])
+        raise CurveError(
+            source, f"{field}[{bad}]", f"expected coordinates within +-{MAX_COORD_MM:g} mm"
+        )
     extent = float(np.max(np.ptp(pts, axis=0))) if len(pts) else 0.0
     if extent <= 0.0:
         raise CurveError(source, field, "all points coincide: a curve needs some extent")
+    if extent < MIN_EXTENT_MM:
+        raise CurveError(
+            source, field, f"the curve is {extent:.3g} mm across, less than {MIN_EXTENT_MM:g} mm"
+        )
     step = np.hypot(*(np.roll(pts, -1, axis=0) - pts).T)
     pts = pts[step > _DUPLICATE_FRACTION * extent]
     if len(pts) < _MIN_POINTS:
@@ -154,6 +171,10 @@ def parse_curve(data: object, source: str) -> Curve:
     raw = data["points"]
     if not isinstance(raw, list):
         raise CurveError(source, "points", f"expected a list of [x, y], got {type(raw).__name__}")
+    if len(raw) > MAX_CURVE_POINTS:
+        raise CurveError(
+            source, "points", f"expected at most {MAX_CURVE_POINTS} points, got {len(raw)}"
+        )
     for i, p in enumerate(raw):
         if not isinstance(p, list) or len(p) != 2:
             raise CurveError(source, f"points[{i}]", f"expected [x, y], got {p!r}")
@@ -176,6 +197,11 @@ def read_svg(path: str | os.PathLike[str]) -> Curve:
     from svgpathtools import Document
 
     source = str(path)
+    size = Path(source).stat().st_size
+    if size > MAX_FILE_BYTES:
+        raise CurveError(
+            source, None, f"{size} bytes is more than the {MAX_FILE_BYTES} a file may have"
+        )
     try:
         doc = Document(source)
         paths = [p for p in doc.paths() if len(p) > 0]

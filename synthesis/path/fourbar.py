@@ -20,6 +20,7 @@ from synthesis.errors import CurveError
 from synthesis.fileio import read_json, write_json_atomic
 from synthesis.geometry import FloatArray, Pose
 from synthesis.linkage import Linkage, chain_linkage
+from synthesis.path.curve import MAX_COORD_MM as MAX_MM
 
 FOURBAR_FORMAT = "linkwright/fourbar@1"
 N_PARAMS = 8
@@ -216,7 +217,7 @@ class FourBar:
 
 
 def parse_fourbar(data: object, source: str) -> FourBar:
-    """Validate decoded ``fourbar.json`` content (used to re-read our own output)."""
+    """Validate decoded ``fourbar.json`` content; `CurveError` names the offending field."""
     required = {"format", "A", "B", "AC", "BD", "CD", "CE", "branch"}
     optional = {"Q", "time_s", "method", "stage", "scip"}
     if not isinstance(data, dict):
@@ -228,22 +229,48 @@ def parse_fourbar(data: object, source: str) -> FourBar:
         raise CurveError(source, key, "missing required key")
     if data["format"] != FOURBAR_FORMAT:
         raise CurveError(source, "format", f"expected {FOURBAR_FORMAT!r}")
-    if data["branch"] not in (1, -1):
+    if data["branch"] not in (1, -1) or isinstance(data["branch"], bool):
         raise CurveError(source, "branch", f"expected 1 or -1, got {data['branch']!r}")
+
+    def number(key: str, value: object, low: float, high: float) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise CurveError(source, key, f"expected a number, got {value!r:.40}")
+        if not low <= value <= high:  # also False for NaN
+            raise CurveError(source, key, f"expected a number in [{low:g}, {high:g}], got {value}")
+        return float(value)
+
+    def point(key: str) -> FloatArray:
+        value = data[key]
+        if not isinstance(value, list) or len(value) != 2:
+            raise CurveError(source, key, f"expected [x, y], got {value!r:.40}")
+        return np.array([number(key, v, -MAX_MM, MAX_MM) for v in value])
+
+    def length(key: str) -> float:
+        return number(key, data[key], 0.0, MAX_MM)
+
+    def text(key: str) -> str:
+        value = data.get(key, "")
+        if not isinstance(value, str):
+            raise CurveError(source, key, f"expected a string, got {value!r:.40}")
+        return value
+
     q = data.get("Q")
+    scip = data.get("scip")
+    if scip is not None and not isinstance(scip, dict):
+        raise CurveError(source, "scip", f"expected an object or null, got {scip!r:.40}")
     return FourBar(
-        np.array(data["A"], dtype=np.float64),
-        np.array(data["B"], dtype=np.float64),
-        float(data["AC"]),
-        float(data["BD"]),
-        float(data["CD"]),
-        float(data["CE"]),
+        point("A"),
+        point("B"),
+        length("AC"),
+        length("BD"),
+        length("CD"),
+        length("CE"),
         int(data["branch"]),
-        math.nan if q is None else float(q),
-        float(data.get("time_s", 0.0)),
-        str(data.get("method", "")),
-        str(data.get("stage", "")),
-        data.get("scip"),
+        math.nan if q is None else number("Q", q, 0.0, math.inf),
+        number("time_s", data.get("time_s", 0.0), 0.0, math.inf),
+        text("method"),
+        text("stage"),
+        scip,
     )
 
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 import multiprocessing as mp
 import queue
+import signal
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -105,6 +106,11 @@ def score(params: FloatArray, dense: FloatArray) -> tuple[float, int]:
 
 
 def _run_task(out: Any, index: int, fn: Callable[..., Any], kwargs: dict[str, Any]) -> None:
+    # The parent handles Ctrl-C and ends its workers with SIGTERM: a worker ignores a
+    # Ctrl-C of its own (a terminal sends it to the whole process group) and dies at
+    # once on SIGTERM, also inside SCIP, without a Python handler's traceback.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     try:
         out.put((index, fn(**kwargs), None))
     except Exception as exc:  # reported to the parent, which carries on with the rest

@@ -239,6 +239,7 @@ def solve_global(
     m = pm.model
     m.setParam("limits/time", max(0.1, time_limit_s - (time.monotonic() - start)))
     m.setParam("parallel/maxnthreads", 1)
+    m.setParam("misc/catchctrlc", False)  # a Ctrl-C is the caller's to handle
     accepted = add_solution(pm, vals) if vals is not None else False
     m.optimize()
     status = str(m.getStatus())

@@ -116,14 +116,16 @@ def test_a_linkage_that_does_not_close_exits_1_and_writes_nothing(
     assert not out.exists()
 
 
-def test_step_must_be_positive(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+@pytest.mark.parametrize("step", ["0", "1e-9", "nan", "90"])
+def test_the_step_is_bounded(tmp_path: Path, capsys: pytest.CaptureFixture[str], step: str) -> None:
+    """1e-9 deg used to ask for billions of steps."""
     example = ROOT / "examples" / "garbage-truck"
     status = cli.main(
         ["simulate", str(example / "design.json"), str(example / "linkage.json"),
-         "-o", str(tmp_path / "o"), "--step-deg", "0"]
+         "-o", str(tmp_path / "o"), "--step-deg", step]
     )  # fmt: skip
     assert status == 2
-    assert "--step-deg: must be positive" in capsys.readouterr().err
+    assert "--step-deg: must be in [0.01, 45]" in capsys.readouterr().err
 
 
 def test_an_internal_error_is_exit_3_in_one_line(

@@ -177,8 +177,17 @@ def test_hold_on_stop_keeps_the_torque_on(linkage_dir: Path, servo: VirtualServo
     assert servo.read_item("bus_watchdog") == 0  # holds past the watchdog
 
 
-def test_ctrl_c_stops_the_run(linkage_dir: Path, servo: VirtualServo) -> None:
-    message, took_s = _stop_run(linkage_dir, servo, lambda: os.kill(os.getpid(), signal.SIGINT))
+@pytest.mark.parametrize("inherited", ["default", "ignored"])
+def test_ctrl_c_stops_the_run(linkage_dir: Path, servo: VirtualServo, inherited: str) -> None:
+    """Also when SIGINT came in ignored, as it does for a background job of a
+    non-interactive shell (a CI run): the drive used to play all 20 cycles then."""
+    previous = signal.signal(
+        signal.SIGINT, signal.SIG_IGN if inherited == "ignored" else signal.default_int_handler
+    )
+    try:
+        message, took_s = _stop_run(linkage_dir, servo, lambda: os.kill(os.getpid(), signal.SIGINT))
+    finally:
+        signal.signal(signal.SIGINT, previous)
     assert "interrupted (Ctrl-C)" in message and "torque off" in message
     assert took_s < 0.5
     assert servo.read_item("torque_enable") == 0
@@ -280,6 +289,51 @@ def test_bad_arguments_are_input_errors(linkage_dir: Path, servo: VirtualServo) 
     with pytest.raises(InputError, match=r"linkage\.json"):
         cli.run_drive(drive_args(linkage_dir / "missing", servo.port_name))
     assert servo.read_item("torque_enable") == 0
+
+
+@pytest.mark.parametrize(
+    ("extra", "reason"),
+    [
+        (("--cycles", "10001"), r"--cycles: must be 1\.\.10000"),
+        (("--speed-rpm", "1e308"), r"--speed-rpm: must be in \[0\.229, 100\]"),
+        (("--speed-rpm", "0.01"), r"--speed-rpm: must be in \[0\.229, 100\]"),
+        (("--accel-rpm-per-s", "nan"), "--accel-rpm-per-s: must be in"),
+        (("--dwell-s", "1e9"), r"--dwell-s: must be in \[0, 3600\]"),
+        (("--rate-hz", "1e6"), r"--rate-hz: must be in \[0, 1000\]"),
+        (("--max-following-error-deg", "1e300"), "--max-following-error-deg: must be in"),
+        (
+            ("--cycles", "10000", "--dwell-s", "3600"),
+            r"the run would take \d+\.\d h, more than 24 h",
+        ),
+    ],
+)
+def test_unbounded_runs_are_refused_before_anything_is_written(
+    linkage_dir: Path, extra: tuple[str, ...], reason: str
+) -> None:
+    """A dry run of 1e308 rpm or a near-endless plan used to write a log without end."""
+    with pytest.raises(InputError, match=reason):
+        cli.run_drive(parse("drive", str(linkage_dir), "--dry-run", *extra))
+    assert not (linkage_dir / "rig").exists()
+
+
+@pytest.mark.parametrize(
+    ("port", "reason"),
+    [
+        (
+            "/dev/no-such-adapter",
+            r"--port: /dev/no-such-adapter: No such file or directory; "
+            r"serial ports here: .*\(or --port auto\)",
+        ),
+        ("/etc/hostname", "--port: /etc/hostname is not a serial device"),
+    ],
+)
+def test_a_port_that_is_no_serial_device_is_exit_2(
+    linkage_dir: Path, port: str, reason: str
+) -> None:
+    """Was exit 1, the code of a servo that failed."""
+    with pytest.raises(InputError, match=reason) as info:
+        cli.run_drive(drive_args(linkage_dir, port))
+    assert info.value.exit_status == 2
 
 
 @pytest.mark.parametrize(

@@ -76,7 +76,8 @@ def _multi_design(linkage: Linkage, bodies: list[tuple[str, list[list[float]], P
                 {
                     "name": name,
                     "polygon": poly,
-                    "poses": [p.to_json(), p.to_json()],
+                    # the first pose is where the body rides; the second only has to differ
+                    "poses": [p.to_json(), {**p.to_json(), "x": p.x_mm + 10.0}],
                     "linkage_region": [[-500, -500], [500, -500], [500, 500], [-500, 500]],
                 }
                 for name, poly, p in bodies

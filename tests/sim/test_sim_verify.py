@@ -201,6 +201,15 @@ def test_cli_rejects_bad_arguments(tmp_path: Path, capsys: pytest.CaptureFixture
     assert "--payload" in capsys.readouterr().err
     assert main(["verify", str(tmp_path), "--speed-rpm", "90"]) == 2
     assert "no-load speed" in capsys.readouterr().err
+    # One number must not ask for a simulation without end (1e-300 rpm), nor overflow.
+    for option, value, reason in (
+        ("--speed-rpm", "1e-300", "s of motion to simulate, more than 600 s"),
+        ("--safety-factor", "1e308", r"--safety-factor: must be in [1, 100]"),
+        ("--payload", "bed=1e308", "0 < GRAMS <= 1e+06"),
+    ):
+        assert main(["verify", str(tmp_path), "--no-render", option, value]) == 2
+        assert reason in capsys.readouterr().err
+    assert not (tmp_path / "verify.json").exists()
 
 
 def test_render_writes_an_animated_gif(tmp_path: Path) -> None:

@@ -326,6 +326,45 @@ def test_not_json_file(tmp_path: Path) -> None:
     assert "not valid JSON" in e.value.reason and "line 2, column 11" in e.value.reason
 
 
+def test_four_identical_poses_are_rejected() -> None:
+    """Used to be accepted, and synthesized with a full sweep."""
+    data = minimal()
+    data["moving_bodies"][0]["poses"] = [{"x": 305, "y": 50, "theta_deg": 0}] * 4
+    error = rejected(data)
+    assert error.field == "moving_bodies[0].poses[1]"
+    assert "the same as poses[0] for body 'bed'" in error.reason
+
+
+def test_a_step_where_no_body_moves_is_rejected_and_one_still_body_is_not() -> None:
+    data = full()
+    bed, lid = data["moving_bodies"]
+    lid["poses"][2] = dict(lid["poses"][1])  # the lid rests while the bed moves: fine
+    parse_design(data, "design.json")
+    bed["poses"][2] = dict(bed["poses"][1])
+    error = rejected(data)
+    assert error.field == "moving_bodies[0].poses[2]"
+    assert "the same as poses[1] for every moving body" in error.reason
+
+
+def test_an_integer_of_5000_digits_is_named_not_a_traceback(tmp_path: Path) -> None:
+    text = json.dumps(minimal()).replace('"x": 296', '"x": ' + "9" * 5000)
+    path = tmp_path / "design.json"
+    path.write_text(text, encoding="utf-8")
+    with pytest.raises(DesignError) as e:
+        load_design(path)
+    assert e.value.field is None and "(4300 digits)" in e.value.reason
+
+
+def test_a_file_too_large_is_refused_before_it_is_read(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    path = tmp_path / "design.json"
+    path.write_text(json.dumps(minimal()), encoding="utf-8")
+    monkeypatch.setattr("synthesis.fileio.MAX_FILE_BYTES", 100)
+    with pytest.raises(DesignError, match=r"bytes is more than the 100 a file may have"):
+        load_design(path)
+
+
 def test_nan_literal_in_file(tmp_path: Path) -> None:
     # Python's json accepts NaN; the validator must still name the field.
     text = json.dumps(minimal()).replace('"x": 296', '"x": NaN')
@@ -450,6 +489,15 @@ FIELD_CASES = [
     (("search", "particles"), 10**9, "search.particles", "in [1, 100000]"),
     (("search", "iterations"), 10**9, "search.iterations", "in [0, 10000]"),
     (("weights", "accuracy"), 1e308, "weights.accuracy", "in [0, 1e+06], got 1e+308"),
+    (
+        ("moving_bodies", 0, "poses"),
+        [{"x": i, "y": 0, "theta_deg": 0} for i in range(101)],
+        "moving_bodies[0].poses",
+        "at most 100 items, got 101",
+    ),
+    (("moving_bodies",), [{}] * 17, "moving_bodies", "at most 16 items, got 17"),
+    (("fixed_bodies",), [{}] * 1001, "fixed_bodies", "at most 1000 items, got 1001"),
+    (("avoid_regions",), [[]] * 1001, "avoid_regions", "at most 1000 items, got 1001"),
     (("search", "sigma"), 1e200, "search.sigma", "in [0, 10]"),
     (("moving_bodies", 0, "poses", 1, "x"), 1e200, "moving_bodies[0].poses[1].x", "+-1e+06"),
     (

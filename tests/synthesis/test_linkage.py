@@ -410,3 +410,9 @@ def test_one_number_cannot_ask_for_unbounded_work() -> None:
     with pytest.raises(LinkageError) as err:
         parse_linkage(data, "huge.json")
     assert err.value.field == "joints.q1.xy[0]" and "within +-1e+06" in err.value.reason
+    data = lk.to_json()
+    data["pose_angles_deg"] = [53.13010235415598 + 0.01 * i for i in range(101)]
+    with pytest.raises(LinkageError) as err:
+        parse_linkage(data, "many.json")
+    assert err.value.field == "pose_angles_deg"
+    assert "at most 100 angles, got 101" in err.value.reason

@@ -5,10 +5,6 @@ and 0.5 deg, determinism, the CLI."""
 from __future__ import annotations
 
 import json
-import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +25,7 @@ from synthesis.synth.problem import make_problem
 from synthesis.synth.run import _pick_layerable, build_linkage, families_for, synthesize
 from synthesis.synth.sampling import Candidates, fit
 from synthesis.synth.sweep import CONSTRAINTS
+from tests.signals import STOPS, stop_after
 from tests.synthesis.newton import NewtonSolver, continuation, slider_crank
 
 SQUARE = [[-5.0, -5.0], [5.0, -5.0], [5.0, 5.0], [-5.0, 5.0]]  # d = 10 mm
@@ -559,6 +556,35 @@ def test_cli_writes_the_whole_folder(tmp_path: Path) -> None:
     assert len(result.pose_angles_deg) == 3
 
 
+def test_a_design_edited_during_the_run_is_not_what_is_stored(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """OUT/design.json is the design the linkage was made for, read once at the start,
+    even when the user saves an edited design.json while synth runs."""
+    import synthesis.synth.run as run
+
+    linkage = chain_linkage(GRASHOF, ["body1"])
+    start = linkage.first_crank_angle_deg
+    design = _design_from(linkage, start + np.array([0.0, 60.0, 120.0]), search={"sigma": 0.5})
+    src = tmp_path / "design.json"
+    src.write_text(json.dumps(design.to_json()))
+    original = load_design(src)
+    edited = design.to_json()
+    edited["name"] = "edited meanwhile"
+    edited["moving_bodies"][0]["poses"][1]["x"] += 50.0
+    real = run.synthesize
+
+    def edit_then_synthesize(*args: Any, **kwargs: Any) -> Any:
+        src.write_text(json.dumps(edited))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(run, "synthesize", edit_then_synthesize)
+    out = tmp_path / "out"
+    assert main(["synth", str(src), "-o", str(out), "--samples", "1000", "--jobs", "1"]) == 0
+    assert load_design(out / "design.json") == original
+    assert load_design(src).name == "edited meanwhile"
+
+
 def test_a_rerun_replaces_only_synths_files(tmp_path: Path) -> None:
     """A second synth into the same folder replaces its own files and keeps the rest: the
     user's notes, a later stage's verify.json and parts/, the bench's rig/ logs."""
@@ -630,7 +656,7 @@ def test_cli_exits_1_with_counts_when_nothing_survives(
 
 @pytest.mark.parametrize(
     ("signum", "status", "word"),
-    [(signal.SIGINT, 130, "interrupted"), (signal.SIGTERM, 143, "terminated (SIGTERM)")],
+    STOPS,
 )
 def test_ctrl_c_and_sigterm_stop_a_threaded_synth_at_once(
     tmp_path: Path, signum: int, status: int, word: str
@@ -644,21 +670,10 @@ def test_ctrl_c_and_sigterm_stop_a_threaded_synth_at_once(
     synthesize(_design_from(linkage, angles, search={"samples": 300}), jobs=2)
     out = tmp_path / "out"
     example = Path(__file__).parents[2] / "examples" / "power-shovel" / "design.json"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "linkwright", "synth", str(example), "-o", str(out), "--jobs", "2"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        # A background job of a non-interactive shell inherits SIGINT ignored.
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
-    )
-    time.sleep(4.0)  # imports, the kernels loaded, sampling under way (a run takes ~15 s)
-    assert proc.poll() is None, proc.communicate()
-    sent = time.perf_counter()
-    proc.send_signal(signum)
-    _, err = proc.communicate(timeout=30)
-    took = time.perf_counter() - sent
-    assert proc.returncode == status, err
+    argv = ["synth", str(example), "-o", str(out), "--jobs", "2"]
+    # 4 s: imports, the kernels loaded, sampling under way (a run takes ~15 s)
+    returncode, err, took = stop_after(argv, signum, 4.0)
+    assert returncode == status, err
     assert took < 2.0, took
     assert "Traceback" not in err and err.strip().endswith(word), err
     assert not out.exists()

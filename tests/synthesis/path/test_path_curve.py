@@ -51,6 +51,23 @@ def test_a_good_curve_loads_and_drops_its_repeated_closing_point(tmp_path: Path)
             "points",
         ),
         ({"format": "linkwright/curve@1", "points": GOOD, "closed": True, "units": "in"}, "units"),
+        # Bounds: coordinates near 1e200 used to write NaN into fourbar.json.
+        (
+            {"format": "linkwright/curve@1", "points": [*GOOD, [1e200, 0.0]], "closed": True},
+            f"points[{len(GOOD)}]",
+        ),
+        (
+            {"format": "linkwright/curve@1", "points": [[0, 0]] * 100_001, "closed": True},
+            "points",
+        ),
+        (
+            {
+                "format": "linkwright/curve@1",
+                "points": [[x * 1e-300, y * 1e-300] for x, y in GOOD],
+                "closed": True,
+            },
+            "points",
+        ),
     ],
 )
 def test_bad_curve_files_exit_2_naming_the_field(
