@@ -20,7 +20,13 @@ from synthesis.path.fourbar import FourBar, grashof_margins
 from synthesis.path.metric import q_percent
 from synthesis.path.portfolio import PathSettings, synthesize
 from synthesis.path.sampling import feature_indices, feature_samples, squared_exterior_angles
-from synthesis.path.scip_model import add_solution, build_model, solution_values
+from synthesis.path.scip_model import (
+    AREA_TOLERANCE,
+    add_solution,
+    build_model,
+    solution_values,
+    solve_global,
+)
 from tests.signals import STOPS, stop_after
 
 # Two crank-rockers of different character: a kidney with a near-cusp, a smooth oval.
@@ -136,6 +142,52 @@ def test_scip_model_rejects_a_four_bar_inside_the_grashof_security_margin() -> N
     assert _solve_fixed((build_model(targets, "right", area), vals)) == "infeasible"
     # The same mechanism passes with a smaller security constant: the margin is the cause.
     assert add_solution(build_model(targets, "right", area, security=0.01), vals, check_only=True)
+
+
+def test_scip_finds_a_known_optimum_from_nothing_and_proves_it() -> None:
+    """Six points of the kidney's own coupler curve: the optimum of e is 0 (the kidney is
+    one answer). Without a warm start SCIP must reach it, prove it (its dual bound meets
+    the found value) and return a four-bar whose coupler curve passes through the points."""
+    targets, _ = _own_points(KIDNEY, 6)
+    area = abs(Curve(KIDNEY.coupler_curve(4000)).signed_area())
+    result = solve_global(targets, "right", area, time_limit_s=60.0)
+    assert result.status == "optimal" and not result.warm_started
+    assert result.params is not None and abs(result.e) < 1e-6
+    assert result.bound <= result.e + 1e-9 and result.bound > -1e-6  # the gap is closed
+    found = FourBar.from_params(result.params, int(result.extra["branch"]))
+    curve = found.coupler_curve(20_000)
+    gaps = np.min(np.linalg.norm(curve[None, :, :] - targets[:, None, :], axis=-1), axis=1)
+    assert np.all(gaps < 2e-3), gaps  # a 4-unit curve: within 0.05 %
+    assert found.points(np.linspace(0, 2 * np.pi, 360)).valid.all()  # a crank: a whole turn
+
+
+def test_the_area_band_admits_the_curves_own_area_and_nothing_far_from_it() -> None:
+    """Eq. 3 as a band: the kidney at its own points fits a band around its area, not a
+    band that misses it by more than the tolerance either way."""
+    targets, crank = _own_points(KIDNEY, 5)
+    area = abs(Curve(KIDNEY.coupler_curve(4000)).signed_area())
+    vals = solution_values(KIDNEY.params, KIDNEY.branch, targets, crank)
+    assert add_solution(build_model(targets, "right", area), vals, check_only=True)
+    for scale in (1.0 + 2 * AREA_TOLERANCE, 1.0 - 2 * AREA_TOLERANCE):
+        assert not add_solution(build_model(targets, "right", area * scale), vals, check_only=True)
+    band = (0.5 * area, 0.9 * area)
+    assert not add_solution(build_model(targets, "right", None, area_band=band), vals, True)
+    assert add_solution(build_model(targets, "right", None), vals, check_only=True)  # no band
+
+
+def test_auto_falls_back_from_the_local_stage_to_scip_when_the_threshold_is_missed() -> None:
+    """A threshold the local stage cannot meet in its share of the time: ``auto`` then runs
+    the SCIP portfolio warm-started from the local answer, which SCIP can only improve."""
+    res = synthesize(_mm(OVAL), PathSettings("auto", time_limit_s=6.0, threshold_q=1e-6, jobs=1))
+    stages = [a.stage for a in res.attempts]
+    assert stages[0] == "local" and "global" in stages
+    local_q = res.attempts[0].q
+    assert local_q + 1e-9 >= res.fourbar.Q
+    assert res.fourbar.scip is not None and res.fourbar.scip["models"]
+    assert any(m["warm_started"] for m in res.fourbar.scip["models"])
+    # With a threshold the local stage meets, SCIP never runs.
+    met = synthesize(_mm(OVAL), PathSettings("auto", time_limit_s=6.0, threshold_q=5.0, jobs=1))
+    assert [a.stage for a in met.attempts] == ["local"] and met.fourbar.scip is None
 
 
 # The solvers -------------------------------------------------------------------
