@@ -19,6 +19,7 @@ from PIL import Image
 from linkwright import cli
 from linkwright.pipeline import DEMO_EXAMPLE, PipelineProgress
 from linkwright.report import LOADED_MARKER, SECTIONS
+from tests.signals import STOPS, stop_after
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLE = ROOT / "examples" / "wall-bed" / "design.json"
@@ -276,3 +277,18 @@ def test_progress_moves_forward_over_the_whole_run() -> None:
     assert percents == sorted(percents) and percents[-1] < 100
     assert "[2/3] verify: simulating" in stream.getvalue()
     assert stream.getvalue().endswith("\n")
+
+
+@pytest.mark.parametrize(("signum", "status", "word"), STOPS)
+def test_ctrl_c_and_sigterm_stop_the_whole_pipeline_at_once(
+    tmp_path: Path, signum: int, status: int, word: str
+) -> None:
+    """In the middle of the run (the power shovel's synth, on two threads, takes ~15 s):
+    exit 130 (143) within 2 s, one line, no traceback, no stage's temporary folder left."""
+    out = tmp_path / "out"
+    argv = ["design", str(ROOT / "examples" / "power-shovel" / "design.json"), "-o", str(out)]
+    returncode, err, took = stop_after([*argv, "--jobs", "2", "--no-render"], signum, 5.0)
+    assert returncode == status, err
+    assert took < 2.0, took
+    assert "Traceback" not in err and err.strip().endswith(word), err
+    assert not out.exists() or not [p for p in out.iterdir() if p.name.startswith(".")]

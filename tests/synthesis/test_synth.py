@@ -585,6 +585,32 @@ def test_a_design_edited_during_the_run_is_not_what_is_stored(
     assert load_design(src).name == "edited meanwhile"
 
 
+@pytest.mark.parametrize(
+    ("command", "option", "reason"),
+    [
+        ("synth", ["--seed", "-1"], "--seed: must be in [0, 9.22337e+18], got -1"),
+        ("synth", ["--samples", str(10**12)], "--samples: must be in [1, 1e+07]"),
+        ("synth", ["--jobs", "0"], "--jobs: must be in [1, 256], got 0"),
+        ("design", ["--samples", str(10**12)], "--samples: must be in [1, 1e+07]"),
+        ("design", ["--seed", "-1"], "--seed: must be in [0, 9.22337e+18], got -1"),
+    ],
+)
+def test_synth_options_out_of_range_are_exit_2_before_any_work(
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    command: str,
+    option: list[str],
+    reason: str,
+) -> None:
+    """`--seed -1` was a traceback; `--samples` on the command line skipped the design's
+    bound on samples, and `design` had no upper bounds at all."""
+    example = Path(__file__).parents[2] / "examples" / "garbage-truck" / "design.json"
+    out = tmp_path / "out"
+    assert main([command, str(example), "-o", str(out), *option]) == 2
+    assert reason in capsys.readouterr().err
+    assert not out.exists()
+
+
 def test_a_rerun_replaces_only_synths_files(tmp_path: Path) -> None:
     """A second synth into the same folder replaces its own files and keeps the rest: the
     user's notes, a later stage's verify.json and parts/, the bench's rig/ logs."""

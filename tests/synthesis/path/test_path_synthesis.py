@@ -228,6 +228,33 @@ def test_path_command_writes_files_that_later_stages_read(tmp_path: Path) -> Non
     )
 
 
+def test_a_rerun_without_a_linkage_removes_the_earlier_runs(tmp_path: Path) -> None:
+    """A curve drawn 2 mm wide gives no linkage.json (links under the 1 mm pin spacing):
+    the earlier run's linkage.json and design.json go with it, instead of standing beside
+    a fourbar.json they do not belong to. The user's own file stays."""
+    out = tmp_path / "out"
+    argv = ["-o", str(out), "--time-limit", "2", "--jobs", "1", "--method", "local"]
+    big, small = tmp_path / "big.json", tmp_path / "small.json"
+    save_curve(_mm(KIDNEY), big)
+    save_curve(_mm(KIDNEY, scale=0.5, offset=(0.0, 0.0)), small)
+    assert main(["path", str(big), *argv, "--threshold", "100"]) == 0
+    assert (out / "linkage.json").is_file() and (out / "design.json").is_file()
+    (out / "notes.txt").write_text("mine")
+    first = (out / "fourbar.json").read_text()
+    assert main(["path", str(small), *argv, "--threshold", "100"]) == 0
+    assert (out / "fourbar.json").read_text() != first
+    assert not (out / "linkage.json").exists() and not (out / "design.json").exists()
+    assert (out / "notes.txt").read_text() == "mine"
+
+
+@pytest.mark.parametrize("option", [["--seed", "-1"], ["--jobs", "0"], ["--time-limit", "1e9"]])
+def test_path_options_out_of_range_are_exit_2(tmp_path: Path, option: list[str]) -> None:
+    src = tmp_path / "curve.json"
+    save_curve(_mm(KIDNEY), src)
+    assert main(["path", str(src), "-o", str(tmp_path / "out"), *option]) == 2
+    assert not (tmp_path / "out").exists()
+
+
 def test_path_command_exits_1_with_the_best_q_when_the_threshold_is_missed(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
