@@ -40,7 +40,13 @@ from rig.session import (
 )
 from rig.torque import PredictedTorque, load_predicted_torque
 from rig.trajectory import CrankPlan
-from rig.virtual_servo import VirtualServo, add_arguments, parse_fault, serve_forever
+from rig.virtual_servo import (
+    VirtualServo,
+    add_arguments,
+    mechanism_load,
+    parse_fault,
+    serve_forever,
+)
 from synthesis.errors import InputError, Terminated
 from synthesis.linkage import load_linkage
 
@@ -379,7 +385,7 @@ def run_virtual_servo(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise InputError("--fault", None, str(exc)) from exc
     try:
-        servo = VirtualServo(args.model, args.dxl_id, args.baud)
+        servo = VirtualServo(args.model, args.dxl_id, args.baud, crank=mechanism_load(args))
     except ValueError as exc:
         raise InputError("virtual-servo", None, str(exc)) from exc
     serve_forever(servo, faults)

@@ -19,7 +19,9 @@ import time
 import tty
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from types import TracebackType
+from typing import Protocol
 
 from rig import protocol as p
 from rig.control_table import (
@@ -57,17 +59,29 @@ _TERMIOS_BAUD = {
 }
 
 
+class Plant(Protocol):
+    """A mechanism on the horn that steps its own physics (`sim.plant.MechanismPlant`)."""
+
+    def step(self, torque_nm: float) -> tuple[float, float]:
+        """Apply the servo's torque for one step; the crank's (angle from start, velocity)."""
+        ...
+
+
 @dataclass(frozen=True, slots=True)
 class CrankLoad:
-    """What the servo horn drives: a free crank (inertia + viscous friction) and a hook.
+    """What the servo horn drives: a free crank (inertia + viscous friction) and a hook,
+    or a whole mechanism.
 
-    ``torque`` is the later MuJoCo load: the torque the mechanism puts on the crank
-    at a given angle and velocity (the angle is 0 where the servo started).
+    ``torque``: a torque the mechanism puts on the crank at a given angle and velocity
+    (the angle is 0 where the servo started). ``plant``: a mechanism that steps its own
+    physics at the servo's `VirtualServo.step_s` (the inertia, friction and ``torque``
+    then do not apply): `sim.plant.MechanismPlant`, MuJoCo on a verified ``model.xml``.
     """
 
     inertia_kg_m2: float = 2.0e-4
     viscous_nm_s_per_rad: float = 0.01
     torque: LoadFn | None = None
+    plant: Plant | None = None
 
 
 class VirtualServo:
@@ -346,6 +360,7 @@ class VirtualServo:
         inertia = model.rotor_inertia_kg_m2 + self.crank.inertia_kg_m2
         viscous = self.crank.viscous_nm_s_per_rad
         load = self.crank.torque
+        plant = self.crank.plant
         dt = self.step_s
         dt_ms = dt * 1000.0
         theta, omega = self._shaft_rad, self._omega_rad_s
@@ -422,6 +437,9 @@ class VirtualServo:
                     torque_servo = current * kt
             else:
                 torque_servo = current = 0.0  # windings open: the crank coasts
+            if plant is not None:
+                theta, omega = plant.step(direction * torque_servo)
+                continue
             external = load(theta, omega) if load is not None else 0.0
             alpha = (direction * torque_servo + external - viscous * omega) / inertia
             omega += alpha * dt
@@ -789,6 +807,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--id", type=int, default=1, dest="dxl_id", metavar="ID")
     parser.add_argument("--baud", type=int, default=57600, choices=sorted(BAUD_RATES_BPS.values()))
     parser.add_argument(
+        "--mechanism",
+        metavar="OUT",
+        help="drive the mechanism of OUT/model.xml (written by `linkwright verify`) in "
+        "MuJoCo: its inertia, gravity and collisions load the servo",
+    )
+    parser.add_argument(
         "--fault",
         action="append",
         default=[],
@@ -829,6 +853,16 @@ def schedule_fault(servo: VirtualServo, kind: str, after_s: float) -> threading.
     return timer
 
 
+def mechanism_load(args: argparse.Namespace) -> CrankLoad | None:
+    """The ``--mechanism`` option's load: MuJoCo on ``OUT/model.xml``, or None."""
+    if not args.mechanism:
+        return None
+    from sim.plant import MechanismPlant  # MuJoCo only when a mechanism is asked for
+
+    plant = MechanismPlant(Path(args.mechanism) / "model.xml", VirtualServo.step_s)
+    return CrankLoad(plant=plant)
+
+
 def serve_forever(servo: VirtualServo, faults: list[tuple[str, float]]) -> None:
     """Start ``servo``, print its port (first stdout line), serve until SIGINT/SIGTERM."""
 
@@ -854,7 +888,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         faults = [parse_fault(text) for text in args.fault]
-        servo = VirtualServo(args.model, args.dxl_id, args.baud)
+        servo = VirtualServo(args.model, args.dxl_id, args.baud, crank=mechanism_load(args))
     except ValueError as exc:
         print(f"virtual-servo: {exc}", file=sys.stderr)
         return 2

@@ -1,0 +1,105 @@
+"""MuJoCo behind the virtual servo: `drive`, through the unmodified SDK, meets the verified
+mechanism's own load, and a mechanism that jams stops the run as it would on the bench."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from shapely.geometry import Polygon
+
+from rig import cli
+from rig.errors import RunStoppedError
+from rig.virtual_servo import CrankLoad, VirtualServo
+from sim.cli import write_verification
+from sim.plant import MechanismPlant
+from sim.verify import VerifySettings, verify
+from synthesis.design import save_design
+from synthesis.errors import InputError
+from synthesis.geometry import transform_points
+from synthesis.linkage import save_linkage
+from synthesis.motion import simulate_motion
+from tests.rig.conftest import FAST_BPS
+from tests.rig.test_rig_drive import drive_args, read_log
+from tests.sim import simcases
+
+POSES_DEG = (90.0, 150.0)  # the crank turns 60 deg from the first pose to the last
+
+
+def _verified(out: Path, fixed: dict[str, list[list[float]]] | None = None) -> None:
+    """``out`` as `verify` leaves it (model.xml, verify.json) for the sim tests' four-bar."""
+    linkage = simcases.fourbar(POSES_DEG)
+    design = simcases.fourbar_design(linkage, fixed)
+    out.mkdir()
+    save_linkage(linkage, out / "linkage.json")
+    save_design(design, out / "design.json")
+    result = verify(design, linkage, VerifySettings(speed_rpm=30.0))
+    write_verification(result, out, render=False)
+
+
+def _obstacle_at(crank_deg: float) -> tuple[list[list[float]], float]:
+    """A block on the bed's leading corner at ``crank_deg``; the angle of the first touch."""
+    linkage = simcases.fourbar(POSES_DEG)
+    motion = simulate_motion(simcases.fourbar_design(linkage), linkage, 0.1)
+    world = transform_points(motion.bodies[:, 0], np.asarray(simcases.BED, dtype=float))
+    corner = int(np.argmax(np.linalg.norm(world[-1] - world[0], axis=1)))
+    block = simcases.square(world[int(np.searchsorted(motion.crank_deg, crank_deg)), corner], 3.0)
+    first = next(
+        a
+        for a, w in zip(motion.crank_deg, world, strict=True)
+        if Polygon(w).intersects(Polygon(block))
+    )
+    return block, float(first)
+
+
+def _mechanism_servo(out: Path) -> tuple[VirtualServo, MechanismPlant]:
+    plant = MechanismPlant(out / "model.xml", VirtualServo.step_s)
+    return VirtualServo("xm430-w350", 1, FAST_BPS, crank=CrankLoad(plant=plant)), plant
+
+
+def test_a_good_linkage_plays_through_in_mujoco(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    _verified(out)
+    servo, plant = _mechanism_servo(out)
+    reached: list[float] = []
+    with servo:
+        args = drive_args(out, servo.port_name, "--cycles", "1")
+        assert cli.run_drive(args) == 0
+        reached.append(np.degrees(plant.crank_rad))
+    rows, summary = read_log(out)
+    assert summary["completed"] is True and summary["torque"] is not None
+    # The log's crank is MuJoCo's crank: out to the last pose (the mechanism's inertia
+    # carries it a degree or two past, 1.9 here) and back to the first.
+    crank = np.array([float(r["crank_deg"]) for r in rows])
+    assert crank.max() == pytest.approx(POSES_DEG[1], abs=3.0)
+    settled = [float(r["crank_deg"]) for r in rows if r["phase"] == "dwell"][-1]
+    assert settled == pytest.approx(POSES_DEG[0], abs=1.5)
+    assert abs(reached[0]) < 1.5 and plant.contacts == 0
+
+
+def test_a_jammed_linkage_stops_the_drive_with_the_torque_off(tmp_path: Path) -> None:
+    """A block across the bed's path: in MuJoCo the bed hits it, the servo stalls against
+    it at its torque limit, and drive stops on the jam with the torque off and its log."""
+    block, touch_deg = _obstacle_at(130.0)
+    assert 100.0 < touch_deg < 130.0
+    out = tmp_path / "out"
+    _verified(out, {"obstacle": block})
+    servo, plant = _mechanism_servo(out)
+    with servo:
+        with pytest.raises(RunStoppedError) as stopped:
+            cli.run_drive(drive_args(out, servo.port_name, "--cycles", "1"))
+        assert servo.read_item("torque_enable") == 0
+    message = str(stopped.value)
+    assert "following error" in message or "torque limit" in message, message
+    assert plant.contacts > 0
+    rows, summary = read_log(out)
+    assert summary["completed"] is False and rows
+    # Stopped where the bed meets the block (its 3 mm of travel past the first touch).
+    stop_deg = float(rows[-1]["crank_deg"])
+    assert touch_deg - 3.0 < stop_deg < 130.0, (touch_deg, stop_deg)
+
+
+def test_a_folder_without_a_model_is_named(tmp_path: Path) -> None:
+    with pytest.raises(InputError, match=r"model\.xml: not found: run `linkwright verify`"):
+        MechanismPlant(tmp_path / "model.xml", VirtualServo.step_s)
