@@ -70,6 +70,7 @@ class ServoReading:
     position_deg: float
     trajectory_deg: float
     velocity_rpm: float
+    trajectory_rpm: float  # the profile's velocity (Velocity Trajectory)
     current_a: float | None
     load_pct: float | None
     voltage_v: float
@@ -467,6 +468,7 @@ class Servo:
             position_deg=field("present_position") * DEG_PER_PULSE,
             trajectory_deg=field("position_trajectory") * DEG_PER_PULSE,
             velocity_rpm=field("present_velocity") * VELOCITY_RPM_PER_UNIT,
+            trajectory_rpm=field("velocity_trajectory") * VELOCITY_RPM_PER_UNIT,
             current_a=current_a,
             load_pct=load_pct,
             voltage_v=field("present_input_voltage") * VOLTAGE_V_PER_UNIT,

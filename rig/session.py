@@ -25,13 +25,20 @@ from rig.control_table import (
     HW_INPUT_VOLTAGE,
     MODE_EXTENDED_POSITION,
     PWM_UNITS_FULL_SCALE,
+    VELOCITY_RPM_PER_UNIT,
     VOLTAGE_V_PER_UNIT,
     ServoModel,
     describe_hardware_error,
 )
 from rig.driver import Servo, ServoReading
 from rig.errors import CommunicationError, HardwareFaultError, PortLostError, ServoError
-from rig.torque import PredictedTorque, TorqueComparison, compare, measured_torque_nm
+from rig.torque import (
+    BoolArray,
+    PredictedTorque,
+    TorqueComparison,
+    compare,
+    measured_torque_nm,
+)
 from rig.trajectory import (
     CrankPlan,
     Move,
@@ -262,7 +269,12 @@ def drive(
         samples = log.rows
     torque = None
     if prediction is not None and monitor.crank_deg:
-        torque = compare(prediction, np.asarray(monitor.crank_deg), np.asarray(monitor.torque_nm))
+        torque = compare(
+            prediction,
+            np.asarray(monitor.crank_deg),
+            np.asarray(monitor.torque_nm),
+            monitor.cruising(),
+        )
     rate = samples / duration if duration > 0 else 0.0
     head = "completed" if completed else "stopped"
     reason = f"{head}: {why}; {action}; log {log_path}"
@@ -302,6 +314,12 @@ class _Run:
         return self.index // per_cycle + 1
 
 
+# Readings this long after the profile reaches its top speed, with the crank turning at
+# it, are compared with verify's torque: the position loop has settled from the ramp.
+CRUISE_SETTLE_S = 0.3
+CRUISE_RPM_TOL = 2 * VELOCITY_RPM_PER_UNIT
+
+
 @dataclass
 class _Monitor:
     """The safety checks, fed one reading per cycle."""
@@ -315,6 +333,35 @@ class _Monitor:
     port_lost: bool = False
     crank_deg: list[float] = field(default_factory=list)
     torque_nm: list[float] = field(default_factory=list)
+    time_s: list[float] = field(default_factory=list)
+    profile_rpm: list[float] = field(default_factory=list)
+    velocity_rpm: list[float] = field(default_factory=list)
+
+    def note_torque(self, crank_deg: float, reading: ServoReading) -> None:
+        """Record the crank torque of one reading during a move, when, and the profile's
+        speed then (`cruising` picks the readings to compare with verify's prediction)."""
+        self.crank_deg.append(crank_deg)
+        self.torque_nm.append(measured_torque_nm(self.model, reading.current_a, reading.load_pct))
+        self.time_s.append(reading.time_s)
+        self.profile_rpm.append(reading.trajectory_rpm)
+        self.velocity_rpm.append(reading.velocity_rpm)
+
+    def cruising(self) -> BoolArray:
+        """``(n,)`` the readings taken while the profile held its top speed, had held it
+        for `CRUISE_SETTLE_S`, and the crank turned at it (within `CRUISE_RPM_TOL`): there
+        the servo's own rotor takes no torque (on a ramp it takes most: 0.045 kg m^2 at
+        60 rpm/s is 0.28 N m, and the position loop rings after it), so the measured torque
+        is the mechanism's, comparable with verify's at any speed profile."""
+        t = np.asarray(self.time_s)
+        top = VELOCITY_RPM_PER_UNIT * profile_velocity_units(self.options.speed_rpm)
+        at_top = np.abs(np.abs(np.asarray(self.profile_rpm)) - top) < 0.5 * VELOCITY_RPM_PER_UNIT
+        turning = np.abs(np.abs(np.asarray(self.velocity_rpm)) - top) <= CRUISE_RPM_TOL
+        keep = np.zeros(t.size, dtype=bool)
+        since: float | None = None
+        for i in range(t.size):
+            since = (t[i] if since is None else since) if at_top[i] else None
+            keep[i] = since is not None and t[i] - since >= CRUISE_SETTLE_S and turning[i]
+        return keep
 
     def check(self, servo: Servo, reading: ServoReading) -> str | None:
         """The reason to stop now, or None."""
@@ -405,10 +452,7 @@ def _loop(
                 }
             )
             if run.phase == "move":
-                monitor.crank_deg.append(crank)
-                monitor.torque_nm.append(
-                    measured_torque_nm(monitor.model, reading.current_a, reading.load_pct)
-                )
+                monitor.note_torque(crank, reading)
             stop = monitor.check(servo, reading)
             if stop is not None:
                 return False, f"{stop} at t={reading.time_s - start:.2f} s (pose {move.pose_index})"

@@ -17,6 +17,7 @@ from synthesis.errors import InputError
 from synthesis.fileio import read_json
 
 FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
 
 
 @dataclass(frozen=True, slots=True)
@@ -39,7 +40,9 @@ class PredictedTorque:
 
 
 def load_predicted_torque(out_dir: Path) -> PredictedTorque | None:
-    """``verify["torque"]["crank_deg"/"torque_Nm"]`` from ``out_dir/verify.json``, if present."""
+    """The mechanism's crank torque against crank angle from ``out_dir/verify.json``, if
+    present: ``torque.load_Nm`` (the servo's output less its own rotor's share), or
+    ``torque.torque_Nm`` from a verify.json written before load_Nm was."""
     path = out_dir / "verify.json"
     if not path.is_file():
         return None
@@ -49,7 +52,7 @@ def load_predicted_torque(out_dir: Path) -> PredictedTorque | None:
         return None  # a verify.json without a torque prediction: nothing to compare
     try:
         crank = np.asarray(torque["crank_deg"], dtype=np.float64)
-        values = np.asarray(torque["torque_Nm"], dtype=np.float64)
+        values = np.asarray(torque.get("load_Nm", torque["torque_Nm"]), dtype=np.float64)
     except (TypeError, ValueError) as exc:
         raise InputError(str(path), "torque", f"expected lists of numbers: {exc}") from exc
     if crank.ndim != 1 or crank.shape != values.shape or crank.size < 2:
@@ -85,14 +88,20 @@ class TorqueComparison:
     """Summary of measured against predicted torque over the samples of a run."""
 
     samples: int
-    rms_predicted_nm: float
-    rms_measured_nm: float
-    rms_difference_nm: float
-    max_abs_difference_nm: float
+    rms_predicted_nm: float | None
+    rms_measured_nm: float | None
+    rms_difference_nm: float | None
+    max_abs_difference_nm: float | None
 
     def describe(self) -> str:
+        if self.samples == 0:
+            return (
+                "crank torque vs verify.json: no reading at constant speed to compare (the "
+                "moves are too short for this --speed-rpm and --accel-rpm-per-s)"
+            )
         return (
-            f"torque vs verify.json over {self.samples} samples: predicted rms "
+            f"crank torque at constant speed vs verify.json over {self.samples} samples: "
+            f"predicted rms "
             f"{self.rms_predicted_nm:.3f} N m, measured rms {self.rms_measured_nm:.3f} N m, "
             f"difference rms {self.rms_difference_nm:.3f} N m "
             f"(max {self.max_abs_difference_nm:.3f})"
@@ -100,9 +109,18 @@ class TorqueComparison:
 
 
 def compare(
-    prediction: PredictedTorque, crank_deg: FloatArray, measured_nm: FloatArray
+    prediction: PredictedTorque,
+    crank_deg: FloatArray,
+    measured_nm: FloatArray,
+    cruising: BoolArray | None = None,
 ) -> TorqueComparison | None:
-    """Compare ``(n,)`` measured torques at ``(n,)`` crank angles with the prediction."""
+    """Compare ``(n,)`` measured torques at ``(n,)`` crank angles with the prediction, at
+    the readings ``cruising`` marks (`rig.session`: where the servo's rotor takes no
+    torque); None without readings, and one of 0 samples when none of them cruise."""
+    if cruising is not None:
+        crank_deg, measured_nm = crank_deg[cruising], measured_nm[cruising]
+        if crank_deg.size == 0:
+            return TorqueComparison(0, None, None, None, None)
     if crank_deg.size == 0:
         return None
     predicted = prediction.at(crank_deg)

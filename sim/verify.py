@@ -472,6 +472,10 @@ def _judge(
         linkage, plan, built, crank_deg, run.qvel[:, crank_v], run.qacc[:, crank_v]
     )
     forward = run.torque_Nm
+    # The torque the mechanism itself asks of the crank: the servo's output less what
+    # accelerates its own rotor (the crank joint's armature), the part a bench run at
+    # another speed profile can compare with (rig.torque).
+    load = forward - float(m.dof_armature[crank_v]) * run.qacc[:, crank_v]
     ok = np.isfinite(inverse)
     scale = float(np.abs(inverse[ok]).max()) if ok.any() else 0.0
     diff = float(np.abs(forward[ok] - inverse[ok]).max()) if ok.any() else math.nan
@@ -555,6 +559,8 @@ def _judge(
             "crank_deg": np.round(crank_deg, 4).tolist(),
             "torque_Nm": np.round(forward, 6).tolist(),
             "inverse_Nm": [None if not np.isfinite(v) else round(float(v), 6) for v in inverse],
+            "load_Nm": np.round(load, 6).tolist(),
+            "rotor_inertia_kgm2": float(m.dof_armature[crank_v]),
             "time_s": np.round(run.time_s, 4).tolist(),
             "peak_Nm": round(peak, 6),
             "peak_crank_deg": round(float(crank_deg[peak_i]), 3),

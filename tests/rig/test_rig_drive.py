@@ -80,7 +80,7 @@ def test_drive_tracks_the_trajectory_and_logs_every_cycle(
         assert abs(servo.crank_angle_deg) < 1.5  # back at the first pose
     printed = capsys.readouterr().out
     assert "completed: 2 cycle(s) through 3 poses" in printed
-    assert "torque vs verify.json" in printed
+    assert "vs verify.json" in printed
     rows, summary = read_log(linkage_dir)
     assert summary["completed"] is True and summary["torque"] is not None
     errors = [abs(float(r["following_error_deg"])) for r in rows]

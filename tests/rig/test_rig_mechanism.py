@@ -27,14 +27,18 @@ from tests.sim import simcases
 POSES_DEG = (90.0, 150.0)  # the crank turns 60 deg from the first pose to the last
 
 
-def _verified(out: Path, fixed: dict[str, list[list[float]]] | None = None) -> None:
-    """``out`` as `verify` leaves it (model.xml, verify.json) for the sim tests' four-bar."""
+def _verified(
+    out: Path, fixed: dict[str, list[list[float]]] | None = None, payload_g: float = 0.0
+) -> None:
+    """``out`` as `verify` leaves it (model.xml, verify.json) for the sim tests' four-bar,
+    with ``payload_g`` on the bed."""
     linkage = simcases.fourbar(POSES_DEG)
     design = simcases.fourbar_design(linkage, fixed)
     out.mkdir()
     save_linkage(linkage, out / "linkage.json")
     save_design(design, out / "design.json")
-    result = verify(design, linkage, VerifySettings(speed_rpm=30.0))
+    payloads = {"bed": payload_g} if payload_g else {}
+    result = verify(design, linkage, VerifySettings(speed_rpm=30.0, payloads_g=payloads))
     write_verification(result, out, render=False)
 
 
@@ -76,6 +80,32 @@ def test_a_good_linkage_plays_through_in_mujoco(tmp_path: Path) -> None:
     settled = [float(r["crank_deg"]) for r in rows if r["phase"] == "dwell"][-1]
     assert settled == pytest.approx(POSES_DEG[0], abs=1.5)
     assert abs(reached[0]) < 1.5 and plant.contacts == 0
+
+
+# drive's defaults: slow enough for a long stretch at constant speed in a 60 deg move
+GENTLE = ("--cycles", "1", "--speed-rpm", "10", "--accel-rpm-per-s", "60")
+
+
+@pytest.mark.parametrize("mechanism", [True, False], ids=["mujoco", "free-crank"])
+def test_the_current_drive_measures_is_the_torque_verify_predicted(
+    tmp_path: Path, mechanism: bool
+) -> None:
+    """300 g on the bed: at constant speed the torque from the servo's Present Current is
+    within 15 % (rms) of verify's predicted load at the same crank angles (verify ran at
+    30 rpm on its own profile). A free crank, with nothing on it, is nowhere near."""
+    out = tmp_path / "out"
+    _verified(out, payload_g=300.0)
+    servo = _mechanism_servo(out)[0] if mechanism else VirtualServo("xm430-w350", 1, FAST_BPS)
+    with servo:
+        assert cli.run_drive(drive_args(out, servo.port_name, *GENTLE)) == 0
+    torque = read_log(out)[1]["torque"]
+    assert isinstance(torque, dict) and torque["samples"] >= 50
+    assert torque["rms_predicted_nm"] > 0.03  # the payload's weight: well above a current step
+    relative = torque["rms_difference_nm"] / torque["rms_predicted_nm"]
+    if mechanism:
+        assert relative <= 0.15, torque
+    else:
+        assert relative > 0.5, torque
 
 
 def test_a_jammed_linkage_stops_the_drive_with_the_torque_off(tmp_path: Path) -> None:
