@@ -1,7 +1,7 @@
 # The two commands of the README: `make demo` and `make test`. Each creates
 # .venv and installs the project into it on first use, and installs the Debian
 # packages it needs when missing (.ci/system-deps: EGL for MuJoCo's offscreen
-# rendering, Chromium for the report test).
+# rendering, Chromium for the report test, PrusaSlicer for the slicing test).
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -32,7 +32,7 @@ types: $(STAMP)
 	$(BIN)/mypy
 
 unit: $(STAMP)
-	.ci/system-deps egl chromium
+	.ci/system-deps egl chromium slicer
 	$(BIN)/pytest -q
 
 # The fuzzing suite's long profile (tests/fuzz/conftest.py); `unit` runs its short one.

@@ -37,7 +37,8 @@ def register(subparsers: Any) -> None:
         help="printable parts (STL/3MF) for a synthesized linkage",
         description="Joint connectors, a collision-free depth ordering and snap-fit parts for "
         "OUT/design.json + OUT/linkage.json; writes OUT/parts/*.stl, OUT/assembly.3mf, "
-        "OUT/plate.3mf, OUT/fabrication.json, OUT/assembly.svg and pictures. "
+        "OUT/plates/plate-N.3mf (one per print plate), OUT/fabrication.json, "
+        "OUT/assembly.svg and pictures. "
         "With --coupon, writes a clearance test piece into -o DIR instead.",
     )
     p.add_argument(

@@ -1,4 +1,5 @@
-"""Files of `linkwright fabricate`: STL per part, assembly and plate 3MF, fabrication.json.
+"""Files of `linkwright fabricate`: STL per part, the assembly's 3MF, one 3MF per print
+plate, fabrication.json.
 
 Everything is written into a temporary folder inside OUT and moved into place at the end,
 ``fabrication.json`` last, so OUT holds a whole result or the previous one.
@@ -8,11 +9,12 @@ from __future__ import annotations
 
 import io
 import json
+import math
 import re
 import uuid
 import zipfile
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +28,10 @@ from synthesis.fileio import write_stage
 
 FABRICATION_FORMAT = "linkwright/fabrication@1"
 PLATE_SPACING_MM = 5.0  # between parts on a plate
-PLATE_GAP_MM = 30.0  # between plates laid side by side in plate.3mf
+PLATE_GAP_MM = 30.0  # between plates laid side by side in plate.png
+# Kept clear round the edge of the bed: a slicer's skirt goes there, and a part on the
+# very edge is "outside the print area" to it.
+BED_MARGIN_MM = 5.0
 
 
 @dataclass(frozen=True)
@@ -80,29 +85,108 @@ def print_parts(assembly: Assembly) -> list[PrintPart]:
     return out
 
 
+@dataclass(frozen=True)
+class Split:
+    """A part larger than the bed, printed as ``pieces`` cut apart at planes of x and y
+    (print frame, mm) and glued edge to edge."""
+
+    part: str
+    pieces: tuple[str, ...]
+    cuts_x_mm: tuple[float, ...]
+    cuts_y_mm: tuple[float, ...]
+    size_mm: tuple[float, float]
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "part": self.part,
+            "pieces": list(self.pieces),
+            "cuts_x_mm": [round(v, 3) for v in self.cuts_x_mm],
+            "cuts_y_mm": [round(v, 3) for v in self.cuts_y_mm],
+            "joint": "butt: glue the pieces edge to edge along the cuts",
+        }
+
+    def describe(self, bed_mm: float) -> str:
+        w, h = self.size_mm
+        return (
+            f"part {self.part} is {w:.0f} x {h:.0f} mm, larger than the {bed_mm:g} mm print "
+            f"bed (--bed-size): printed in {len(self.pieces)} pieces "
+            f"({', '.join(self.pieces)}) to glue edge to edge"
+        )
+
+
+def split_oversized(
+    parts: Sequence[PrintPart], bed_mm: float
+) -> tuple[list[PrintPart], list[Split]]:
+    """Parts that fit the bed (less `BED_MARGIN_MM` each side) as they are; a larger one cut
+    into equal pieces by planes across its longer sides, each piece a part of its own."""
+    usable = bed_mm - 2.0 * BED_MARGIN_MM
+    out: list[PrintPart] = []
+    splits: list[Split] = []
+    for p in parts:
+        w, h = footprint_mm(p)
+        nx, ny = max(1, math.ceil(w / usable)), max(1, math.ceil(h / usable))
+        if nx == ny == 1:
+            out.append(p)
+            continue
+        cuts_x = tuple(w * i / nx for i in range(1, nx))
+        cuts_y = tuple(h * j / ny for j in range(1, ny))
+        names: list[str] = []
+        stem = p.file.removesuffix(".stl")
+        for i in range(nx):
+            column = p.solid
+            if i > 0:
+                column = column.trim_by_plane((1.0, 0.0, 0.0), cuts_x[i - 1])
+            if i < nx - 1:
+                column = column.trim_by_plane((-1.0, 0.0, 0.0), -cuts_x[i])
+            for j in range(ny):
+                piece = column
+                if j > 0:
+                    piece = piece.trim_by_plane((0.0, 1.0, 0.0), cuts_y[j - 1])
+                if j < ny - 1:
+                    piece = piece.trim_by_plane((0.0, -1.0, 0.0), -cuts_y[j])
+                if piece.is_empty():
+                    continue  # an outline with a notch: this cell holds nothing
+                x0, y0, z0, _, _, _ = piece.bounding_box()
+                number = len(names) + 1
+                name = f"{p.name}-{number}"
+                names.append(name)
+                out.append(
+                    replace(
+                        p,
+                        name=name,
+                        file=f"{stem}-piece{number}.stl",
+                        solid=piece.translate((-x0, -y0, -z0)),
+                    )
+                )
+        splits.append(Split(p.name, tuple(names), cuts_x, cuts_y, (w, h)))
+    return out, splits
+
+
 def layout_plates(
     parts: Sequence[PrintPart], bed_mm: float
 ) -> list[tuple[PrintPart, int, float, float]]:
-    """Shelf packing of every copy onto square beds: (part, plate, x, y) per copy.
+    """Shelf packing of every copy onto square beds, `BED_MARGIN_MM` clear of the edges:
+    (part, plate, x, y) per copy.
 
     Tallest first in rows; a part larger than the bed gets a plate of its own.
     """
     copies = [p for p in parts for _ in range(p.count)]
     copies.sort(key=lambda p: -footprint_mm(p)[1])
     placed: list[tuple[PrintPart, int, float, float]] = []
+    usable, margin = bed_mm - 2.0 * BED_MARGIN_MM, BED_MARGIN_MM
     plate, x, y, row = 0, 0.0, 0.0, 0.0
     for p in copies:
         w, h = footprint_mm(p)
-        if w > bed_mm or h > bed_mm:
+        if w > usable or h > usable:  # (`split_oversized` leaves none)
             plate += 1 if (x or y) else 0
-            placed.append((p, plate, 0.0, 0.0))
+            placed.append((p, plate, margin, margin))
             plate, x, y, row = plate + 1, 0.0, 0.0, 0.0
             continue
-        if x + w > bed_mm:
+        if x + w > usable:
             x, y, row = 0.0, y + row + PLATE_SPACING_MM, 0.0
-        if y + h > bed_mm:
+        if y + h > usable:
             plate, x, y, row = plate + 1, 0.0, 0.0, 0.0
-        placed.append((p, plate, x, y))
+        placed.append((p, plate, margin + x, margin + y))
         x += w + PLATE_SPACING_MM
         row = max(row, h)
     return placed
@@ -234,6 +318,26 @@ def write_stl_folder(parts: Sequence[PrintPart]) -> Callable[[Path], None]:
             to_trimesh(p.solid).export(folder / Path(p.file).name, file_type="stl")
 
     return write
+
+
+def write_plate_folder(parts: Sequence[PrintPart], bed_mm: float) -> Callable[[Path], None]:
+    """``plates/plate-N.3mf``: one file per print plate, its parts where they lie on a bed
+    of ``bed_mm`` (a slicer loads one as it is: every part inside the print area)."""
+
+    def write(folder: Path) -> None:
+        folder.mkdir()
+        plates: dict[int, list[tuple[str, Manifold]]] = {}
+        for k, (p, plate, x, y) in enumerate(layout_plates(parts, bed_mm)):
+            plates.setdefault(plate, []).append((f"{p.name}#{k}", p.solid.translate((x, y, 0.0))))
+        for plate, named in sorted(plates.items()):
+            write_3mf(named)(folder / plate_file(plate).removeprefix("plates/"))
+
+    return write
+
+
+def plate_file(plate: int) -> str:
+    """The file of print plate ``plate`` (0-based), relative to OUT."""
+    return f"plates/plate-{plate + 1}.3mf"
 
 
 def write_3mf(named: Sequence[tuple[str, Manifold]]) -> Callable[[Path], None]:

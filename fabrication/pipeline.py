@@ -183,22 +183,19 @@ def fabricate(
     check_s = time.perf_counter() - start
 
     start = time.perf_counter()
-    parts = export.print_parts(assembly)
     bed = params.bed_size_mm
-    oversize = [
-        f"part {p.name} is {w:.0f} x {h:.0f} mm, larger than the {bed:g} mm print bed "
-        "(--bed-size): it gets a plate of its own and will not fit the printer in one piece"
-        for p in parts
-        for w, h in [export.footprint_mm(p)]
-        if w > bed or h > bed
-    ]
-    if oversize:
-        assembly = replace(assembly, warnings=(*assembly.warnings, *oversize))
+    parts, splits = export.split_oversized(export.print_parts(assembly), bed)
+    if splits:
+        notes = tuple(split.describe(bed) for split in splits)
+        assembly = replace(assembly, warnings=(*assembly.warnings, *notes))
     plates = export.plate_solids(parts, bed)
     files: dict[str, Callable[[Path], None]] = {
         "parts": export.write_stl_folder(parts),
         "assembly.3mf": export.write_3mf([(p.name, p.solid) for p in assembly.parts]),
-        "plate.3mf": export.write_3mf([(name, solid) for name, _, _, solid in plates]),
+        "plates": export.write_plate_folder(parts, bed),
+        # the one-file plate of earlier versions (plates side by side, which a slicer
+        # refuses): owned, so a re-run removes it
+        "plate.3mf": lambda path: None,
         "assembly.svg": export.write_text(render.assembly_sheet_svg(assembly)),
     }
     if pictures:
@@ -214,7 +211,14 @@ def fabricate(
         assembly,
         parts,
         times,
-        {"design": design.name, "plates": 1 + max(k for _, k, _, _ in plates)},
+        {
+            "design": design.name,
+            "plates": 1 + max(k for _, k, _, _ in plates),
+            "plate_files": [
+                export.plate_file(k) for k in range(1 + max(k for _, k, _, _ in plates))
+            ],
+            "split": [split.to_json() for split in splits],
+        },
     )
     export.write_outputs(target, files, record)
     record["times_s"]["export"] = round(time.perf_counter() - start, 4)

@@ -399,7 +399,7 @@ def _parts(run: ReportInput) -> str:
         f"<p>{count} parts ({len(record['parts'])} distinct) on {record['layers']} layers; "
         "every part is a closed volume and none intersects another over the motion. Files: "
         "<code>parts/*.stl</code>, <code>assembly.3mf</code> (as assembled), "
-        "<code>plate.3mf</code> (laid out to print).</p>"
+        "<code>plates/plate-N.3mf</code> (laid out to print, one file per plate).</p>"
         + (f'<ul class="warn">{warnings}</ul>' if warnings else "")
         + "<table><tr><th>(each to its own scale)</th><th>file</th><th>kind</th>"
         "<th>count</th><th>layer</th>"
@@ -429,7 +429,15 @@ def _plate(run: ReportInput) -> str:
     )
     text = f"<p>{record['plates']} plate(s)"
     text += f" of {bed:g} &times; {bed:g} mm" if isinstance(bed, int | float) else ""
-    text += "; print <code>plate.3mf</code>.</p>"
+    files = record.get("plate_files") or ["plate.3mf"]
+    text += "; print " + ", ".join(f"<code>{html.escape(f)}</code>" for f in files) + "."
+    split = record.get("split") or []
+    if split:
+        text += " Larger than the bed, and printed in pieces to glue edge to edge: " + ", ".join(
+            f"{html.escape(s['part'])} ({len(s['pieces'])} pieces)" for s in split
+        )
+        text += "."
+    text += "</p>"
     return _section("plate", text + picture)
 
 

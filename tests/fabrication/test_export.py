@@ -50,15 +50,23 @@ def test_fabricate_writes_every_output(stage_folder: Path) -> None:
             assert sorted(np.round(size, 2)) == sorted(np.round(part["print_size_mm"], 2))
     assembly = trimesh.load(stage_folder / "assembly.3mf", file_type="3mf")
     assert len(assembly.geometry) == sum(p["count"] for p in record["parts"])
-    plate = trimesh.load(stage_folder / "plate.3mf", file_type="3mf")
-    assert len(plate.geometry) == sum(p["count"] for p in record["parts"])
-    # On the plate every copy sits on the bed and none overlaps another.
-    bounds = [g.bounds for g in plate.dump()]
-    assert all(abs(b[0][2]) < 1e-6 for b in bounds)
-    for i in range(len(bounds)):
-        for j in range(i + 1, len(bounds)):
-            (a0, a1), (b0, b1) = bounds[i], bounds[j]
-            assert np.any(a1[:2] <= b0[:2] + 1e-6) or np.any(b1[:2] <= a0[:2] + 1e-6)
+    # One 3MF per plate; on each, every copy sits on the bed, inside it with a margin,
+    # and none overlaps another.
+    bed = record["params"]["bed_size_mm"]
+    assert record["plate_files"] == [f"plates/plate-{k + 1}.3mf" for k in range(record["plates"])]
+    copies = 0
+    for name in record["plate_files"]:
+        plate = trimesh.load(stage_folder / name, file_type="3mf")
+        bounds = [g.bounds for g in plate.dump()]
+        copies += len(bounds)
+        assert all(abs(b[0][2]) < 1e-6 for b in bounds)
+        assert all(b[0][0] >= 5.0 - 1e-6 and b[1][0] <= bed - 5.0 + 1e-6 for b in bounds)
+        assert all(b[0][1] >= 5.0 - 1e-6 and b[1][1] <= bed - 5.0 + 1e-6 for b in bounds)
+        for i in range(len(bounds)):
+            for j in range(i + 1, len(bounds)):
+                (a0, a1), (b0, b1) = bounds[i], bounds[j]
+                assert np.any(a1[:2] <= b0[:2] + 1e-6) or np.any(b1[:2] <= a0[:2] + 1e-6)
+    assert copies == sum(p["count"] for p in record["parts"])
     sheet = (stage_folder / "assembly.svg").read_text()
     assert sheet.startswith("<svg") and "pin q0" in sheet
     spacers = [p for p in record["parts"] if p["kind"] == "spacer"]
@@ -191,22 +199,31 @@ def test_part_files_are_distinct_when_names_slug_alike(assembly: Assembly) -> No
     assert all(f.count("/") == 1 and f.startswith("parts/") for f in files)
 
 
-def test_a_part_larger_than_the_bed_is_a_warning(
+def test_a_part_larger_than_the_bed_is_printed_in_pieces_that_fit(
     stage_folder: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """The default bed takes every part of the four-bar; a 40 mm bed does not, and each part
-    too large for it is named in a warning with its size."""
+    """The default bed takes every part of the four-bar whole; a 40 mm bed does not. Each
+    part too large for it is cut into pieces that fit inside its 5 mm margin, named in a
+    warning and in the record's split; together the pieces hold the part's whole volume."""
     assert _run(["fabricate", str(stage_folder), "--no-pictures"]) == 0
-    record = json.loads((stage_folder / "fabrication.json").read_text())
-    assert not [w for w in record["warnings"] if "print bed" in w]
-    big = [p for p in record["parts"] if max(p["print_size_mm"][:2]) > 40.0]
-    assert big  # the test means something: some part is over 40 mm
+    whole = json.loads((stage_folder / "fabrication.json").read_text())
+    assert not [w for w in whole["warnings"] if "print bed" in w] and whole["split"] == []
+    big = {p["name"]: p for p in whole["parts"] if max(p["print_size_mm"][:2]) > 30.0}
+    assert big  # the test means something: some part is over the 30 mm usable
     capsys.readouterr()
     assert _run(["fabricate", str(stage_folder), "--no-pictures", "--bed-size", "40"]) == 0
     record = json.loads((stage_folder / "fabrication.json").read_text())
-    bed = [w for w in record["warnings"] if "larger than the 40 mm print bed" in w]
-    assert {w.split()[1] for w in bed} == {p["name"] for p in big}
-    assert "larger than the 40 mm print bed" in capsys.readouterr().err
+    warned = [w for w in record["warnings"] if "larger than the 40 mm print bed" in w]
+    assert {w.split()[1] for w in warned} == set(big)
+    assert "printed in" in capsys.readouterr().err
+    assert {s["part"] for s in record["split"]} == set(big)
+    by_name = {p["name"]: p for p in record["parts"]}
+    for split in record["split"]:
+        pieces = [by_name[name] for name in split["pieces"]]
+        assert len(pieces) >= 2 and split["part"] not in by_name
+        assert all(max(p["print_size_mm"][:2]) <= 30.0 + 1e-6 for p in pieces)
+        volume = sum(p["volume_mm3"] for p in pieces)
+        assert volume == pytest.approx(big[split["part"]]["volume_mm3"], rel=1e-3)
 
 
 def test_identical_runs_write_identical_3mf_files(stage_folder: Path, tmp_path: Path) -> None:
@@ -215,7 +232,7 @@ def test_identical_runs_write_identical_3mf_files(stage_folder: Path, tmp_path: 
     first = tmp_path / "first"
     assert _run(["fabricate", str(stage_folder), "--no-pictures", "-o", str(first)]) == 0
     assert _run(["fabricate", str(stage_folder), "--no-pictures"]) == 0
-    for name in ("assembly.3mf", "plate.3mf"):
+    for name in ("assembly.3mf", "plates/plate-1.3mf"):
         assert (first / name).read_bytes() == (stage_folder / name).read_bytes(), name
     record = json.loads((stage_folder / "fabrication.json").read_text())
     loaded = trimesh.load(stage_folder / "assembly.3mf", file_type="3mf")

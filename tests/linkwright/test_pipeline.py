@@ -111,7 +111,7 @@ def test_design_runs_every_stage_and_writes_their_files(passed: dict[str, Any]) 
     for name in (
         "design.json", "linkage.json", "synthesis.json", "preview.svg", "animation.svg",
         "model.xml", "verify.json", "torque.png", "clearance.png", "animation.gif",
-        "assembly.3mf", "plate.3mf", "fabrication.json", "plate.png", "report.html",
+        "assembly.3mf", "plates/plate-1.3mf", "fabrication.json", "plate.png", "report.html",
     ):  # fmt: skip
         assert (out / name).is_file(), name
     assert list((out / "parts").glob("*.stl"))

@@ -3,6 +3,7 @@ mechanism's own load, and a mechanism that jams stops the run as it would on the
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +22,7 @@ from synthesis.geometry import transform_points
 from synthesis.linkage import save_linkage
 from synthesis.motion import simulate_motion
 from tests.rig.conftest import FAST_BPS
-from tests.rig.test_rig_drive import drive_args, read_log
+from tests.rig.test_rig_drive import _stop_run, drive_args, read_log
 from tests.sim import simcases
 
 POSES_DEG = (90.0, 150.0)  # the crank turns 60 deg from the first pose to the last
@@ -108,7 +109,18 @@ def test_the_current_drive_measures_is_the_torque_verify_predicted(
         assert relative > 0.5, torque
 
 
-def test_a_jammed_linkage_stops_the_drive_with_the_torque_off(tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    ("extra", "reason"),
+    [
+        ((), r"following error 1[5-9]\.\d deg exceeds the 15 deg limit"),
+        # with the following error let go, the stall itself: current held at its limit
+        (("--max-following-error-deg", "360"), r"load at the torque limit .* is the crank jammed"),
+    ],
+    ids=["following-error", "stall"],
+)
+def test_a_jammed_linkage_stops_the_drive_with_the_torque_off(
+    tmp_path: Path, extra: tuple[str, ...], reason: str
+) -> None:
     """A block across the bed's path: in MuJoCo the bed hits it, the servo stalls against
     it at its torque limit, and drive stops on the jam with the torque off and its log."""
     block, touch_deg = _obstacle_at(130.0)
@@ -118,16 +130,26 @@ def test_a_jammed_linkage_stops_the_drive_with_the_torque_off(tmp_path: Path) ->
     servo, plant = _mechanism_servo(out)
     with servo:
         with pytest.raises(RunStoppedError) as stopped:
-            cli.run_drive(drive_args(out, servo.port_name, "--cycles", "1"))
+            cli.run_drive(drive_args(out, servo.port_name, "--cycles", "1", *extra))
         assert servo.read_item("torque_enable") == 0
     message = str(stopped.value)
-    assert "following error" in message or "torque limit" in message, message
+    assert re.search(reason, message), message
     assert plant.contacts > 0
     rows, summary = read_log(out)
     assert summary["completed"] is False and rows
     # Stopped where the bed meets the block (its 3 mm of travel past the first touch).
     stop_deg = float(rows[-1]["crank_deg"])
     assert touch_deg - 3.0 < stop_deg < 130.0, (touch_deg, stop_deg)
+
+
+def test_the_servo_vanishing_mid_move_ends_the_run(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    _verified(out)
+    servo = _mechanism_servo(out)[0].start()
+    message, took_s = _stop_run(out, servo, servo.stop)
+    assert took_s < 0.5
+    assert "lost communication" in message and "the port is gone" in message
+    assert read_log(out)[1]["completed"] is False
 
 
 def test_a_folder_without_a_model_is_named(tmp_path: Path) -> None:
