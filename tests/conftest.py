@@ -50,3 +50,16 @@ def four_bar_problem() -> Callable[[list[float]], tuple[Design, Linkage]]:
         return design, chain_linkage(xy, ["plate"], angles)
 
     return make
+
+
+def debian_tool(path: str, package: str) -> str:
+    """``path``, or a failed test saying which Debian package to install (the suite needs
+    it: `.ci/system-deps` installs it for `make test`)."""
+    import shutil
+
+    if shutil.which(path) is None:
+        pytest.fail(
+            f"{path} not found: install Debian's {package!r} package "
+            f"(apt-get install -y {package}; .ci/run does)"
+        )
+    return path

@@ -15,6 +15,7 @@ import pytest
 
 from fabrication.params import FabParams
 from fabrication.pipeline import NoSolutionError, fabricate
+from tests.conftest import debian_tool
 
 SLICER = "/usr/bin/prusa-slicer"
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
@@ -34,12 +35,7 @@ BUNDLED = [
 
 @pytest.fixture(scope="module")
 def slicer() -> str:
-    if shutil.which(SLICER) is None:
-        pytest.fail(
-            f"{SLICER} not found: install Debian's 'prusa-slicer' package "
-            "(apt-get install -y prusa-slicer; .ci/run does)"
-        )
-    return SLICER
+    return debian_tool(SLICER, "prusa-slicer")
 
 
 def _slice(slicer: str, model: Path, bed_mm: float, gcode: Path) -> subprocess.CompletedProcess:

@@ -6,7 +6,6 @@ from __future__ import annotations
 import io
 import json
 import re
-import shutil
 import subprocess
 from html.parser import HTMLParser
 from pathlib import Path
@@ -19,6 +18,7 @@ from PIL import Image
 from linkwright import cli
 from linkwright.pipeline import DEMO_EXAMPLE, PipelineProgress
 from linkwright.report import LOADED_MARKER, SECTIONS
+from tests.conftest import debian_tool
 from tests.signals import STOPS, stop_after
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -82,12 +82,7 @@ def passed(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
 
 @pytest.fixture(scope="module")
 def chromium() -> str:
-    if shutil.which(CHROMIUM) is None:
-        pytest.fail(
-            f"{CHROMIUM} not found: install Debian's 'chromium' package "
-            "(apt-get install -y chromium; .ci/run does)"
-        )
-    return CHROMIUM
+    return debian_tool(CHROMIUM, "chromium")
 
 
 def _browse(chromium: str, page: Path, *args: str) -> subprocess.CompletedProcess[str]:
