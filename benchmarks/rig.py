@@ -16,7 +16,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rig.driver import Servo
+from rig.driver import ServoBus
 from rig.errors import CommunicationError
 
 BAUD_RATES_BPS = (57600, 1_000_000)
@@ -31,7 +31,7 @@ def measure(baud_bps: int) -> tuple[float, float, float, int]:
     try:
         assert server.stdout is not None
         port = server.stdout.readline().strip()
-        with Servo(port, baud_bps, 1) as servo:
+        with ServoBus(port, baud_bps, 1) as servo:
             servo.set_torque(True)
             goal_deg = servo.read_state().position_deg
             cycles_s: list[float] = []

@@ -24,7 +24,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rig.driver import Servo
+from rig.driver import ServoBus
 from rig.errors import RunStoppedError
 from rig.session import DriveOptions, drive, new_log_paths, prepare_servo
 from rig.torque import load_predicted_torque
@@ -60,7 +60,7 @@ def run(name: str, out: Path, payload_g: float) -> str:
     start = time.perf_counter()
     with (
         VirtualServo("xm430-w350", 1, BAUD_BPS, crank=CrankLoad(plant=plant)) as servo,
-        Servo(servo.port_name, BAUD_BPS, 1) as bus,
+        ServoBus(servo.port_name, BAUD_BPS, 1) as bus,
     ):
         prepare_servo(bus, options, calibrate=None)
         try:

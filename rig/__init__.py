@@ -7,7 +7,7 @@ Control tables as data (`control_table`), a driver over the unmodified
 """
 
 from rig.control_table import MODELS_BY_NAME, MODELS_BY_NUMBER, XL430_W250, XM430_W350, ServoModel
-from rig.driver import Servo, ServoReading, latency_timer_warning, scan
+from rig.driver import ServoBus, ServoReading, latency_timer_warning, scan
 from rig.errors import (
     CommunicationError,
     HardwareFaultError,
@@ -35,7 +35,7 @@ __all__ = [
     "Profile",
     "RunResult",
     "RunStoppedError",
-    "Servo",
+    "ServoBus",
     "ServoError",
     "ServoModel",
     "ServoReading",

@@ -27,7 +27,7 @@ from rig.control_table import (
     MODELS_BY_NAME,
     VELOCITY_RPM_PER_UNIT,
 )
-from rig.driver import Servo, candidate_ports, latency_timer_warning, scan
+from rig.driver import ServoBus, candidate_ports, latency_timer_warning, scan
 from rig.errors import RunStoppedError, ServoError
 from rig.session import (
     DRY_RUN_RATE_HZ,
@@ -280,7 +280,7 @@ def _drive(
     try:
         with (
             port_lock(port),
-            Servo(port, args.baud, args.dxl_id, expected_model=args.model) as servo,
+            ServoBus(port, args.baud, args.dxl_id, expected_model=args.model) as servo,
         ):
             prepare_servo(
                 servo,

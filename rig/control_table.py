@@ -11,6 +11,8 @@ from dataclasses import dataclass, field
 from itertools import pairwise
 from typing import Literal
 
+from sim.servo import SERVOS, ServoRating
+
 Access = Literal["R", "RW"]
 Area = Literal["EEPROM", "RAM"]
 
@@ -113,25 +115,17 @@ class ControlItem:
 
 @dataclass(frozen=True, slots=True)
 class ServoModel:
-    """A servo model: control table and the motor figures at its nominal supply.
+    """A servo model: its control table, and its ratings from the one table of them
+    (`sim.servo.SERVOS`, which the physics reads too).
 
     ``stall_torque_nm``, ``stall_current_a`` and ``no_load_rpm`` are the datasheet
     figures at ``nominal_supply_v``; ``torque_constant_nm_per_a`` follows from them.
     ``rotor_inertia_kg_m2`` is the rotor's inertia reflected through the gearbox.
-    ROBOTIS publishes none; the XM430's 0.045 kg m^2 is MuJoCo Menagerie's system
-    identification (robotis_op3), the XL430's that scaled by the squared gear ratios,
-    the same figures ``sim/servo.py`` uses (a test keeps the two in step).
     """
 
-    name: str
     model_number: int
     items: tuple[ControlItem, ...]
-    nominal_supply_v: float
-    stall_torque_nm: float
-    stall_current_a: float
-    no_load_rpm: float
-    gear_ratio: float
-    rotor_inertia_kg_m2: float
+    rating: ServoRating
     table_size_bytes: int = 662  # X-series tables end with Indirect Data 56 at 661
     by_name: dict[str, ControlItem] = field(init=False, repr=False, compare=False)
 
@@ -153,6 +147,34 @@ class ServoModel:
 
     def __contains__(self, name: object) -> bool:
         return name in self.by_name
+
+    @property
+    def name(self) -> str:
+        return self.rating.name
+
+    @property
+    def nominal_supply_v(self) -> float:
+        return self.rating.voltage_v
+
+    @property
+    def stall_torque_nm(self) -> float:
+        return self.rating.stall_torque_nm
+
+    @property
+    def stall_current_a(self) -> float:
+        return self.rating.stall_current_a
+
+    @property
+    def no_load_rpm(self) -> float:
+        return self.rating.no_load_rpm
+
+    @property
+    def gear_ratio(self) -> float:
+        return self.rating.gear_ratio
+
+    @property
+    def rotor_inertia_kg_m2(self) -> float:
+        return self.rating.rotor_inertia_kg_m2
 
     @property
     def has_current_sensor(self) -> bool:
@@ -309,7 +331,6 @@ def _x_series_items(
 
 
 XM430_W350 = ServoModel(
-    name="xm430-w350",
     model_number=1020,
     items=_x_series_items(
         model_number=1020,
@@ -329,16 +350,10 @@ XM430_W350 = ServoModel(
         position_p_gain=800,
         current_limit=1193,
     ),
-    nominal_supply_v=12.0,
-    stall_torque_nm=4.1,
-    stall_current_a=2.3,
-    no_load_rpm=46.0,
-    gear_ratio=353.5,
-    rotor_inertia_kg_m2=0.045,
+    rating=SERVOS["xm430-w350"],
 )
 
 XL430_W250 = ServoModel(
-    name="xl430-w250",
     model_number=1060,
     items=_x_series_items(
         model_number=1060,
@@ -351,14 +366,7 @@ XL430_W250 = ServoModel(
         position_p_gain=640,
         current_limit=None,
     ),
-    # The e-manual rates the XL430-W250 at 12 V (1.5 N m, 1.4 A, 61 rpm); at its
-    # recommended 11.1 V it gives 1.4 N m and 57 rpm.
-    nominal_supply_v=12.0,
-    stall_torque_nm=1.5,
-    stall_current_a=1.4,
-    no_load_rpm=61.0,
-    gear_ratio=258.5,
-    rotor_inertia_kg_m2=0.0241,
+    rating=SERVOS["xl430-w250"],
 )
 
 MODELS_BY_NAME: dict[str, ServoModel] = {m.name: m for m in (XM430_W350, XL430_W250)}

@@ -163,8 +163,10 @@ def _close_quietly(port: PortHandler) -> None:
         port.closePort()
 
 
-class Servo:
-    """One servo on one port. Open it with `open` (or ``with``); every method talks to it.
+class ServoBus:
+    """The bus driver: one servo on one port, over the unmodified SDK. Open it with `open`
+    (or ``with``); every method talks to the servo. (Its ratings are a `ServoModel`'s;
+    the simulated servo is `rig.virtual_servo.VirtualServo`.)
 
     Failures raise `CommunicationError` (no or bad status packet, port gone),
     `PacketError` (the servo refused: access, range...), `ModelMismatchError`.
@@ -195,7 +197,7 @@ class Servo:
         self.last_alert = False  # alert bit of the last status packet
 
     # ----------------------------------------------------------------- lifecycle
-    def open(self) -> Servo:
+    def open(self) -> ServoBus:
         """Open the port, ping the servo and check its model against the known tables."""
         port = PortHandler(self.port_name)
         try:
@@ -238,7 +240,7 @@ class Servo:
             _close_quietly(self._port)
             self._port = None
 
-    def __enter__(self) -> Servo:
+    def __enter__(self) -> ServoBus:
         return self.open()
 
     def __exit__(

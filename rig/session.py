@@ -30,7 +30,7 @@ from rig.control_table import (
     ServoModel,
     describe_hardware_error,
 )
-from rig.driver import Servo, ServoReading
+from rig.driver import ServoBus, ServoReading
 from rig.errors import CommunicationError, HardwareFaultError, PortLostError, ServoError
 from rig.torque import (
     BoolArray,
@@ -172,7 +172,7 @@ def _cell(value: object) -> str:
 
 
 def prepare_servo(
-    servo: Servo,
+    servo: ServoBus,
     options: DriveOptions,
     *,
     calibrate: Callable[[], None] | None,
@@ -236,7 +236,7 @@ def check_speed(model: ServoModel, options: DriveOptions) -> None:
 
 
 def drive(
-    servo: Servo,
+    servo: ServoBus,
     plan: CrankPlan,
     options: DriveOptions,
     log_path: Path,
@@ -363,7 +363,7 @@ class _Monitor:
             keep[i] = since is not None and t[i] - since >= CRUISE_SETTLE_S and turning[i]
         return keep
 
-    def check(self, servo: Servo, reading: ServoReading) -> str | None:
+    def check(self, servo: ServoBus, reading: ServoReading) -> str | None:
         """The reason to stop now, or None."""
         if reading.alert:
             try:
@@ -407,7 +407,7 @@ class _Monitor:
 
 
 def _loop(
-    servo: Servo, run: _Run, monitor: _Monitor, log: RunLog, start: float
+    servo: ServoBus, run: _Run, monitor: _Monitor, log: RunLog, start: float
 ) -> tuple[bool, str]:
     options = run.options
     period_s = 1.0 / options.rate_hz if options.rate_hz > 0 else 0.0
@@ -501,14 +501,14 @@ def _loop(
                 time.sleep(remaining)
 
 
-def _watchdog_fired(servo: Servo) -> bool:
+def _watchdog_fired(servo: ServoBus) -> bool:
     try:
         return servo.read("bus_watchdog") == -1
     except ServoError:
         return False
 
 
-def _stop(servo: Servo, options: DriveOptions, *, port_lost: bool) -> str:
+def _stop(servo: ServoBus, options: DriveOptions, *, port_lost: bool) -> str:
     """Torque off (or hold where it is); the phrase saying what is confirmed."""
     watchdog = f"the servo's bus watchdog stops it within {options.bus_watchdog_ms} ms"
     if port_lost:
@@ -529,7 +529,9 @@ def _stop(servo: Servo, options: DriveOptions, *, port_lost: bool) -> str:
     return "torque off"
 
 
-def _write_summary(result: RunResult, servo: Servo, plan: CrankPlan, options: DriveOptions) -> None:
+def _write_summary(
+    result: RunResult, servo: ServoBus, plan: CrankPlan, options: DriveOptions
+) -> None:
     summary = {
         "format": "linkwright/rig-run@1",
         "completed": result.completed,

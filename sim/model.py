@@ -18,7 +18,7 @@ import mujoco  # type: ignore[import-untyped]
 import numpy as np
 import trimesh
 
-from sim.servo import DEFAULT_SERVO, SERVOS, Servo
+from sim.servo import DEFAULT_SERVO, SERVOS, ServoRating
 from sim.shapes import convex_pieces, link_outline, prism
 from sim.units import mm_to_m
 from synthesis.design import Design
@@ -81,7 +81,7 @@ class Fabrication:
 
 @dataclass(frozen=True, slots=True)
 class ModelOptions:
-    servo: Servo = SERVOS[DEFAULT_SERVO]
+    servo: ServoRating = SERVOS[DEFAULT_SERVO]
     gravity: str = "plane"
     payloads_g: Mapping[str, float] = field(default_factory=dict)
     fabrication: Fabrication = field(default_factory=Fabrication)
@@ -570,14 +570,14 @@ class _Builder:
         if joint.pin != self.linkage.crank.ground:
             raise InputError("linkage", "crank", "the crank link must turn about crank.ground")
         servo = self.options.servo
-        self.spec.joint(joint.name).armature = servo.armature_kgm2
+        self.spec.joint(joint.name).armature = servo.rotor_inertia_kg_m2
         act = self.spec.add_actuator(
             name="servo", target=joint.name, trntype=mujoco.mjtTrn.mjTRN_JOINT
         )
-        act.set_to_position(kp=servo.kp_Nm_per_rad, kv=servo.kv_Nms_per_rad(0.0))
+        act.set_to_position(kp=servo.kp_nm_per_rad, kv=servo.kv_nm_s_per_rad(0.0))
         # The motor can give no more than its stall torque, whatever the position error.
         act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
-        act.forcerange = [-servo.stall_torque_Nm, servo.stall_torque_Nm]
+        act.forcerange = [-servo.stall_torque_nm, servo.stall_torque_nm]
         act.ctrllimited = mujoco.mjtLimited.mjLIMITED_FALSE
         return joint.name
 

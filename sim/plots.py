@@ -37,14 +37,14 @@ def plot_torque(v: Verification, path: Path) -> Path:
     for (name, mask), colour in zip(_legs(v), ("tab:blue", "tab:orange"), strict=True):
         ax.plot(
             tr.crank_deg[mask],
-            tr.torque_Nm[mask],
+            tr.torque_nm[mask],
             color=colour,
             lw=1.6,
             label=f"forward simulation, {name}",
         )
         ax.plot(
             tr.crank_deg[mask],
-            tr.inverse_Nm[mask],
+            tr.inverse_nm[mask],
             color="k",
             lw=0.9,
             ls="--",
@@ -56,7 +56,7 @@ def plot_torque(v: Verification, path: Path) -> Path:
         ax.axhline(
             sign * allowed, color="tab:red", lw=1.0, ls=":", label=label if sign > 0 else None
         )
-    peak = max(float(np.nanmax(np.abs(tr.torque_Nm))), 1e-3)
+    peak = max(float(np.nanmax(np.abs(tr.torque_nm))), 1e-3)
     # Keep the allowance in view only when the torque comes near it, or the curve is a flat line.
     span = max(1.15 * peak, 0.0) if peak < 0.5 * allowed else 1.15 * max(peak, allowed)
     ax.set_ylim(-span, span)

@@ -1,4 +1,5 @@
-"""The Dynamixel servos that can drive the crank, and how each becomes a MuJoCo actuator.
+"""The Dynamixel servos that can drive the crank: their ratings, one table for the physics
+and the bench.
 
 Ratings are ROBOTIS' e-manual figures at 12 V. The armature is the rotor's inertia
 reflected through the gearbox (J_rotor * ratio^2), the inertia the motor must
@@ -24,50 +25,59 @@ _DEFAULT_KP_NM_PER_RAD = 21.1
 
 
 @dataclass(frozen=True, slots=True)
-class Servo:
-    """A position-controlled servo on the crank.
+class ServoRating:
+    """What a servo on the crank can do: the one table of ratings that the physics
+    (`sim`) and the bench (`rig.control_table`) both read.
 
-    stall_torque_Nm and no_load_speed_rpm: the rating at ``voltage_V``;
-    armature_kgm2: reflected rotor inertia at the output shaft;
-    kp_Nm_per_rad: proportional gain of the position loop.
+    stall_torque_nm, stall_current_a and no_load_rpm: the datasheet's figures at
+    ``voltage_v``; rotor_inertia_kg_m2: the rotor's inertia reflected through the gearbox
+    (MuJoCo's armature on the crank joint); kp_nm_per_rad: proportional gain of the
+    position loop.
     """
 
     name: str
-    voltage_V: float  # noqa: N815 - SI symbols keep their case (V, N m)
-    stall_torque_Nm: float  # noqa: N815
-    no_load_speed_rpm: float
+    voltage_v: float
+    stall_torque_nm: float
+    stall_current_a: float
+    no_load_rpm: float
     gear_ratio: float
-    armature_kgm2: float
-    kp_Nm_per_rad: float = _DEFAULT_KP_NM_PER_RAD  # noqa: N815
+    rotor_inertia_kg_m2: float
+    kp_nm_per_rad: float = _DEFAULT_KP_NM_PER_RAD
 
     @property
-    def no_load_speed_rad_s(self) -> float:
-        return self.no_load_speed_rpm * 2.0 * math.pi / 60.0
+    def no_load_rad_s(self) -> float:
+        return self.no_load_rpm * 2.0 * math.pi / 60.0
 
-    def kv_Nms_per_rad(self, load_inertia_kgm2: float) -> float:  # noqa: N802
-        """Critical damping of the position loop for the armature plus ``load_inertia_kgm2``."""
-        return 2.0 * math.sqrt(self.kp_Nm_per_rad * (self.armature_kgm2 + load_inertia_kgm2))
+    def kv_nm_s_per_rad(self, load_inertia_kg_m2: float) -> float:
+        """Critical damping of the position loop for the rotor plus ``load_inertia_kg_m2``."""
+        return 2.0 * math.sqrt(self.kp_nm_per_rad * (self.rotor_inertia_kg_m2 + load_inertia_kg_m2))
 
     def to_json(self) -> dict[str, float | str]:
+        # verify.json's keys, as they were written before the two tables became one
         return {
             "name": self.name,
-            "voltage_V": self.voltage_V,
-            "stall_torque_Nm": self.stall_torque_Nm,
-            "no_load_speed_rpm": self.no_load_speed_rpm,
+            "voltage_V": self.voltage_v,
+            "stall_torque_Nm": self.stall_torque_nm,
+            "no_load_speed_rpm": self.no_load_rpm,
             "gear_ratio": self.gear_ratio,
-            "armature_kgm2": self.armature_kgm2,
-            "kp_Nm_per_rad": self.kp_Nm_per_rad,
+            "armature_kgm2": self.rotor_inertia_kg_m2,
+            "kp_Nm_per_rad": self.kp_nm_per_rad,
         }
 
 
-SERVOS: dict[str, Servo] = {
-    "xm430-w350": Servo("xm430-w350", 12.0, 4.1, 46.0, _XM430_GEAR_RATIO, _XM430_ARMATURE_KGM2),
-    # No identified figure exists for the XL430-W250: the XM430's, scaled by the square
+SERVOS: dict[str, ServoRating] = {
+    # The e-manual's figures at 12 V: 4.1 N m and 2.3 A at stall, 46 rpm without load.
+    "xm430-w350": ServoRating(
+        "xm430-w350", 12.0, 4.1, 2.3, 46.0, _XM430_GEAR_RATIO, _XM430_ARMATURE_KGM2
+    ),
+    # At 12 V: 1.5 N m, 1.4 A, 61 rpm (at its recommended 11.1 V, 1.4 N m and 57 rpm).
+    # No identified inertia exists for the XL430-W250: the XM430's, scaled by the square
     # of the gear ratios (a similar rotor behind a 258.5:1 instead of a 353.5:1 train).
-    "xl430-w250": Servo(
+    "xl430-w250": ServoRating(
         "xl430-w250",
         12.0,
         1.5,
+        1.4,
         61.0,
         _XL430_GEAR_RATIO,
         round(_XM430_ARMATURE_KGM2 * (_XL430_GEAR_RATIO / _XM430_GEAR_RATIO) ** 2, 4),
@@ -76,7 +86,7 @@ SERVOS: dict[str, Servo] = {
 DEFAULT_SERVO = "xm430-w350"
 
 
-def get_servo(name: str) -> Servo:
+def get_servo(name: str) -> ServoRating:
     """The servo called ``name`` (case-insensitive); `InputError` lists the known ones."""
     try:
         return SERVOS[name.lower()]

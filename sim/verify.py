@@ -83,16 +83,16 @@ class VerifySettings:
 class Trajectory:
     """What the physics did, sampled every `_SAMPLE_S`.
 
-    time_s, crank_deg (simulated), crank_ref_deg (planned) ``(T,)``; torque_Nm forward,
-    inverse_Nm from inverse dynamics ``(T,)``; clearance_mm ``(T,)`` (inf when nothing
+    time_s, crank_deg (simulated), crank_ref_deg (planned) ``(T,)``; torque_nm forward,
+    inverse_nm from inverse dynamics ``(T,)``; clearance_mm ``(T,)`` (inf when nothing
     is near); transmission_deg ``(T,)``; qpos ``(T, nq)`` for rendering.
     """
 
     time_s: FloatArray
     crank_deg: FloatArray
     crank_ref_deg: FloatArray
-    torque_Nm: FloatArray  # noqa: N815 - N m, not nm
-    inverse_Nm: FloatArray  # noqa: N815
+    torque_nm: FloatArray
+    inverse_nm: FloatArray
     clearance_mm: FloatArray
     transmission_deg: FloatArray
     qpos: FloatArray
@@ -138,11 +138,11 @@ def verify(
     settings = settings or VerifySettings()
     t_start = time.perf_counter()
     servo = get_servo(settings.servo)
-    if not 0.0 < settings.speed_rpm <= servo.no_load_speed_rpm:
+    if not 0.0 < settings.speed_rpm <= servo.no_load_rpm:
         raise InputError(
             "--speed-rpm",
             None,
-            f"must be in (0, {servo.no_load_speed_rpm:g}] for the {servo.name} "
+            f"must be in (0, {servo.no_load_rpm:g}] for the {servo.name} "
             f"(its no-load speed), got {settings.speed_rpm:g}",
         )
     if not 1.0 <= settings.safety_factor <= MAX_SAFETY_FACTOR:
@@ -243,7 +243,7 @@ class _Run:
     qvel: FloatArray
     qacc: FloatArray
     ref_rad: FloatArray  # (T,)
-    torque_Nm: FloatArray  # (T,)  # noqa: N815
+    torque_nm: FloatArray
     site_xpos: FloatArray  # (T, nsite, 3) [m]
     body_xpos: FloatArray  # (T, nbody, 3) [m]
     body_angle: FloatArray  # (T, nbody) [rad] about z
@@ -300,7 +300,7 @@ def _simulate(built: BuiltModel, profile: _Profile) -> _Run:
         qvel=np.zeros((n_samples, m.nv)),
         qacc=np.zeros((n_samples, m.nv)),
         ref_rad=np.zeros(n_samples),
-        torque_Nm=np.zeros(n_samples),
+        torque_nm=np.zeros(n_samples),
         site_xpos=np.zeros((n_samples, m.nsite, 3)),
         body_xpos=np.zeros((n_samples, m.nbody, 3)),
         body_angle=np.zeros((n_samples, m.nbody)),
@@ -332,7 +332,7 @@ def _simulate(built: BuiltModel, profile: _Profile) -> _Run:
                 _note_contact(built, out, c.geom1, c.geom2, float(c.dist), t, crank_rad)
         if sample:
             out.qacc[k] = d.qacc
-            out.torque_Nm[k] = d.actuator_force[0]
+            out.torque_nm[k] = d.actuator_force[0]
             out.site_xpos[k] = d.site_xpos
             out.body_xpos[k] = d.xpos
             out.body_angle[k] = np.arctan2(d.xmat[:, 3], d.xmat[:, 0])
@@ -471,7 +471,7 @@ def _judge(
     inverse = _inverse_torque(
         linkage, plan, built, crank_deg, run.qvel[:, crank_v], run.qacc[:, crank_v]
     )
-    forward = run.torque_Nm
+    forward = run.torque_nm
     # The torque the mechanism itself asks of the crank: the servo's output less what
     # accelerates its own rotor (the crank joint's armature), the part a bench run at
     # another speed profile can compare with (rig.torque).
@@ -482,11 +482,11 @@ def _judge(
     agreement = diff / scale if scale > 0 else math.nan
     peak_i = int(np.argmax(np.abs(forward)))
     peak = float(abs(forward[peak_i]))
-    limit = servo.stall_torque_Nm / settings.safety_factor
+    limit = servo.stall_torque_nm / settings.safety_factor
     if peak > limit:
         failures.append(
             f"the crank needs {peak:.2f} N m at crank {crank_deg[peak_i]:.1f} deg; with safety "
-            f"factor {settings.safety_factor:g} the {servo.name} ({servo.stall_torque_Nm:g} N m "
+            f"factor {settings.safety_factor:g} the {servo.name} ({servo.stall_torque_nm:g} N m "
             f"stall) allows {limit:.2f} N m"
         )
     if not contacts and valid.all() and agreement > TORQUE_AGREEMENT_TOL:
@@ -514,8 +514,8 @@ def _judge(
         time_s=run.time_s,
         crank_deg=crank_deg,
         crank_ref_deg=ref_deg,
-        torque_Nm=forward,
-        inverse_Nm=inverse,
+        torque_nm=forward,
+        inverse_nm=inverse,
         clearance_mm=np.where(np.isfinite(clearance_mm), clearance_mm, np.inf),
         transmission_deg=mu,
         qpos=run.qpos,
@@ -564,7 +564,7 @@ def _judge(
             "time_s": np.round(run.time_s, 4).tolist(),
             "peak_Nm": round(peak, 6),
             "peak_crank_deg": round(float(crank_deg[peak_i]), 3),
-            "stall_Nm": servo.stall_torque_Nm,
+            "stall_Nm": servo.stall_torque_nm,
             "safety_factor": settings.safety_factor,
             "allowed_Nm": round(limit, 6),
             "inverse_max_diff_Nm": _round(diff),

@@ -1,4 +1,4 @@
-"""The driver (rig.driver.Servo) against the virtual servo: model check, EEPROM rule, homing."""
+"""The driver (rig.driver.ServoBus) against the virtual servo: model check, EEPROM rule, homing."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from rig.driver import Servo, latency_timer_warning, scan
+from rig.driver import ServoBus, latency_timer_warning, scan
 from rig.errors import CommunicationError, ModelMismatchError, PacketError, ServoError
 from rig.virtual_servo import VirtualServo
 
@@ -15,20 +15,20 @@ FAST_BPS = 1_000_000
 
 
 def test_open_checks_the_model(servo: VirtualServo) -> None:
-    with Servo(servo.port_name, FAST_BPS, 1, expected_model="xm430-w350") as dxl:
+    with ServoBus(servo.port_name, FAST_BPS, 1, expected_model="xm430-w350") as dxl:
         assert dxl.model.model_number == 1020
         assert dxl.firmware_version == 48
     with pytest.raises(ModelMismatchError, match="is an xm430-w350, expected xl430-w250"):
-        Servo(servo.port_name, FAST_BPS, 1, expected_model="xl430-w250").open()
+        ServoBus(servo.port_name, FAST_BPS, 1, expected_model="xl430-w250").open()
 
 
 def test_a_missing_servo_is_a_communication_error(servo: VirtualServo) -> None:
     with pytest.raises(CommunicationError, match="no valid reply from servo 9"):
-        Servo(servo.port_name, FAST_BPS, 9).open()
+        ServoBus(servo.port_name, FAST_BPS, 9).open()
 
 
 def test_eeprom_writes_need_the_torque_off(servo: VirtualServo) -> None:
-    with Servo(servo.port_name, FAST_BPS, 1) as dxl:
+    with ServoBus(servo.port_name, FAST_BPS, 1) as dxl:
         dxl.set_torque(True)
         with pytest.raises(ServoError, match="turn the torque off"):
             dxl.write("operating_mode", 4)
@@ -39,14 +39,14 @@ def test_eeprom_writes_need_the_torque_off(servo: VirtualServo) -> None:
 
 
 def test_a_refused_write_is_a_packet_error(servo: VirtualServo) -> None:
-    with Servo(servo.port_name, FAST_BPS, 1) as dxl:
+    with ServoBus(servo.port_name, FAST_BPS, 1) as dxl:
         with pytest.raises(PacketError, match="exceeds the limit") as refused:
             dxl.write("goal_velocity", 500)  # above Velocity Limit 200
         assert refused.value.error_byte == 6
 
 
 def test_home_here_zeroes_the_present_position(servo: VirtualServo) -> None:
-    with Servo(servo.port_name, FAST_BPS, 1) as dxl:
+    with ServoBus(servo.port_name, FAST_BPS, 1) as dxl:
         dxl.write_eeprom({"operating_mode": 4})
         dxl.set_torque(True)
         dxl.write("profile_velocity", 100)
@@ -62,7 +62,7 @@ def test_home_here_zeroes_the_present_position(servo: VirtualServo) -> None:
 
 
 def test_hardware_error_is_cleared_by_reboot(servo: VirtualServo) -> None:
-    with Servo(servo.port_name, FAST_BPS, 1) as dxl:
+    with ServoBus(servo.port_name, FAST_BPS, 1) as dxl:
         servo.fault_overload()
         assert dxl.read_state().alert
         assert dxl.clear_hardware_error() == 0x20
@@ -71,7 +71,7 @@ def test_hardware_error_is_cleared_by_reboot(servo: VirtualServo) -> None:
 
 
 def test_bus_watchdog_units(servo: VirtualServo) -> None:
-    with Servo(servo.port_name, FAST_BPS, 1) as dxl:
+    with ServoBus(servo.port_name, FAST_BPS, 1) as dxl:
         dxl.set_bus_watchdog_ms(200)
         assert servo.read_item("bus_watchdog") == 10
         dxl.set_bus_watchdog_ms(0)

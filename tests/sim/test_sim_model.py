@@ -163,7 +163,7 @@ def test_the_crank_carries_the_servo_and_its_armature() -> None:
     built = build_model(simcases.fourbar_design(linkage), linkage, ModelOptions(servo=servo))
     m = built.model
     crank = m.joint(built.crank_joint)
-    assert m.dof_armature[crank.dofadr[0]] == pytest.approx(servo.armature_kgm2)
+    assert m.dof_armature[crank.dofadr[0]] == pytest.approx(servo.rotor_inertia_kg_m2)
     assert m.actuator_trnid[0, 0] == crank.id
     assert m.actuator_forcerange[0].tolist() == [-1.5, 1.5]
 

@@ -151,7 +151,7 @@ def test_forward_torque_agrees_with_inverse_dynamics_and_with_virtual_work() -> 
         energy.append(float(np.sum(m.body_mass * 9.81 * d.xipos[:, 1])))
     static = (energy[1] - energy[0]) / (theta[1] - theta[0])
     assert abs(static) > 0.01  # the payload makes gravity matter
-    assert tr.torque_Nm[i] == pytest.approx(static, rel=0.02)
+    assert tr.torque_nm[i] == pytest.approx(static, rel=0.02)
 
 
 def test_a_payload_beyond_the_servo_rating_fails_with_that_reason() -> None:
