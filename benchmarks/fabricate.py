@@ -16,11 +16,12 @@ import time
 from pathlib import Path
 
 from fabrication.params import FabParams
-from fabrication.pipeline import fabricate, load_folder
+from fabrication.pipeline import fabricate
 from synthesis.design import save_design
 from synthesis.errors import LinkwrightError
 from synthesis.layering import NoLayeringError, layering_problem, solve_layering
 from synthesis.linkage import save_linkage
+from synthesis.stage import read_stage
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
@@ -72,7 +73,7 @@ def _row(folder: Path) -> tuple[str, ...]:
     with tempfile.TemporaryDirectory() as tmp:
         start = time.perf_counter()
         try:
-            design, linkage = load_folder(folder)
+            design, linkage = read_stage(folder)
             result = fabricate(folder, out=tmp, pictures=False)
         except NoLayeringError as exc:
             total = time.perf_counter() - start

@@ -30,8 +30,8 @@ from rig.session import DriveOptions, drive, new_log_paths, prepare_servo
 from rig.torque import load_predicted_torque
 from rig.trajectory import CrankPlan
 from rig.virtual_servo import CrankLoad, VirtualServo
-from sim.cli import write_verification
 from sim.plant import MechanismPlant
+from sim.stage import write_verification
 from sim.verify import VerifySettings, verify
 from synthesis.design import load_design
 from synthesis.linkage import load_linkage

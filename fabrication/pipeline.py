@@ -16,8 +16,8 @@ from numpy.typing import ArrayLike
 
 from fabrication.assembly import Assembly, build_assembly, posed
 from fabrication.params import FabParams
-from synthesis.design import Design, load_design
-from synthesis.errors import InputError, NoSolutionError
+from synthesis.design import Design
+from synthesis.errors import NoSolutionError
 from synthesis.layering import (
     NoLayeringError,
     close_pins,
@@ -25,7 +25,8 @@ from synthesis.layering import (
     merged_joint_warnings,
     solve_layering,
 )
-from synthesis.linkage import Linkage, load_linkage
+from synthesis.linkage import Linkage
+from synthesis.stage import read_stage
 
 # Overlap below this volume is the boolean kernel's rounding, not a collision.
 COLLISION_VOLUME_MM3 = 1e-3
@@ -113,19 +114,6 @@ def closed_volume_failures(assembly: Assembly) -> list[str]:
     return bad
 
 
-def load_folder(folder: str | os.PathLike[str]) -> tuple[Design, Linkage]:
-    """The design and linkage of a stage folder (what ``linkwright synth`` writes)."""
-    folder = Path(folder)
-    if not folder.is_dir():
-        raise InputError(str(folder), None, "not a folder holding design.json and linkage.json")
-    design = load_design(folder / "design.json")
-    linkage = load_linkage(folder / "linkage.json")
-    linkage.check_against_design(
-        [b.name for b in design.moving_bodies], str(folder / "linkage.json")
-    )
-    return design, linkage
-
-
 def verify(assembly: Assembly, n_angles: int = 5) -> list[str]:
     """The checks every output passes, as messages (empty: all good)."""
     problems = [f"part {name} is not a closed volume" for name in closed_volume_failures(assembly)]
@@ -159,7 +147,7 @@ def fabricate(
     from fabrication import export, render
 
     params = (params or FabParams()).snapped()
-    design, linkage = load_folder(folder)
+    design, linkage = read_stage(folder)
     target = Path(out) if out is not None else Path(folder)
     assembly, timings = plan_assembly(design, linkage, params)
     start = time.perf_counter()
@@ -238,7 +226,6 @@ __all__ = [
     "closed_volume_failures",
     "collisions",
     "fabricate",
-    "load_folder",
     "plan_assembly",
     "verify",
 ]

@@ -1,3 +1,8 @@
 """The linkwright command line and the pipeline that chains the stages."""
 
-__version__ = "0.1.0"
+from importlib.metadata import PackageNotFoundError, version
+
+try:
+    __version__ = version("linkwright")  # the one in pyproject.toml, as installed
+except PackageNotFoundError:  # a checkout on the path, not installed
+    __version__ = "0+unknown"

@@ -19,7 +19,7 @@ from typing import Any, TextIO
 
 from linkwright.report import ReportInput, StageOutcome, build_report, part_pictures
 from synthesis.cli import check_synth_options
-from synthesis.design import load_design, read_design
+from synthesis.design import read_design
 from synthesis.errors import InputError, LinkwrightError
 from synthesis.fileio import check_output_folder, folder_lock, write_text_atomic
 
@@ -135,11 +135,11 @@ def run_design(
     Raises `StageFailedError` (after writing a report that names the failed stage) when a
     stage's answer is no; a bad design file raises its `InputError` before anything runs.
     """
-    from sim.cli import write_verification
     from sim.servo import get_servo
+    from sim.stage import write_verification
     from sim.verify import VerifySettings, verify
-    from synthesis.linkage import load_linkage
-    from synthesis.synth.run import synthesize, write_output
+    from synthesis.stage import read_stage, write_synth
+    from synthesis.synth.run import synthesize
 
     options = options or DesignOptions()
     get_servo(options.servo)  # an unknown servo is bad input, before any work
@@ -202,14 +202,13 @@ def run_design(
         result = synthesize(design, options.samples, options.seed, options.jobs, sub)
         if progress is not None:
             progress.message("synth: writing")
-        write_output(design, result, out, design.search.step_deg)
+        write_synth(design, result, out, design.search.step_deg)
         state["linkage"] = result.linkage
         records["synthesis"] = result.record
 
     def check() -> None:
         # Re-read from the folder, as `linkwright verify OUT` does.
-        folder_design = load_design(out / "design.json")
-        linkage = load_linkage(out / "linkage.json")
+        folder_design, linkage = read_stage(out)
         if progress is not None:
             progress.message("verify: simulating")
         result = verify(folder_design, linkage, VerifySettings(servo=options.servo))

@@ -11,25 +11,23 @@ import argparse
 import json
 import math
 import sys
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from sim.model import GRAVITY_MODES, save_model
+from sim.model import GRAVITY_MODES
 from sim.servo import DEFAULT_SERVO, SERVOS
+from sim.stage import write_verification
 from sim.verify import (
     DEFAULT_SAFETY_FACTOR,
     DEFAULT_SPEED_RPM,
     MAX_PAYLOAD_G,
-    Verification,
     VerificationError,
     VerifySettings,
     verify,
 )
-from synthesis.design import load_design
 from synthesis.errors import InputError
-from synthesis.fileio import folder_lock, write_json_atomic, write_stage
-from synthesis.linkage import load_linkage
+from synthesis.fileio import folder_lock
+from synthesis.stage import read_stage
 
 
 def register(subparsers: Any) -> None:
@@ -107,8 +105,7 @@ def _verify(args: argparse.Namespace) -> int:
 
 def _verify_locked(args: argparse.Namespace) -> int:
     out: Path = args.out
-    design = load_design(out / "design.json")
-    linkage = load_linkage(out / "linkage.json")
+    design, linkage = read_stage(out)
     settings = VerifySettings(
         servo=args.servo,
         speed_rpm=args.speed_rpm,
@@ -126,58 +123,6 @@ def _verify_locked(args: argparse.Namespace) -> int:
     if not result.passed:
         raise VerificationError("; ".join(result.failures))
     return 0
-
-
-# The files verify owns in its folder (`write_verification`).
-VERIFY_FILES = (
-    "model.xml",
-    "meshes",
-    "torque.png",
-    "clearance.png",
-    "animation.gif",
-    "verify.json",
-)
-
-
-def write_verification(
-    result: Verification,
-    out: Path,
-    render: bool = True,
-    progress: Callable[[str], None] | None = None,
-) -> dict[str, Any]:
-    """Write OUT/model.xml (+ meshes), torque.png, clearance.png, animation.gif (``render``)
-    and verify.json for ``result``, all or none (`synthesis.fileio.write_stage`: the
-    folder's other files stay, and an earlier run's animation goes when this one has
-    none); returns the record written to verify.json."""
-    record = result.to_json()
-
-    def write(folder: Path) -> None:
-        save_model(result.built, folder)
-        # Plots and the animation import matplotlib and OpenGL: only when they are wanted.
-        from sim.plots import plot_clearance, plot_torque
-
-        plot_torque(result, folder / "torque.png")
-        plot_clearance(result, folder / "clearance.png")
-        record["files"] = {
-            "model": "model.xml",
-            "torque_plot": "torque.png",
-            "clearance_plot": "clearance.png",
-            "animation": None,
-        }
-        if render:
-            from sim.render import RenderError, render_animation
-
-            if progress is not None:
-                progress("verify: rendering")
-            try:
-                render_animation(result, folder / "animation.gif")
-                record["files"]["animation"] = "animation.gif"
-            except RenderError as exc:
-                print(f"linkwright verify: no animation: {exc}", file=sys.stderr)
-        write_json_atomic(record, folder / "verify.json")
-
-    write_stage(out, VERIFY_FILES, write)
-    return record
 
 
 def _summary(record: dict[str, Any], out: Path) -> str:

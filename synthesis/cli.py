@@ -9,14 +9,38 @@ import math
 from pathlib import Path
 from typing import Any
 
-from synthesis.design import MAX_SAMPLES, MAX_SEED, Design, read_design, save_design
+from synthesis.design import (
+    MAX_SAMPLES,
+    MAX_SEED,
+    MAX_STEP_DEG,
+    MIN_STEP_DEG,
+    Design,
+    read_design,
+    save_design,
+)
 from synthesis.design_xml import DEFAULT_MM_PER_UNIT, load_xml_design
 from synthesis.errors import MAX_JOBS, InputError, check_option
 from synthesis.fileio import check_output_folder, folder_lock
+from synthesis.linkage import load_linkage
+from synthesis.motion import simulate_motion
+from synthesis.stage import write_motion, write_synth
 
 
 def register(subparsers: Any) -> None:
-    """Add ``synth`` and ``import`` to the ``linkwright`` command line."""
+    """Add ``simulate``, ``synth`` and ``import`` to the ``linkwright`` command line."""
+    sim = subparsers.add_parser(
+        "simulate",
+        help="sweep a linkage's crank and write motion.json and an animation",
+        description="Sweep the crank from the first to the last pose angle; write "
+        "OUT/motion.json and OUT/animation.svg (open it in a browser).",
+    )
+    sim.add_argument("design", type=Path, help="design.json, or the original tool's .xml")
+    sim.add_argument("linkage", type=Path, help="linkage.json")
+    sim.add_argument("-o", "--out", type=Path, required=True, help="output folder")
+    sim.add_argument("--step-deg", type=float, default=1.0, help="crank step (default 1)")
+    sim.add_argument("--json", action="store_true", help="print the result record on stdout")
+    sim.set_defaults(handler=_simulate)
+
     p = subparsers.add_parser(
         "synth",
         help="synthesize a linkage for DESIGN.json (or the original tool's .xml) into OUT",
@@ -65,15 +89,43 @@ def check_synth_options(samples: int | None, seed: int | None, jobs: int | None)
     check_option("--jobs", jobs, 1, MAX_JOBS)
 
 
+def _simulate(args: argparse.Namespace) -> int:
+    check_option("--step-deg", args.step_deg, MIN_STEP_DEG, MAX_STEP_DEG)
+    check_output_folder(args.out)
+    design = read_design(args.design)
+    linkage = load_linkage(args.linkage)
+    motion = simulate_motion(design, linkage, args.step_deg)
+    out: Path = args.out
+    write_motion(design, linkage, motion, out)
+    first, last = float(motion.crank_deg[0]), float(motion.crank_deg[-1])
+    worst = float(motion.transmission_deg.min())
+    summary = {
+        "motion": str(out / "motion.json"),
+        "animation": str(out / "animation.svg"),
+        "steps": int(motion.crank_deg.size),
+        "crank_deg": [first, last],
+        "min_transmission_deg": worst,
+    }
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(
+            f"{design.name}: {motion.crank_deg.size} steps from {first:.1f} to {last:.1f} deg, "
+            f"worst transmission angle {worst:.1f} deg\n"
+            f"wrote {summary['motion']} and {summary['animation']}"
+        )
+    return 0
+
+
 def _synth(args: argparse.Namespace) -> int:
-    from synthesis.synth.run import progress_bar, synthesize, write_output
+    from synthesis.synth.run import progress_bar, synthesize
 
     check_synth_options(args.samples, args.seed, args.jobs)
     check_output_folder(args.out)
     design = read_design(args.design)
     with folder_lock(args.out):  # an existing folder: nothing else writes it meanwhile
         result = synthesize(design, args.samples, args.seed, args.jobs, progress_bar())
-        write_output(design, result, args.out, design.search.step_deg)
+        write_synth(design, result, args.out, design.search.step_deg)
     record = result.record
     if args.json:
         print(json.dumps(record))

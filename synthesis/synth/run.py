@@ -17,20 +17,16 @@ import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from synthesis.design import Design, save_design
+from synthesis.design import Design
 from synthesis.errors import NoSolutionError
-from synthesis.fileio import write_json_atomic, write_stage, write_text_atomic
 from synthesis.geometry import FloatArray, Pose
 from synthesis.kinematics import body_poses, solve
 from synthesis.layering import is_layerable
-from synthesis.linkage import Linkage, MechanismName, save_linkage
-from synthesis.motion import simulate_motion
-from synthesis.render import motion_svg
+from synthesis.linkage import Linkage, MechanismName
 from synthesis.synth.evaluate import evaluate
 from synthesis.synth.mechanisms import MECHANISMS, Family
 from synthesis.synth.pfo import ELITE, Scored, particle_filter
@@ -467,36 +463,6 @@ def _no_solution_message(design: Design, runs: tuple[FamilyRun, ...]) -> str:
     else:
         advice = "try more samples (--samples)"
     return f"no valid linkage for {design.name!r} ({'; '.join(parts)}); {advice}"
-
-
-# The files synth owns in its output folder (`write_output`).
-SYNTH_FILES = (
-    "design.json",
-    "linkage.json",
-    "synthesis.json",
-    "preview.svg",
-    "motion.json",
-    "animation.svg",
-)
-
-
-def write_output(design: Design, result: SynthesisResult, out: Path, step_deg: float) -> None:
-    """Write synth's files into ``out``, all or none (`synthesis.fileio.write_stage`): the
-    design as used, the linkage, the record, the motion and the pictures. The folder's
-    other files (the user's, a later stage's, the bench's logs) stay."""
-    from synthesis.synth.preview import preview_svg
-
-    motion = simulate_motion(design, result.linkage, step_deg)
-    writers: dict[str, Callable[[Path], None]] = {
-        "design.json": lambda p: save_design(design, p),
-        "linkage.json": lambda p: save_linkage(result.linkage, p),
-        "synthesis.json": lambda p: write_json_atomic(result.record, p),
-        "preview.svg": lambda p: write_text_atomic(preview_svg(design, result.linkage, motion), p),
-        "motion.json": lambda p: write_json_atomic(motion.to_json(), p),
-        "animation.svg": lambda p: write_text_atomic(motion_svg(design, result.linkage, motion), p),
-    }
-    assert tuple(writers) == SYNTH_FILES
-    write_stage(Path(out), writers)
 
 
 def progress_bar(stream: Any = None) -> Progress | None:

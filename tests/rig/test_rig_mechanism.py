@@ -13,8 +13,8 @@ from shapely.geometry import Polygon
 from rig import cli
 from rig.errors import RunStoppedError
 from rig.virtual_servo import CrankLoad, VirtualServo
-from sim.cli import write_verification
 from sim.plant import MechanismPlant
+from sim.stage import write_verification
 from sim.verify import VerifySettings, verify
 from synthesis.design import save_design
 from synthesis.errors import InputError

@@ -193,6 +193,21 @@ def test_cli_writes_the_record_and_rereads_the_design(
     assert json.loads((tmp_path / "verify.json").read_text())["passed"] is False
 
 
+def test_a_linkage_that_does_not_carry_the_designs_bodies_is_exit_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """verify reads the folder through the one stage reader, which checks the linkage
+    against the design (it did not: a linkage of another design was simulated)."""
+    linkage = simcases.fourbar()
+    save_linkage(linkage, tmp_path / "linkage.json")
+    design = simcases.design_for(linkage, "sofa", simcases.BED, simcases.BED_POSE)
+    save_design(design, tmp_path / "design.json")
+    assert main(["verify", str(tmp_path), "--no-render"]) == 2
+    err = capsys.readouterr().err
+    assert f"{tmp_path / 'linkage.json'}" in err and "sofa" in err
+    assert not (tmp_path / "verify.json").exists()
+
+
 def test_cli_rejects_bad_arguments(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     linkage = simcases.fourbar()
     save_linkage(linkage, tmp_path / "linkage.json")

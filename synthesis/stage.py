@@ -1,0 +1,84 @@
+"""A stage folder: the one reader of what a folder holds, and the writers of the stages of
+this package (`synth`, `simulate`). The command lines parse arguments and print; reading
+and writing is here, so that the pipeline and the studio do the same as the commands.
+
+A stage folder holds ``design.json`` and ``linkage.json`` (what ``synth`` writes), and the
+files of later stages beside them (``verify.json``, ``parts/``...). Every write goes
+through `synthesis.fileio.write_stage`: whole or not at all, and only the names the stage
+owns.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from synthesis.design import Design, load_design, save_design
+from synthesis.errors import InputError
+from synthesis.fileio import write_json_atomic, write_stage, write_text_atomic
+from synthesis.linkage import Linkage, load_linkage, save_linkage
+from synthesis.motion import Motion, simulate_motion
+from synthesis.render import motion_svg
+
+if TYPE_CHECKING:  # the synthesis itself (numba kernels) only when it is run
+    from synthesis.synth.run import SynthesisResult
+
+# The files synth owns in its output folder (`write_synth`).
+SYNTH_FILES = (
+    "design.json",
+    "linkage.json",
+    "synthesis.json",
+    "preview.svg",
+    "motion.json",
+    "animation.svg",
+)
+# The files simulate owns in its output folder (`write_motion`).
+MOTION_FILES = ("motion.json", "animation.svg")
+
+
+def read_stage(folder: str | os.PathLike[str]) -> tuple[Design, Linkage]:
+    """The design and linkage of a stage folder, the linkage checked against the design
+    (it carries every moving body of the design, and only those); `InputError` naming the
+    file otherwise."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise InputError(str(folder), None, "not a folder holding design.json and linkage.json")
+    design = load_design(folder / "design.json")
+    linkage = load_linkage(folder / "linkage.json")
+    linkage.check_against_design(
+        [b.name for b in design.moving_bodies], str(folder / "linkage.json")
+    )
+    return design, linkage
+
+
+def write_synth(design: Design, result: SynthesisResult, out: Path, step_deg: float) -> None:
+    """Write synth's files into ``out``, all or none: the design as used, the linkage, the
+    record, the motion and the pictures. The folder's other files (the user's, a later
+    stage's, the bench's logs) stay."""
+    from synthesis.synth.preview import preview_svg
+
+    motion = simulate_motion(design, result.linkage, step_deg)
+    writers: dict[str, Callable[[Path], None]] = {
+        "design.json": lambda p: save_design(design, p),
+        "linkage.json": lambda p: save_linkage(result.linkage, p),
+        "synthesis.json": lambda p: write_json_atomic(result.record, p),
+        "preview.svg": lambda p: write_text_atomic(preview_svg(design, result.linkage, motion), p),
+        "motion.json": lambda p: write_json_atomic(motion.to_json(), p),
+        "animation.svg": lambda p: write_text_atomic(motion_svg(design, result.linkage, motion), p),
+    }
+    assert tuple(writers) == SYNTH_FILES
+    write_stage(Path(out), writers)
+
+
+def write_motion(design: Design, linkage: Linkage, motion: Motion, out: Path) -> None:
+    """Write simulate's ``motion.json`` and ``animation.svg`` into ``out``, both or none."""
+    record = motion.to_json()
+    svg = motion_svg(design, linkage, motion)
+    writers: dict[str, Callable[[Path], None]] = {
+        "motion.json": lambda p: write_json_atomic(record, p),
+        "animation.svg": lambda p: write_text_atomic(svg, p),
+    }
+    assert tuple(writers) == MOTION_FILES
+    write_stage(Path(out), writers)
