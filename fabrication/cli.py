@@ -7,7 +7,7 @@ import json
 import sys
 from typing import Any
 
-from fabrication.params import FabParams
+from fabrication.params import FabParams, ParamError
 from synthesis.errors import InputError
 from synthesis.fileio import folder_lock
 
@@ -79,11 +79,9 @@ def params_from_args(args: argparse.Namespace) -> FabParams:
     values = {name: getattr(args, name) for name, _ in _LENGTHS.values()}
     try:
         return FabParams(**values, segments=args.segments, servo_hub=not args.no_servo_hub)
-    except ValueError as exc:
-        field = str(exc).split(" ", 1)[0]
+    except ParamError as exc:
         options = {n: o for o, (n, _) in _LENGTHS.items()} | {"segments": "--segments"}
-        option = options.get(field, "fabricate")
-        raise InputError(option, None, str(exc)) from exc
+        raise InputError(options.get(exc.field, "fabricate"), None, str(exc)) from exc
 
 
 def run(args: argparse.Namespace) -> int:

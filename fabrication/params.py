@@ -34,6 +34,14 @@ MAX_LENGTH_MM = 1000.0
 MIN_SEGMENTS, MAX_SEGMENTS = 12, 512
 
 
+class ParamError(ValueError):
+    """A fabrication setting out of range; ``field`` is the `FabParams` field at fault."""
+
+    def __init__(self, field: str, message: str) -> None:
+        super().__init__(message)
+        self.field = field
+
+
 @dataclass(frozen=True, slots=True)
 class FabParams:
     """The parametric model, every length in mm.
@@ -59,6 +67,7 @@ class FabParams:
     servo_hub: bool = True
 
     def __post_init__(self) -> None:
+        fail = ParamError
         positive = (
             "link_height_mm",
             "cap_height_mm",
@@ -74,28 +83,32 @@ class FabParams:
         for name in positive:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a positive number of mm, got {value!r}")
+                raise fail(name, f"{name} must be a positive number of mm, got {value!r}")
             if value > MAX_LENGTH_MM:
-                raise ValueError(f"{name} must be at most {MAX_LENGTH_MM:g} mm, got {value:g}")
+                raise fail(name, f"{name} must be at most {MAX_LENGTH_MM:g} mm, got {value:g}")
         if not MIN_SEGMENTS <= self.segments <= MAX_SEGMENTS:
-            raise ValueError(
-                f"segments must be in [{MIN_SEGMENTS}, {MAX_SEGMENTS}], got {self.segments}"
+            raise fail(
+                "segments",
+                f"segments must be in [{MIN_SEGMENTS}, {MAX_SEGMENTS}], got {self.segments}",
             )
         if self.clearance_mm >= self.gap_mm:
-            raise ValueError(
+            raise fail(
+                "clearance_mm",
                 f"clearance_mm ({self.clearance_mm}) must be smaller than gap_mm "
-                f"({self.gap_mm}): the snap cap's axial play sits in the gap"
+                f"({self.gap_mm}): the snap cap's axial play sits in the gap",
             )
         if self.hole_radius_mm + self.lip_mm + 0.8 > 0.5 * self.link_width_mm:
-            raise ValueError(
+            raise fail(
+                "link_width_mm",
                 f"link_width_mm ({self.link_width_mm}) leaves no wall around a "
                 f"{self.pin_diameter_mm} mm pin with its cap; use at least "
-                f"{2 * (self.hole_radius_mm + self.lip_mm + 0.8):.1f}"
+                f"{2 * (self.hole_radius_mm + self.lip_mm + 0.8):.1f}",
             )
         if self.split_width_mm >= self.pin_diameter_mm - 1.0:
-            raise ValueError(
+            raise fail(
+                "lip_mm",
                 f"lip_mm ({self.lip_mm}) needs a split wider than the pin can take; "
-                f"use a smaller lip or a pin over {self.split_width_mm + 1.0:.1f} mm"
+                f"use a smaller lip or a pin over {self.split_width_mm + 1.0:.1f} mm",
             )
 
     def snapped(self) -> FabParams:

@@ -16,6 +16,7 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+from xml.parsers import expat
 
 import numpy as np
 
@@ -45,7 +46,6 @@ _MAX_NUMBER = 1e6
 # reported as non-finite rather than as not numbers.
 _NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|[+-]?(?:inf|infinity|nan)", re.I)
 # ElementTree's messages end with the position, its column counted from 0.
-_POSITION_SUFFIX = re.compile(r": line \d+, column \d+$")
 
 _ROOT_CHILDREN = ("fixed_body", "moving_body")
 _SINGLE = ("pose", "params", "linkage_region")
@@ -274,7 +274,7 @@ def _read_root(path: str | os.PathLike[str]) -> ET.Element:
         return ET.fromstring(data)
     except ET.ParseError as exc:
         line, column = exc.position
-        reason = _POSITION_SUFFIX.sub("", str(exc))
+        reason = expat.ErrorString(exc.code)  # the reason without ElementTree's position
         message = f"not valid XML: {reason} at line {line}, column {column + 1}"
         raise DesignError(source, None, message) from exc
 

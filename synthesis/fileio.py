@@ -14,6 +14,7 @@ import json
 import os
 import secrets
 import shutil
+import sys
 import tempfile
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
@@ -192,16 +193,20 @@ def read_json(path: str | os.PathLike[str], error: type[InputError]) -> object:
         message = f"not valid JSON: {exc.msg} at line {exc.lineno}, column {exc.colno}"
         raise error(source, None, message) from exc
     except _DuplicateKeyError as exc:
-        message = f"not valid JSON here: key {exc.args[0]!r} appears twice in an object"
+        message = f"not valid JSON here: key {exc.key!r} appears twice in an object"
         raise error(source, None, message) from exc
     except RecursionError as exc:
         raise error(source, None, "not valid JSON: nested too deeply") from exc
-    except ValueError as exc:  # an integer of more than 4300 digits
-        raise error(source, None, f"not valid JSON here: {str(exc).split(';')[0]}") from exc
+    except ValueError as exc:  # what else json raises: Python's int-to-string limit
+        limit = sys.get_int_max_str_digits()
+        message = f"not valid JSON here: an integer of more than {limit} digits"
+        raise error(source, None, message) from exc
 
 
 class _DuplicateKeyError(ValueError):
-    pass
+    def __init__(self, key: str) -> None:
+        super().__init__(key)
+        self.key = key
 
 
 def _no_duplicate_keys(pairs: list[tuple[str, object]]) -> dict[str, object]:

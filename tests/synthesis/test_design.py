@@ -352,7 +352,7 @@ def test_an_integer_of_5000_digits_is_named_not_a_traceback(tmp_path: Path) -> N
     path.write_text(text, encoding="utf-8")
     with pytest.raises(DesignError) as e:
         load_design(path)
-    assert e.value.field is None and "(4300 digits)" in e.value.reason
+    assert e.value.field is None and "an integer of more than 4300 digits" in e.value.reason
 
 
 def test_a_file_too_large_is_refused_before_it_is_read(
