@@ -100,10 +100,13 @@ def sixbar() -> Linkage:
 
 
 def sixbar_design(
-    linkage: Linkage, shared: list[Any], own: dict[str, list[Any]] | None = None
+    linkage: Linkage,
+    shared: list[Any],
+    own: dict[str, list[Any]] | None = None,
+    polygons: dict[str, Any] | None = None,
 ) -> Design:
-    """10 mm squares on each body's joints, through the linkage's poses; ``shared`` avoid
-    regions, and each body's ``own``."""
+    """10 mm squares on each body's joints (or ``polygons``, in the body's frame there),
+    through the linkage's poses; ``shared`` avoid regions, and each body's ``own``."""
     plan = compile_plan(linkage)
     conf = solve(plan, linkage.xy, np.radians(linkage.pose_angles_deg))
     links = linkage.body_links()
@@ -118,7 +121,7 @@ def sixbar_design(
         bodies.append(
             {
                 "name": name,
-                "polygon": square((0.0, 0.0), 5.0),
+                "polygon": (polygons or {}).get(name, square((0.0, 0.0), 5.0)),
                 "poses": [
                     {"x": float(p[0]), "y": float(p[1]), "theta_deg": float(np.degrees(p[2]))}
                     for p in poses[:, k]

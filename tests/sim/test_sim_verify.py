@@ -106,6 +106,35 @@ def test_a_bodys_own_avoid_regions_hold_only_the_links_on_that_body() -> None:
     assert contacts([], {"tail": [rocker], "top": [rocker]}) == []
 
 
+def test_two_moving_bodies_that_meet_are_caught_where_they_meet() -> None:
+    """The six-bar's two bodies, 12 mm squares off their joints: 3 mm apart at the first
+    pose, they overlap later in the sweep. verify names the pair and the crank angle of the
+    first touch, which the polygon sweep finds too; moved apart, the same bodies pass."""
+    linkage = simcases.sixbar()
+
+    def offset(r: float, deg: float) -> list[list[float]]:
+        a = np.radians(deg)
+        return simcases.square((r * np.cos(a), r * np.sin(a)), 6.0)
+
+    meeting = {"top": offset(20.0, 135.0), "tail": offset(40.0, 0.0)}
+    design = simcases.sixbar_design(linkage, [], polygons=meeting)
+    motion = simulate_motion(design, linkage, 0.1)
+    outlines = [
+        [Polygon(transform_points(motion.bodies[i, k], np.asarray(meeting[b.name])))
+         for k, b in enumerate(design.moving_bodies)]
+        for i in range(motion.crank_deg.size)
+    ]  # fmt: skip
+    assert outlines[0][0].distance(outlines[0][1]) > 2.0  # apart at the start
+    touch = next(a for a, (p, q) in zip(motion.crank_deg, outlines, strict=True) if p.intersects(q))
+    result = verify(design, linkage, FAST)
+    assert not result.passed
+    assert [tuple(sorted(c.pair)) for c in result.contacts] == [("tail", "top")]
+    assert result.contacts[0].crank_deg == pytest.approx(touch, abs=1.5)
+    assert any("tail" in f and "top" in f for f in result.failures), result.failures
+    apart = {"top": offset(20.0, 135.0), "tail": offset(40.0, 180.0)}
+    assert verify(simcases.sixbar_design(linkage, [], polygons=apart), linkage, FAST).passed
+
+
 def test_a_crank_driven_past_the_dead_centre_is_reported() -> None:
     # Crank 70, coupler 53.9, rocker 94.9, ground 80 mm: the coupler is the shortest link
     # (a double rocker), so the crank stops where coupler and rocker line up.
