@@ -206,7 +206,7 @@ def to_trimesh(solid: Manifold) -> trimesh.Trimesh:
 def plate_offsets_mm(
     placed: Sequence[tuple[PrintPart, int, float, float]], bed_mm: float
 ) -> list[float]:
-    """x offset of each plate in plate.3mf: beds side by side, widened for oversized parts."""
+    """x offset of each plate in plate.png: beds side by side, widened for oversized parts."""
     n_plates = 1 + max((k for _, k, _, _ in placed), default=0)
     widths = [bed_mm] * n_plates
     for p, k, x, _ in placed:
@@ -214,11 +214,12 @@ def plate_offsets_mm(
     return [float(sum(widths[:k])) + k * PLATE_GAP_MM for k in range(n_plates)]
 
 
-def plate_solids(
-    parts: Sequence[PrintPart], bed_mm: float
-) -> list[tuple[str, int, float, Manifold]]:
-    """Every copy placed on its plate: (name, plate, plate x offset, solid)."""
-    placed = layout_plates(parts, bed_mm)
+Placed = Sequence[tuple[PrintPart, int, float, float]]  # what `layout_plates` returns
+
+
+def plate_solids(placed: Placed, bed_mm: float) -> list[tuple[str, int, float, Manifold]]:
+    """Every copy of ``placed`` on its plate, the plates side by side (as plate.png shows
+    them): (name, plate, plate x offset, solid)."""
     offsets = plate_offsets_mm(placed, bed_mm)
     out = []
     for k, (p, plate, x, y) in enumerate(placed):
@@ -234,10 +235,14 @@ def plate_solids(
 
 
 def fabrication_record(
-    assembly: Assembly, parts: Sequence[PrintPart], times_s: dict[str, float], extra: dict[str, Any]
+    assembly: Assembly,
+    parts: Sequence[PrintPart],
+    placed: Placed,
+    times_s: dict[str, float],
+    extra: dict[str, Any],
 ) -> dict[str, Any]:
     plates: dict[str, set[int]] = {}
-    for p, plate, _, _ in layout_plates(parts, assembly.params.bed_size_mm):
+    for p, plate, _, _ in placed:
         plates.setdefault(p.name, set()).add(plate)
     records = []
     for p in parts:
@@ -320,24 +325,29 @@ def write_stl_folder(parts: Sequence[PrintPart]) -> Callable[[Path], None]:
     return write
 
 
-def write_plate_folder(parts: Sequence[PrintPart], bed_mm: float) -> Callable[[Path], None]:
-    """``plates/plate-N.3mf``: one file per print plate, its parts where they lie on a bed
-    of ``bed_mm`` (a slicer loads one as it is: every part inside the print area)."""
+def write_plate_folder(placed: Placed) -> Callable[[Path], None]:
+    """``plates/plate-N.3mf``: one file per print plate, its copies where `layout_plates`
+    put them on the bed (a slicer loads one as it is: every part inside the print area)."""
 
     def write(folder: Path) -> None:
         folder.mkdir()
         plates: dict[int, list[tuple[str, Manifold]]] = {}
-        for k, (p, plate, x, y) in enumerate(layout_plates(parts, bed_mm)):
+        for k, (p, plate, x, y) in enumerate(placed):
             plates.setdefault(plate, []).append((f"{p.name}#{k}", p.solid.translate((x, y, 0.0))))
         for plate, named in sorted(plates.items()):
-            write_3mf(named)(folder / plate_file(plate).removeprefix("plates/"))
+            write_3mf(named)(folder / _plate_name(plate))
 
     return write
 
 
-def plate_file(plate: int) -> str:
-    """The file of print plate ``plate`` (0-based), relative to OUT."""
-    return f"plates/plate-{plate + 1}.3mf"
+def _plate_name(plate: int) -> str:
+    return f"plate-{plate + 1}.3mf"
+
+
+def plate_files(placed: Placed) -> list[str]:
+    """The files of the print plates of ``placed``, relative to OUT."""
+    n_plates = 1 + max((k for _, k, _, _ in placed), default=0)
+    return [f"plates/{_plate_name(k)}" for k in range(n_plates)]
 
 
 def write_3mf(named: Sequence[tuple[str, Manifold]]) -> Callable[[Path], None]:

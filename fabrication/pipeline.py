@@ -176,11 +176,12 @@ def fabricate(
     if splits:
         notes = tuple(split.describe(bed) for split in splits)
         assembly = replace(assembly, warnings=(*assembly.warnings, *notes))
-    plates = export.plate_solids(parts, bed)
+    placed = export.layout_plates(parts, bed)
+    plates = export.plate_solids(placed, bed)
     files: dict[str, Callable[[Path], None]] = {
         "parts": export.write_stl_folder(parts),
         "assembly.3mf": export.write_3mf([(p.name, p.solid) for p in assembly.parts]),
-        "plates": export.write_plate_folder(parts, bed),
+        "plates": export.write_plate_folder(placed),
         # the one-file plate of earlier versions (plates side by side, which a slicer
         # refuses): owned, so a re-run removes it
         "plate.3mf": lambda path: None,
@@ -195,16 +196,16 @@ def fabricate(
         "geometry": timings.geometry_s,
         "checks": check_s,
     }
+    files_of_plates = export.plate_files(placed)
     record = export.fabrication_record(
         assembly,
         parts,
+        placed,
         times,
         {
             "design": design.name,
-            "plates": 1 + max(k for _, k, _, _ in plates),
-            "plate_files": [
-                export.plate_file(k) for k in range(1 + max(k for _, k, _, _ in plates))
-            ],
+            "plates": len(files_of_plates),
+            "plate_files": files_of_plates,
             "split": [split.to_json() for split in splits],
         },
     )

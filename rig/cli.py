@@ -47,7 +47,7 @@ from rig.virtual_servo import (
     parse_fault,
     serve_forever,
 )
-from synthesis.errors import InputError, Terminated
+from synthesis.errors import InputError, Terminated, check_option
 from synthesis.linkage import load_linkage
 
 
@@ -159,8 +159,7 @@ def drive_options(args: argparse.Namespace) -> DriveOptions:
         (args.dwell_s, "--dwell-s", 0.0, MAX_DWELL_S),
         (args.rate_hz, "--rate-hz", 0.0, MAX_RATE_HZ),
     ):
-        if not (math.isfinite(value) and low <= value <= high):
-            raise InputError(option, None, f"must be in [{low:g}, {high:g}], got {value:g}")
+        check_option(option, value, low, high)
     if not (
         math.isfinite(args.max_following_error_deg)
         and 0 < args.max_following_error_deg <= MAX_FOLLOWING_ERROR_DEG

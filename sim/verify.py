@@ -24,7 +24,7 @@ from sim.model import WORLD, BuiltModel, Fabrication, ModelOptions, build_model
 from sim.servo import DEFAULT_SERVO, get_servo
 from sim.units import m_to_mm, mm_to_m
 from synthesis.design import Design
-from synthesis.errors import InputError, LinkageError, NoSolutionError
+from synthesis.errors import InputError, LinkageError, NoSolutionError, check_option
 from synthesis.geometry import FloatArray, wrap_angle
 from synthesis.kinematics import KinematicPlan, body_poses, compile_plan, slider_direction, solve
 from synthesis.linkage import Linkage
@@ -145,12 +145,7 @@ def verify(
             f"must be in (0, {servo.no_load_rpm:g}] for the {servo.name} "
             f"(its no-load speed), got {settings.speed_rpm:g}",
         )
-    if not 1.0 <= settings.safety_factor <= MAX_SAFETY_FACTOR:
-        raise InputError(
-            "--safety-factor",
-            None,
-            f"must be in [1, {MAX_SAFETY_FACTOR:g}], got {settings.safety_factor:g}",
-        )
+    check_option("--safety-factor", settings.safety_factor, 1.0, MAX_SAFETY_FACTOR)
     angles = linkage.pose_angles_deg
     if angles.size < 2:
         raise LinkageError(

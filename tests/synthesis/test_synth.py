@@ -530,12 +530,18 @@ def test_same_seed_same_linkage_for_any_jobs() -> None:
     assert json.dumps(one) != json.dumps(other)
 
 
-def test_cli_writes_the_whole_folder(tmp_path: Path) -> None:
+def _three_pose_design_file(tmp_path: Path) -> tuple[Design, Path]:
+    """The Grashof four-bar's body at 0, 60 and 120 deg of crank, as ``tmp_path/design.json``."""
     linkage = chain_linkage(GRASHOF, ["body1"])
     start = linkage.first_crank_angle_deg
     design = _design_from(linkage, start + np.array([0.0, 60.0, 120.0]), search={"sigma": 0.5})
     src = tmp_path / "design.json"
     src.write_text(json.dumps(design.to_json()))
+    return design, src
+
+
+def test_cli_writes_the_whole_folder(tmp_path: Path) -> None:
+    _, src = _three_pose_design_file(tmp_path)
     out = tmp_path / "out"
     assert main(["synth", str(src), "-o", str(out), "--samples", "1000", "--jobs", "1"]) == 0
     names = {
@@ -563,11 +569,7 @@ def test_a_design_edited_during_the_run_is_not_what_is_stored(
     even when the user saves an edited design.json while synth runs."""
     import synthesis.synth.run as run
 
-    linkage = chain_linkage(GRASHOF, ["body1"])
-    start = linkage.first_crank_angle_deg
-    design = _design_from(linkage, start + np.array([0.0, 60.0, 120.0]), search={"sigma": 0.5})
-    src = tmp_path / "design.json"
-    src.write_text(json.dumps(design.to_json()))
+    design, src = _three_pose_design_file(tmp_path)
     original = load_design(src)
     edited = design.to_json()
     edited["name"] = "edited meanwhile"
@@ -614,11 +616,7 @@ def test_synth_options_out_of_range_are_exit_2_before_any_work(
 def test_a_rerun_replaces_only_synths_files(tmp_path: Path) -> None:
     """A second synth into the same folder replaces its own files and keeps the rest: the
     user's notes, a later stage's verify.json and parts/, the bench's rig/ logs."""
-    linkage = chain_linkage(GRASHOF, ["body1"])
-    start = linkage.first_crank_angle_deg
-    design = _design_from(linkage, start + np.array([0.0, 60.0, 120.0]), search={"sigma": 0.5})
-    src = tmp_path / "design.json"
-    src.write_text(json.dumps(design.to_json()))
+    _, src = _three_pose_design_file(tmp_path)
     out = tmp_path / "out"
     args = ["synth", str(src), "-o", str(out), "--samples", "1000", "--jobs", "1"]
     assert main([*args, "--seed", "1"]) == 0
