@@ -53,7 +53,7 @@ def main() -> int:
         nargs="*",
         type=Path,
         help="stage folders (design.json + linkage.json, e.g. what synth wrote); default: "
-        "the bundled examples' hand-made linkages and the tests' two mechanisms",
+        "the bundled examples' linkages and the tests' two mechanisms",
     )
     args = parser.parse_args()
     rows = []
