@@ -15,12 +15,12 @@ import tempfile
 import time
 from pathlib import Path
 
-from fabrication.params import FabParams
 from fabrication.pipeline import fabricate
 from synthesis.design import save_design
 from synthesis.errors import LinkwrightError
 from synthesis.layering import NoLayeringError, layering_problem, solve_layering
 from synthesis.linkage import save_linkage
+from synthesis.stack import FabParams
 from synthesis.stage import read_stage
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -8,8 +8,6 @@ crank angle with the linkage's own kinematics.
 
 from __future__ import annotations
 
-import itertools
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -18,17 +16,11 @@ from manifold3d import CrossSection, Manifold
 from numpy.typing import ArrayLike
 
 from fabrication import parts as geo
-from fabrication.params import FabParams
 from synthesis.design import Design
 from synthesis.geometry import FloatArray
-from synthesis.layering import (
-    Component,
-    Layering,
-    LayeringProblem,
-    frame_motions,
-    solve_joints,
-)
+from synthesis.layering import Component, frame_motions, solve_joints
 from synthesis.linkage import Linkage
+from synthesis.stack import FabParams, Stack, column_outlines
 
 PartKind = Literal["body", "link", "carriage", "spacer"]
 
@@ -74,14 +66,21 @@ class PartInstance:
 
 @dataclass(frozen=True)
 class Assembly:
+    """The parts of one stack (`synthesis.stack.Stack`), at the first pose."""
+
     parts: tuple[PartInstance, ...]
     pins: tuple[PinGeometry, ...]
-    layering: Layering
-    problem: LayeringProblem
-    params: FabParams
+    stack: Stack
     linkage: Linkage
-    servo_hub: bool
     warnings: tuple[str, ...] = field(default=())
+
+    @property
+    def params(self) -> FabParams:
+        return self.stack.params
+
+    @property
+    def servo_hub(self) -> bool:
+        return self.stack.servo_hub
 
     def part(self, name: str) -> PartInstance:
         for p in self.parts:
@@ -96,20 +95,13 @@ class Assembly:
         raise KeyError(f"no part realises component {component!r}")
 
 
-def build_assembly(
-    design: Design,
-    linkage: Linkage,
-    problem: LayeringProblem,
-    layering: Layering,
-    params: FabParams,
-    servo_hub: bool,
-    warnings: Sequence[str] = (),
-) -> Assembly:
-    """All parts at the first pose, from the solved depth ordering."""
+def build_assembly(design: Design, linkage: Linkage, stack: Stack) -> Assembly:
+    """All parts of ``stack`` at the first pose."""
+    params = stack.params
+    servo_hub = stack.servo_hub
     n = params.segments
-    half = 0.5 * params.link_width_mm
-    z = layering.levels
-    comps = {c.name: c for c in problem.components}
+    z = stack.levels
+    comps = {c.name: c for c in stack.components}
     xy = {j.name: j.xy for j in linkage.joints}
 
     # Pins: anchored on their lowest plate, holes in every other plate on them.
@@ -117,42 +109,22 @@ def build_assembly(
     holes: dict[str, list[FloatArray]] = {c: [] for c in comps}
     spacers: list[PartInstance] = []
     fused: dict[str, list[Manifold]] = {c: [] for c in comps}
-    for p in problem.pins:
-        stack = sorted(p.components, key=lambda c: z[c])
+    for p in stack.pins:
+        stack_of_pin = p.components
         centre = xy[p.joints[0]]
-        if len(stack) < 2:
+        if len(stack_of_pin) < 2:
             continue
-        anchor, top = stack[0], stack[-1]
-        for name in stack[1:]:
+        h = stack.pin_heights(p, comps[stack_of_pin[-1]].kind == "guide")
+        for name in stack_of_pin[1:]:
             holes[name].append(centre)
-        recessed = comps[top].kind == "guide"
-        if recessed:
-            floor = params.level_top_mm(z[top]) + 0.5 * params.gap_mm + 0.6
-            cap_z = floor + params.clearance_mm
-            cap_mm = (
-                params.level_top_mm(z[top])
-                + 0.5 * params.gap_mm
-                + params.cap_height_mm
-                - cap_z
-                - 0.2
-            )
-            split_from = params.level_bottom_mm(z[top])
-        else:
-            cap_z = params.level_top_mm(z[top]) + params.clearance_mm
-            cap_mm = params.cap_mm
-            split_from = params.level_bottom_mm(z[top])
-        solid = geo.pin(
-            centre, params.level_top_mm(z[anchor]) - geo.FUSE_MM, cap_z, cap_mm, split_from, params
-        )
-        fused[anchor].append(solid)
+        solid = geo.pin(centre, h.base_z - geo.FUSE_MM, h.cap_z, h.cap_mm, h.split_from, params)
+        fused[h.anchor].append(solid)
         pins.append(
-            PinGeometry(p.name, centre, anchor, tuple(stack[1:]), top, solid, cap_z, recessed)
+            PinGeometry(
+                p.name, centre, h.anchor, tuple(stack_of_pin[1:]), h.top, solid, h.cap_z, h.recessed
+            )
         )
-        for k, (lower, upper) in enumerate(itertools.pairwise(stack)):
-            z0 = params.level_top_mm(z[lower]) + 0.5 * params.gap_mm
-            z1 = params.level_bottom_mm(z[upper]) - 0.5 * params.gap_mm
-            if z1 - z0 < params.layer_height_mm:
-                continue
+        for k, (z0, z1) in enumerate(h.spacers):
             spacers.append(
                 PartInstance(
                     f"spacer:{p.name}:{k}",
@@ -189,17 +161,17 @@ def build_assembly(
             section = section - geo.union2d(cuts)
         solid = geo.slab(section, lo, hi)
         if c.attachment is not None:
-            # The column down to the body's face, a little thinner than the arm's round end:
-            # coincident walls would pinch the mesh.
-            column = geo.cylinder(
-                c.attachment, half - 0.3, params.body_height_mm - geo.FUSE_MM, lo + geo.FUSE_MM, n
+            # The column down to the body's face, cut to the body (`column_outlines`).
+            rings = column_outlines(design, c, stack.column_radius_mm())
+            column = geo.slab(
+                CrossSection(rings), params.body_height_mm - geo.FUSE_MM, lo + geo.FUSE_MM
             )
             solid = geo.union([solid, column])
         return geo.union([solid, *fused[c.name]]) if fused[c.name] else solid
 
     instances: list[PartInstance] = []
     crank = _crank(linkage)
-    for c in problem.components:
+    for c in stack.components:
         if c.kind == "link":
             solid = plate(c)
             note = "binary link" if len(c.pins) == 2 else f"{len(c.pins)}-pin link"
@@ -235,7 +207,7 @@ def build_assembly(
             )
 
     for body in design.fixed_bodies:
-        members = [c for c in problem.components if c.body == body.name]
+        members = [c for c in stack.components if c.body == body.name]
         solid = geo.slab(CrossSection([np.asarray(body.polygon)]), 0.0, params.body_height_mm)
         solid = geo.union([solid, *(plate(c) for c in members)])
         instances.append(
@@ -253,7 +225,7 @@ def build_assembly(
         )
     body_links = linkage.body_links()
     for mbody in design.moving_bodies:
-        members = [c for c in problem.components if c.body == mbody.name]
+        members = [c for c in stack.components if c.body == mbody.name]
         outline = mbody.poses[0].apply(mbody.polygon)
         solid = geo.slab(CrossSection([outline]), 0.0, params.body_height_mm)
         solid = geo.union([solid, *(plate(c) for c in members)])
@@ -271,20 +243,11 @@ def build_assembly(
             )
         )
 
-    guide = next((c for c in problem.components if c.kind == "guide"), None)
+    guide = next((c for c in stack.components if c.kind == "guide"), None)
     if guide is not None and linkage.slider is not None:
         instances.append(_carriage(linkage, guide, z[guide.name], params))
     instances.extend(spacers)
-    return Assembly(
-        tuple(instances),
-        tuple(pins),
-        layering,
-        problem,
-        params,
-        linkage,
-        servo_hub,
-        tuple(warnings),
-    )
+    return Assembly(tuple(instances), tuple(pins), stack, linkage, stack.warnings)
 
 
 def _crank(linkage: Linkage) -> str:
@@ -339,7 +302,7 @@ def posed(assembly: Assembly, crank_deg: ArrayLike) -> list[list[Manifold]]:
     linkage = assembly.linkage
     angles = np.asarray(crank_deg, dtype=np.float64)
     joints = solve_joints(linkage, angles)
-    motions = frame_motions(linkage, joints, assembly.problem.components)
+    motions = frame_motions(linkage, joints, assembly.stack.components)
     for part in assembly.parts:  # bodies move with their link even when no plate names it
         if part.frame is not None and part.frame not in motions:
             motions.update(frame_motions(linkage, joints, [_frame_only(part.frame)]))

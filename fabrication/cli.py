@@ -7,9 +7,9 @@ import json
 import sys
 from typing import Any
 
-from fabrication.params import FabParams, ParamError
 from synthesis.errors import InputError
 from synthesis.fileio import folder_lock
+from synthesis.stack import FabParams, ParamError
 
 # Crank angles the fabrication check may step through: a tenth of a degree over a turn.
 MAX_CHECK_ANGLES = 3600

@@ -18,7 +18,7 @@ import numpy as np
 from manifold3d import Manifold
 
 from fabrication import parts as geo
-from fabrication.params import FabParams
+from synthesis.stack import FabParams
 
 COUPON_CLEARANCES_MM = (0.1, 0.2, 0.3, 0.4, 0.5)
 _PITCH_MM = 16.0  # between pins on the base

@@ -272,19 +272,19 @@ def fabrication_record(
                 "note": first.note,
             }
         )
-    levels = dict(sorted(assembly.layering.levels.items(), key=lambda kv: (kv[1], kv[0])))
+    levels = dict(sorted(assembly.stack.levels.items(), key=lambda kv: (kv[1], kv[0])))
     params = assembly.params
     return {
         "format": FABRICATION_FORMAT,
         "units": "mm",
         "params": params.to_json(),
-        "layers": assembly.layering.n_layers,
+        "layers": assembly.stack.n_layers,
         "layer_heights_mm": {
             str(k): [round(params.level_bottom_mm(k), 3), round(params.level_top_mm(k), 3)]
-            for k in range(1, assembly.layering.n_layers + 1)
+            for k in range(1, assembly.stack.n_layers + 1)
         },
         "layering": levels,
-        "constraints": [str(c) for c in assembly.problem.constraints],
+        "constraints": list(assembly.stack.constraints),
         "pins": [
             {
                 "name": pin.name,

@@ -14,7 +14,8 @@ import numpy as np
 from manifold3d import CrossSection, Manifold, OpType
 from numpy.typing import ArrayLike
 
-from fabrication.params import (
+from synthesis.geometry import FloatArray
+from synthesis.stack import (
     HORN_BOLT_CLEARANCE_MM,
     HORN_BOLTS,
     HORN_BOSS_CLEARANCE_MM,
@@ -23,7 +24,6 @@ from fabrication.params import (
     HORN_SCREW_HEAD_MM,
     FabParams,
 )
-from synthesis.geometry import FloatArray
 
 # Solids meant to fuse overlap by this much, so the union never leaves a zero-thickness seam.
 FUSE_MM = 0.05

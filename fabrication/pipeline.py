@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import json
 import os
 import time
 from collections.abc import Callable
@@ -15,17 +16,10 @@ from manifold3d import Manifold
 from numpy.typing import ArrayLike
 
 from fabrication.assembly import Assembly, build_assembly, posed
-from fabrication.params import FabParams
 from synthesis.design import Design
 from synthesis.errors import NoSolutionError
-from synthesis.layering import (
-    NoLayeringError,
-    close_pins,
-    layering_problem,
-    merged_joint_warnings,
-    solve_layering,
-)
 from synthesis.linkage import Linkage
+from synthesis.stack import STACK_FILE, FabParams, plan_stack, save_stack, stack_for
 from synthesis.stage import read_stage
 
 # Overlap below this volume is the boolean kernel's rounding, not a collision.
@@ -42,38 +36,11 @@ class Timings:
 
 
 def plan_assembly(design: Design, linkage: Linkage, params: FabParams) -> tuple[Assembly, Timings]:
-    """Solve the depth ordering and build every part at the first pose.
-
-    The servo hub adds constraints (everything passing under it sits below the crank); if
-    they leave no ordering, the mechanism is built without the hub and says so in warnings.
-    """
-    warnings = list(merged_joint_warnings(linkage, params.layering_settings().merge_tol_mm))
-    settings = params.layering_settings()
-    problem = layering_problem(design, linkage, settings)
-    hub = params.servo_hub
-    sweep_s = problem.sweep_time_s
-    try:
-        layering = solve_layering(problem)
-    except NoLayeringError as exc:
-        if not hub:
-            raise
-        bare = layering_problem(design, linkage, replace(settings, hub_radius_mm=0.0))
-        sweep_s += bare.sweep_time_s
-        try:
-            layering = solve_layering(bare)
-        except NoLayeringError as none:
-            close = close_pins(linkage, params.link_width_mm)
-            hint = f"{'; '.join(close)}, closer than a link width" if close else ""
-            raise NoLayeringError(none.conflicts, hint) from None
-        problem, hub = bare, False
-        warnings.append(
-            "no room for the servo-horn hub on the crank ("
-            + "; ".join(str(c) for c in exc.conflicts)
-            + "): built without it; drive the crank's ground pin another way"
-        )
+    """Plan the stack (`synthesis.stack.plan_stack`) and build every part at the first pose."""
+    stack = plan_stack(design, linkage, params)
     start = time.perf_counter()
-    assembly = build_assembly(design, linkage, problem, layering, params, hub, warnings)
-    return assembly, Timings(sweep_s, layering.solve_time_s, time.perf_counter() - start, 0.0)
+    assembly = build_assembly(design, linkage, stack)
+    return assembly, Timings(stack.sweep_s, stack.solve_s, time.perf_counter() - start, 0.0)
 
 
 def check_angles_deg(linkage: Linkage, count: int) -> np.ndarray:
@@ -146,10 +113,13 @@ def fabricate(
     """
     from fabrication import export, render
 
-    params = (params or FabParams()).snapped()
     design, linkage = read_stage(folder)
     target = Path(out) if out is not None else Path(folder)
-    assembly, timings = plan_assembly(design, linkage, params)
+    stack, source = stack_for(folder, design, linkage, params)
+    params = stack.params
+    start = time.perf_counter()
+    assembly = build_assembly(design, linkage, stack)
+    timings = Timings(stack.sweep_s, stack.solve_s, time.perf_counter() - start, 0.0)
     start = time.perf_counter()
     problems = [f"part {name} is not a closed volume" for name in closed_volume_failures(assembly)]
     kinds = {p.name: p.kind for p in assembly.parts}
@@ -167,6 +137,12 @@ def fabricate(
         "does not keep them apart, so the printed bodies will collide"
         for (a, b), (angle, v) in body_hits.items()
     ]
+    checked = _verified_stack(target)
+    if checked is not None and checked != stack.digest():
+        warnings.append(
+            f"verify.json checked another stack than these parts ({source}): run "
+            "`linkwright verify` on the folder again to check what is printed"
+        )
     assembly = replace(assembly, warnings=tuple(warnings))
     check_s = time.perf_counter() - start
 
@@ -179,6 +155,8 @@ def fabricate(
     placed = export.layout_plates(parts, bed)
     plates = export.plate_solids(placed, bed)
     files: dict[str, Callable[[Path], None]] = {
+        # The stack these parts are: verify's contact geometry is built from it.
+        STACK_FILE: lambda path: save_stack(stack, path),
         "parts": export.write_stl_folder(parts),
         "assembly.3mf": export.write_3mf([(p.name, p.solid) for p in assembly.parts]),
         "plates": export.write_plate_folder(placed),
@@ -207,11 +185,22 @@ def fabricate(
             "plates": len(files_of_plates),
             "plate_files": files_of_plates,
             "split": [split.to_json() for split in splits],
+            "stack": {"file": STACK_FILE, "source": source, "sha256": stack.digest()},
         },
     )
     export.write_outputs(target, files, record)
     record["times_s"]["export"] = round(time.perf_counter() - start, 4)
     return FabricationResult(record, assembly)
+
+
+def _verified_stack(folder: Path) -> str | None:
+    """The digest of the stack ``folder``/verify.json checked, if it names one."""
+    try:
+        record = json.loads((folder / "verify.json").read_text(encoding="utf-8"))
+        digest = record["stack"]["sha256"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return digest if isinstance(digest, str) else None
 
 
 def manifold_volume(solid: Manifold) -> float:

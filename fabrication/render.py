@@ -70,7 +70,7 @@ def render_assembly_png(
     side_items = sorted(items, key=lambda it: -it[0].bounding_box()[4])  # far (large y) first
     _draw(side, side_items, side=True)
     side.set_title("side view (x, z)")
-    for k in range(assembly.layering.n_layers + 1):
+    for k in range(assembly.stack.n_layers + 1):
         top.plot(
             [],
             [],
@@ -157,7 +157,7 @@ def assembly_sheet_svg(assembly: Assembly) -> str:
         f'<text x="{tx}" y="{ty}" font-size="15">Order of assembly, per pin (bottom up)</text>'
     )
     ty += 22
-    levels = assembly.layering.levels
+    levels = assembly.stack.levels
     steps = sorted(assembly.pins, key=lambda p: (levels[p.anchor], p.name))
     for k, pin in enumerate(steps, start=1):
         stack = [
@@ -180,7 +180,7 @@ def assembly_sheet_svg(assembly: Assembly) -> str:
     out.append(f'<text x="{tx}" y="{ty}" font-size="13">Layers (Eq. 20 heights, mm)</text>')
     ty += 16
     params = assembly.params
-    for level in range(1, assembly.layering.n_layers + 1):
+    for level in range(1, assembly.stack.n_layers + 1):
         names = [c for c, v in levels.items() if v == level]
         out.append(
             f'<rect x="{tx}" y="{ty - 10}" width="10" height="10" fill="{_colour(level)}"/>'

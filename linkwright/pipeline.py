@@ -137,8 +137,8 @@ def run_design(
     """
     from sim.servo import get_servo
     from sim.stage import write_verification
-    from sim.verify import VerifySettings, verify
-    from synthesis.stage import read_stage, write_synth
+    from sim.verify import VerifySettings, verify_folder
+    from synthesis.stage import write_synth
     from synthesis.synth.run import synthesize
 
     options = options or DesignOptions()
@@ -208,10 +208,9 @@ def run_design(
 
     def check() -> None:
         # Re-read from the folder, as `linkwright verify OUT` does.
-        folder_design, linkage = read_stage(out)
         if progress is not None:
             progress.message("verify: simulating")
-        result = verify(folder_design, linkage, VerifySettings(servo=options.servo))
+        result = verify_folder(out, VerifySettings(servo=options.servo))
         records["verification"] = write_verification(
             result,
             out,

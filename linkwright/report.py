@@ -339,6 +339,8 @@ def _verification(run: ReportInput) -> str:
     clear = "n/a" if clearance["min_mm"] is None else f"{clearance['min_mm']:.2f} mm"
     if clearance.get("pair"):
         clear += f" ({html.escape(' / '.join(clearance['pair']))})"
+    if clearance.get("gap_mm") is not None:
+        clear += f"; printing gap {clearance['gap_mm']:g} mm"
     servo = record["servo"]
     facts = [
         ("servo", f"{servo['name']} at {record['speed_rpm']:g} rpm, gravity {record['gravity']}"),

@@ -23,11 +23,10 @@ from sim.verify import (
     MAX_PAYLOAD_G,
     VerificationError,
     VerifySettings,
-    verify,
+    verify_folder,
 )
 from synthesis.errors import InputError
 from synthesis.fileio import folder_lock
-from synthesis.stage import read_stage
 
 
 def register(subparsers: Any) -> None:
@@ -105,7 +104,6 @@ def _verify(args: argparse.Namespace) -> int:
 
 def _verify_locked(args: argparse.Namespace) -> int:
     out: Path = args.out
-    design, linkage = read_stage(out)
     settings = VerifySettings(
         servo=args.servo,
         speed_rpm=args.speed_rpm,
@@ -114,7 +112,7 @@ def _verify_locked(args: argparse.Namespace) -> int:
         safety_factor=args.safety_factor,
     )
     _progress("verify: simulating")
-    result = verify(design, linkage, settings)
+    result = verify_folder(out, settings)
     record = write_verification(result, out, render=not args.no_render, progress=_progress)
     if args.json:
         print(json.dumps({k: v for k, v in record.items() if k != "torque"}))

@@ -1,13 +1,20 @@
 """A linkage and its design as a MuJoCo model, built with `mujoco.MjSpec`.
 
 The fixed bodies are the world; the links form a kinematic tree of hinges (and a
-slide for the slider's block) grown from the ground; each independent loop is
+slide for the slider's carriage) grown from the ground; each independent loop is
 closed by one equality ``connect`` at a revolute pin. The model is assembled in
 the first pose (every ``qpos0`` is zero there), in metres.
+
+The contact geometry is the printed stack (`synthesis.stack.Stack`, what ``fabricate``
+builds its solids from): every plate at its level and height, cut into convex pieces (its
+capsules as the printer's polygons), the connector columns down to the bodies, the pins
+with their spacers and snap caps, the servo hub, the slider's guide and carriage. The
+holes are not modelled: the parts that share a pin never collide with each other.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 import re
 from collections.abc import Mapping
@@ -17,15 +24,17 @@ from pathlib import Path
 import mujoco  # type: ignore[import-untyped]
 import numpy as np
 import trimesh
+from shapely.geometry import MultiPoint
 
 from sim.servo import DEFAULT_SERVO, SERVOS, ServoRating
-from sim.shapes import convex_pieces, link_outline, prism
+from sim.shapes import convex_pieces, prism
 from sim.units import mm_to_m
 from synthesis.design import Design
 from synthesis.errors import InputError
-from synthesis.geometry import FloatArray
-from synthesis.kinematics import compile_plan, slider_direction, solve
+from synthesis.geometry import FloatArray, signed_area
+from synthesis.layering import Component
 from synthesis.linkage import Linkage
+from synthesis.stack import Stack, column_outlines, linkage_digest, plan_stack
 
 GRAVITY_MODES = ("plane", "down", "none")
 WORLD = "world"
@@ -49,42 +58,14 @@ _MESH = mujoco.mjtGeom.mjGEOM_MESH
 
 
 @dataclass(frozen=True, slots=True)
-class Fabrication:
-    """Dimensions of the printed parts [mm] and the depth layer of each link.
-
-    layers: link name (or ``slider`` for the slider's block) -> layer index, 0 nearest
-    the bodies; empty means the default layering, every link on its own layer in the
-    linkage's order (what fabrication's depth ordering will replace).
-    """
-
-    link_width_mm: float = 10.0
-    link_thickness_mm: float = 4.0
-    body_thickness_mm: float = 6.0
-    layer_gap_mm: float = 1.0
-    pin_radius_mm: float = 2.0
-    layers: Mapping[str, int] = field(default_factory=dict)
-
-    def layer_of(self, linkage: Linkage) -> dict[str, int]:
-        if self.layers:
-            return dict(self.layers)
-        layers = {link.name: i for i, link in enumerate(linkage.links)}
-        if linkage.slider is not None:
-            layers["slider"] = len(linkage.links)
-        return layers
-
-    def layer_z_mm(self, layer: int) -> tuple[float, float]:
-        """Bottom and top of a link layer; the bodies occupy ``[0, body_thickness_mm]``."""
-        z0 = self.body_thickness_mm + self.layer_gap_mm
-        z0 += layer * (self.link_thickness_mm + self.layer_gap_mm)
-        return z0, z0 + self.link_thickness_mm
-
-
-@dataclass(frozen=True, slots=True)
 class ModelOptions:
+    """stack: the printed depth stack of the linkage (None: planned with the default print
+    settings, `synthesis.stack.plan_stack`)."""
+
     servo: ServoRating = SERVOS[DEFAULT_SERVO]
     gravity: str = "plane"
     payloads_g: Mapping[str, float] = field(default_factory=dict)
-    fabrication: Fabrication = field(default_factory=Fabrication)
+    stack: Stack | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -117,6 +98,9 @@ class BuiltModel:
     sites: ``(joint, part) -> site name``, the pin as seen by each member part.
     unchecked: pairs of MuJoCo bodies that may overlap (both orders): a moving body's own
     avoid regions against the parts not held to them (`_Builder._add_avoid`).
+    excluded: pairs of MuJoCo bodies (both orders) that never collide: the parts on one
+    pin (its holes are not modelled), the slider's carriage and its guide.
+    stack: the printed stack the geometry is; geom_layers: the z range [mm] of each geom.
     """
 
     spec: mujoco.MjSpec
@@ -131,6 +115,8 @@ class BuiltModel:
     members: dict[str, tuple[str, ...]]  # joint -> parts sharing it
     meshes: dict[str, tuple[FloatArray, np.ndarray]]  # mesh name -> vertices [m], faces
     unchecked: frozenset[tuple[str, str]] = frozenset()
+    excluded: frozenset[tuple[str, str]] = frozenset()
+    stack: Stack | None = None
 
     def part_of_body(self, body_id: int) -> str:
         return str(self.model.body(body_id).name)
@@ -160,8 +146,10 @@ class _Builder:
         self.design = design
         self.linkage = linkage
         self.options = options
-        self.fab = options.fabrication
-        self.layers = self.fab.layer_of(linkage)
+        self.stack = options.stack or plan_stack(design, linkage)
+        if self.stack.linkage_sha256 != linkage_digest(linkage):
+            raise InputError("stack.json", "linkage_sha256", "solved for another linkage")
+        self.params = self.stack.params
         self.spec = mujoco.MjSpec()
         self.bodies: dict[str, mujoco.MjsBody] = {WORLD: self.spec.worldbody}
         self.origin_mm: dict[str, FloatArray] = {WORLD: np.zeros(2)}
@@ -170,6 +158,7 @@ class _Builder:
         self.meshes: dict[str, tuple[FloatArray, np.ndarray]] = {}
         self.sites: dict[tuple[str, str], str] = {}
         self.unchecked: frozenset[tuple[str, str]] = frozenset()
+        self.excluded: set[tuple[str, str]] = set()
 
     # The whole build -------------------------------------------------------
 
@@ -181,22 +170,27 @@ class _Builder:
             self._add_part(tj)
         for fixed in self.design.fixed_bodies:
             self._add_fixed(fixed.name, fixed.polygon)
+        self._add_stack()
         for i, region in enumerate(self.design.avoid_regions):
             self._add_avoid(f"avoid:{i}", f"avoid_regions[{i}]", region)
         for k, moving in enumerate(self.design.moving_bodies):
             for i, region in enumerate(moving.avoid_regions):
                 name = f"avoid:{moving.name}:{i}"
                 self._add_avoid(name, f"moving_bodies[{k}].avoid_regions[{i}]", region)
-                for part in members_parts(members):
+                moving_connectors = [
+                    c.name
+                    for c in self.stack.components
+                    if c.kind == "connector" and c.frame is not None
+                ]
+                for part in members_parts(members) + moving_connectors:
                     if self._owner(part) != moving.name:
                         self.spec.add_exclude(bodyname1=name, bodyname2=part)
                         self.unchecked |= {(name, part), (part, name)}
         self._add_pins(members)
-        self._add_guide()
         for parts in members.values():
             for i, a in enumerate(parts):
                 for b in parts[i + 1 :]:
-                    self.spec.add_exclude(bodyname1=a, bodyname2=b)
+                    self._exclude(a, b)
         for loop in loops:
             self._add_loop(loop)
         self._add_payloads()
@@ -219,7 +213,15 @@ class _Builder:
             members=members,
             meshes=self.meshes,
             unchecked=self.unchecked,
+            excluded=frozenset(self.excluded),
+            stack=self.stack,
         )
+
+    def _exclude(self, a: str, b: str) -> None:
+        if a == b or (a, b) in self.excluded:
+            return
+        self.spec.add_exclude(bodyname1=a, bodyname2=b)
+        self.excluded |= {(a, b), (b, a)}
 
     def _options(self) -> None:
         spec = self.spec
@@ -324,41 +326,18 @@ class _Builder:
                 name=tj.name, type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[float(u[0]), float(u[1]), 0.0]
             )
         if tj.child == "slider":
-            self._add_slider_block(body, origin)
+            self._add_carriage(body)
             return
         link = next(link for link in self.linkage.links if link.name == tj.child)
-        points = np.stack([self._xy(j) for j in link.joints])
-        outline = link_outline(points, 0.5 * self.fab.link_width_mm)
-        z = self.fab.layer_z_mm(self.layers[link.name])
-        colour = _colour(self.linkage.links.index(link), alpha=1.0)
-        self._add_prisms(
-            body, tj.child, f"link:{link.name}", link.name, [outline], z, colour, "link"
-        )
         if link.body is not None:
             moving = self.design.moving_body(link.body)
             world = moving.poses[0].apply(moving.polygon)
             pieces = convex_pieces(world)
             colour = _body_colour(self.design.moving_bodies.index(moving))
-            z = (0.0, self.fab.body_thickness_mm)
+            z = (0.0, self.params.body_height_mm)
             self._add_prisms(
                 body, tj.child, f"body:{link.body}", link.body, pieces, z, colour, "body"
             )
-
-    def _add_slider_block(self, body: mujoco.MjsBody, origin: FloatArray) -> None:
-        assert self.linkage.slider is not None
-        u = self.linkage.slider.direction
-        n = np.array([-u[1], u[0]])
-        half_len, half_w = 12.0, 0.5 * self.fab.link_width_mm
-        corners = np.array(
-            [
-                origin + sx * half_len * u + sy * half_w * n
-                for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))
-            ]
-        )
-        z = self.fab.layer_z_mm(self.layers["slider"])
-        self._add_prisms(
-            body, "slider", "slider", "slider", [corners], z, (0.35, 0.35, 0.4, 1.0), "link"
-        )
 
     def _add_fixed(self, name: str, polygon: FloatArray) -> None:
         # A static child of the world (no joint): part of the world, yet its own body, so
@@ -366,7 +345,7 @@ class _Builder:
         body = self.spec.worldbody.add_body(name=f"fixed:{name}")
         self.bodies[f"fixed:{name}"] = body
         self.origin_mm[f"fixed:{name}"] = np.zeros(2)
-        z = (0.0, self.fab.body_thickness_mm)
+        z = (0.0, self.params.body_height_mm)
         self._add_prisms(
             body,
             f"fixed:{name}",
@@ -378,16 +357,172 @@ class _Builder:
             "body",
         )
 
+    # The printed stack ---------------------------------------------------------------
+
+    def _holder(self, component: Component) -> str:
+        """The MuJoCo body of a plate: a link's plate is its link; a connector (the guide, a
+        ground frame) is a body of its own without a joint, a child of the part it is printed
+        fused to (a moving body's link, a fixed body, the world), so that excluding the parts
+        on one pin leaves its other pins and the body it stands on in the check."""
+        if component.kind == "link":
+            assert component.frame is not None
+            return component.frame
+        if component.frame is not None:  # a connector of a moving body
+            parent = component.frame
+        elif component.body is not None:  # a connector of a fixed body, the guide
+            parent = f"fixed:{component.body}"
+        else:
+            parent = WORLD
+        name = component.name
+        if name not in self.bodies:
+            self.bodies[name] = self.bodies[parent].add_body(name=name)
+            self.origin_mm[name] = self.origin_mm[parent]
+            if parent != WORLD:
+                self._exclude(name, parent)  # its column stands on the body
+        return name
+
+    def _add_stack(self) -> None:
+        """Every plate, column, pin, spacer, cap and the hub, as `fabricate` prints them."""
+        stack, prm = self.stack, self.params
+        n = prm.segments
+        comps = {c.name: c for c in stack.components}
+        holder = {c.name: self._holder(c) for c in stack.components}
+        by_body: dict[str, list[str]] = {}
+        for c in stack.components:
+            if c.kind != "link" and c.body is not None:
+                by_body.setdefault(c.body, []).append(holder[c.name])
+        for fused in by_body.values():  # one printed part: the body and its connectors
+            for a, b in itertools.combinations(fused, 2):
+                self._exclude(a, b)
+        crank = _crank_link(self.linkage)
+        for c in stack.components:
+            part = holder[c.name]
+            z = stack.z_mm(c.name)
+            label = c.frame if c.kind == "link" else c.name
+            assert label is not None
+            level = stack.levels[c.name]
+            colour = _colour(level - 1, alpha=1.0) if c.kind == "link" else (0.6, 0.6, 0.62, 1.0)
+            pieces = [capsule_outline(seg.a, seg.b, seg.radius_mm, n) for seg in c.segments]
+            self._add_prisms(self.bodies[part], part, c.name, label, pieces, z, colour, "link")
+            if c.attachment is not None:
+                # The column down to the body's face, cut to the body (as printed).
+                rings = column_outlines(self.design, c, stack.column_radius_mm())
+                column = [piece for ring in rings for piece in convex_pieces(ring)]
+                zc = (prm.body_height_mm, z[0])
+                self._add_prisms(
+                    self.bodies[part], part, f"{c.name}:column", label, column, zc, colour, "link"
+                )
+            if c.kind == "link" and c.frame == crank and stack.servo_hub:
+                hub = self._xy(self.linkage.crank.ground)
+                top = z[1]
+                self._add_cylinder(
+                    part,
+                    "servo-hub",
+                    label,
+                    hub,
+                    prm.hub_radius_mm - 0.5,
+                    (top, top + prm.hub_height_mm),
+                    (0.2, 0.2, 0.22, 1.0),
+                )
+        for pin in stack.pins:
+            if len(pin.components) < 2:
+                continue
+            h = stack.pin_heights(pin, comps[pin.components[-1]].kind == "guide")
+            anchor = comps[h.anchor]
+            owner = "slider" if anchor.kind == "guide" else holder[h.anchor]
+            xy = self._xy(pin.joints[0])
+            gold = (0.85, 0.7, 0.2, 1.0)
+            label = f"pin {pin.name}"
+            self._add_cylinder(
+                owner, f"pin:{pin.name}", label, xy, prm.pin_radius_mm, (h.base_z, h.cap_z), gold
+            )
+            self._add_cylinder(
+                owner,
+                f"pin:{pin.name}:cap",
+                label,
+                xy,
+                prm.hole_radius_mm + prm.lip_mm,
+                (h.cap_z, h.cap_z + h.cap_mm),
+                gold,
+            )
+            for k, zz in enumerate(h.spacers):
+                self._add_cylinder(
+                    owner,
+                    f"pin:{pin.name}:spacer{k}",
+                    label,
+                    xy,
+                    prm.spacer_outer_radius_mm,
+                    zz,
+                    (0.9, 0.9, 0.9, 1.0),
+                )
+            # The parts on one pin pass through each other's holes: never a contact.
+            on = {holder[c] for c in pin.components} | {owner}
+            if self.linkage.slider is not None and any(
+                j == self.linkage.slider.joint for j in pin.joints
+            ):
+                on.add("slider")
+            for a, b in itertools.combinations(sorted(on), 2):
+                self._exclude(a, b)
+        guide = comps.get("guide")
+        if guide is not None:
+            self._exclude("slider", holder["guide"])  # the carriage runs in its slot
+
+    def _add_carriage(self, body: mujoco.MjsBody) -> None:
+        """The carriage in the guide's slot, its flange over it (`fabrication.assembly`)."""
+        assert self.linkage.slider is not None
+        prm = self.params
+        u = self.linkage.slider.direction
+        centre = self._xy(self.linkage.slider.joint)
+        lo, hi = self.stack.z_mm("guide")
+        flange0 = hi + 0.5 * prm.gap_mm
+        colour = (0.35, 0.35, 0.4, 1.0)
+        for key, width, z in (
+            ("block", prm.carriage_width_mm, (lo, flange0)),
+            ("flange", prm.carriage_flange_width_mm, (flange0, flange0 + prm.cap_height_mm)),
+        ):
+            piece = _rectangle(centre, u, prm.carriage_length_mm, width)
+            self._add_prisms(
+                body, "slider", f"carriage:{key}", "slider", [piece], z, colour, "link"
+            )
+
     def _add_avoid(self, name: str, label: str, region: FloatArray) -> None:
         # No link may enter an avoid region: a static solid through every link layer.
         body = self.spec.worldbody.add_body(name=name)
         self.bodies[name] = body
         self.origin_mm[name] = np.zeros(2)
-        top = max(self.fab.layer_z_mm(layer)[1] for layer in self.layers.values())
-        z = (self.fab.body_thickness_mm + 0.5 * self.fab.layer_gap_mm, top)
+        prm = self.params
+        top = prm.level_top_mm(max(self.stack.n_layers, 1)) + prm.cap_height_mm
+        z = (prm.body_height_mm + 0.5 * prm.gap_mm, top)
         self._add_prisms(
             body, name, name, label, convex_pieces(region), z, (0.9, 0.2, 0.2, 0.25), "avoid"
         )
+
+    def _add_cylinder(
+        self,
+        part: str,
+        name: str,
+        label: str,
+        xy_mm: FloatArray,
+        radius_mm: float,
+        z_mm: tuple[float, float],
+        rgba: tuple[float, float, float, float],
+    ) -> None:
+        """A contact cylinder about z on ``part`` (pins, caps, spacers, columns, the hub)."""
+        if z_mm[1] - z_mm[0] <= 0.0:
+            return
+        rel = mm_to_m(np.asarray(xy_mm) - self.origin_mm[part])
+        self.bodies[part].add_geom(
+            name=name,
+            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+            size=[mm_to_m(radius_mm), mm_to_m(0.5 * (z_mm[1] - z_mm[0])), 0.0],
+            pos=[float(rel[0]), float(rel[1]), mm_to_m(0.5 * (z_mm[0] + z_mm[1]))],
+            density=PLA_DENSITY_KG_M3,
+            rgba=list(rgba),
+            group=_GROUPS["pin"],
+            friction=[0.3, 0.005, 0.0001],
+        )
+        self.geom_labels[name] = label
+        self.geom_layers[name] = z_mm
 
     def _owner(self, part: str) -> str | None:
         """The moving body whose own avoid regions hold part: the one body its joints are on
@@ -396,6 +531,9 @@ class _Builder:
         body_of = {
             joint: body for body, link in self.linkage.body_links().items() for joint in link.joints
         }
+        connector = next((c for c in self.stack.components if c.name == part), None)
+        if connector is not None:  # printed with its body: that body's own
+            return connector.body
         if part == "slider":
             assert self.linkage.slider is not None
             joints: tuple[str, ...] = (self.linkage.slider.joint,)
@@ -439,13 +577,9 @@ class _Builder:
             self.geom_layers[name] = z_mm
 
     def _add_pins(self, members: dict[str, tuple[str, ...]]) -> None:
-        """A site per (pin, part) to measure the pin from each side, and a visual axle."""
+        """A site per (pin, part), to measure the pin from each side."""
         for pin, parts in members.items():
             xy = self._xy(pin)
-            zs = [0.0]
-            for part in parts:
-                if part != WORLD:
-                    zs += list(self.fab.layer_z_mm(self.layers[part]))
             for part in parts:
                 if part == WORLD:
                     continue
@@ -455,7 +589,7 @@ class _Builder:
                     name=name,
                     pos=[float(rel[0]), float(rel[1]), 0.0],
                     group=_GROUPS["site"],
-                    size=[mm_to_m(self.fab.pin_radius_mm), 0.0, 0.0],
+                    size=[mm_to_m(self.params.pin_radius_mm), 0.0, 0.0],
                 )
                 self.sites[(pin, part)] = name
             if WORLD in parts:
@@ -465,50 +599,6 @@ class _Builder:
                     group=_GROUPS["site"],
                 )
                 self.sites[(pin, WORLD)] = f"{pin}@{WORLD}"
-            # The axle rides on the first moving part; visual only (no mass, no contact).
-            owner = next(p for p in parts if p != WORLD)
-            rel = mm_to_m(xy - self.origin_mm[owner])
-            lo, hi = min(zs), max(zs) + 1.0
-            self.bodies[owner].add_geom(
-                name=f"pin:{pin}",
-                type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-                size=[mm_to_m(self.fab.pin_radius_mm), mm_to_m(0.5 * (hi - lo)), 0.0],
-                pos=[float(rel[0]), float(rel[1]), mm_to_m(0.5 * (lo + hi))],
-                contype=0,
-                conaffinity=0,
-                density=0.0,
-                rgba=[0.85, 0.7, 0.2, 1.0],
-                group=_GROUPS["pin"],
-            )
-
-    def _add_guide(self) -> None:
-        slider = self.linkage.slider
-        if slider is None:
-            return
-        # The guide spans what the slider travels between the first and last pose.
-        plan = compile_plan(self.linkage)
-        angles = self.linkage.pose_angles_deg
-        first, last = (angles[0], angles[-1]) if angles.size >= 2 else (0.0, 0.0)
-        sweep = np.radians(np.linspace(first, last, 181))
-        conf = solve(plan, self.linkage.xy, sweep, slider_direction(self.linkage))
-        q = conf.joints[0, conf.valid[0], plan.joint_names.index(slider.joint)]
-        s = (q - self._xy(slider.joint)) @ slider.direction if q.size else np.zeros(1)
-        lo, hi = float(s.min()) - 15.0, float(s.max()) + 15.0
-        centre = self._xy(slider.joint) + 0.5 * (lo + hi) * slider.direction
-        z0, z1 = self.fab.layer_z_mm(self.layers["slider"])
-        angle = math.atan2(slider.direction[1], slider.direction[0])
-        c = mm_to_m(centre)
-        self.spec.worldbody.add_geom(
-            name="guide",
-            type=mujoco.mjtGeom.mjGEOM_BOX,
-            size=[mm_to_m(0.5 * (hi - lo)), mm_to_m(1.5), mm_to_m(0.5 * (z1 - z0))],
-            pos=[float(c[0]), float(c[1]), mm_to_m(0.5 * (z0 + z1))],
-            quat=[math.cos(angle / 2), 0.0, 0.0, math.sin(angle / 2)],
-            contype=0,
-            conaffinity=0,
-            rgba=[0.3, 0.3, 0.3, 0.6],
-            group=_GROUPS["pin"],
-        )
 
     def _add_loop(self, loop: LoopClosure) -> None:
         anchor = mm_to_m(self._xy(loop.joint) - self.origin_mm[loop.body1])
@@ -532,13 +622,18 @@ class _Builder:
                 part = carried[name].name
                 moving = self.design.moving_body(name)
                 centre = np.mean(moving.poses[0].apply(moving.polygon), axis=0)
-                z = 0.5 * self.fab.body_thickness_mm
+                z = 0.5 * self.params.body_height_mm
             elif (
                 name in self.bodies and name != WORLD and not name.startswith(("fixed:", "avoid:"))
             ):
                 part = name
                 centre = self.origin_mm[part]
-                z = self.fab.layer_z_mm(self.layers[part])[1]
+                plate = f"link:{part}"
+                z = (
+                    self.stack.z_mm(plate)[1]
+                    if plate in self.stack.levels
+                    else self.params.body_height_mm
+                )
             else:
                 allowed = ", ".join([*carried, *(link.name for link in self.linkage.links)])
                 raise InputError(
@@ -616,6 +711,33 @@ def save_model(built: BuiltModel, out: Path) -> Path:
     path = out / "model.xml"
     path.write_text(xml, encoding="utf-8")
     return path
+
+
+def capsule_outline(a: FloatArray, b: FloatArray, radius_mm: float, segments: int) -> FloatArray:
+    """``(P, 2)`` CCW outline of the points within ``radius_mm`` of segment a-b, as the
+    printer gets it: the hull of two ``segments``-gons with their vertices on the circles
+    (`fabrication.parts.capsule`)."""
+    t = 2.0 * np.pi * np.arange(segments) / segments
+    ring = radius_mm * np.column_stack([np.cos(t), np.sin(t)])
+    points = np.concatenate([np.asarray(a)[:2] + ring, np.asarray(b)[:2] + ring])
+    hull = MultiPoint(points).convex_hull
+    coords = np.asarray(hull.exterior.coords)[:-1]
+    return coords if signed_area(coords) > 0 else coords[::-1].copy()
+
+
+def _rectangle(centre: FloatArray, u: FloatArray, length: float, width: float) -> FloatArray:
+    n = np.array([-u[1], u[0]])
+    return np.array(
+        [
+            centre + sx * 0.5 * length * u + sy * 0.5 * width * n
+            for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))
+        ]
+    )
+
+
+def _crank_link(linkage: Linkage) -> str:
+    ends = {linkage.crank.ground, linkage.crank.tip}
+    return next(link.name for link in linkage.links if ends <= set(link.joints))
 
 
 def _find(group: dict[str, str], part: str) -> str:

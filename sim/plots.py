@@ -94,7 +94,19 @@ def plot_clearance(v: Verification, path: Path) -> Path:
     for (name, mask), colour in zip(_legs(v), ("tab:blue", "tab:orange"), strict=True):
         top.plot(tr.crank_deg[mask], clearance[mask], color=colour, lw=1.4, label=name)
         bottom.plot(tr.crank_deg[mask], tr.transmission_deg[mask], color=colour, lw=1.4, label=name)
-    top.axhline(0.0, color="tab:red", lw=1.0, ls=":")
+    gap = v.record["clearance"].get("gap_mm")
+    if gap is not None:
+        top.axhline(gap, color="tab:red", lw=1.0, ls=":", label=f"printing gap {gap:g} mm")
+    for near in v.record["clearance"].get("below_gap", []):
+        top.plot([near["crank_deg"]], [near["min_mm"]], "x", color="tab:red", ms=7)
+        top.annotate(
+            f"{near['pair'][0]} / {near['pair'][1]}: {near['min_mm']:.2f} mm",
+            (near["crank_deg"], near["min_mm"]),
+            fontsize=7,
+            color="tab:red",
+            xytext=(4, 4),
+            textcoords="offset points",
+        )
     for c in v.contacts:
         top.axvline(c.crank_deg, color="tab:red", lw=0.8, alpha=0.6)
         top.annotate(

@@ -11,23 +11,33 @@ from __future__ import annotations
 
 import copy
 import math
+import os
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import mujoco  # type: ignore[import-untyped]
 import numpy as np
 from numpy.typing import NDArray
 
-from sim.model import WORLD, BuiltModel, Fabrication, ModelOptions, build_model
+from sim.model import WORLD, BuiltModel, ModelOptions, build_model
 from sim.servo import DEFAULT_SERVO, get_servo
 from sim.units import m_to_mm, mm_to_m
 from synthesis.design import Design
-from synthesis.errors import InputError, LinkageError, NoSolutionError, check_option
+from synthesis.errors import (
+    AssemblyError,
+    InputError,
+    LinkageError,
+    NoSolutionError,
+    check_option,
+)
 from synthesis.geometry import FloatArray, wrap_angle
 from synthesis.kinematics import KinematicPlan, body_poses, compile_plan, slider_direction, solve
+from synthesis.layering import NoLayeringError
 from synthesis.linkage import Linkage
+from synthesis.stack import STACK_FILE, Stack, linkage_digest, plan_stack, stack_for
+from synthesis.stage import read_stage
 
 VERIFY_FORMAT = "linkwright/verify@1"
 
@@ -76,7 +86,6 @@ class VerifySettings:
     gravity: str = "plane"
     payloads_g: Mapping[str, float] = field(default_factory=dict)
     safety_factor: float = DEFAULT_SAFETY_FACTOR
-    fabrication: Fabrication = field(default_factory=Fabrication)
 
 
 @dataclass(frozen=True)
@@ -132,9 +141,16 @@ class Verification:
 
 
 def verify(
-    design: Design, linkage: Linkage, settings: VerifySettings | None = None
+    design: Design,
+    linkage: Linkage,
+    settings: VerifySettings | None = None,
+    stack: Stack | None = None,
 ) -> Verification:
-    """Build the model, drive it through the motion and back, and judge it."""
+    """Build the model of the printed ``stack`` (None: planned with the default print
+    settings), drive it through the motion and back, and judge it.
+
+    A linkage without a depth ordering cannot be printed without parts colliding:
+    `VerificationError` naming the conflict."""
     settings = settings or VerifySettings()
     t_start = time.perf_counter()
     servo = get_servo(settings.servo)
@@ -151,7 +167,9 @@ def verify(
         raise LinkageError(
             "linkage", "pose_angles_deg", "verify needs the crank angles of at least 2 poses"
         )
-    options = ModelOptions(servo, settings.gravity, dict(settings.payloads_g), settings.fabrication)
+    if stack is None:
+        stack = _plan_reachable(design, linkage)
+    options = ModelOptions(servo, settings.gravity, dict(settings.payloads_g), stack)
     built = build_model(design, linkage, options)
     t_built = time.perf_counter()
     plan = compile_plan(linkage)
@@ -184,6 +202,48 @@ def verify(
         "total": round(t_done - t_start, 4),
     }
     return verification
+
+
+def verify_folder(
+    folder: str | os.PathLike[str], settings: VerifySettings | None = None
+) -> Verification:
+    """`verify` of a stage folder: its design, its linkage and the stack it prints
+    (``stack.json``, or planned with the default print settings when the folder has none
+    for this linkage; `synthesis.stack.stack_for`). The record says which stack it was."""
+    design, linkage = read_stage(folder)
+    try:
+        stack, source = stack_for(folder, design, linkage)
+    except NoLayeringError as exc:
+        raise VerificationError(f"the parts cannot be stacked: {exc}") from None
+    except AssemblyError:
+        stack, source = _plan_reachable(design, linkage), "planned: up to where it locks"
+    result = verify(design, linkage, settings, stack)
+    result.record["stack"] = {"file": STACK_FILE, "source": source, "sha256": stack.digest()}
+    return result
+
+
+def _plan_reachable(design: Design, linkage: Linkage) -> Stack:
+    """The stack of ``linkage`` with the default print settings, over as much of its motion
+    as it can make: a linkage that locks at a dead centre before its last pose is stacked
+    up to the lock (the physics then shows it stop there, and the judge says why)."""
+    try:
+        return plan_stack(design, linkage)
+    except NoLayeringError as exc:
+        raise VerificationError(f"the parts cannot be stacked: {exc}") from None
+    except AssemblyError:
+        pass
+    angles = linkage.pose_angles_deg
+    sweep = np.linspace(float(angles[0]), float(angles[-1]), 2001)
+    valid = solve(compile_plan(linkage), linkage.xy, np.radians(sweep), slider_direction(linkage))
+    reach = int(np.argmin(valid.valid[0])) - 1
+    if reach < 1:
+        raise VerificationError("the linkage does not move from its first pose")
+    part = replace(linkage, pose_angles_deg=np.array([angles[0], sweep[reach]]))
+    try:
+        stack = plan_stack(design, part)
+    except NoLayeringError as exc:
+        raise VerificationError(f"the parts cannot be stacked: {exc}") from None
+    return replace(stack, linkage_sha256=linkage_digest(linkage))
 
 
 # The planned crank motion ---------------------------------------------------------
@@ -245,26 +305,23 @@ class _Run:
     clearance_m: FloatArray  # (T,)
     clearance_pair: NDArray[np.int64]  # (T, 2) geom ids, -1 when nothing is near
     contacts: dict[tuple[str, str], list[float]]  # pair -> [first t, crank rad there, max depth m]
+    # labelled pair -> [least distance m, t, crank rad, geom 1, geom 2] over the samples
+    closest: dict[tuple[str, str], list[float]] = field(default_factory=dict)
 
 
 def _distance_pairs(built: BuiltModel) -> list[tuple[int, int]]:
-    """Geom pairs that may never touch and can meet: different parts not sharing a joint,
-    not both static, overlapping in depth."""
+    """Geom pairs that may never touch and can meet: different parts that may collide (not
+    on one pin, `BuiltModel.excluded`), not both static, overlapping in depth."""
     m = built.model
-    excluded = set()
-    for parts in built.members.values():
-        for a in parts:
-            for b in parts:
-                excluded.add((a, b))
     geoms = [g for g in range(m.ngeom) if built.geom_labels[g] is not None and m.geom_contype[g]]
     pairs = []
     for i, g1 in enumerate(geoms):
         for g2 in geoms[i + 1 :]:
             b1, b2 = int(m.geom_bodyid[g1]), int(m.geom_bodyid[g2])
-            if b1 == b2 or (m.body_weldid[b1] == 0 and m.body_weldid[b2] == 0):
+            if m.body_weldid[b1] == m.body_weldid[b2]:  # one rigid part (or both static)
                 continue
             pair = (_part(built, b1), _part(built, b2))
-            if pair in excluded or pair in built.unchecked:
+            if pair in built.excluded or pair in built.unchecked:
                 continue
             z1, z2 = built.geom_layers[g1], built.geom_layers[g2]
             if z1[0] < z2[1] and z2[0] < z1[1]:
@@ -289,6 +346,7 @@ def _simulate(built: BuiltModel, profile: _Profile) -> _Run:
     crank_q = int(crank.qposadr[0])
     armature = float(m.dof_armature[crank.dofadr[0]])
     pairs = _distance_pairs(built)
+    keys = [_label_pair(built, g1, g2) for g1, g2 in pairs]
     out = _Run(
         time_s=np.zeros(n_samples),
         qpos=np.zeros((n_samples, m.nq)),
@@ -332,14 +390,22 @@ def _simulate(built: BuiltModel, profile: _Profile) -> _Run:
             out.body_xpos[k] = d.xpos
             out.body_angle[k] = np.arctan2(d.xmat[:, 3], d.xmat[:, 0])
             best = np.inf
-            for g1, g2 in pairs:
+            for (g1, g2), key in zip(pairs, keys, strict=True):
                 dist = mujoco.mj_geomDistance(m, d, g1, g2, _CLEARANCE_MAX_M, fromto)
                 if dist < best:
                     best = dist
                     out.clearance_pair[k] = (g1, g2)
+                entry = out.closest.get(key)
+                if entry is None or dist < entry[0]:
+                    out.closest[key] = [dist, t, crank_rad, g1, g2]
             out.clearance_m[k] = best
             k += 1
     return out
+
+
+def _label_pair(built: BuiltModel, g1: int, g2: int) -> tuple[str, str]:
+    a, b = built.geom_labels[g1] or "?", built.geom_labels[g2] or "?"
+    return (a, b) if a <= b else (b, a)
 
 
 def _note_contact(
@@ -348,8 +414,7 @@ def _note_contact(
     depth = -dist_m
     if m_to_mm(depth) <= CONTACT_TOL_MM:
         return
-    a, b = built.geom_labels[g1] or "?", built.geom_labels[g2] or "?"
-    pair = (a, b) if a <= b else (b, a)
+    pair = _label_pair(built, g1, g2)
     entry = out.contacts.get(pair)
     if entry is None:
         out.contacts[pair] = [t, crank_rad, depth]
@@ -452,6 +517,8 @@ def _judge(
             f"{c.depth_mm:.2f} mm deep"
         )
     clearance_mm = m_to_mm(run.clearance_m)
+    assert built.stack is not None
+    gap = built.stack.params.gap_mm
     clearance: dict[str, Any] = {"min_mm": None, "pair": None, "crank_deg": None}
     if np.isfinite(clearance_mm).any():
         i = int(np.nanargmin(clearance_mm))
@@ -461,6 +528,34 @@ def _judge(
             "pair": sorted([built.geom_labels[g1] or "?", built.geom_labels[g2] or "?"]),
             "crank_deg": round(float(crank_deg[i]), 3),
         }
+    # Parts that come closer than the printing gap print fused or rub: the stack keeps
+    # its plates a gap apart in depth, so nothing may come nearer than that side by side.
+    clearance["gap_mm"] = gap
+    too_close = []
+    touching = {c.pair for c in contacts}
+    for pair, (dist_m, t, q, g1, g2) in sorted(run.closest.items(), key=lambda kv: kv[1][0]):
+        dist_mm = float(m_to_mm(dist_m))
+        if dist_mm >= gap or pair in touching:
+            continue
+        z = _depth_mm(built, int(g1), int(g2))
+        where = _depth_text(built, z)
+        angle = profile.first_deg + math.degrees(q)
+        too_close.append(
+            {
+                "pair": list(pair),
+                "min_mm": round(dist_mm, 4),
+                "crank_deg": round(angle, 3),
+                "time_s": round(t, 4),
+                "depth_mm": [round(z[0], 3), round(z[1], 3)],
+                "where": where,
+            }
+        )
+        failures.append(
+            f"{pair[0]} and {pair[1]} come {dist_mm:.2f} mm apart at crank {angle:.1f} deg, "
+            f"at depth {z[0]:.1f}-{z[1]:.1f} mm ({where}): less than the printing gap "
+            f"({gap:g} mm) that printed parts need between them: they would rub or jam"
+        )
+    clearance["below_gap"] = too_close
 
     # 4. Torque: forward simulation against inverse dynamics of the rigid linkage.
     inverse = _inverse_torque(
@@ -538,7 +633,8 @@ def _judge(
             "bodies": list(built.parts),
             "loops": [{"joint": lp.joint, "bodies": [lp.body1, lp.body2]} for lp in built.loops],
             "masses_g": masses,
-            "layers": settings.fabrication.layer_of(linkage),
+            "layers": dict(built.stack.levels),
+            "stack_sha256": built.stack.digest(),
         },
         "loop_closure": {"max_mm": _round(loop_max), "tolerance_mm": LOOP_TOL_MM},
         "pose_error": {
@@ -573,6 +669,30 @@ def _judge(
         "dead_centre": dead,
     }
     return Verification(not failures, tuple(failures), record, built, trajectory, contacts)
+
+
+def _depth_mm(built: BuiltModel, g1: int, g2: int) -> tuple[float, float]:
+    """The z range [mm] two geoms share."""
+    a, b = built.geom_layers[g1], built.geom_layers[g2]
+    return max(a[0], b[0]), min(a[1], b[1])
+
+
+def _depth_text(built: BuiltModel, z: tuple[float, float]) -> str:
+    """Which layer of the stack a z range [mm] is in: the bodies, or levels of plates."""
+    assert built.stack is not None
+    params, stack = built.stack.params, built.stack
+    if z[1] <= params.body_height_mm + 1e-9:
+        return "the bodies' layer"
+    levels = [
+        k
+        for k in range(1, stack.n_layers + 1)
+        if params.level_bottom_mm(k) < z[1] and z[0] < params.level_top_mm(k) + params.gap_mm
+    ]
+    if not levels:
+        return "between the layers"
+    if len(levels) == 1:
+        return f"level {levels[0]}"
+    return f"levels {levels[0]}-{levels[-1]}"
 
 
 def _round(value: float, digits: int = 6) -> float | None:

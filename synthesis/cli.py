@@ -45,7 +45,8 @@ def register(subparsers: Any) -> None:
         "synth",
         help="synthesize a linkage for DESIGN.json (or the original tool's .xml) into OUT",
         description="Sample candidate linkages, reject defects and collisions, refine with a "
-        "particle filter; write OUT/design.json, linkage.json, synthesis.json, preview.svg, "
+        "particle filter; write OUT/design.json, linkage.json, stack.json (the depth stack "
+        "that verify simulates and fabricate prints), synthesis.json, preview.svg, "
         "motion.json and animation.svg. Exit 1 when no candidate survives.",
     )
     p.add_argument("design", type=Path, help="design.json, or the original tool's .xml")
@@ -136,7 +137,9 @@ def _synth(args: argparse.Namespace) -> int:
             f"(accuracy {cost['accuracy']:.2e}, smoothness {cost['smoothness']:.3f}, "
             f"location {cost['location']:.3f}, size {cost['size']:.3f}); "
             f"{counts['valid']} of {counts['samples']} samples valid; {times['total']:.1f} s\n"
-            f"wrote {args.out}/linkage.json, synthesis.json, preview.svg, animation.svg"
+            f"wrote {args.out}/linkage.json, "
+            + ("stack.json, " if record.get("stack") else "")
+            + "synthesis.json, preview.svg, animation.svg"
         )
     return 0
 

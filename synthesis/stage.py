@@ -2,10 +2,10 @@
 this package (`synth`, `simulate`). The command lines parse arguments and print; reading
 and writing is here, so that the pipeline and the studio do the same as the commands.
 
-A stage folder holds ``design.json`` and ``linkage.json`` (what ``synth`` writes), and the
-files of later stages beside them (``verify.json``, ``parts/``...). Every write goes
-through `synthesis.fileio.write_stage`: whole or not at all, and only the names the stage
-owns.
+A stage folder holds ``design.json``, ``linkage.json`` and ``stack.json`` (what ``synth``
+writes), and the files of later stages beside them (``verify.json``, ``parts/``...). Every
+write goes through `synthesis.fileio.write_stage`: whole or not at all, and only the names
+the stage owns.
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ from synthesis.fileio import write_json_atomic, write_stage, write_text_atomic
 from synthesis.linkage import Linkage, load_linkage, save_linkage
 from synthesis.motion import Motion, simulate_motion
 from synthesis.render import motion_svg
+from synthesis.stack import save_stack
 
 if TYPE_CHECKING:  # the synthesis itself (numba kernels) only when it is run
     from synthesis.synth.run import SynthesisResult
@@ -29,6 +30,7 @@ if TYPE_CHECKING:  # the synthesis itself (numba kernels) only when it is run
 SYNTH_FILES = (
     "design.json",
     "linkage.json",
+    "stack.json",
     "synthesis.json",
     "preview.svg",
     "motion.json",
@@ -63,6 +65,9 @@ def write_synth(design: Design, result: SynthesisResult, out: Path, step_deg: fl
     writers: dict[str, Callable[[Path], None]] = {
         "design.json": lambda p: save_design(design, p),
         "linkage.json": lambda p: save_linkage(result.linkage, p),
+        # The depth stack that verify simulates and fabricate prints; none for a linkage
+        # without a depth ordering (an earlier run's goes).
+        "stack.json": lambda p: None if result.stack is None else save_stack(result.stack, p),
         "synthesis.json": lambda p: write_json_atomic(result.record, p),
         "preview.svg": lambda p: write_text_atomic(preview_svg(design, result.linkage, motion), p),
         "motion.json": lambda p: write_json_atomic(motion.to_json(), p),

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -10,6 +12,23 @@ import pytest
 from synthesis.design import Design, parse_design
 from synthesis.kinematics import body_poses, compile_plan, solve
 from synthesis.linkage import Linkage, chain_linkage
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+# car-roof-3's linkage.json is hand-made and has no depth ordering, and synth finds no
+# layerable linkage for its design yet (issue 11): nothing can be stacked, simulated as
+# printed, or fabricated.
+UNBUILDABLE = {"car-roof-3"}
+
+
+def bundled_examples(raises: type[BaseException]) -> list[Any]:
+    """The bundled examples with a linkage.json, as test parameters; the unbuildable ones
+    marked to fail with ``raises`` (strict: a fix shows as a pass to be recorded)."""
+    return [
+        pytest.param(name, marks=pytest.mark.xfail(raises=raises, strict=True, reason="issue 11"))
+        if name in UNBUILDABLE
+        else name
+        for name in sorted(p.parent.name for p in EXAMPLES.glob("*/linkage.json"))
+    ]
 
 
 @pytest.fixture

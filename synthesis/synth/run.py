@@ -22,11 +22,12 @@ from typing import Any
 import numpy as np
 
 from synthesis.design import Design
-from synthesis.errors import NoSolutionError
+from synthesis.errors import DesignError, NoSolutionError
 from synthesis.geometry import FloatArray, Pose
 from synthesis.kinematics import body_poses, solve
-from synthesis.layering import is_layerable
+from synthesis.layering import NoLayeringError, is_layerable
 from synthesis.linkage import Linkage, MechanismName
+from synthesis.stack import FabParams, Stack, plan_stack
 from synthesis.synth.evaluate import evaluate
 from synthesis.synth.mechanisms import MECHANISMS, Family
 from synthesis.synth.pfo import ELITE, Scored, particle_filter
@@ -75,6 +76,8 @@ class SynthesisResult:
     linkage: Linkage
     record: dict[str, Any]
     runs: tuple[FamilyRun, ...]
+    # The winner's depth stack with the default print settings (None: it has none).
+    stack: Stack | None = None
 
 
 def families_for(design: Design) -> list[Family]:
@@ -194,6 +197,34 @@ def _polish(problem: Problem, family: Family, elite: Scored, checks: Any, jobs: 
     return Scored.concat([elite, Scored.from_evaluation(refit, ev)]).ranked(ELITE)
 
 
+def check_pose_gaps(design: Design, gap_mm: float) -> None:
+    """`DesignError` naming the first key pose at which a moving body comes nearer than
+    ``gap_mm`` (the printing gap) to a fixed body or another moving body: the motion must
+    keep printed parts that far apart (`synthesis.synth.sweep`), so no linkage can."""
+    import shapely
+
+    fixed = [(b.name, shapely.Polygon(b.polygon)) for b in design.fixed_bodies]
+    n_poses = len(design.moving_bodies[0].poses) if design.moving_bodies else 0
+    for i in range(n_poses):
+        placed = [
+            (k, b.name, shapely.Polygon(b.poses[i].apply(b.polygon)))
+            for k, b in enumerate(design.moving_bodies)
+        ]
+        for k, name, shape in placed:
+            others = fixed + [(n, s) for j, n, s in placed if j < k]
+            for other, obstacle in others:
+                apart = shape.distance(obstacle)
+                if apart < gap_mm:
+                    how = "overlaps" if shape.intersects(obstacle) else f"is {apart:.2f} mm from"
+                    raise DesignError(
+                        "design",
+                        f"moving_bodies[{k}].poses[{i}]",
+                        f"at this pose {name} {how} {other}, nearer than the printing gap "
+                        f"({gap_mm:g} mm) that the motion must keep between printed parts; "
+                        "move them apart",
+                    )
+
+
 def default_jobs() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
@@ -218,6 +249,7 @@ def synthesize(
         search = replace(search, seed=seed)
     design = replace(design, search=search)
     jobs = max(1, jobs or default_jobs())
+    check_pose_gaps(design, FabParams().snapped().gap_mm)
     problem = make_problem(design)
     families = families_for(design)
     runs = tuple(_search_family(problem, f, jobs, progress) for f in families)
@@ -225,10 +257,20 @@ def synthesize(
     if not winners:
         raise NoSolutionError(_no_solution_message(design, runs))
     run, linkage, layerable = _pick_layerable(design, problem, families, runs, progress)
+    stack = None
+    if layerable:
+        # The stack verify and fabricate read (stack.json): solved once, here.
+        try:
+            stack = plan_stack(design, linkage)
+        except NoLayeringError:  # the hub's extra room is not the difference: no stack
+            layerable = False
     total = time.perf_counter() - start
     record = _record(design, problem, run, runs, jobs, total)
     record["layerable"] = layerable
-    return SynthesisResult(linkage, record, runs)
+    record["stack"] = (
+        None if stack is None else {"layers": stack.n_layers, "servo_hub": stack.servo_hub}
+    )
+    return SynthesisResult(linkage, record, runs, stack)
 
 
 def _pick_layerable(

@@ -281,7 +281,9 @@ def kinematic_batch(
 
 @leaf
 def _body_vs_fixed(k: int, frame: FloatArray, scene: Scene, stack: np.ndarray) -> float:
-    """Clearance [mm] of body k at ``frame (K, 4)`` from the fixed bodies; -1 if they overlap.
+    """Clearance [mm] of body k at ``frame (K, 4)`` from the fixed bodies, less the printing
+    gap (`Scene.layer_margin_mm`: printed parts nearer than that rub); negative if they
+    come nearer, -1 if they overlap.
 
     The field's bound culls the body by its bounding circle, then each edge, halved where
     it cannot clear it, down to pieces of `Scene.piece_mm`; only such pieces near a fixed
@@ -289,18 +291,19 @@ def _body_vs_fixed(k: int, frame: FloatArray, scene: Scene, stack: np.ndarray) -
     scratch for the halving.
     """
     fixed, field, tol = scene.fixed, scene.fixed_field, scene.tol
+    gap = scene.layer_margin_mm
     x, y, c, s = frame[k, 0], frame[k, 1], frame[k, 2], frame[k, 3]
     cx = x + c * scene.centroid[k, 0] - s * scene.centroid[k, 1]
     cy = y + s * scene.centroid[k, 0] + c * scene.centroid[k, 1]
     bound = field_lower_bound(field, cx, cy) - scene.extent[k]
-    if bound > tol:
-        return bound
+    if bound > gap + tol:
+        return bound - gap
     best = _FAR
     bodies = scene.bodies
     lo, hi = bodies.start[k], bodies.start[k + 1]
     # Fixed edges farther than `near` from a piece's box cannot cross it, and leave it at
     # least `near` of clearance.
-    near = 4.0 * field.h + tol
+    near = 4.0 * field.h + gap + tol
     for edge in range(lo, hi):
         nxt = edge + 1 if edge + 1 < hi else lo
         ax = x + c * bodies.xy[edge, 0] - s * bodies.xy[edge, 1]
@@ -320,7 +323,7 @@ def _body_vs_fixed(k: int, frame: FloatArray, scene: Scene, stack: np.ndarray) -
             mx, my = ax + (bx - ax) * 0.5 * (t0 + t1), ay + (by - ay) * 0.5 * (t0 + t1)
             half = 0.5 * (t1 - t0) * length
             b = field_lower_bound(field, mx, my) - half
-            if b > tol:
+            if b > gap + tol:
                 best = min(best, b)
                 continue
             if j - i > 1 and top + 2 < stack.shape[0]:
@@ -349,7 +352,7 @@ def _body_vs_fixed(k: int, frame: FloatArray, scene: Scene, stack: np.ndarray) -
                     or max(p0y, p1y) < box[1] - near
                 ):
                     continue
-                gap = segment_polygon_gap(
+                apart = segment_polygon_gap(
                     p0x,
                     p0y,
                     p1x,
@@ -361,9 +364,9 @@ def _body_vs_fixed(k: int, frame: FloatArray, scene: Scene, stack: np.ndarray) -
                     tol,
                     near,
                 )
-                if gap < 0.0:
+                if apart < 0.0:
                     return -1.0
-                best = min(best, gap)
+                best = min(best, apart)
     # No edges cross: overlap is now one shape wholly inside the other.
     ix = x + c * bodies.inner[k, 0] - s * bodies.inner[k, 1]
     iy = y + s * bodies.inner[k, 0] + c * bodies.inner[k, 1]
@@ -380,7 +383,7 @@ def _body_vs_fixed(k: int, frame: FloatArray, scene: Scene, stack: np.ndarray) -
         lx, ly = fixed.inner[f, 0] - x, fixed.inner[f, 1] - y
         if point_in_polygon(c * lx + s * ly, -s * lx + c * ly, bodies.xy, lo, hi):
             return -1.0
-    return best
+    return best - gap
 
 
 @leaf
@@ -397,8 +400,9 @@ def _world_outline(k: int, frame: FloatArray, scene: Scene, out: FloatArray) -> 
 
 @leaf
 def _body_vs_body(k: int, m: int, frame: FloatArray, scene: Scene, work: FloatArray) -> float:
-    """Clearance [mm] between moving bodies k and m at ``frame``; -1 if they overlap."""
-    tol = scene.tol
+    """Clearance [mm] between moving bodies k and m at ``frame``, less the printing gap (as
+    `_body_vs_fixed`); -1 if they overlap."""
+    tol, margin = scene.tol, scene.layer_margin_mm
     xk, yk, ck, sk = frame[k, 0], frame[k, 1], frame[k, 2], frame[k, 3]
     xm, ym, cm, sm = frame[m, 0], frame[m, 1], frame[m, 2], frame[m, 3]
     gap = math.hypot(
@@ -412,8 +416,8 @@ def _body_vs_body(k: int, m: int, frame: FloatArray, scene: Scene, work: FloatAr
         - (ym + sm * scene.centroid[m, 0] + cm * scene.centroid[m, 1]),
     )
     bound = gap - scene.extent[k] - scene.extent[m]
-    if bound > tol:
-        return bound
+    if bound > margin + tol:
+        return bound - margin
     na = _world_outline(k, frame, scene, work[0])
     nb = _world_outline(m, frame, scene, work[1])
     a, b = work[0], work[1]
@@ -440,7 +444,7 @@ def _body_vs_body(k: int, m: int, frame: FloatArray, scene: Scene, work: FloatAr
     ix, iy = xm + cm * inner[m, 0] - sm * inner[m, 1], ym + sm * inner[m, 0] + cm * inner[m, 1]
     if point_in_polygon(ix, iy, a, 0, na):
         return -1.0
-    return math.sqrt(best2)
+    return math.sqrt(best2) - margin
 
 
 @leaf
@@ -655,9 +659,12 @@ def _swept_subject(
 ) -> bool:
     """Whether subject q (numbered as in `_clearances`) may meet its obstacle within a step
     from frames fa to fb, by the swept-area test of `_swept_hits` (a link's plate: always
-    may, and the step is bisected)."""
+    may, and the step is bisected). The test proves that the shapes do not overlap, not
+    that they stay a printing gap apart: with a gap, a body's step is bisected too."""
     n_bodies = fa.shape[0]
     tol = scene.tol
+    if scene.layer_margin_mm > 0.0 and q < n_bodies * (n_bodies + 1) // 2:
+        return True
     if q < n_bodies:
         fixed = scene.fixed
         n, bx0, by0, bx1, by1 = _body_chords(q, fa, fb, scene, chords)

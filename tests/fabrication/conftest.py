@@ -12,10 +12,10 @@ sys.path.insert(0, str(Path(__file__).parent))
 import cases
 
 from fabrication.assembly import Assembly
-from fabrication.params import FabParams
 from fabrication.pipeline import plan_assembly
 from synthesis.design import save_design
 from synthesis.linkage import save_linkage
+from synthesis.stack import FabParams
 
 CASES = ("four_bar", "slider_crank")
 

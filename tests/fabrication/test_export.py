@@ -17,9 +17,9 @@ from fabrication.assembly import Assembly
 from fabrication.cli import register
 from fabrication.coupon import COUPON_CLEARANCES_MM, coupon_assembly, coupon_parts
 from fabrication.export import print_parts
-from fabrication.params import FabParams
 from fabrication.parts import as_trimesh_arrays
 from synthesis.errors import InputError
+from synthesis.stack import FabParams
 
 
 def _parser() -> argparse.ArgumentParser:

@@ -51,7 +51,7 @@ def _holed_part(assembly: Assembly, component: str) -> Manifold:
 
 
 def _plate_z(assembly: Assembly, component: str) -> tuple[float, float]:
-    level = assembly.layering.levels[component]
+    level = assembly.stack.levels[component]
     return assembly.params.level_bottom_mm(level), assembly.params.level_top_mm(level)
 
 
@@ -122,7 +122,7 @@ def test_a_pin_without_clearance_is_caught() -> None:
     # Cross-check of the clearance test itself: a pin as wide as its hole leaves no gap.
     from dataclasses import replace
 
-    from fabrication.params import FabParams
+    from synthesis.stack import FabParams
 
     params = FabParams()
     fat = replace(params, pin_diameter_mm=params.pin_diameter_mm + 2 * params.clearance_mm)

@@ -13,24 +13,13 @@ from pathlib import Path
 
 import pytest
 
-from fabrication.params import FabParams
 from fabrication.pipeline import NoSolutionError, fabricate
-from tests.conftest import debian_tool
+from synthesis.stack import FabParams
+from tests.conftest import bundled_examples, debian_tool
 
 SLICER = "/usr/bin/prusa-slicer"
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
-# car-roof-3's linkage.json is hand-made and has no depth ordering, and synth finds no
-# layerable linkage for its design yet (issue 11): fabricate stops on it with exit 1.
-UNBUILDABLE = {"car-roof-3"}
-BUNDLED = [
-    pytest.param(
-        name,
-        marks=pytest.mark.xfail(raises=NoSolutionError, strict=True, reason="issue 11"),
-    )
-    if name in UNBUILDABLE
-    else name
-    for name in sorted(p.parent.name for p in EXAMPLES.glob("*/linkage.json"))
-]
+BUNDLED = bundled_examples(NoSolutionError)
 
 
 @pytest.fixture(scope="module")

@@ -22,12 +22,14 @@ from synthesis.errors import InputError
 from synthesis.linkage import load_linkage
 from synthesis.path.curve import load_curve
 from synthesis.path.fourbar import load_fourbar
+from synthesis.stack import load_stack
 from tests.fuzz.conftest import EXAMPLES, budget
 from tests.fuzz.mutate import json_file, xml_file
 from tests.synthesis.test_design_xml import BED
 
 DESIGNS = [json.loads(p.read_text()) for p in sorted(EXAMPLES.glob("*/design.json"))]
 LINKAGES = [json.loads(p.read_text()) for p in sorted(EXAMPLES.glob("*/linkage.json"))]
+STACKS = [json.loads(p.read_text()) for p in sorted(EXAMPLES.glob("*/stack.json"))]
 CURVE = json.loads((EXAMPLES / "curves" / "kidney.json").read_text())
 
 
@@ -55,6 +57,13 @@ def test_design_json(data: st.DataObject) -> None:
 def test_linkage_json(data: st.DataObject) -> None:
     doc = data.draw(st.sampled_from(LINKAGES))
     _read(load_linkage, "linkage.json", data.draw(json_file(doc)))
+
+
+@settings(max_examples=budget(100))
+@given(st.data())
+def test_stack_json(data: st.DataObject) -> None:
+    doc = data.draw(st.sampled_from(STACKS))
+    _read(load_stack, "stack.json", data.draw(json_file(doc)))
 
 
 @settings(max_examples=budget(100))

@@ -207,16 +207,14 @@ def test_a_screenshot_shows_the_animation_moving(passed: dict[str, Any], chromiu
 
 @pytest.fixture
 def blocked_design(tmp_path: Path) -> Path:
-    """The garbage truck with a fixed slab over its whole linkage region: every ground
-    pivot lies inside the slab, so every crank runs through it."""
+    """The garbage truck with an avoid region over its whole linkage region: every ground
+    pivot lies inside it, so every crank runs through it."""
     design = json.loads((ROOT / "examples" / "garbage-truck" / "design.json").read_text())
     design["name"] = "blocked-truck"
     (region,) = [b["linkage_region"] for b in design["moving_bodies"]]
     xs, ys = [p[0] for p in region], [p[1] for p in region]
     lo, hi = [min(xs) - 5, min(ys) - 5], [max(xs) + 5, max(ys) + 5]
-    design["fixed_bodies"].append(
-        {"name": "slab", "polygon": [lo, [hi[0], lo[1]], hi, [lo[0], hi[1]]]}
-    )
+    design.setdefault("avoid_regions", []).append([lo, [hi[0], lo[1]], hi, [lo[0], hi[1]]])
     path = tmp_path / "blocked.json"
     path.write_text(json.dumps(design))
     return path

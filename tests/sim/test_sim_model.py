@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import shutil
 from pathlib import Path
 
@@ -12,17 +13,21 @@ import shapely
 import simcases
 from shapely.geometry import Polygon
 
-from sim.model import PLA_DENSITY_KG_M3, Fabrication, ModelOptions, build_model, save_model
+from fabrication.assembly import build_assembly
+from sim.model import PLA_DENSITY_KG_M3, ModelOptions, build_model, save_model
 from sim.servo import SERVOS
-from sim.shapes import convex_pieces, link_outline, prism
+from sim.shapes import convex_pieces, prism
 from sim.units import m_to_mm, mm_to_m
 from synthesis.design import Design, load_design, parse_design
 from synthesis.errors import InputError
 from synthesis.geometry import Pose
+from synthesis.layering import NoLayeringError
 from synthesis.linkage import Linkage, chain_linkage, load_linkage
+from synthesis.stack import FabParams, plan_stack
+from tests.conftest import bundled_examples
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
-BUNDLED = sorted(p.parent.name for p in EXAMPLES.glob("*/linkage.json"))
+BUNDLED = bundled_examples(NoLayeringError)
 
 
 def _chain(k_bodies: int, seed: int) -> Linkage:
@@ -112,7 +117,7 @@ def test_saved_model_loads_alone_from_anywhere(tmp_path: Path) -> None:
     _step(reloaded)
 
 
-def test_exclusions_are_exactly_the_pairs_that_share_a_joint() -> None:
+def test_exclusions_are_exactly_the_parts_on_one_pin() -> None:
     linkage = simcases.fourbar()
     built = build_model(simcases.fourbar_design(linkage), linkage)
     m = built.model
@@ -120,41 +125,127 @@ def test_exclusions_are_exactly_the_pairs_that_share_a_joint() -> None:
         frozenset((m.body(int(s) >> 16).name, m.body(int(s) & 0xFFFF).name))
         for s in m.exclude_signature
     }
+    # From the linkage: the parts on each joint (the world for a ground joint); from the
+    # stack: the plates on each pin (a link's plate is its link's body, a connector its
+    # own), and each connector with the body it stands on.
     expected = {
         frozenset(p)
         for p in [("world", "crank"), ("world", "rocker1"), ("crank", "bed"), ("bed", "rocker1")]
     }
+    assert built.stack is not None
+    comps = {c.name: c for c in built.stack.components}
+
+    def body(name: str) -> str:
+        return comps[name].frame if comps[name].kind == "link" else name  # type: ignore[return-value]
+
+    for pin in built.stack.pins:
+        parts = {body(c) for c in pin.components}
+        expected |= {frozenset(pair) for pair in itertools.combinations(sorted(parts), 2)}
+    for c in comps.values():
+        if c.kind == "connector":
+            expected.add(frozenset((c.name, c.frame or f"fixed:{c.body}")))
+    for owner in ("bed", "floor"):  # the connectors printed with one body
+        fused = [c.name for c in comps.values() if c.body == owner]
+        expected |= {frozenset(pair) for pair in itertools.combinations(fused, 2)}
     assert names == expected
+    assert frozenset(("fixed:floor", "crank")) not in names  # the crank can hit the floor
+    assert frozenset(("fixed:floor", "bed")) not in names
     # MuJoCo's parent filter is off, so nothing else is silently skipped.
     assert m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_FILTERPARENT
 
 
-def test_masses_are_pla_at_the_printed_thickness() -> None:
+def test_masses_are_pla_at_the_printed_heights() -> None:
+    """The crank is one plate: a stadium of the link width, LD tall (no hub, so nothing else
+    rides on it: both its pins rise from the connectors below it)."""
     linkage = simcases.fourbar()
-    fab = Fabrication(link_thickness_mm=5.0, body_thickness_mm=8.0)
     design = simcases.fourbar_design(linkage)
-    built = build_model(design, linkage, ModelOptions(fabrication=fab))
+    params = FabParams(link_height_mm=5.0, body_height_mm=8.0, servo_hub=False)
+    stack = plan_stack(design, linkage, params)
+    built = build_model(design, linkage, ModelOptions(stack=stack))
     m = built.model
-    crank_outline = link_outline(linkage.xy[[0, 2]], 0.5 * fab.link_width_mm)
-    expected_crank = Polygon(crank_outline).area * 5.0 * 1e-9 * PLA_DENSITY_KG_M3
-    assert m.body("crank").mass[0] == pytest.approx(expected_crank, rel=1e-6)
-    bed_link = Polygon(link_outline(linkage.xy[[2, 3]], 5.0)).area * 5.0
-    bed_body = Polygon(simcases.BED).area * 8.0
-    expected_bed = (bed_link + bed_body) * 1e-9 * PLA_DENSITY_KG_M3
-    assert m.body("bed").mass[0] == pytest.approx(expected_bed, rel=1e-6)
+    r = 0.5 * params.link_width_mm
+    length = float(np.linalg.norm(linkage.xy[2] - linkage.xy[0]))
+    stadium = np.pi * r**2 + 2 * r * length  # the printed 48-gons are 0.3 % less
+    expected_crank = stadium * 5.0 * 1e-9 * PLA_DENSITY_KG_M3
+    assert m.body("crank").mass[0] == pytest.approx(expected_crank, rel=5e-3)
+    assert m.body("crank").mass[0] < expected_crank
+    # The bed: its slab, 8 mm, and its connectors with their columns and pins.
+    slab = Polygon(simcases.BED).area * 8.0 * 1e-9 * PLA_DENSITY_KG_M3
+    bed = m.body("bed").mass[0]
+    assert slab < bed < 1.5 * slab
 
 
-def test_default_layers_put_every_link_on_its_own_depth() -> None:
+@pytest.mark.parametrize("name", ["garbage-truck", "sofa-bed", "wall-bed"])
+def test_the_contact_geometry_is_what_fabricate_prints(name: str) -> None:
+    """Every printed part (fabricate's solids, from the same stack) and the geoms of the
+    MuJoCo body that is that part span the same box at the first pose: the same levels,
+    heights and footprints (the holes, which MuJoCo does not model, aside)."""
+    design = load_design(EXAMPLES / name / "design.json")
+    linkage = load_linkage(EXAMPLES / name / "linkage.json")
+    stack = plan_stack(design, linkage)
+    built = build_model(design, linkage, ModelOptions(stack=stack))
+    assembly = build_assembly(design, linkage, stack)
+    m = built.model
+    data = mujoco.MjData(m)
+    mujoco.mj_forward(m, data)
+    body_links = linkage.body_links()
+    checked = 0
+    for part in assembly.parts:
+        if part.kind == "spacer":
+            continue
+        if part.kind == "carriage":
+            body = "slider"
+        elif part.kind == "link":
+            body = part.frame or part.name
+        elif part.frame is None:
+            body = f"fixed:{part.name}"
+        else:
+            body = body_links[part.name].name
+        # The part's body and the bodies printed fused to it (its connectors, the guide).
+        root = m.body(body).id
+        own = {root} | {
+            b for b in range(1, m.nbody) if m.body_parentid[b] == root and m.body_jntnum[b] == 0
+        }
+        geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] in own and m.geom_contype[g]]
+        lows, highs = [], []
+        for g in geoms:
+            name = m.geom(g).name
+            if name in built.meshes:  # the mesh's own vertices, in its body's frame
+                points = built.meshes[name][0] + data.xpos[m.geom_bodyid[g]]
+                lows.append(points.min(axis=0))
+                highs.append(points.max(axis=0))
+            else:  # an upright cylinder: its box is exact
+                lows.append(data.geom_xpos[g] - m.geom_aabb[g, 3:])
+                highs.append(data.geom_xpos[g] + m.geom_aabb[g, 3:])
+        lo, hi = m_to_mm(np.min(lows, axis=0)), m_to_mm(np.max(highs, axis=0))
+        box = part.solid.bounding_box()
+        assert np.allclose(lo, box[:3], atol=0.06), (part.name, lo, box[:3])
+        assert np.allclose(hi, box[3:], atol=0.06), (part.name, hi, box[3:])
+        checked += 1
+    assert checked >= len(linkage.links)
+
+
+def test_each_plate_sits_at_its_level_of_the_stack() -> None:
     linkage = simcases.slider_crank()
-    built = build_model(simcases.slider_design(linkage), linkage)
-    link_layers = [
-        built.geom_layers[g]
-        for g, lab in enumerate(built.geom_labels)
-        if built.model.geom(g).name.startswith(("link:", "slider"))
-    ]
-    assert len(link_layers) == len(set(link_layers)) == 3  # crank, coupler, block
-    body_top = Fabrication().body_thickness_mm
-    assert all(z0 > body_top for z0, _ in link_layers)
+    design = simcases.slider_design(linkage)
+    stack = plan_stack(design, linkage)
+    built = build_model(design, linkage, ModelOptions(stack=stack))
+    for c in stack.components:
+        zs = {
+            built.geom_layers[g]
+            for g in range(built.model.ngeom)
+            if built.model.geom(g).name.startswith(f"{c.name}#")
+        }
+        assert zs == {stack.z_mm(c.name)}, c.name
+    assert all(z0 > stack.params.body_height_mm for z0, _ in (stack.z_mm(c) for c in stack.levels))
+
+
+def test_a_stack_of_another_linkage_is_refused() -> None:
+    linkage = simcases.fourbar()
+    design = simcases.fourbar_design(linkage)
+    other = simcases.fourbar((90.0, 160.0))
+    with pytest.raises(InputError, match="another linkage"):
+        build_model(design, linkage, ModelOptions(stack=plan_stack(design, other)))
 
 
 def test_the_crank_carries_the_servo_and_its_armature() -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -10,15 +11,17 @@ import mujoco
 import numpy as np
 import pytest
 import simcases
-from shapely.geometry import Polygon
+from shapely.geometry import LineString, Polygon
 
 from linkwright.cli import main
 from sim.verify import VerifySettings, _tree_qpos, verify
 from synthesis.design import Design, save_design
 from synthesis.geometry import transform_points
 from synthesis.kinematics import compile_plan, solve
+from synthesis.layering import Below, frame_motions, layering_problem, solve_joints
 from synthesis.linkage import Linkage, chain_linkage, save_linkage
 from synthesis.motion import simulate_motion
+from synthesis.stack import FabParams, column_outlines, plan_stack
 
 FAST = VerifySettings(speed_rpm=30.0)
 
@@ -90,10 +93,11 @@ def _square_on_bar(linkage: Linkage, a: str, b: str, along: float) -> list[list[
 def test_a_bodys_own_avoid_regions_hold_only_the_links_on_that_body() -> None:
     """The original tool's per-body linkage_avoidance: the crank (ground and body "top")
     is held to top's regions, the ternary rocker1 (top and "tail") to the shared ones
-    only. Each square lies where only that one link passes."""
+    only. Each square lies on that link's path, half-way along it (the crank's), or where
+    the tail's connector passes too (the rocker's: the connector is the tail's own part)."""
     linkage = simcases.sixbar()
-    crank = _square_on_bar(linkage, "q0", "p1", 0.1)
-    rocker = _square_on_bar(linkage, "r0", "q1", 0.1)
+    crank = _square_on_bar(linkage, "q0", "p1", 0.5)
+    rocker = _square_on_bar(linkage, "r0", "q1", 0.7)
 
     def contacts(shared: list[Any], own: dict[str, list[Any]]) -> list[tuple[str, str]]:
         result = verify(simcases.sixbar_design(linkage, shared, own), linkage, FAST)
@@ -103,20 +107,22 @@ def test_a_bodys_own_avoid_regions_hold_only_the_links_on_that_body() -> None:
     assert contacts([], {"top": [crank]}) == [("crank", "moving_bodies[0].avoid_regions[0]")]
     assert contacts([], {"tail": [crank]}) == []
     assert ("avoid_regions[0]", "rocker1") in contacts([rocker], {})
-    assert contacts([], {"tail": [rocker], "top": [rocker]}) == []
+    own = contacts([], {"tail": [rocker], "top": [rocker]})
+    assert own == [("connector:tail@q2", "moving_bodies[1].avoid_regions[0]")]
 
 
 def test_two_moving_bodies_that_meet_are_caught_where_they_meet() -> None:
-    """The six-bar's two bodies, 12 mm squares off their joints: 3 mm apart at the first
-    pose, they overlap later in the sweep. verify names the pair and the crank angle of the
-    first touch, which the polygon sweep finds too; moved apart, the same bodies pass."""
+    """The six-bar's two bodies, 12 mm squares off their joints: apart at the first pose,
+    they overlap 20 deg into the sweep (where they cross neither connector's column, so the
+    stack exists). verify names the pair and the crank angle of the first touch, which the
+    polygon sweep finds too; moved apart, the same bodies pass."""
     linkage = simcases.sixbar()
 
     def offset(r: float, deg: float) -> list[list[float]]:
         a = np.radians(deg)
         return simcases.square((r * np.cos(a), r * np.sin(a)), 6.0)
 
-    meeting = {"top": offset(20.0, 135.0), "tail": offset(40.0, 0.0)}
+    meeting = {"top": offset(20.0, 90.0), "tail": offset(50.0, 0.0)}
     design = simcases.sixbar_design(linkage, [], polygons=meeting)
     motion = simulate_motion(design, linkage, 0.1)
     outlines = [
@@ -128,11 +134,123 @@ def test_two_moving_bodies_that_meet_are_caught_where_they_meet() -> None:
     touch = next(a for a, (p, q) in zip(motion.crank_deg, outlines, strict=True) if p.intersects(q))
     result = verify(design, linkage, FAST)
     assert not result.passed
-    assert [tuple(sorted(c.pair)) for c in result.contacts] == [("tail", "top")]
+    pairs = [tuple(sorted(c.pair)) for c in result.contacts]
+    assert pairs[0] == ("tail", "top")  # first, then the tail runs on into top's column
+    assert set(pairs) <= {("tail", "top"), ("connector:top@q1", "tail")}
     assert result.contacts[0].crank_deg == pytest.approx(touch, abs=1.5)
     assert any("tail" in f and "top" in f for f in result.failures), result.failures
-    apart = {"top": offset(20.0, 135.0), "tail": offset(40.0, 180.0)}
+    apart = {"top": offset(20.0, 90.0), "tail": offset(50.0, 180.0)}
     assert verify(simcases.sixbar_design(linkage, [], polygons=apart), linkage, FAST).passed
+
+
+def _lid_over_the_path(linkage: Linkage, design: Design, gap_mm: float) -> tuple[list, float]:
+    """A fixed slab beyond the bed's farthest reach along 120 deg (which it reaches
+    mid-motion), ``gap_mm`` past it, and the crank angle there (polygon sweep at 0.01 deg):
+    the bed keeps out of the half-plane behind the slab's face, so the two come exactly
+    ``gap_mm`` apart, there and nowhere nearer."""
+    motion = simulate_motion(design, linkage, 0.01)
+    world = transform_points(motion.bodies[:, 0], np.asarray(simcases.BED, dtype=float))
+    u = np.array([np.cos(np.radians(120.0)), np.sin(np.radians(120.0))])
+    t = np.array([-u[1], u[0]])
+    reach = world @ u  # (A, P)
+    at = int(np.argmax(reach.max(axis=1)))
+    foot = world[at, np.argmax(reach[at])] + gap_mm * u
+    lid = [foot - 60 * t, foot + 60 * t, foot + 60 * t + 10 * u, foot - 60 * t + 10 * u]
+    return [[float(v) for v in corner] for corner in lid], float(motion.crank_deg[at])
+
+
+@pytest.mark.parametrize(
+    ("apart_mm", "gap_mm", "passes"),
+    [(0.45, 0.4, True), (0.35, 0.4, False), (0.45, 0.6, False)],
+)
+def test_clearance_below_the_printing_gap_fails_naming_pair_angle_and_depth(
+    apart_mm: float, gap_mm: float, passes: bool
+) -> None:
+    """The bed passes under a fixed lid at a known least distance: just above the printing
+    gap it passes, just below it (or with a wider gap set) verify fails with the pair, the
+    crank angle and the depth of the near miss, and no contact: nothing touches."""
+    linkage = simcases.fourbar()
+    lid, at_deg = _lid_over_the_path(linkage, simcases.fourbar_design(linkage), apart_mm)
+    assert 95.0 < at_deg < 145.0  # mid-motion: the test means something
+    design = simcases.fourbar_design(linkage, {"lid": lid})
+    stack = plan_stack(design, linkage, FabParams(gap_mm=gap_mm, clearance_mm=0.2))
+    assert stack.params.gap_mm == pytest.approx(gap_mm)
+    result = verify(design, linkage, FAST, stack)
+    near = result.record["clearance"]["below_gap"]
+    assert result.contacts == ()
+    assert result.record["clearance"]["gap_mm"] == pytest.approx(gap_mm)
+    if passes:
+        assert result.passed, result.failures
+        assert near == []
+        assert result.record["clearance"]["min_mm"] == pytest.approx(apart_mm, abs=0.02)
+        return
+    assert not result.passed
+    assert [tuple(n["pair"]) for n in near] == [("bed", "lid")]
+    assert near[0]["min_mm"] == pytest.approx(apart_mm, abs=0.02)
+    assert near[0]["crank_deg"] == pytest.approx(at_deg, abs=1.0)
+    assert near[0]["depth_mm"] == [0.0, stack.params.body_height_mm]
+    (failure,) = result.failures
+    assert failure.startswith(f"bed and lid come {apart_mm:.2f} mm apart at crank ")
+    assert "the bodies' layer" in failure and f"printing gap ({gap_mm:g} mm)" in failure
+
+
+def test_a_link_through_a_connector_of_a_wrongly_stacked_body_is_caught() -> None:
+    """verify simulates the stack it is given. Planned, the six-bar passes; with the plates
+    of one "below" constraint of the ordering swapped (a plate now passes under the column
+    of the connector it must pass over), MuJoCo finds those two parts touching, at the crank
+    angle where the ordering's 2D sweep saw the plate cross the column."""
+    linkage = simcases.sixbar()
+    design = simcases.sixbar_design(linkage, [])
+    stack = plan_stack(design, linkage)
+    assert verify(design, linkage, FAST, stack).passed
+    problem = layering_problem(design, linkage, FabParams().snapped().layering_settings())
+    below = next(
+        c
+        for c in problem.constraints
+        if isinstance(c, Below) and "attachment" in c.reason and "first pose" not in c.reason
+    )
+    levels = dict(stack.levels)
+    levels[below.lower], levels[below.upper] = levels[below.upper], levels[below.lower]
+    pins = tuple(  # each pin rises from its lowest plate, as in a planned stack
+        replace(pin, components=tuple(sorted(pin.components, key=levels.__getitem__)))
+        for pin in stack.pins
+    )
+    swapped = replace(stack, levels=levels, pins=pins)
+    result = verify(design, linkage, FAST, swapped)
+    assert not result.passed
+    upper = stack.component(below.upper)
+    lower = stack.component(below.lower)
+    names = {upper.frame if upper.kind == "link" else upper.name, lower.name}
+    hits = [c for c in result.contacts if set(c.pair) == names]
+    assert hits, (names, [c.pair for c in result.contacts])
+    # Where the plate (capsules of half the link width) first reaches the column (its
+    # footprint cut to the body, `column_outlines`), by the kinematics at 0.01 deg.
+    angles = linkage.pose_angles_deg
+    crank = np.arange(angles[0], angles[-1], 0.01)
+    joints = solve_joints(linkage, crank)
+    motions = frame_motions(linkage, joints, stack.components)
+    (ring,) = column_outlines(design, lower, stack.column_radius_mm())
+    half = 0.5 * stack.params.link_width_mm
+
+    def moved(frame: str | None, points: np.ndarray, a: int) -> np.ndarray:
+        tx, ty, dt = motions[frame][a]
+        c, s = np.cos(dt), np.sin(dt)
+        return points @ np.array([[c, s], [-s, c]]) + [tx, ty]
+
+    touching = np.array(
+        [
+            any(
+                LineString(moved(upper.frame, np.stack([seg.a, seg.b]), a)).distance(
+                    Polygon(moved(lower.frame, ring, a))
+                )
+                < half
+                for seg in upper.segments
+            )
+            for a in range(crank.size)
+        ]
+    )
+    assert touching.any() and not touching[0]
+    assert hits[0].crank_deg == pytest.approx(float(crank[np.argmax(touching)]), abs=1.0)
 
 
 def test_a_crank_driven_past_the_dead_centre_is_reported() -> None:

@@ -5,6 +5,7 @@ and 0.5 deg, determinism, the CLI."""
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -16,7 +17,9 @@ from linkwright.cli import main
 from synthesis.design import Design, load_design, parse_design
 from synthesis.errors import NoSolutionError
 from synthesis.kinematics import body_poses, compile_plan, slider_direction, solve
+from synthesis.layering import layering_problem, violations
 from synthesis.linkage import Linkage, chain_linkage, load_linkage, series_linkage
+from synthesis.stack import load_stack
 from synthesis.synth.defects import carry
 from synthesis.synth.evaluate import evaluate
 from synthesis.synth.fit import piece_residuals, rigidity_residuals
@@ -547,6 +550,7 @@ def test_cli_writes_the_whole_folder(tmp_path: Path) -> None:
     names = {
         "design.json",
         "linkage.json",
+        "stack.json",
         "synthesis.json",
         "preview.svg",
         "motion.json",
@@ -554,6 +558,15 @@ def test_cli_writes_the_whole_folder(tmp_path: Path) -> None:
     }
     assert {p.name for p in out.iterdir()} == names
     record = json.loads((out / "synthesis.json").read_text())
+    # The stack is the winner's, solved once: verify and fabricate read it as it is.
+    stack = load_stack(out / "stack.json", load_linkage(out / "linkage.json"))
+    assert record["stack"] == {"layers": stack.n_layers, "servo_hub": stack.servo_hub}
+    settings = stack.params.layering_settings()
+    if not stack.servo_hub:
+        settings = replace(settings, hub_radius_mm=0.0)
+    problem = layering_problem(load_design(src), load_linkage(out / "linkage.json"), settings)
+    assert violations(problem.constraints, stack.levels) == []
+    assert set(stack.levels) == set(problem.names)
     assert set(record["times_s"]) == {"sampling", "defects", "collision", "pfo", "total"}
     assert record["counts"]["samples"] == 1000
     assert record["min_transmission_deg"] >= 10.0
@@ -662,11 +675,15 @@ def test_cli_exits_1_with_counts_when_nothing_survives(
     start = linkage.first_crank_angle_deg
     design = _design_from(linkage, start + np.array([0.0, 60.0, 120.0]))
     data = design.to_json()
-    # A wall over the second pose: no linkage can bring the body there.
-    second = design.moving_bodies[0].poses[1]
-    data["fixed_bodies"] = [
-        {"name": "wall", "polygon": _box(np.array([[second.x_mm, second.y_mm]]), 8.0)}
-    ]
+    # A long thin wall between the first and the second pose, clear of the body at every
+    # pose: the body must cross it to get from one to the other.
+    first, second = (design.moving_bodies[0].poses[i] for i in (0, 1))
+    a, b = np.array([first.x_mm, first.y_mm]), np.array([second.x_mm, second.y_mm])
+    n = (b - a) / np.linalg.norm(b - a)
+    t = np.array([-n[1], n[0]])
+    mid = 0.5 * (a + b)
+    wall = [mid - 2000 * t - n, mid + 2000 * t - n, mid + 2000 * t + n, mid - 2000 * t + n]
+    data["fixed_bodies"] = [{"name": "wall", "polygon": [list(map(float, w)) for w in wall]}]
     src = tmp_path / "design.json"
     src.write_text(json.dumps(data))
     out = tmp_path / "out"
@@ -675,6 +692,35 @@ def test_cli_exits_1_with_counts_when_nothing_survives(
     assert "no valid linkage" in err and "--samples" in err
     # The candidates that got furthest collided with the wall, and the advice says so.
     assert "furthest failed collision" in err and "collision: more room between" in err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("apart_mm", [-5.0, 0.3])
+def test_a_key_pose_nearer_a_fixed_body_than_the_printing_gap_is_exit_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], apart_mm: float
+) -> None:
+    """A wall under the second pose, overlapping the body or 0.3 mm below it:
+    printed parts must keep 0.4 mm apart along the motion, so no linkage can get there, and
+    synth says which pose and which bodies at once, before any sampling."""
+    linkage = chain_linkage(GRASHOF, ["body1"])
+    start = linkage.first_crank_angle_deg
+    design = _design_from(linkage, start + np.array([0.0, 60.0, 120.0]))
+    body = design.moving_bodies[0]
+    outline = body.poses[1].apply(body.polygon)
+    low = float(outline[:, 1].min())
+    x0, x1 = float(outline[:, 0].min()), float(outline[:, 0].max())
+    data = design.to_json()
+    data["fixed_bodies"] = [
+        {"name": "wall", "polygon": [[x0, low - 10], [x1, low - 10], [x1, low - apart_mm],
+                                      [x0, low - apart_mm]]}
+    ]  # fmt: skip
+    src = tmp_path / "design.json"
+    src.write_text(json.dumps(data))
+    out = tmp_path / "out"
+    assert main(["synth", str(src), "-o", str(out), "--samples", "500", "--jobs", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "moving_bodies[0].poses[1]" in err and "wall" in err and "printing gap" in err
+    assert ("overlaps" in err) == (apart_mm < 0.0)
     assert not out.exists()
 
 

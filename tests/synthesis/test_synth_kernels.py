@@ -111,7 +111,8 @@ def test_distance_field_bounds_bracket_the_signed_distance() -> None:
 
 
 def test_poses_collide_agrees_with_shapely() -> None:
-    """A body at random poses among two fixed bodies, each pose also judged by shapely."""
+    """A body at random poses among two fixed bodies, each pose also judged by shapely: it
+    collides when nearer a fixed body than the printing gap."""
     rng = np.random.default_rng(1)
     linkage = chain_linkage(
         {"q0": [0.0, 0.0], "r0": [100.0, 0.0], "p1": [18.0, 24.0], "q1": [110.0, 90.0]},
@@ -124,23 +125,29 @@ def test_poses_collide_agrees_with_shapely() -> None:
     scene = make_problem(design).scene
     body = design.moving_bodies[0].polygon
     fixed_union = shapely.union_all([shapely.polygons(p) for p in fixed_polygons])
-    agree = hits = 0
+    gap = scene.layer_margin_mm  # the printing gap: nearer than that collides
+    assert gap == pytest.approx(0.4)
+    agree = hits = judged = 0
     for _ in range(400):
         pose = np.array([*rng.uniform(-80.0, 80.0, 2), rng.uniform(-np.pi, np.pi)])
         c, s = np.cos(pose[2]), np.sin(pose[2])
         world = body @ np.array([[c, s], [-s, c]]) + pose[:2]
-        truth = shapely.polygons(world).intersection(fixed_union).area > 1e-6
+        apart = shapely.polygons(world).distance(fixed_union)
+        if abs(apart - gap) < 1e-6:
+            continue
+        truth = bool(apart < gap)
         got = poses_collide(pose[None, None, :], scene)
         agree += got == truth
         hits += truth
-    assert agree == 400 and 20 < hits < 380
+        judged += 1
+    assert agree == judged >= 395 and 20 < hits < 380
 
 
 def test_continuous_collision_finds_what_a_dense_shapely_sweep_finds() -> None:
     """Small fixed blocks near a four-bar body's path, at random places: the kernel's sweep
     (1 deg steps, continuous in between, 0.5 deg past either end pose) reports a collision
-    exactly when shapely, at 0.01 deg steps over the same range, finds the body overlapping
-    the block by more than a graze."""
+    exactly when shapely, at 0.01 deg steps over the same range, finds the body nearer the
+    block than the printing gap (0.4 mm), all but those within 0.02 mm of it."""
     linkage = chain_linkage(
         {"q0": [0.0, 0.0], "r0": [100.0, 0.0], "p1": [18.0, 24.0], "q1": [110.0, 90.0]},
         ["body1"],
@@ -166,9 +173,10 @@ def test_continuous_collision_finds_what_a_dense_shapely_sweep_finds() -> None:
             linkage.xy, 0.0, np.radians(angles), family.arrays, problem.scene, checks
         )
         shape = shapely.polygons(block)
-        overlap = max(shapely.polygons(w).intersection(shape).area for w in outlines)
-        if overlap == 0.0 or overlap > 0.5:  # a graze (< 0.5 mm2) either may call
-            outcomes.append((verdict == COLLISION, overlap > 0.0))
+        apart = min(shapely.polygons(w).distance(shape) for w in outlines)
+        gap = problem.scene.layer_margin_mm
+        if abs(apart - gap) > 0.02:  # within 0.02 mm of the printing gap either may call
+            outcomes.append((verdict == COLLISION, apart < gap))
     assert len(outcomes) >= 16
     assert all(got == truth for got, truth in outcomes), outcomes
     assert 3 <= sum(truth for _, truth in outcomes) <= len(outcomes) - 3

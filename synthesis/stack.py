@@ -1,0 +1,610 @@
+"""The printed depth stack: one frozen description that synth, verify and fabricate share.
+
+`FabParams` are the printing parameters of the parametric linkage model (the multi-pose
+paper's Eq. 20), in mm. Defaults suit a 0.4 mm FDM nozzle at 0.2 mm layers; every value can
+be overridden from the command line. Heights are snapped to whole layers when the
+parameters are made.
+
+`Stack` is the solved depth ordering with those parameters: every plate (link, joint
+connector, slider guide, ground frame) with its footprint, its level and its heights, and
+every pin with the plates on it from the bottom up. `synth` writes it as ``stack.json``
+beside ``linkage.json``; `verify` builds MuJoCo's contact geometry from it and `fabricate`
+its solids, so the physics checks the very stack that is printed.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from synthesis.design import Design
+from synthesis.errors import InputError
+from synthesis.fileio import read_json, write_json_atomic
+from synthesis.layering import (
+    Component,
+    LayeringSettings,
+    NoLayeringError,
+    Pin,
+    Segment,
+    close_pins,
+    layering_problem,
+    merged_joint_warnings,
+    solve_layering,
+)
+from synthesis.linkage import Linkage
+
+# Dynamixel X-series horn HN12-N101 (XL/XM/XH430): 8 x M2 x 0.4 tapped through holes on a
+# 16 mm pitch circle, 19.5 mm outside diameter, an 8.2 mm boss/centre-screw clearance
+# 2.3 mm deep; centre screw M2.5 x 6. Source: the ROBOTIS HN12-N101 drawing (2019-05-22),
+# as transcribed in a public CAD repository's horn-interface table.
+HORN_NAME = "Dynamixel HN12-N101 (X430 series)"
+HORN_BOLTS = 8
+HORN_PCD_MM = 16.0
+HORN_OD_MM = 19.5
+HORN_BOLT_CLEARANCE_MM = 2.4  # M2 clearance
+HORN_BOSS_CLEARANCE_MM = 8.2
+HORN_BOSS_DEPTH_MM = 2.3
+# M2 socket head: 3.8 mm across, 2 mm tall; the counterbore leaves 0.2 mm around it.
+HORN_SCREW_HEAD_MM = 4.2
+HORN_SCREW_HEAD_DEPTH_MM = 2.2
+
+
+# Bounds of the settings: no printed part is a metre long, and a circle of more sides than
+# this is finer than any printer (a million sides ran out of memory building the solids).
+MAX_LENGTH_MM = 1000.0
+MIN_SEGMENTS, MAX_SEGMENTS = 12, 512
+
+
+class ParamError(ValueError):
+    """A fabrication setting out of range; ``field`` is the `FabParams` field at fault."""
+
+    def __init__(self, field: str, message: str) -> None:
+        super().__init__(message)
+        self.field = field
+
+
+@dataclass(frozen=True, slots=True)
+class FabParams:
+    """The parametric model, every length in mm.
+
+    link_height_mm (LD), cap_height_mm (JD) and gap_mm (GP) are the paper's Eq. 20: layer
+    k's plate spans ``[body + GP + (k-1)(LD + JD + 2 GP), ... + LD]``. clearance_mm is the
+    radial pin/hole and axial cap play; lip_mm how far a snap cap overhangs its hole.
+    segments: polygon sides of every circle (holes are enlarged so their inscribed circle
+    has the nominal radius).
+    """
+
+    link_height_mm: float = 3.0
+    cap_height_mm: float = 2.0
+    gap_mm: float = 0.4
+    link_width_mm: float = 10.0
+    clearance_mm: float = 0.2
+    layer_height_mm: float = 0.2
+    body_height_mm: float = 6.0
+    pin_diameter_mm: float = 4.0
+    lip_mm: float = 0.4
+    segments: int = 48
+    bed_size_mm: float = 220.0
+    servo_hub: bool = True
+
+    def __post_init__(self) -> None:
+        fail = ParamError
+        positive = (
+            "link_height_mm",
+            "cap_height_mm",
+            "gap_mm",
+            "link_width_mm",
+            "clearance_mm",
+            "layer_height_mm",
+            "body_height_mm",
+            "pin_diameter_mm",
+            "lip_mm",
+            "bed_size_mm",
+        )
+        for name in positive:
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise fail(name, f"{name} must be a positive number of mm, got {value!r}")
+            if value > MAX_LENGTH_MM:
+                raise fail(name, f"{name} must be at most {MAX_LENGTH_MM:g} mm, got {value:g}")
+        if not MIN_SEGMENTS <= self.segments <= MAX_SEGMENTS:
+            raise fail(
+                "segments",
+                f"segments must be in [{MIN_SEGMENTS}, {MAX_SEGMENTS}], got {self.segments}",
+            )
+        if self.clearance_mm >= self.gap_mm:
+            raise fail(
+                "clearance_mm",
+                f"clearance_mm ({self.clearance_mm}) must be smaller than gap_mm "
+                f"({self.gap_mm}): the snap cap's axial play sits in the gap",
+            )
+        if self.hole_radius_mm + self.lip_mm + 0.8 > 0.5 * self.link_width_mm:
+            raise fail(
+                "link_width_mm",
+                f"link_width_mm ({self.link_width_mm}) leaves no wall around a "
+                f"{self.pin_diameter_mm} mm pin with its cap; use at least "
+                f"{2 * (self.hole_radius_mm + self.lip_mm + 0.8):.1f}",
+            )
+        if self.split_width_mm >= self.pin_diameter_mm - 1.0:
+            raise fail(
+                "lip_mm",
+                f"lip_mm ({self.lip_mm}) needs a split wider than the pin can take; "
+                f"use a smaller lip or a pin over {self.split_width_mm + 1.0:.1f} mm",
+            )
+
+    def snapped(self) -> FabParams:
+        """The same parameters with every height a whole number of layers (at least one)."""
+        layer = self.layer_height_mm
+
+        def snap(v: float) -> float:
+            return round(max(1, round(v / layer)) * layer, 6)
+
+        return replace(
+            self,
+            link_height_mm=snap(self.link_height_mm),
+            cap_height_mm=snap(self.cap_height_mm),
+            gap_mm=snap(self.gap_mm),
+            body_height_mm=snap(self.body_height_mm),
+        )
+
+    # Derived dimensions -------------------------------------------------------------
+
+    @property
+    def pin_radius_mm(self) -> float:
+        return 0.5 * self.pin_diameter_mm
+
+    @property
+    def hole_radius_mm(self) -> float:
+        """The nominal (inscribed) radius of every pin hole."""
+        return self.pin_radius_mm + self.clearance_mm
+
+    @property
+    def split_width_mm(self) -> float:
+        """The slot through a snap cap: each half must move in by the lip to pass the hole."""
+        return 2.0 * self.lip_mm + 0.2
+
+    @property
+    def pitch_mm(self) -> float:
+        """Eq. 20's height of one layer: LD + JD + 2 GP."""
+        return self.link_height_mm + self.cap_height_mm + 2.0 * self.gap_mm
+
+    @property
+    def cap_mm(self) -> float:
+        """Height of a snap cap above its axial play: it ends GP / 2 under the next layer's gap."""
+        return self.cap_height_mm + 0.5 * self.gap_mm - self.clearance_mm
+
+    @property
+    def spacer_outer_radius_mm(self) -> float:
+        return 0.5 * self.link_width_mm - 0.4
+
+    @property
+    def hub_radius_mm(self) -> float:
+        return 0.5 * HORN_OD_MM + 1.5
+
+    @property
+    def hub_height_mm(self) -> float:
+        """Tall enough to hold the snap cap and the horn's centre boss clear of each other."""
+        return self.clearance_mm + self.cap_mm + HORN_BOSS_DEPTH_MM + 0.6
+
+    @property
+    def carriage_width_mm(self) -> float:
+        return 2.0 * (self.hole_radius_mm + 1.6)
+
+    @property
+    def carriage_flange_width_mm(self) -> float:
+        """The flange over the guide's slot that keeps the carriage in it."""
+        return self.carriage_width_mm + 5.0
+
+    @property
+    def carriage_length_mm(self) -> float:
+        return 1.4 * self.link_width_mm
+
+    @property
+    def guide_width_mm(self) -> float:
+        return self.carriage_width_mm + 2.0 * self.clearance_mm + 2.0 * 0.5 * self.link_width_mm
+
+    def level_bottom_mm(self, level: int) -> float:
+        """z of the underside of layer ``level`` (1 = next to the bodies)."""
+        return self.body_height_mm + self.gap_mm + (level - 1) * self.pitch_mm
+
+    def level_top_mm(self, level: int) -> float:
+        return self.level_bottom_mm(level) + self.link_height_mm
+
+    def layering_settings(self) -> LayeringSettings:
+        """The 2D footprints the depth ordering must keep apart, matching the solids built."""
+        return LayeringSettings(
+            link_width_mm=self.link_width_mm,
+            joint_radius_mm=0.5 * self.link_width_mm,
+            connector_inset_mm=0.5 * self.link_width_mm,
+            hub_radius_mm=self.hub_radius_mm if self.servo_hub else 0.0,
+            guide_width_mm=self.guide_width_mm,
+            carriage_length_mm=self.carriage_length_mm,
+            carriage_width_mm=self.carriage_flange_width_mm,
+            margin_mm=self.gap_mm,
+        )
+
+    def to_json(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+PARAM_FIELDS = tuple(f.name for f in fields(FabParams))
+
+
+# The stack ----------------------------------------------------------------------------
+
+STACK_FORMAT = "linkwright/stack@1"
+STACK_FILE = "stack.json"
+
+
+class StackError(InputError):
+    """stack.json is malformed, or was solved for another linkage (exit status 2)."""
+
+
+def linkage_digest(linkage: Linkage) -> str:
+    """A fingerprint of ``linkage`` (its JSON, canonical): ties a stack to the linkage it
+    was solved for."""
+    text = json.dumps(linkage.to_json(), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+@dataclass(frozen=True)
+class PinHeights:
+    """Where a snap pin stands in the stack (mm): it rises from ``anchor``'s top face
+    (``base_z``) through the other plates to its cap, whose flat underside is at ``cap_z``
+    and which is ``cap_mm`` tall; ``recessed``: the cap snaps into the slider carriage's
+    counterbore (the guide is the top plate). spacers: ``(z0, z1)`` of the rings between
+    consecutive plates on the pin, where there is room for one."""
+
+    anchor: str
+    top: str
+    base_z: float
+    cap_z: float
+    cap_mm: float
+    split_from: float
+    recessed: bool
+    spacers: tuple[tuple[float, float], ...]
+
+
+@dataclass(frozen=True)
+class Stack:
+    """A solved depth stack: the plates and pins of one linkage, their levels and heights.
+
+    levels: component name -> level, 1 (next to the bodies) .. ``n_layers``; the bodies are
+    level 0, ``[0, params.body_height_mm]``. pins: each with its plates bottom-up (the
+    lowest is the one it rises from). servo_hub: the crank carries the horn hub (the
+    ordering made room for it). constraints: the ordering constraints it satisfies, as
+    text. warnings: what the planning noticed (a hub left off, pins merged).
+    """
+
+    params: FabParams
+    servo_hub: bool
+    levels: Mapping[str, int]
+    components: tuple[Component, ...]
+    pins: tuple[Pin, ...]
+    linkage_sha256: str
+    constraints: tuple[str, ...] = ()
+    warnings: tuple[str, ...] = ()
+    sweep_s: float = 0.0
+    solve_s: float = 0.0
+
+    @property
+    def n_layers(self) -> int:
+        return max(self.levels.values(), default=0)
+
+    def level(self, component: str) -> int:
+        return self.levels[component]
+
+    def z_mm(self, component: str) -> tuple[float, float]:
+        """Bottom and top of a component's plate."""
+        level = self.levels[component]
+        return self.params.level_bottom_mm(level), self.params.level_top_mm(level)
+
+    def component(self, name: str) -> Component:
+        for c in self.components:
+            if c.name == name:
+                return c
+        names = ", ".join(c.name for c in self.components)
+        raise KeyError(f"no component {name!r}; components are {names}")
+
+    def pin_heights(self, pin: Pin, guide: bool) -> PinHeights:
+        """The heights of ``pin`` (its plates bottom-up in ``pin.components``); ``guide``:
+        its top plate is the slider guide."""
+        p = self.params
+        anchor, top = pin.components[0], pin.components[-1]
+        top_face = p.level_top_mm(self.levels[top])
+        if guide:
+            cap_z = top_face + 0.5 * p.gap_mm + 0.6 + p.clearance_mm
+            cap_mm = top_face + 0.5 * p.gap_mm + p.cap_height_mm - cap_z - 0.2
+        else:
+            cap_z, cap_mm = top_face + p.clearance_mm, p.cap_mm
+        spacers = []
+        for lower, upper in zip(pin.components, pin.components[1:], strict=False):
+            z0 = p.level_top_mm(self.levels[lower]) + 0.5 * p.gap_mm
+            z1 = p.level_bottom_mm(self.levels[upper]) - 0.5 * p.gap_mm
+            if z1 - z0 >= p.layer_height_mm:
+                spacers.append((z0, z1))
+        return PinHeights(
+            anchor,
+            top,
+            p.level_top_mm(self.levels[anchor]),
+            cap_z,
+            cap_mm,
+            p.level_bottom_mm(self.levels[top]),
+            guide,
+            tuple(spacers),
+        )
+
+    def column_radius_mm(self) -> float:
+        """The column from a body up to its connector's plate: a little thinner than the
+        arm's round end (coincident walls would pinch the printed mesh)."""
+        return 0.5 * self.params.link_width_mm - 0.3
+
+    def digest(self) -> str:
+        """A fingerprint of the stack (its JSON, canonical), for the records that use it."""
+        text = json.dumps(self.to_json(), sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+    def to_json(self) -> dict[str, Any]:
+        p = self.params
+        return {
+            "format": STACK_FORMAT,
+            "units": "mm",
+            "linkage_sha256": self.linkage_sha256,
+            "params": p.to_json(),
+            "servo_hub": self.servo_hub,
+            "layers": self.n_layers,
+            "layer_heights_mm": {
+                str(k): [round(p.level_bottom_mm(k), 6), round(p.level_top_mm(k), 6)]
+                for k in range(1, self.n_layers + 1)
+            },
+            "components": [
+                {
+                    "name": c.name,
+                    "kind": c.kind,
+                    "frame": c.frame,
+                    "body": c.body,
+                    "level": self.levels[c.name],
+                    "pins": list(c.pins),
+                    "segments": [
+                        [*map(float, s.a), *map(float, s.b), float(s.radius_mm)] for s in c.segments
+                    ],
+                    "attachment": None
+                    if c.attachment is None
+                    else [float(v) for v in c.attachment],
+                    "stroke_mm": None if c.stroke_mm is None else [float(v) for v in c.stroke_mm],
+                }
+                for c in self.components
+            ],
+            "pins": [
+                {
+                    "name": pin.name,
+                    "joints": list(pin.joints),
+                    "ground": pin.ground,
+                    "components": list(pin.components),
+                }
+                for pin in self.pins
+            ],
+            "constraints": list(self.constraints),
+            "warnings": list(self.warnings),
+        }
+
+
+# How far inside its body's outline a column's footprint stays.
+COLUMN_INSET_MM = 0.1
+
+
+def column_outlines(design: Design, component: Component, radius_mm: float) -> list[np.ndarray]:
+    """The footprint of a connector's (or the guide's) column at the first pose: the disc
+    about its attachment point, cut to the body it stands on, so that no column overhangs
+    its body (a thin panel's would reach over whatever passes beside it), by
+    `COLUMN_INSET_MM`. CCW rings, mm; the circle as a 48-gon with its vertices on it."""
+    import shapely
+
+    assert component.attachment is not None and component.body is not None
+    names = [b.name for b in design.moving_bodies]
+    if component.body in names:
+        moving = design.moving_body(component.body)
+        polygon = moving.poses[0].apply(moving.polygon)
+    else:
+        polygon = next(b.polygon for b in design.fixed_bodies if b.name == component.body)
+    body = shapely.make_valid(shapely.Polygon(np.asarray(polygon, dtype=np.float64)))
+    t = 2.0 * np.pi * np.arange(48) / 48
+    disc = shapely.Polygon(
+        component.attachment + radius_mm * np.column_stack([np.cos(t), np.sin(t)])
+    )
+    # 0.1 mm inside the body's outline: walls that coincide would pinch the printed mesh.
+    inner = body.buffer(-COLUMN_INSET_MM)
+    cut = shapely.intersection(disc, inner if not inner.is_empty else body)
+    parts = [g for g in getattr(cut, "geoms", [cut]) if isinstance(g, shapely.Polygon)]
+    rings = []
+    for part in parts:
+        if part.area <= 1e-6:
+            continue
+        ring = np.asarray(shapely.geometry.polygon.orient(part, 1.0).exterior.coords)[:-1]
+        rings.append(ring)
+    return rings
+
+
+def plan_stack(design: Design, linkage: Linkage, params: FabParams | None = None) -> Stack:
+    """Solve the depth ordering of ``linkage`` with ``params`` (snapped to whole layers).
+
+    The servo hub adds constraints (everything passing under it sits below the crank); if
+    they leave no ordering, the stack is planned without the hub and says so in warnings.
+    Raises `NoLayeringError` when no ordering exists even then.
+    """
+    params = (params or FabParams()).snapped()
+    settings = params.layering_settings()
+    warnings = list(merged_joint_warnings(linkage, settings.merge_tol_mm))
+    problem = layering_problem(design, linkage, settings)
+    hub = params.servo_hub
+    sweep_s = problem.sweep_time_s
+    try:
+        layering = solve_layering(problem)
+    except NoLayeringError as exc:
+        if not hub:
+            raise
+        bare = layering_problem(design, linkage, replace(settings, hub_radius_mm=0.0))
+        sweep_s += bare.sweep_time_s
+        try:
+            layering = solve_layering(bare)
+        except NoLayeringError as none:
+            close = close_pins(linkage, params.link_width_mm)
+            hint = f"{'; '.join(close)}, closer than a link width" if close else ""
+            raise NoLayeringError(none.conflicts, hint) from None
+        problem, hub = bare, False
+        warnings.append(
+            "no room for the servo-horn hub on the crank ("
+            + "; ".join(str(c) for c in exc.conflicts)
+            + "): built without it; drive the crank's ground pin another way"
+        )
+    levels = dict(layering.levels)
+    pins = tuple(
+        replace(pin, components=tuple(sorted(pin.components, key=lambda c: levels[c])))
+        for pin in problem.pins
+    )
+    return Stack(
+        params=params,
+        servo_hub=hub,
+        levels=levels,
+        components=problem.components,
+        pins=pins,
+        linkage_sha256=linkage_digest(linkage),
+        constraints=tuple(str(c) for c in problem.constraints),
+        warnings=tuple(warnings),
+        sweep_s=sweep_s,
+        solve_s=layering.solve_time_s,
+    )
+
+
+def save_stack(stack: Stack, path: str | os.PathLike[str]) -> None:
+    write_json_atomic(stack.to_json(), path)
+
+
+def load_stack(path: str | os.PathLike[str], linkage: Linkage | None = None) -> Stack:
+    """Read ``stack.json``; with ``linkage``, check that it was solved for that linkage.
+
+    `StackError` names the file and the field at fault.
+    """
+    source = str(path)
+    data = read_json(path, StackError)
+    try:
+        stack = _parse_stack(data, source)
+    except StackError:
+        raise
+    except (KeyError, TypeError, ValueError, IndexError, OverflowError, AttributeError) as exc:
+        what = f"no field {exc}" if isinstance(exc, KeyError) else str(exc)
+        raise StackError(source, None, f"not a stack file: {what}") from None
+    if linkage is not None and stack.linkage_sha256 != linkage_digest(linkage):
+        raise StackError(
+            source,
+            "linkage_sha256",
+            "solved for another linkage.json (edited since synth?); delete it, and verify "
+            "and fabricate solve the depth ordering again",
+        )
+    return stack
+
+
+def _parse_stack(data: object, source: str) -> Stack:
+    def fail(field: str | None, message: str) -> StackError:
+        return StackError(source, field, message)
+
+    if not isinstance(data, dict):
+        raise fail(None, "expected a JSON object")
+    if data.get("format") != STACK_FORMAT:
+        raise fail("format", f"expected {STACK_FORMAT!r}, got {data.get('format')!r}")
+    raw_params = data["params"]
+    if not isinstance(raw_params, dict) or set(raw_params) != set(PARAM_FIELDS):
+        raise fail("params", f"expected the fields {', '.join(PARAM_FIELDS)}")
+    try:
+        params = FabParams(**raw_params)
+    except ParamError as exc:
+        raise fail(f"params.{exc.field}", str(exc)) from None
+    except TypeError as exc:
+        raise fail("params", str(exc)) from None
+    components: list[Component] = []
+    levels: dict[str, int] = {}
+    for i, c in enumerate(data["components"]):
+        where = f"components[{i}]"
+        level = c["level"]
+        if not isinstance(level, int) or isinstance(level, bool) or level < 1:
+            raise fail(f"{where}.level", f"expected a level >= 1, got {level!r}")
+        segments = []
+        for k, seg in enumerate(c["segments"]):
+            values = [float(v) for v in seg]
+            if len(values) != 5 or not all(map(math.isfinite, values)) or values[4] <= 0:
+                raise fail(f"{where}.segments[{k}]", "expected [ax, ay, bx, by, radius > 0]")
+            segments.append(Segment(np.array(values[:2]), np.array(values[2:4]), values[4]))
+        for key in ("frame", "body"):
+            if c[key] is not None and not isinstance(c[key], str):
+                raise fail(f"{where}.{key}", f"expected a name or null, got {c[key]!r}")
+        attachment = c["attachment"]
+        stroke = c["stroke_mm"]
+        component = Component(
+            str(c["name"]),
+            c["kind"],
+            c["frame"],
+            c["body"],
+            tuple(str(p) for p in c["pins"]),
+            tuple(segments),
+            None if attachment is None else np.array([float(v) for v in attachment]),
+            None if stroke is None else (float(stroke[0]), float(stroke[1])),
+        )
+        if component.kind not in ("link", "connector", "guide", "ground"):
+            raise fail(f"{where}.kind", f"unknown kind {component.kind!r}")
+        if component.name in levels:
+            raise fail(f"{where}.name", f"component {component.name!r} given twice")
+        levels[component.name] = level
+        components.append(component)
+    pins = []
+    for i, pin in enumerate(data["pins"]):
+        on = tuple(str(c) for c in pin["components"])
+        unknown = [c for c in on if c not in levels]
+        if unknown:
+            raise fail(f"pins[{i}].components", f"no component {unknown[0]!r}")
+        on = tuple(sorted(on, key=lambda c: levels[c]))  # bottom-up, whatever the file's order
+        pins.append(
+            Pin(str(pin["name"]), tuple(str(j) for j in pin["joints"]), on, bool(pin["ground"]))
+        )
+    return Stack(
+        params=params,
+        servo_hub=bool(data["servo_hub"]),
+        levels=levels,
+        components=tuple(components),
+        pins=tuple(pins),
+        linkage_sha256=str(data["linkage_sha256"]),
+        constraints=tuple(str(c) for c in data.get("constraints", ())),
+        warnings=tuple(str(w) for w in data.get("warnings", ())),
+    )
+
+
+def stack_for(
+    folder: str | os.PathLike[str],
+    design: Design,
+    linkage: Linkage,
+    params: FabParams | None = None,
+) -> tuple[Stack, str]:
+    """The stack of a stage folder: its ``stack.json`` when that was solved for this
+    linkage (and, when ``params`` are given, with them), else a freshly planned one.
+
+    Returns the stack and where it came from: ``"stack.json"``, or why it was planned
+    (``"planned: no stack.json"``, ``"planned: other print settings"``...). A malformed
+    stack.json is `StackError`; `NoLayeringError` when a plan finds no ordering.
+    """
+    path = Path(folder) / STACK_FILE
+    wanted = None if params is None else params.snapped()
+    if not path.is_file():
+        return plan_stack(design, linkage, wanted), f"planned: no {STACK_FILE}"
+    stack = load_stack(path)
+    if stack.linkage_sha256 != linkage_digest(linkage):
+        return plan_stack(design, linkage, wanted), f"planned: {STACK_FILE} is for another linkage"
+    if wanted is not None and wanted != stack.params:
+        return plan_stack(design, linkage, wanted), "planned: other print settings"
+    return stack, STACK_FILE

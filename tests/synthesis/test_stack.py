@@ -1,0 +1,132 @@
+"""stack.json: the one depth stack that synth writes and verify and fabricate read."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from linkwright import cli
+from synthesis.design import load_design
+from synthesis.errors import InputError
+from synthesis.layering import layering_problem, violations
+from synthesis.linkage import load_linkage, save_linkage
+from synthesis.stack import (
+    STACK_FILE,
+    FabParams,
+    StackError,
+    load_stack,
+    plan_stack,
+    save_stack,
+    stack_for,
+)
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+
+
+@pytest.fixture
+def truck(tmp_path: Path) -> Path:
+    folder = tmp_path / "truck"
+    folder.mkdir()
+    for name in ("design.json", "linkage.json"):
+        shutil.copy(EXAMPLES / "garbage-truck" / name, folder / name)
+    return folder
+
+
+def test_a_planned_stack_satisfies_its_ordering_and_survives_the_file(truck: Path) -> None:
+    design, linkage = load_design(truck / "design.json"), load_linkage(truck / "linkage.json")
+    stack = plan_stack(design, linkage)
+    problem = layering_problem(design, linkage, stack.params.layering_settings())
+    assert violations(problem.constraints, stack.levels) == []
+    for pin in stack.pins:  # bottom-up: each pin rises from its lowest plate
+        levels = [stack.levels[c] for c in pin.components]
+        assert levels == sorted(levels)
+    save_stack(stack, truck / STACK_FILE)
+    again = load_stack(truck / STACK_FILE, linkage)
+    assert again.digest() == stack.digest()
+    assert again.levels == stack.levels and again.params == stack.params
+    # Eq. 20: a level's plate lies LD + JD + 2 GP above the one below it.
+    p = stack.params
+    assert stack.z_mm("link:crank")[0] == pytest.approx(
+        p.body_height_mm + p.gap_mm + (stack.levels["link:crank"] - 1) * p.pitch_mm
+    )
+
+
+def test_stack_for_reads_the_file_only_when_it_fits_the_linkage_and_settings(
+    truck: Path,
+) -> None:
+    design, linkage = load_design(truck / "design.json"), load_linkage(truck / "linkage.json")
+    assert stack_for(truck, design, linkage)[1] == "planned: no stack.json"
+    stack = plan_stack(design, linkage)
+    save_stack(stack, truck / STACK_FILE)
+    read, why = stack_for(truck, design, linkage)
+    assert why == STACK_FILE and read.digest() == stack.digest()
+    assert stack_for(truck, design, linkage, FabParams())[1] == STACK_FILE
+    wide, why = stack_for(truck, design, linkage, FabParams(gap_mm=0.6))
+    assert why == "planned: other print settings" and wide.params.gap_mm == pytest.approx(0.6)
+    moved = linkage.with_xy(linkage.xy + 1.0)
+    assert stack_for(truck, design, moved)[1] == "planned: stack.json is for another linkage"
+    with pytest.raises(StackError, match="another linkage"):
+        load_stack(truck / STACK_FILE, moved)
+
+
+@pytest.mark.parametrize(
+    ("edit", "field"),
+    [
+        (lambda d: d.update(format="linkwright/stack@9"), "format"),
+        (lambda d: d["components"][0].update(level=0), "components[0].level"),
+        (lambda d: d["components"][1].update(segments=[[0, 0, 1, 1, -2]]), "components[1]"),
+        (lambda d: d["params"].update(gap_mm=-1), "params.gap_mm"),
+        (lambda d: d["pins"][0].update(components=["nowhere"]), "pins[0].components"),
+        (lambda d: d.pop("pins"), None),
+    ],
+)
+def test_a_malformed_stack_is_exit_2_naming_the_field(
+    truck: Path, capsys: pytest.CaptureFixture[str], edit: object, field: str | None
+) -> None:
+    design, linkage = load_design(truck / "design.json"), load_linkage(truck / "linkage.json")
+    data = plan_stack(design, linkage).to_json()
+    edit(data)  # type: ignore[operator]
+    (truck / STACK_FILE).write_text(json.dumps(data))
+    with pytest.raises(InputError) as error:
+        load_stack(truck / STACK_FILE)
+    assert str(truck / STACK_FILE) in str(error.value)
+    if field is not None:
+        assert error.value.field is not None and error.value.field.startswith(field)
+    assert cli.main(["fabricate", str(truck), "--no-pictures"]) == 2
+    assert not (truck / "fabrication.json").exists()
+    assert STACK_FILE in capsys.readouterr().err
+
+
+def test_verify_and_fabricate_read_the_stack_synth_wrote_and_say_when_it_changes(
+    truck: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The bundled truck's stack, as synth writes it: verify and fabricate both use it (the
+    same digest in both records); fabricate with a wider gap prints another stack, writes
+    it, and warns that verify checked the old one."""
+    design, linkage = load_design(truck / "design.json"), load_linkage(truck / "linkage.json")
+    save_stack(plan_stack(design, linkage), truck / STACK_FILE)
+    save_linkage(linkage, truck / "linkage.json")
+    assert cli.main(["verify", str(truck), "--no-render"]) == 0
+    assert cli.main(["fabricate", str(truck), "--no-pictures"]) == 0
+    verified = json.loads((truck / "verify.json").read_text())["stack"]
+    printed = json.loads((truck / "fabrication.json").read_text())["stack"]
+    assert verified["source"] == printed["source"] == STACK_FILE
+    assert verified["sha256"] == printed["sha256"] == load_stack(truck / STACK_FILE).digest()
+    capsys.readouterr()
+    assert cli.main(["fabricate", str(truck), "--no-pictures", "--gap", "0.6"]) == 0
+    err = capsys.readouterr().err
+    assert "verify.json checked another stack" in err and "other print settings" in err
+    rewritten = load_stack(truck / STACK_FILE)
+    assert rewritten.params.gap_mm == pytest.approx(0.6)
+    assert json.loads((truck / "fabrication.json").read_text())["stack"]["sha256"] == (
+        rewritten.digest()
+    )
+    # verify now checks the stack that is printed: its record follows.
+    assert cli.main(["verify", str(truck), "--no-render"]) == 0
+    assert json.loads((truck / "verify.json").read_text())["stack"]["sha256"] == (
+        rewritten.digest()
+    )
+    assert json.loads((truck / "verify.json").read_text())["clearance"]["gap_mm"] == 0.6
