@@ -1,9 +1,10 @@
 """Wall time of `verify` per bundled example, and how well physics and kinematics agree.
 
 For every ``examples/<name>/`` with a ``linkage.json``: the median wall time of
-`sim.verify.verify` (build, physics, analysis; no plots, no rendering) at the CLI's
-defaults (XM430-W350, 10 rpm, gravity in the plane), then the agreement figures of
-the last run. Prints a markdown table; writes nothing.
+`sim.verify.verify_folder` (the folder's stack.json; build, physics, analysis; no plots,
+no rendering) at the CLI's defaults (XM430-W350, 10 rpm, gravity in the plane), then the
+agreement figures of the last run. An example whose parts cannot be stacked is a row
+saying so. Prints a markdown table; writes nothing.
 
     .venv/bin/python benchmarks/verify.py [--repeat 3] [--speed-rpm 10]
 """
@@ -20,21 +21,23 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from sim.verify import DEFAULT_SPEED_RPM, Verification, VerifySettings, verify
-from synthesis.design import load_design
-from synthesis.linkage import load_linkage
+from sim.verify import (
+    DEFAULT_SPEED_RPM,
+    Verification,
+    VerificationError,
+    VerifySettings,
+    verify_folder,
+)
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 
 def run(name: str, repeat: int, settings: VerifySettings) -> tuple[list[float], Verification]:
-    design = load_design(EXAMPLES / name / "design.json")
-    linkage = load_linkage(EXAMPLES / name / "linkage.json")
     times = []
     result = None
     for _ in range(repeat):
         start = time.perf_counter()
-        result = verify(design, linkage, settings)
+        result = verify_folder(EXAMPLES / name, settings)
         times.append(time.perf_counter() - start)
     assert result is not None
     return times, result
@@ -63,7 +66,11 @@ def main() -> int:
     )
     print("|---|---|---|---|---|---|---|---|---|---|")
     for name in names:
-        times, r = run(name, args.repeat, settings)
+        try:
+            times, r = run(name, args.repeat, settings)
+        except VerificationError as exc:
+            print(f"| {name} | | | | | | | | | no: {str(exc)[:70]}... |")
+            continue
         rec = r.record
         steps = round(rec["motion"]["duration_s"] / rec["model"]["timestep_s"])
         agreement = rec["torque"]["inverse_agreement"]

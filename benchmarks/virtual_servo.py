@@ -32,7 +32,7 @@ from rig.trajectory import CrankPlan
 from rig.virtual_servo import CrankLoad, VirtualServo
 from sim.plant import MechanismPlant
 from sim.stage import write_verification
-from sim.verify import VerifySettings, verify
+from sim.verify import VerificationError, VerifySettings, verify_folder
 from synthesis.design import load_design
 from synthesis.linkage import load_linkage
 
@@ -45,7 +45,10 @@ def run(name: str, out: Path, payload_g: float) -> str:
     design = load_design(EXAMPLES / name / "design.json")
     linkage = load_linkage(EXAMPLES / name / "linkage.json")
     payloads = {design.moving_bodies[0].name: payload_g} if payload_g else {}
-    result = verify(design, linkage, VerifySettings(payloads_g=payloads))
+    try:  # the example's printed stack (its stack.json)
+        result = verify_folder(EXAMPLES / name, VerifySettings(payloads_g=payloads))
+    except VerificationError:
+        return f"| {name} | verify fails: no printed stack | | | | | |"
     out.mkdir()
     shutil.copy(EXAMPLES / name / "linkage.json", out / "linkage.json")
     write_verification(result, out, render=False)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import itertools
-import json
 import os
 import time
 from collections.abc import Callable
@@ -17,7 +16,8 @@ from numpy.typing import ArrayLike
 
 from fabrication.assembly import Assembly, build_assembly, posed
 from synthesis.design import Design
-from synthesis.errors import NoSolutionError
+from synthesis.errors import InputError, NoSolutionError
+from synthesis.fileio import read_json
 from synthesis.linkage import Linkage
 from synthesis.stack import STACK_FILE, FabParams, plan_stack, save_stack, stack_for
 from synthesis.stage import read_stage
@@ -195,11 +195,15 @@ def fabricate(
 
 def _verified_stack(folder: Path) -> str | None:
     """The digest of the stack ``folder``/verify.json checked, if it names one."""
-    try:
-        record = json.loads((folder / "verify.json").read_text(encoding="utf-8"))
-        digest = record["stack"]["sha256"]
-    except (OSError, ValueError, KeyError, TypeError):
+    path = folder / "verify.json"
+    if not path.is_file():
         return None
+    try:
+        record = read_json(path, InputError)
+    except InputError:  # a broken record checked nothing
+        return None
+    stack = record.get("stack") if isinstance(record, dict) else None
+    digest = stack.get("sha256") if isinstance(stack, dict) else None
     return digest if isinstance(digest, str) else None
 
 

@@ -132,7 +132,7 @@ def _summary(record: dict[str, Any], out: Path) -> str:
         f"{_g(record['pose_error']['max_mm'])} mm / {_g(record['pose_error']['max_deg'])} deg",
         f"  peak crank torque {torque['peak_Nm']:.3f} N m (allowed {torque['allowed_Nm']:.2f}), "
         f"inverse dynamics within {100 * (torque['inverse_agreement'] or 0):.2g}%",
-        f"  least clearance {'n/a' if clearance is None else f'{clearance:.1f} mm'}, "
+        f"  least clearance {'n/a' if clearance is None else f'{clearance:.2f} mm'}, "
         f"transmission >= {record['transmission']['min_deg']:.1f} deg, "
         f"{len(record['contacts'])} forbidden contact(s)",
         f"wrote {out / 'verify.json'} and {out / 'model.xml'}",

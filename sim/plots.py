@@ -130,7 +130,7 @@ def plot_clearance(v: Verification, path: Path) -> Path:
         title = "least clearance between parts"
     else:
         title = (
-            f"least clearance {cl['min_mm']:.1f} mm ({cl['pair'][0]} / {cl['pair'][1]} "
+            f"least clearance {cl['min_mm']:.2f} mm ({cl['pair'][0]} / {cl['pair'][1]} "
             f"at {cl['crank_deg']:.1f} deg)"
         )
     top.set_title(title, fontsize=10)

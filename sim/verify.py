@@ -566,7 +566,9 @@ def _judge(
     # accelerates its own rotor (the crank joint's armature), the part a bench run at
     # another speed profile can compare with (rig.torque).
     load = forward - float(m.dof_armature[crank_v]) * run.qacc[:, crank_v]
-    ok = np.isfinite(inverse)
+    # From the start of the motion on: in the first rest the servo is still taking up the
+    # load (at t = 0 it gives nothing, where the rigid chain needs its static torque).
+    ok = np.isfinite(inverse) & (run.time_s >= _REST_S)
     scale = float(np.abs(inverse[ok]).max()) if ok.any() else 0.0
     diff = float(np.abs(forward[ok] - inverse[ok]).max()) if ok.any() else math.nan
     agreement = diff / scale if scale > 0 else math.nan

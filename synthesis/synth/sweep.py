@@ -280,10 +280,10 @@ def kinematic_batch(
 
 
 @leaf
-def _body_vs_fixed(k: int, frame: FloatArray, scene: Scene, stack: np.ndarray) -> float:
-    """Clearance [mm] of body k at ``frame (K, 4)`` from the fixed bodies, less the printing
-    gap (`Scene.layer_margin_mm`: printed parts nearer than that rub); negative if they
-    come nearer, -1 if they overlap.
+def _body_vs_fixed(k: int, frame: FloatArray, scene: Scene, stack: np.ndarray, gap: float) -> float:
+    """Clearance [mm] of body k at ``frame (K, 4)`` from the fixed bodies, less ``gap`` (the
+    printing gap, `Scene.layer_margin_mm`: printed parts nearer than that rub); negative if
+    they come nearer, -1 if they overlap.
 
     The field's bound culls the body by its bounding circle, then each edge, halved where
     it cannot clear it, down to pieces of `Scene.piece_mm`; only such pieces near a fixed
@@ -291,7 +291,6 @@ def _body_vs_fixed(k: int, frame: FloatArray, scene: Scene, stack: np.ndarray) -
     scratch for the halving.
     """
     fixed, field, tol = scene.fixed, scene.fixed_field, scene.tol
-    gap = scene.layer_margin_mm
     x, y, c, s = frame[k, 0], frame[k, 1], frame[k, 2], frame[k, 3]
     cx = x + c * scene.centroid[k, 0] - s * scene.centroid[k, 1]
     cy = y + s * scene.centroid[k, 0] + c * scene.centroid[k, 1]
@@ -399,10 +398,12 @@ def _world_outline(k: int, frame: FloatArray, scene: Scene, out: FloatArray) -> 
 
 
 @leaf
-def _body_vs_body(k: int, m: int, frame: FloatArray, scene: Scene, work: FloatArray) -> float:
-    """Clearance [mm] between moving bodies k and m at ``frame``, less the printing gap (as
-    `_body_vs_fixed`); -1 if they overlap."""
-    tol, margin = scene.tol, scene.layer_margin_mm
+def _body_vs_body(
+    k: int, m: int, frame: FloatArray, scene: Scene, work: FloatArray, margin: float
+) -> float:
+    """Clearance [mm] between moving bodies k and m at ``frame``, less ``margin`` (the
+    printing gap, as `_body_vs_fixed`); -1 if they overlap."""
+    tol = scene.tol
     xk, yk, ck, sk = frame[k, 0], frame[k, 1], frame[k, 2], frame[k, 3]
     xm, ym, cm, sm = frame[m, 0], frame[m, 1], frame[m, 2], frame[m, 3]
     gap = math.hypot(
@@ -489,22 +490,24 @@ def _clearances(
     out: FloatArray,
     work: FloatArray,
     stack: np.ndarray,
+    gap: float,
 ) -> bool:
     """Fill ``out`` with each subject's clearance [mm]; False at the first overlap.
 
     Subjects: each body against the fixed bodies, each pair of bodies, each bar against the
-    avoid regions (in that order; see `_n_subjects`).
+    avoid regions (in that order; see `_n_subjects`). gap: how near two bodies may come
+    (the printing gap; 0 in the sweep's end margins, where only a contact counts).
     """
     n_bodies = frame.shape[0]
     row = 0
     for k in range(n_bodies):
-        out[row] = _body_vs_fixed(k, frame, scene, stack) if scene.fixed.box.shape[0] else _FAR
+        out[row] = _body_vs_fixed(k, frame, scene, stack, gap) if scene.fixed.box.shape[0] else _FAR
         if out[row] < 0.0:
             return False
         row += 1
     for k in range(n_bodies):
         for m in range(k):
-            out[row] = _body_vs_body(k, m, frame, scene, work)
+            out[row] = _body_vs_body(k, m, frame, scene, work, gap)
             if out[row] < 0.0:
                 return False
             row += 1
@@ -595,23 +598,24 @@ def _swept_hits(
     inner_y: float,
     tol: float,
     quad: FloatArray,
+    gap: float,
 ) -> bool:
-    """Whether the area swept by a moving outline meets the polygon ``xy[lo:hi]``.
+    """Whether the area swept by a moving outline comes within ``gap`` of the polygon
+    ``xy[lo:hi]`` (0: meets it).
 
     chords: ``(n, 4)`` each vertex's positions at the two ends of a step (x0, y0, x1, y1),
     the outline's vertices in order, back to the first. The swept area of
     vertices moving along their chords is bounded by the outline at both ends (tested
-    already) and the chords: it meets the polygon if a chord crosses it, or if the polygon
-    lies inside the quadrilateral an edge sweeps. The true motion leaves the chords by its
-    sagitta, far less than a step's travel.
+    already, at least ``gap`` clear) and the chords: it comes nearer the polygon than
+    ``gap`` if a chord does, or if the polygon lies inside the quadrilateral an edge
+    sweeps. The true motion leaves the chords by its sagitta, far less than a step's travel.
     """
     for v in range(n):
-        if (
-            segment_polygon_gap(
-                chords[v, 0], chords[v, 1], chords[v, 2], chords[v, 3], xy, lo, hi, True, tol
-            )
-            < 0.0
-        ):
+        apart = segment_polygon_gap(
+            chords[v, 0], chords[v, 1], chords[v, 2], chords[v, 3], xy, lo, hi, True, tol,
+            gap + tol,
+        )  # fmt: skip
+        if apart < 0.0 or apart < gap:
             return True
     for v in range(n):
         w = v + 1 if v + 1 < n else 0
@@ -656,21 +660,19 @@ def _swept_subject(
     scene: Scene,
     chords: FloatArray,
     quad: FloatArray,
+    gap: float,
 ) -> bool:
     """Whether subject q (numbered as in `_clearances`) may meet its obstacle within a step
-    from frames fa to fb, by the swept-area test of `_swept_hits` (a link's plate: always
-    may, and the step is bisected). The test proves that the shapes do not overlap, not
-    that they stay a printing gap apart: with a gap, a body's step is bisected too."""
+    from frames fa to fb (come nearer than the printing gap), by the swept-area test of
+    `_swept_hits` (a link's plate: always may, and the step is bisected)."""
     n_bodies = fa.shape[0]
     tol = scene.tol
-    if scene.layer_margin_mm > 0.0 and q < n_bodies * (n_bodies + 1) // 2:
-        return True
     if q < n_bodies:
         fixed = scene.fixed
         n, bx0, by0, bx1, by1 = _body_chords(q, fa, fb, scene, chords)
         for f in range(fixed.box.shape[0]):
             box = fixed.box[f]
-            if bx0 > box[2] or bx1 < box[0] or by0 > box[3] or by1 < box[1]:
+            if bx0 > box[2] + gap or bx1 < box[0] - gap or by0 > box[3] + gap or by1 < box[1] - gap:
                 continue
             if _swept_hits(
                 chords,
@@ -682,6 +684,7 @@ def _swept_subject(
                 fixed.inner[f, 1],
                 tol,
                 quad,
+                gap,
             ):
                 return True
         return False
@@ -716,6 +719,7 @@ def _swept_subject(
             bodies.inner[m, 1],
             tol,
             quad,
+            gap,
         )
     # A link's plate sweeps more than its centre line (and every plate has width: the
     # layering settings demand it): no proof here, the step is bisected and the plate's
@@ -783,6 +787,9 @@ def collision_pass(
     back to the one before if the two clearances (plus twice the contact depth allowed)
     cover how far the subject moves, or else if the area it sweeps meets nothing
     (`_swept_hits`); one neither proves is bisected, up to ``checks.bisections`` times.
+    Between the first and the last pose the bodies must keep the printing gap
+    (`Scene.layer_margin_mm`) from the fixed bodies and each other; in the end margins,
+    only not touch.
     """
     n_joints, n_bodies = xy.shape[0], scene.poses.shape[0]
     n_subj = _n_subjects(fam, scene)
@@ -818,14 +825,23 @@ def collision_pass(
         where[a] = theta[a]
         if not _place_at(theta[a], xy, consts, fam, first, joints[a], frame[a]):
             return ASSEMBLY  # the loop opens in an end margin (it closed between the poses)
-    for a in range(0, n_steps, 16):
+    # The printing gap holds from the first pose to the last; in the end margins (the servo's
+    # error past an end pose) only a contact counts. The poses next to them are measured, so
+    # that no bound of the margins' carries into the motion.
+    gap_of = np.full(n_steps, scene.layer_margin_mm)
+    if ends:
+        gap_of[0] = gap_of[n_steps - 1] = 0.0
+    for a in range(n_steps):
+        if a % 16 != 0 and not (ends and (a == 1 or a == n_steps - 2)):
+            continue
         measured[a] = True
-        if not _clearances(joints[a], frame[a], fam, scene, clear[a], work, halving):
+        if not _clearances(joints[a], frame[a], fam, scene, clear[a], work, halving, gap_of[a]):
             return COLLISION
     depth2 = 2.0 * checks.depth_mm
     bound[:] = clear[0]
     for b in range(1, n_steps):
         a = b - 1
+        step_gap = min(gap_of[a], gap_of[b])
         _travel(joints[a], frame[a], joints[b], frame[b], fam, scene, travel, per_body)
         if not measured[b]:
             advance = True
@@ -836,7 +852,7 @@ def collision_pass(
                     bound[q] -= travel[q]
                 continue
             measured[b] = True
-            if not _clearances(joints[b], frame[b], fam, scene, clear[b], work, halving):
+            if not _clearances(joints[b], frame[b], fam, scene, clear[b], work, halving, gap_of[b]):
                 return COLLISION
         # Prove the step a -> b, a's clearance known no better than `bound`.
         clear[a] = bound
@@ -854,7 +870,7 @@ def collision_pass(
             for q in range(n_subj):
                 if clear[sa, q] + clear[sb, q] + depth2 >= travel[q]:
                     continue
-                if _swept_subject(q, frame[sa], frame[sb], scene, chords, quad):
+                if _swept_subject(q, frame[sa], frame[sb], scene, chords, quad, step_gap):
                     free = False
                     break
             if free or level >= checks.bisections:
@@ -864,7 +880,9 @@ def collision_pass(
             where[mid] = 0.5 * (where[sa] + where[sb])
             if not _place_at(where[mid], xy, consts, fam, first, joints[mid], frame[mid]):
                 return ASSEMBLY
-            if not _clearances(joints[mid], frame[mid], fam, scene, clear[mid], work, halving):
+            if not _clearances(
+                joints[mid], frame[mid], fam, scene, clear[mid], work, halving, step_gap
+            ):
                 return COLLISION
             top += 1
             stack[top, 0], stack[top, 1], stack[top, 2] = mid, sb, level + 1
@@ -905,9 +923,10 @@ def poses_collide(poses: FloatArray, scene: Scene) -> bool:
             frame[k, 0], frame[k, 1] = poses[k, a, 0], poses[k, a, 1]
             frame[k, 2], frame[k, 3] = math.cos(poses[k, a, 2]), math.sin(poses[k, a, 2])
         for k in range(n_bodies):
-            if scene.fixed.box.shape[0] and _body_vs_fixed(k, frame, scene, halving) < 0.0:
+            gap = scene.layer_margin_mm
+            if scene.fixed.box.shape[0] and _body_vs_fixed(k, frame, scene, halving, gap) < 0.0:
                 return True
             for m in range(k):
-                if _body_vs_body(k, m, frame, scene, work) < 0.0:
+                if _body_vs_body(k, m, frame, scene, work, gap) < 0.0:
                     return True
     return False

@@ -28,10 +28,32 @@ def slicer() -> str:
 
 
 def _slice(slicer: str, model: Path, bed_mm: float, gcode: Path) -> subprocess.CompletedProcess:
+    """Slice ``model``: a part's STL is placed by the slicer, a plate as it is laid out (the
+    slicer's own arrange packs by rules of its own, as a user loading the plate would not)."""
     b = f"{bed_mm:g}"
     bed = f"--bed-shape=0x0,{b}x0,{b}x{b},0x{b}"
     argv = [slicer, "--export-gcode", str(model), bed, "--output", str(gcode)]
+    if model.suffix == ".3mf":
+        argv.insert(2, "--dont-arrange")
     return subprocess.run(argv, capture_output=True, text=True, timeout=120)
+
+
+def _within_bed(plate: Path, bed_mm: float) -> list[str]:
+    """The objects of a plate file (read back by trimesh) that reach outside the bed, less
+    the margin kept clear round its edge."""
+    import trimesh
+
+    from fabrication.export import BED_MARGIN_MM
+
+    scene = trimesh.load(plate)
+    out = []
+    for node in scene.graph.nodes_geometry:
+        transform, name = scene.graph[node]
+        xy = trimesh.transform_points(scene.geometry[name].vertices, transform)[:, :2]
+        lo, hi = xy.min(axis=0), xy.max(axis=0)
+        if lo.min() < BED_MARGIN_MM - 1e-6 or hi.max() > bed_mm - BED_MARGIN_MM + 1e-6:
+            out.append(f"{node}: {lo.round(2).tolist()} - {hi.round(2).tolist()}")
+    return out
 
 
 @pytest.mark.slow
@@ -54,3 +76,21 @@ def test_every_part_and_plate_of_a_bundled_example_slices(
     for model, gcode, done in zip(models, gcodes, runs, strict=True):
         assert done.returncode == 0, f"{model.name}: {done.stderr[-500:]}"
         assert gcode.stat().st_size > 1000, model.name
+    for plate in record["plate_files"]:
+        assert _within_bed(folder / plate, bed) == [], plate
+
+
+def test_the_bed_check_sees_a_part_off_the_bed(tmp_path: Path) -> None:
+    """The slicer, told not to arrange, slices a part hanging off the bed without a word:
+    the plates' own check is what catches it."""
+    import trimesh
+
+    inside = trimesh.creation.box(extents=(30.0, 30.0, 5.0))
+    inside.apply_translation((50.0, 50.0, 2.5))
+    off = trimesh.creation.box(extents=(30.0, 30.0, 5.0))
+    off.apply_translation((215.0, 100.0, 2.5))
+    good, bad = tmp_path / "good.3mf", tmp_path / "bad.3mf"
+    trimesh.Scene([inside]).export(good)
+    trimesh.Scene([inside, off]).export(bad)
+    assert _within_bed(good, 220.0) == []
+    assert len(_within_bed(bad, 220.0)) == 1

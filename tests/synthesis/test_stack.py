@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -66,7 +67,9 @@ def test_stack_for_reads_the_file_only_when_it_fits_the_linkage_and_settings(
     assert stack_for(truck, design, linkage, FabParams())[1] == STACK_FILE
     wide, why = stack_for(truck, design, linkage, FabParams(gap_mm=0.6))
     assert why == "planned: other print settings" and wide.params.gap_mm == pytest.approx(0.6)
-    moved = linkage.with_xy(linkage.xy + 1.0)
+    angles = linkage.pose_angles_deg.copy()
+    angles[-1] -= 1.0  # another linkage: the same joints, stopping a degree sooner
+    moved = replace(linkage, pose_angles_deg=angles)
     assert stack_for(truck, design, moved)[1] == "planned: stack.json is for another linkage"
     with pytest.raises(StackError, match="another linkage"):
         load_stack(truck / STACK_FILE, moved)

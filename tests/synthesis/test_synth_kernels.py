@@ -147,7 +147,8 @@ def test_continuous_collision_finds_what_a_dense_shapely_sweep_finds() -> None:
     """Small fixed blocks near a four-bar body's path, at random places: the kernel's sweep
     (1 deg steps, continuous in between, 0.5 deg past either end pose) reports a collision
     exactly when shapely, at 0.01 deg steps over the same range, finds the body nearer the
-    block than the printing gap (0.4 mm), all but those within 0.02 mm of it."""
+    block than the printing gap (0.4 mm) between the end poses, or touching it past them
+    (all but the cases within 0.02 mm of the gap, or grazes)."""
     linkage = chain_linkage(
         {"q0": [0.0, 0.0], "r0": [100.0, 0.0], "p1": [18.0, 24.0], "q1": [110.0, 90.0]},
         ["body1"],
@@ -160,6 +161,9 @@ def test_continuous_collision_finds_what_a_dense_shapely_sweep_finds() -> None:
     conf = solve(plan, linkage.xy, fine)
     poses = body_poses(plan, conf.joints, body.poses[0].as_array()[None], linkage.xy)[0, :, 0]
     outlines = [transform(p, body.polygon) for p in poses]  # (A) world outlines
+    # Between the first and the last pose the printing gap holds; past them (the servo's
+    # error at an end pose) only a contact counts.
+    inside = (fine >= np.radians(angles[0]) - 1e-12) & (fine <= np.radians(angles[-1]) + 1e-12)
     family = MECHANISMS["chain"].family(["body1"])
     rng = np.random.default_rng(2)
     outcomes = []
@@ -173,13 +177,63 @@ def test_continuous_collision_finds_what_a_dense_shapely_sweep_finds() -> None:
             linkage.xy, 0.0, np.radians(angles), family.arrays, problem.scene, checks
         )
         shape = shapely.polygons(block)
-        apart = min(shapely.polygons(w).distance(shape) for w in outlines)
         gap = problem.scene.layer_margin_mm
-        if abs(apart - gap) > 0.02:  # within 0.02 mm of the printing gap either may call
-            outcomes.append((verdict == COLLISION, apart < gap))
+        apart = min(
+            shapely.polygons(w).distance(shape) for w, i in zip(outlines, inside, strict=True) if i
+        )
+        overlap = max(
+            shapely.polygons(w).intersection(shape).area
+            for w, i in zip(outlines, inside, strict=True)
+            if not i
+        )
+        # Within 0.02 mm of the printing gap, or a graze (< 0.5 mm2) past an end, either
+        # may call.
+        if abs(apart - gap) > 0.02 and (overlap == 0.0 or overlap > 0.5):
+            outcomes.append((verdict == COLLISION, apart < gap or overlap > 0.0))
     assert len(outcomes) >= 16
     assert all(got == truth for got, truth in outcomes), outcomes
     assert 3 <= sum(truth for _, truth in outcomes) <= len(outcomes) - 3
+
+
+@pytest.mark.parametrize(("beyond_mm", "collides"), [(0.5, False), (0.3, True)])
+def test_the_printing_gap_holds_between_the_end_poses_and_a_contact_past_them(
+    beyond_mm: float, collides: bool
+) -> None:
+    """A block ahead of the body's leading vertex, its face ``beyond_mm`` from the vertex at
+    the last pose. The 0.5 deg margin past the last pose (the servo's overshoot) brings the
+    vertex 0.2 mm nearer: from 0.5 mm to 0.3 mm, nearer than the 0.4 mm gap but no contact,
+    which is all that counts there; 0.3 mm at the last pose itself is nearer than the gap."""
+    linkage = chain_linkage(
+        {"q0": [0.0, 0.0], "r0": [100.0, 0.0], "p1": [18.0, 24.0], "q1": [110.0, 90.0]},
+        ["body1"],
+    )
+    angles = linkage.first_crank_angle_deg + np.array([0.0, 60.0, 120.0])
+    body = _design_from(linkage, angles).moving_bodies[0]
+    plan = compile_plan(linkage)
+    ends = np.radians([angles[-1] - 1.0, angles[-1], angles[-1] + float(END_MARGIN_DEG)])
+    conf = solve(plan, linkage.xy, ends)
+    poses = body_poses(plan, conf.joints, body.poses[0].as_array()[None], linkage.xy)[0, :, 0]
+    before, last, end = (transform(p, body.polygon) for p in poses)
+    u = end.mean(axis=0) - last.mean(axis=0)
+    u /= np.linalg.norm(u)
+    lead = int(np.argmax(end @ u))
+    travel = float(np.linalg.norm(end[lead] - last[lead]))
+    assert 0.15 < travel < 0.3  # the margin brings it within the gap, not to the block
+    face = last[lead] + beyond_mm * u
+    t = np.array([-u[1], u[0]])
+    block = np.array(
+        [face - 1.5 * t, face + 1.5 * t, face + 1.5 * t + 3 * u, face - 1.5 * t + 3 * u]
+    )
+    # The body heads for the block, and clears it by more than the gap a degree before.
+    assert shapely.polygons(before).distance(shapely.polygons(block)) > 0.6
+    design = _design_from(linkage, angles, fixed=[{"name": "b", "polygon": block.tolist()}])
+    problem = make_problem(design)
+    checks = problem.checks(design.search, design.weights)
+    family = MECHANISMS["chain"].family(["body1"])
+    verdict = collision_pass(
+        linkage.xy, 0.0, np.radians(angles), family.arrays, problem.scene, checks
+    )
+    assert (verdict == COLLISION) == collides
 
 
 def test_the_compiled_layering_condition_never_rejects_an_orderable_linkage() -> None:
