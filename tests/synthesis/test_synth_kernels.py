@@ -143,18 +143,23 @@ def test_poses_collide_agrees_with_shapely() -> None:
     assert agree == judged >= 395 and 20 < hits < 380
 
 
+def _swept_four_bar() -> tuple[Linkage, np.ndarray, Any]:
+    """A Grashof four-bar, its three pose angles (deg) and the body it carries."""
+    linkage = chain_linkage(
+        {"q0": [0.0, 0.0], "r0": [100.0, 0.0], "p1": [18.0, 24.0], "q1": [110.0, 90.0]},
+        ["body1"],
+    )
+    angles = linkage.first_crank_angle_deg + np.array([0.0, 60.0, 120.0])
+    return linkage, angles, _design_from(linkage, angles).moving_bodies[0]
+
+
 def test_continuous_collision_finds_what_a_dense_shapely_sweep_finds() -> None:
     """Small fixed blocks near a four-bar body's path, at random places: the kernel's sweep
     (1 deg steps, continuous in between, 0.5 deg past either end pose) reports a collision
     exactly when shapely, at 0.01 deg steps over the same range, finds the body nearer the
     block than the printing gap (0.4 mm) between the end poses, or touching it past them
     (all but the cases within 0.02 mm of the gap, or grazes)."""
-    linkage = chain_linkage(
-        {"q0": [0.0, 0.0], "r0": [100.0, 0.0], "p1": [18.0, 24.0], "q1": [110.0, 90.0]},
-        ["body1"],
-    )
-    angles = linkage.first_crank_angle_deg + np.array([0.0, 60.0, 120.0])
-    body = _design_from(linkage, angles).moving_bodies[0]
+    linkage, angles, body = _swept_four_bar()
     plan = compile_plan(linkage)
     margin = float(END_MARGIN_DEG)
     fine = np.radians(np.linspace(angles[0] - margin, angles[-1] + margin, 12101))
@@ -203,12 +208,7 @@ def test_the_printing_gap_holds_between_the_end_poses_and_a_contact_past_them(
     the last pose. The 0.5 deg margin past the last pose (the servo's overshoot) brings the
     vertex 0.2 mm nearer: from 0.5 mm to 0.3 mm, nearer than the 0.4 mm gap but no contact,
     which is all that counts there; 0.3 mm at the last pose itself is nearer than the gap."""
-    linkage = chain_linkage(
-        {"q0": [0.0, 0.0], "r0": [100.0, 0.0], "p1": [18.0, 24.0], "q1": [110.0, 90.0]},
-        ["body1"],
-    )
-    angles = linkage.first_crank_angle_deg + np.array([0.0, 60.0, 120.0])
-    body = _design_from(linkage, angles).moving_bodies[0]
+    linkage, angles, body = _swept_four_bar()
     plan = compile_plan(linkage)
     ends = np.radians([angles[-1] - 1.0, angles[-1], angles[-1] + float(END_MARGIN_DEG)])
     conf = solve(plan, linkage.xy, ends)
