@@ -32,7 +32,7 @@ from synthesis.errors import (
     NoSolutionError,
     check_option,
 )
-from synthesis.geometry import FloatArray, wrap_angle
+from synthesis.geometry import FloatArray, Pose, wrap_angle
 from synthesis.kinematics import KinematicPlan, body_poses, compile_plan, slider_direction, solve
 from synthesis.layering import NoLayeringError
 from synthesis.linkage import Linkage
@@ -214,7 +214,7 @@ def verify_folder(
     try:
         stack, source = stack_for(folder, design, linkage)
     except NoLayeringError as exc:
-        raise VerificationError(f"the parts cannot be stacked: {exc}") from None
+        raise _unstackable(design, linkage, exc) from None
     except AssemblyError:
         stack, source = _plan_reachable(design, linkage), "planned: up to where it locks"
     result = verify(design, linkage, settings, stack)
@@ -229,7 +229,7 @@ def _plan_reachable(design: Design, linkage: Linkage) -> Stack:
     try:
         return plan_stack(design, linkage)
     except NoLayeringError as exc:
-        raise VerificationError(f"the parts cannot be stacked: {exc}") from None
+        raise _unstackable(design, linkage, exc) from None
     except AssemblyError:
         pass
     angles = linkage.pose_angles_deg
@@ -242,8 +242,48 @@ def _plan_reachable(design: Design, linkage: Linkage) -> Stack:
     try:
         stack = plan_stack(design, part)
     except NoLayeringError as exc:
-        raise VerificationError(f"the parts cannot be stacked: {exc}") from None
+        raise _unstackable(design, linkage, exc) from None
     return replace(stack, linkage_sha256=linkage_digest(linkage))
+
+
+def _unstackable(design: Design, linkage: Linkage, exc: NoLayeringError) -> VerificationError:
+    """The failure for a linkage with no depth ordering, led by the bodies' own collision
+    when they collide (connectors on bodies that overlap leave no ordering: the collision is
+    the cause, and no stacking fixes it)."""
+    reason = f"the parts cannot be stacked: {exc}"
+    hit = _bodies_overlap(design, linkage)
+    if hit is not None:
+        a, b, angle = hit
+        reason = (
+            f"{a} and {b} overlap at crank {angle:.1f} deg (the bodies collide, which no depth "
+            f"ordering can fix); {reason}"
+        )
+    return VerificationError(reason)
+
+
+def _bodies_overlap(design: Design, linkage: Linkage) -> tuple[str, str, float] | None:
+    """The first two bodies (moving against fixed, or each other) that overlap along the
+    motion, by polygons at 0.25 deg steps, and the crank angle; None when none do."""
+    import shapely
+
+    from synthesis.motion import simulate_motion
+
+    try:
+        motion = simulate_motion(design, linkage, 0.25)
+    except (AssemblyError, LinkageError):
+        return None
+    fixed = [(b.name, shapely.Polygon(b.polygon)) for b in design.fixed_bodies]
+    moving = design.moving_bodies
+    for i, angle in enumerate(motion.crank_deg):
+        placed = [
+            (b.name, shapely.Polygon(Pose.from_array(motion.bodies[i, k]).apply(b.polygon)))
+            for k, b in enumerate(moving)
+        ]
+        for k, (name, shape) in enumerate(placed):
+            for other, obstacle in fixed + placed[:k]:
+                if shape.intersection(obstacle).area > 1e-3:
+                    return name, other, float(angle)
+    return None
 
 
 # The planned crank motion ---------------------------------------------------------

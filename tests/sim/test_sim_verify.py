@@ -14,7 +14,7 @@ import simcases
 from shapely.geometry import LineString, Polygon
 
 from linkwright.cli import main
-from sim.verify import VerifySettings, _tree_qpos, verify
+from sim.verify import VerificationError, VerifySettings, _tree_qpos, verify
 from synthesis.design import Design, save_design
 from synthesis.geometry import transform_points
 from synthesis.kinematics import compile_plan, solve
@@ -141,6 +141,35 @@ def test_two_moving_bodies_that_meet_are_caught_where_they_meet() -> None:
     assert any("tail" in f and "top" in f for f in result.failures), result.failures
     apart = {"top": offset(20.0, 90.0), "tail": offset(50.0, 180.0)}
     assert verify(simcases.sixbar_design(linkage, [], polygons=apart), linkage, FAST).passed
+
+
+def test_bodies_that_collide_so_that_nothing_stacks_are_named_first() -> None:
+    """The six-bar's bodies placed to overlap over each other's connector columns: no depth
+    ordering exists, and verify says why first: the bodies collide, where."""
+    linkage = simcases.sixbar()
+
+    def offset(r: float, deg: float) -> list[list[float]]:
+        a = np.radians(deg)
+        return simcases.square((r * np.cos(a), r * np.sin(a)), 6.0)
+
+    meeting = {"top": offset(20.0, 135.0), "tail": offset(40.0, 0.0)}
+    design = simcases.sixbar_design(linkage, [], polygons=meeting)
+    motion = simulate_motion(design, linkage, 0.25)
+    outlines = [
+        [Polygon(transform_points(motion.bodies[i, k], np.asarray(meeting[b.name])))
+         for k, b in enumerate(design.moving_bodies)]
+        for i in range(motion.crank_deg.size)
+    ]  # fmt: skip
+    touch = next(
+        a
+        for a, (p, q) in zip(motion.crank_deg, outlines, strict=True)
+        if p.intersection(q).area > 1e-3
+    )
+    with pytest.raises(VerificationError) as error:
+        verify(design, linkage, FAST)
+    message = str(error.value)
+    assert message.startswith(f"tail and top overlap at crank {touch:.1f} deg")
+    assert "the parts cannot be stacked: no collision-free depth ordering" in message
 
 
 def _lid_over_the_path(linkage: Linkage, design: Design, gap_mm: float) -> tuple[list, float]:
