@@ -111,27 +111,34 @@ def test_a_bodys_own_avoid_regions_hold_only_the_links_on_that_body() -> None:
     assert own == [("connector:tail@q2", "moving_bodies[1].avoid_regions[0]")]
 
 
+def _offset(r: float, deg: float) -> list[list[float]]:
+    """A 12 mm square centred ``r`` mm from a body's frame origin, at ``deg``."""
+    a = np.radians(deg)
+    return simcases.square((r * np.cos(a), r * np.sin(a)), 6.0)
+
+
+def _two_squares(linkage: Linkage, squares: dict[str, Any]) -> tuple[Design, list[Any]]:
+    """The six-bar's design with ``squares`` as its bodies, and their outlines, by polygon
+    sweep at 0.1 deg: ``(A,)`` pairs (top, tail)."""
+    design = simcases.sixbar_design(linkage, [], polygons=squares)
+    motion = simulate_motion(design, linkage, 0.1)
+    outlines = [
+        [Polygon(transform_points(motion.bodies[i, k], np.asarray(squares[b.name])))
+         for k, b in enumerate(design.moving_bodies)]
+        for i in range(motion.crank_deg.size)
+    ]  # fmt: skip
+    return design, list(zip(motion.crank_deg, outlines, strict=True))
+
+
 def test_two_moving_bodies_that_meet_are_caught_where_they_meet() -> None:
     """The six-bar's two bodies, 12 mm squares off their joints: apart at the first pose,
     they overlap 20 deg into the sweep (where they cross neither connector's column, so the
     stack exists). verify names the pair and the crank angle of the first touch, which the
     polygon sweep finds too; moved apart, the same bodies pass."""
     linkage = simcases.sixbar()
-
-    def offset(r: float, deg: float) -> list[list[float]]:
-        a = np.radians(deg)
-        return simcases.square((r * np.cos(a), r * np.sin(a)), 6.0)
-
-    meeting = {"top": offset(20.0, 90.0), "tail": offset(50.0, 0.0)}
-    design = simcases.sixbar_design(linkage, [], polygons=meeting)
-    motion = simulate_motion(design, linkage, 0.1)
-    outlines = [
-        [Polygon(transform_points(motion.bodies[i, k], np.asarray(meeting[b.name])))
-         for k, b in enumerate(design.moving_bodies)]
-        for i in range(motion.crank_deg.size)
-    ]  # fmt: skip
-    assert outlines[0][0].distance(outlines[0][1]) > 2.0  # apart at the start
-    touch = next(a for a, (p, q) in zip(motion.crank_deg, outlines, strict=True) if p.intersects(q))
+    design, sweep = _two_squares(linkage, {"top": _offset(20.0, 90.0), "tail": _offset(50.0, 0.0)})
+    assert sweep[0][1][0].distance(sweep[0][1][1]) > 2.0  # apart at the start
+    touch = next(a for a, (p, q) in sweep if p.intersects(q))
     result = verify(design, linkage, FAST)
     assert not result.passed
     pairs = [tuple(sorted(c.pair)) for c in result.contacts]
@@ -139,36 +146,24 @@ def test_two_moving_bodies_that_meet_are_caught_where_they_meet() -> None:
     assert set(pairs) <= {("tail", "top"), ("connector:top@q1", "tail")}
     assert result.contacts[0].crank_deg == pytest.approx(touch, abs=1.5)
     assert any("tail" in f and "top" in f for f in result.failures), result.failures
-    apart = {"top": offset(20.0, 90.0), "tail": offset(50.0, 180.0)}
+    apart = {"top": _offset(20.0, 90.0), "tail": _offset(50.0, 180.0)}
     assert verify(simcases.sixbar_design(linkage, [], polygons=apart), linkage, FAST).passed
 
 
 def test_bodies_that_collide_so_that_nothing_stacks_are_named_first() -> None:
     """The six-bar's bodies placed to overlap over each other's connector columns: no depth
-    ordering exists, and verify says why first: the bodies collide, where."""
+    ordering exists, and verify says why first: the bodies collide, where (verify sweeps
+    at 0.25 deg, so within that of the 0.1 deg polygon sweep's first overlap)."""
     linkage = simcases.sixbar()
-
-    def offset(r: float, deg: float) -> list[list[float]]:
-        a = np.radians(deg)
-        return simcases.square((r * np.cos(a), r * np.sin(a)), 6.0)
-
-    meeting = {"top": offset(20.0, 135.0), "tail": offset(40.0, 0.0)}
-    design = simcases.sixbar_design(linkage, [], polygons=meeting)
-    motion = simulate_motion(design, linkage, 0.25)
-    outlines = [
-        [Polygon(transform_points(motion.bodies[i, k], np.asarray(meeting[b.name])))
-         for k, b in enumerate(design.moving_bodies)]
-        for i in range(motion.crank_deg.size)
-    ]  # fmt: skip
-    touch = next(
-        a
-        for a, (p, q) in zip(motion.crank_deg, outlines, strict=True)
-        if p.intersection(q).area > 1e-3
-    )
+    squares = {"top": _offset(20.0, 135.0), "tail": _offset(40.0, 0.0)}
+    design, sweep = _two_squares(linkage, squares)
+    touch = next(a for a, (p, q) in sweep if p.intersection(q).area > 1e-3)
     with pytest.raises(VerificationError) as error:
         verify(design, linkage, FAST)
     message = str(error.value)
-    assert message.startswith(f"tail and top overlap at crank {touch:.1f} deg")
+    assert message.startswith("tail and top overlap at crank ")
+    angle = float(message.split("overlap at crank ")[1].split(" deg")[0])
+    assert angle == pytest.approx(touch, abs=0.3)
     assert "the parts cannot be stacked: no collision-free depth ordering" in message
 
 
