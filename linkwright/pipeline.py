@@ -138,12 +138,15 @@ def run_design(
     from sim.servo import get_servo
     from sim.stage import write_verification
     from sim.verify import VerifySettings, verify_folder
+    from synthesis.stack import FabParams
     from synthesis.stage import write_synth
-    from synthesis.synth.run import synthesize
+    from synthesis.synth.run import check_pose_gaps, synthesize
 
     options = options or DesignOptions()
     get_servo(options.servo)  # an unknown servo is bad input, before any work
     design = read_design(design_path)  # design.json or the original tool's .xml
+    # Key poses nearer than the printing gap: bad input, before anything is written.
+    check_pose_gaps(design, FabParams().snapped().gap_mm)
     out = Path(out)
     check_output_folder(out)
     report = out / "report.html"

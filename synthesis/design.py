@@ -418,6 +418,9 @@ class _Reader:
     def string(self, value: object, path: str) -> str:
         if not isinstance(value, str) or not value:
             raise self.fail(path, f"expected a non-empty string, got {_describe(value)}")
+        if any(ord(ch) < 32 or ord(ch) == 127 for ch in value):
+            # MuJoCo's names are C strings (a NUL ends one), and messages are one line.
+            raise self.fail(path, f"control characters are not allowed, got {value!r}")
         return value
 
     def choice(self, value: object, path: str, choices: Sequence[str]) -> str:

@@ -242,6 +242,12 @@ PARAM_FIELDS = tuple(f.name for f in fields(FabParams))
 
 STACK_FORMAT = "linkwright/stack@1"
 STACK_FILE = "stack.json"
+# Bounds of what a stack.json may say: the curves' and designs' coordinate bound, and far
+# more levels than any linkage of 16 bodies needs.
+MAX_COORDINATE_MM = 1e6
+MAX_LEVELS = 1000
+# A plate's half-width: narrower than this no nozzle prints it.
+MIN_RADIUS_MM = 0.1
 
 
 class StackError(InputError):
@@ -534,19 +540,32 @@ def _parse_stack(data: object, source: str) -> Stack:
     for i, c in enumerate(data["components"]):
         where = f"components[{i}]"
         level = c["level"]
-        if not isinstance(level, int) or isinstance(level, bool) or level < 1:
-            raise fail(f"{where}.level", f"expected a level >= 1, got {level!r}")
+        if not isinstance(level, int) or isinstance(level, bool) or not 1 <= level <= MAX_LEVELS:
+            raise fail(f"{where}.level", f"expected a level in [1, {MAX_LEVELS}], got {level!r}")
         segments = []
         for k, seg in enumerate(c["segments"]):
             values = [float(v) for v in seg]
-            if len(values) != 5 or not all(map(math.isfinite, values)) or values[4] <= 0:
-                raise fail(f"{where}.segments[{k}]", "expected [ax, ay, bx, by, radius > 0]")
+            if (
+                len(values) != 5
+                or not all(abs(v) <= MAX_COORDINATE_MM for v in values)
+                or not MIN_RADIUS_MM <= values[4] <= MAX_LENGTH_MM
+            ):
+                raise fail(
+                    f"{where}.segments[{k}]",
+                    f"expected [ax, ay, bx, by, radius]: points within +-{MAX_COORDINATE_MM:g} "
+                    f"mm, a radius in [{MIN_RADIUS_MM:g}, {MAX_LENGTH_MM:g}] mm",
+                )
             segments.append(Segment(np.array(values[:2]), np.array(values[2:4]), values[4]))
         for key in ("frame", "body"):
             if c[key] is not None and not isinstance(c[key], str):
                 raise fail(f"{where}.{key}", f"expected a name or null, got {c[key]!r}")
         attachment = c["attachment"]
         stroke = c["stroke_mm"]
+        for key, value in (("attachment", attachment), ("stroke_mm", stroke)):
+            if value is not None and (
+                len(value) != 2 or not all(abs(float(v)) <= MAX_COORDINATE_MM for v in value)
+            ):
+                raise fail(f"{where}.{key}", "expected two finite numbers or null")
         component = Component(
             str(c["name"]),
             c["kind"],
@@ -585,6 +604,49 @@ def _parse_stack(data: object, source: str) -> Stack:
     )
 
 
+def check_stack(stack: Stack, design: Design, linkage: Linkage, source: str) -> None:
+    """`StackError` unless every plate and pin of ``stack`` names parts of ``linkage`` and
+    ``design`` as a planned stack does (a hand-edited stack.json can keep the linkage's
+    fingerprint and still name a link that is not there)."""
+    links = {link.name: link for link in linkage.links}
+    joints = set(linkage.joint_names)
+    moving = {b.name for b in design.moving_bodies}
+    fixed = {b.name for b in design.fixed_bodies}
+    carriers = {body: link.name for body, link in linkage.body_links().items()}
+    pins = {pin.name for pin in stack.pins}
+    for i, c in enumerate(stack.components):
+        where = f"components[{i}]"
+        if c.kind == "link":
+            ok = c.frame in links and links[c.frame].body is None and c.body is None
+        elif c.kind == "connector":
+            ok = (c.body in moving and c.frame == carriers.get(c.body)) or (
+                c.body in fixed and c.frame is None
+            )
+        elif c.kind == "guide":
+            ok = c.body in fixed and c.frame is None and linkage.slider is not None
+        else:
+            ok = c.frame is None and c.body is None
+        if not ok:
+            raise StackError(
+                source, where, f"{c.kind} {c.name!r} names no such part of the linkage"
+            )
+        if c.kind in ("connector", "guide") and c.attachment is None:
+            raise StackError(source, f"{where}.attachment", "a connector needs its attachment")
+        missing = [p for p in c.pins if p not in pins]
+        if missing:
+            raise StackError(source, f"{where}.pins", f"no pin {missing[0]!r}")
+    for i, pin in enumerate(stack.pins):
+        if not pin.joints or any(j not in joints for j in pin.joints):
+            raise StackError(source, f"pins[{i}].joints", "names a joint the linkage lacks")
+    frames = [c.frame for c in stack.components if c.kind == "link"]
+    if len(set(frames)) != len(frames):
+        raise StackError(source, "components", "a link has two plates")
+    if len(pins) != len(stack.pins):
+        raise StackError(source, "pins", "two pins have one name")
+    if (linkage.slider is not None) != any(c.kind == "guide" for c in stack.components):
+        raise StackError(source, "components", "a slider needs its guide, and only a slider")
+
+
 def stack_for(
     folder: str | os.PathLike[str],
     design: Design,
@@ -603,6 +665,7 @@ def stack_for(
     if not path.is_file():
         return plan_stack(design, linkage, wanted), f"planned: no {STACK_FILE}"
     stack = load_stack(path)
+    check_stack(stack, design, linkage, str(path))
     if stack.linkage_sha256 != linkage_digest(linkage):
         return plan_stack(design, linkage, wanted), f"planned: {STACK_FILE} is for another linkage"
     if wanted is not None and wanted != stack.params:

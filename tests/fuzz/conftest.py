@@ -43,7 +43,7 @@ def truck(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from linkwright import cli
 
     folder = tmp_path_factory.mktemp("truck")
-    for name in ("design.json", "linkage.json"):
+    for name in ("design.json", "linkage.json", "stack.json"):
         shutil.copy(EXAMPLES / "garbage-truck" / name, folder / name)
     assert cli.main(["verify", str(folder), "--no-render"]) == 0
     kidney = EXAMPLES / "curves" / "kidney.json"

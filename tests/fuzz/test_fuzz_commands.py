@@ -105,9 +105,10 @@ LINKAGE = _truck_file("linkage.json")
 
 @st.composite
 def truck_folder(draw: st.DrawFn, truck: Path, names: tuple[str, ...]) -> dict[str, bytes]:
-    """The truck's files (design, linkage, verify) with one of ``names`` mutated."""
+    """The truck's files (design, linkage, stack, verify) with one of ``names`` mutated."""
     files = {
-        name: (truck / name).read_bytes() for name in ("design.json", "linkage.json", "verify.json")
+        name: (truck / name).read_bytes()
+        for name in ("design.json", "linkage.json", "stack.json", "verify.json")
     }
     name = draw(st.sampled_from(names))
     files[name] = draw(json_file(json.loads(files[name]), plausible=PLAUSIBLE))
@@ -154,7 +155,7 @@ def test_simulate(truck: Path, data: st.DataObject) -> None:
 @settings(max_examples=budget(8))
 @given(st.data())
 def test_verify(truck: Path, data: st.DataObject) -> None:
-    files = data.draw(truck_folder(truck, ("design.json", "linkage.json")))
+    files = data.draw(truck_folder(truck, ("design.json", "linkage.json", "stack.json")))
     with place() as where:
         _write(where.out, files)
         (where.out / "notes.txt").write_text("the user's own file")
@@ -165,7 +166,7 @@ def test_verify(truck: Path, data: st.DataObject) -> None:
 @settings(max_examples=budget(6))
 @given(st.data())
 def test_fabricate(truck: Path, data: st.DataObject) -> None:
-    files = data.draw(truck_folder(truck, ("design.json", "linkage.json")))
+    files = data.draw(truck_folder(truck, ("design.json", "linkage.json", "stack.json")))
     with place() as where:
         _write(where.out, files)
         run(where, ["fabricate", str(where.out), "--no-pictures"])

@@ -285,3 +285,27 @@ def test_ctrl_c_and_sigterm_stop_the_whole_pipeline_at_once(
     assert took < 2.0, took
     assert "Traceback" not in err and err.strip().endswith(word), err
     assert not out.exists() or not [p for p in out.iterdir() if p.name.startswith(".")]
+
+
+def test_key_poses_nearer_than_the_printing_gap_stop_design_before_it_writes(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A fixed block laid over the container at its first pose: bad input (exit 2), found
+    before synth runs, so OUT is not even made."""
+    design = json.loads((ROOT / "examples" / "garbage-truck" / "design.json").read_text())
+    body = design["moving_bodies"][0]
+    first = body["poses"][0]
+    x, y = first["x"], first["y"]
+    design["fixed_bodies"].append(
+        {
+            "name": "block",
+            "polygon": [[x - 2, y - 2], [x + 2, y - 2], [x + 2, y + 2], [x - 2, y + 2]],
+        }
+    )
+    path = tmp_path / "design.json"
+    path.write_text(json.dumps(design))
+    out = tmp_path / "out"
+    assert cli.main(["design", str(path), "-o", str(out), "--samples", SAMPLES]) == 2
+    err = capsys.readouterr().err
+    assert "moving_bodies[0].poses[0]" in err and "block" in err and "printing gap" in err
+    assert not out.exists()

@@ -81,9 +81,13 @@ def test_stack_for_reads_the_file_only_when_it_fits_the_linkage_and_settings(
         (lambda d: d.update(format="linkwright/stack@9"), "format"),
         (lambda d: d["components"][0].update(level=0), "components[0].level"),
         (lambda d: d["components"][1].update(segments=[[0, 0, 1, 1, -2]]), "components[1]"),
+        (lambda d: d["components"][1].update(segments=[[0, 0, 1, 1, 1e-300]]), "components[1]"),
         (lambda d: d["params"].update(gap_mm=-1), "params.gap_mm"),
         (lambda d: d["pins"][0].update(components=["nowhere"]), "pins[0].components"),
         (lambda d: d.pop("pins"), None),
+        (lambda d: d["components"][0].update(frame="nowhere"), "components[0]"),
+        (lambda d: d["components"][2].update(attachment=[1.0]), "components[2].attachment"),
+        (lambda d: d["pins"][0].update(joints=["zz"]), "pins[0].joints"),
     ],
 )
 def test_a_malformed_stack_is_exit_2_naming_the_field(
@@ -93,8 +97,8 @@ def test_a_malformed_stack_is_exit_2_naming_the_field(
     data = plan_stack(design, linkage).to_json()
     edit(data)  # type: ignore[operator]
     (truck / STACK_FILE).write_text(json.dumps(data))
-    with pytest.raises(InputError) as error:
-        load_stack(truck / STACK_FILE)
+    with pytest.raises(InputError) as error:  # as verify and fabricate read it
+        stack_for(truck, design, linkage)
     assert str(truck / STACK_FILE) in str(error.value)
     if field is not None:
         assert error.value.field is not None and error.value.field.startswith(field)
