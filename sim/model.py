@@ -24,14 +24,13 @@ from pathlib import Path
 import mujoco  # type: ignore[import-untyped]
 import numpy as np
 import trimesh
-from shapely.geometry import MultiPoint
 
 from sim.servo import DEFAULT_SERVO, SERVOS, ServoRating
-from sim.shapes import convex_pieces, prism
+from sim.shapes import capsule_outline, convex_pieces, prism
 from sim.units import mm_to_m
 from synthesis.design import Design
 from synthesis.errors import InputError
-from synthesis.geometry import FloatArray, signed_area
+from synthesis.geometry import FloatArray
 from synthesis.layering import Component
 from synthesis.linkage import Linkage
 from synthesis.stack import Stack, column_outlines, linkage_digest, plan_stack
@@ -656,12 +655,8 @@ class _Builder:
             )
 
     def _add_servo(self, tree: list[TreeJoint]) -> str:
-        crank = next(
-            link
-            for link in self.linkage.links
-            if {self.linkage.crank.ground, self.linkage.crank.tip} <= set(link.joints)
-        )
-        joint = next(tj for tj in tree if tj.child == crank.name and tj.parent == WORLD)
+        crank = _crank_link(self.linkage)
+        joint = next(tj for tj in tree if tj.child == crank and tj.parent == WORLD)
         if joint.pin != self.linkage.crank.ground:
             raise InputError("linkage", "crank", "the crank link must turn about crank.ground")
         servo = self.options.servo
@@ -711,18 +706,6 @@ def save_model(built: BuiltModel, out: Path) -> Path:
     path = out / "model.xml"
     path.write_text(xml, encoding="utf-8")
     return path
-
-
-def capsule_outline(a: FloatArray, b: FloatArray, radius_mm: float, segments: int) -> FloatArray:
-    """``(P, 2)`` CCW outline of the points within ``radius_mm`` of segment a-b, as the
-    printer gets it: the hull of two ``segments``-gons with their vertices on the circles
-    (`fabrication.parts.capsule`)."""
-    t = 2.0 * np.pi * np.arange(segments) / segments
-    ring = radius_mm * np.column_stack([np.cos(t), np.sin(t)])
-    points = np.concatenate([np.asarray(a)[:2] + ring, np.asarray(b)[:2] + ring])
-    hull = MultiPoint(points).convex_hull
-    coords = np.asarray(hull.exterior.coords)[:-1]
-    return coords if signed_area(coords) > 0 else coords[::-1].copy()
 
 
 def _rectangle(centre: FloatArray, u: FloatArray, length: float, width: float) -> FloatArray:

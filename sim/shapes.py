@@ -19,15 +19,15 @@ from synthesis.geometry import FloatArray, signed_area
 _CONVEX_RTOL = 1e-9
 
 
-def link_outline(points_mm: ArrayLike, radius_mm: float) -> FloatArray:
-    """``(P, 2)`` CCW outline of a link through ``points_mm`` ``(n, 2)``.
-
-    Their convex hull grown by ``radius_mm``: a binary link becomes a stadium, a ternary
-    one a rounded triangle, convex either way.
-    """
-    hull = MultiPoint(np.asarray(points_mm, dtype=np.float64)).convex_hull
-    grown = hull.buffer(radius_mm, quad_segs=4)
-    return _ccw(np.asarray(grown.exterior.coords)[:-1])
+def capsule_outline(a: ArrayLike, b: ArrayLike, radius_mm: float, segments: int) -> FloatArray:
+    """``(P, 2)`` CCW outline of the points within ``radius_mm`` of segment a-b, as the
+    printer gets it: the hull of two ``segments``-gons with their vertices on the circles
+    (`fabrication.parts.capsule`)."""
+    t = 2.0 * np.pi * np.arange(segments) / segments
+    ring = radius_mm * np.column_stack([np.cos(t), np.sin(t)])
+    points = np.concatenate([np.asarray(a)[:2] + ring, np.asarray(b)[:2] + ring])
+    hull = MultiPoint(points).convex_hull
+    return _ccw(np.asarray(hull.exterior.coords)[:-1])
 
 
 def convex_pieces(polygon_mm: ArrayLike) -> list[FloatArray]:

@@ -305,9 +305,6 @@ class Stack:
     def n_layers(self) -> int:
         return max(self.levels.values(), default=0)
 
-    def level(self, component: str) -> int:
-        return self.levels[component]
-
     def z_mm(self, component: str) -> tuple[float, float]:
         """Bottom and top of a component's plate."""
         level = self.levels[component]
