@@ -30,7 +30,7 @@ _WEIGHTS = {"synth": 0.6, "verify": 0.25, "fabricate": 0.1, "report": 0.05}
 # has room for the servo-horn hub, so the report ends with a prototype that can be driven.
 DEMO_EXAMPLE = "garbage-truck"
 DEMO_OUT = Path("linkwright-demo")
-_EXAMPLES = Path(__file__).resolve().parent / "examples"  # package data: in the wheel too
+EXAMPLES = Path(__file__).resolve().parent / "examples"  # package data: in the wheel too
 
 
 class StageFailedError(LinkwrightError):
@@ -199,8 +199,8 @@ def run_design(
         if progress is not None:
             bar = progress
 
-            def sub(detail: str, fraction: float) -> None:
-                bar.show(f"synth: {detail}", fraction)
+            def sub(stage: str, fraction: float, /, **detail: Any) -> None:
+                bar.show(f"synth: {stage}", fraction)
 
         result = synthesize(design, options.samples, options.seed, options.jobs, sub)
         if progress is not None:
@@ -328,14 +328,14 @@ def _design(args: argparse.Namespace) -> int:
 
 def bundled_examples() -> list[str]:
     """The names of the examples that ship with linkwright (each a folder with a design)."""
-    return sorted(p.parent.name for p in _EXAMPLES.glob("*/design.json"))
+    return sorted(p.parent.name for p in EXAMPLES.glob("*/design.json"))
 
 
 def _demo(args: argparse.Namespace) -> int:
     names = bundled_examples()
     if args.example not in names:
         raise InputError("--example", None, f"no {args.example!r}; bundled: {', '.join(names)}")
-    design = _EXAMPLES / args.example / "design.json"
+    design = EXAMPLES / args.example / "design.json"
     status = _run(design, args.out, args)
     if not args.json:
         print(f"open {(args.out / 'report.html').resolve().as_uri()} in a browser")

@@ -14,13 +14,11 @@ from pathlib import Path
 from typing import Any
 
 from synthesis.design import MAX_SEED
-from synthesis.errors import MAX_JOBS, LinkwrightError, NoSolutionError, check_option
-from synthesis.fileio import check_output_folder, write_bytes_atomic, write_json_atomic, write_stage
-from synthesis.linkage import save_linkage
+from synthesis.errors import MAX_JOBS, NoSolutionError, check_option
+from synthesis.fileio import check_output_folder
 from synthesis.path.curve import load_curve
-from synthesis.path.fourbar import save_fourbar
-from synthesis.path.plot import fourbar_png
 from synthesis.path.portfolio import METHODS, PathSettings, synthesize
+from synthesis.path.stage import write_path
 
 
 def register(sub: Any) -> None:
@@ -43,9 +41,6 @@ def register(sub: Any) -> None:
 
 MAX_TIME_LIMIT_S = 24 * 3600.0
 
-# The files path owns in its folder.
-PATH_FILES = ("fourbar.json", "fourbar.png", "linkage.json", "design.json")
-
 
 def _path(args: argparse.Namespace) -> int:
     check_option("--time-limit", args.time_limit, 0.1, MAX_TIME_LIMIT_S)
@@ -56,29 +51,9 @@ def _path(args: argparse.Namespace) -> int:
     curve = load_curve(args.curve)
     settings = PathSettings(args.method, args.time_limit, args.threshold, args.jobs, args.seed)
     result = synthesize(curve, settings)
-    fb = result.fourbar
     out: Path = args.out
-    samples = result.samples[min(result.samples)]
-    written = [str(out / "fourbar.json"), str(out / "fourbar.png")]
-    note = ""
-
-    def write(folder: Path) -> None:
-        nonlocal note
-        save_fourbar(fb, folder / "fourbar.json")
-        write_bytes_atomic(fourbar_png(curve.points, fb, samples), folder / "fourbar.png")
-        try:
-            linkage = fb.to_linkage()
-        except LinkwrightError as exc:
-            # A curve drawn a few mm wide gives links under the linkage model's 1 mm pin
-            # spacing; an earlier run's linkage.json and design.json then go too.
-            note = f"no linkage.json: {exc}"
-            return
-        save_linkage(linkage, folder / "linkage.json")
-        write_json_atomic(fb.design_json(curve.name), folder / "design.json")
-        written.extend([str(out / "linkage.json"), str(out / "design.json")])
-
-    # The folder's other files stay (`synthesis.fileio.write_stage`).
-    write_stage(out, PATH_FILES, write)
+    written, note = write_path(curve, result, out)
+    fb = result.fourbar
     summary = {
         "Q": fb.Q,
         "threshold": args.threshold,

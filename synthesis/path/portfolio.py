@@ -83,10 +83,13 @@ class _Best:
     q: float = math.inf
     stage: str = ""
     scip: dict[str, Any] | None = None
+    on_better: Callable[[float, str], None] | None = None
 
     def offer(self, params: FloatArray, branch: int, q: float, stage: str) -> None:
         if q < self.q:
             self.params, self.branch, self.q, self.stage = params.copy(), branch, q, stage
+            if self.on_better is not None:
+                self.on_better(q, stage)
 
 
 def score(params: FloatArray, dense: FloatArray) -> tuple[float, int]:
@@ -173,8 +176,15 @@ def run_portfolio(
             proc.join(timeout=1.0)
 
 
-def synthesize(curve: Curve, settings: PathSettings = PathSettings()) -> PathResult:
-    """A four-bar whose coupler curve matches ``curve``, by ``settings.method``."""
+def synthesize(
+    curve: Curve,
+    settings: PathSettings = PathSettings(),
+    on_better: Callable[[float, str], None] | None = None,
+) -> PathResult:
+    """A four-bar whose coupler curve matches ``curve``, by ``settings.method``.
+
+    ``on_better(q, stage)`` is called each time the best Q [%] so far improves.
+    """
     if settings.method not in METHODS:
         raise ValueError(f"method must be one of {', '.join(METHODS)}, got {settings.method!r}")
     start = time.monotonic()
@@ -183,7 +193,7 @@ def synthesize(curve: Curve, settings: PathSettings = PathSettings()) -> PathRes
     norm = frame.to_normalised(curve.points)
     dense = resample_closed(norm, DENSE_POINTS)
     area = abs(Curve(norm).signed_area())
-    best = _Best()
+    best = _Best(on_better=on_better)
     attempts: list[Attempt] = []
     threshold = settings.threshold_q
     sample_numbers = GA_SAMPLE_NUMBERS if settings.method == "ga" else SCIP_SAMPLE_NUMBERS

@@ -132,10 +132,11 @@ def particle_filter(
     search: SearchSettings,
     checks: Checks,
     jobs: int,
-    on_iteration: Callable[[int], None] | None = None,
+    on_iteration: Callable[[int, float], None] | None = None,
 ) -> tuple[Scored, list[float], dict[str, int]]:
     """Run ``search.iterations`` rounds of ``search.particles`` particles from ``start``.
 
+    ``on_iteration(it, best_cost)`` is called after each round.
     Returns the `ELITE` cheapest distinct valid linkages seen (starting set included),
     cheapest first; the best cost after each iteration; and how many perturbed particles
     each constraint removed. Eq. 15's normaliser is the largest cost of the starting set,
@@ -183,5 +184,5 @@ def particle_filter(
             elite = Scored.concat([elite, fresh]).ranked(ELITE)
         history.append(float(best.total[0]))
         if on_iteration is not None:
-            on_iteration(it + 1)
+            on_iteration(it + 1, float(best.total[0]))
     return elite, history, removed

@@ -15,9 +15,8 @@ import os
 import platform
 import sys
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -45,7 +44,14 @@ BLOCK = 2048  # samples per seeded block
 SYNTHESIS_FORMAT = "linkwright/synthesis@1"
 _PFO_STREAM = 1 << 30  # a block number no sampling run reaches
 
-Progress = Callable[[str, float], None]
+
+class Progress(Protocol):
+    """Told where a run stands: the stage, the fraction of it done (0 to 1), and what is
+    known so far as keywords: ``samples`` drawn, ``removed`` ({constraint: count}),
+    ``valid``, ``iteration`` and ``best_cost`` of the particle filter. Callers that show
+    only a bar ignore the keywords."""
+
+    def __call__(self, stage: str, fraction: float, /, **detail: Any) -> None: ...
 
 
 @dataclass(frozen=True)
@@ -70,14 +76,40 @@ class FamilyRun:
 
 
 @dataclass(frozen=True)
+class Candidate:
+    """One of the cheapest linkages that meet the key poses, for a person to choose from.
+
+    record: its own part of ``synthesis.json`` (mechanism, topology, cost, pose_errors,
+    mean_link_mm, min_transmission_deg, layerable); stack: its depth stack with the default
+    print settings, None when it has none.
+    """
+
+    linkage: Linkage
+    record: dict[str, Any]
+    stack: Stack | None
+
+
+@dataclass(frozen=True)
 class SynthesisResult:
-    """The winning linkage, the runs behind it, and the ``synthesis.json`` record."""
+    """The winning linkage, the runs behind it, and the ``synthesis.json`` record.
+
+    candidates: the winner and the next cheapest distinct linkages that meet the key poses
+    (``synthesize(..., candidates=n)``), cheapest first.
+    """
 
     linkage: Linkage
     record: dict[str, Any]
     runs: tuple[FamilyRun, ...]
     # The winner's depth stack with the default print settings (None: it has none).
     stack: Stack | None = None
+    candidates: tuple[Candidate, ...] = ()
+
+    def for_candidate(self, i: int) -> SynthesisResult:
+        """This result as if candidate ``i`` had won: its linkage, stack and record."""
+        c = self.candidates[i]
+        record = {**self.record, **c.record, "candidate": i}
+        record["stack"] = _stack_summary(c.stack)
+        return replace(self, linkage=c.linkage, record=record, stack=c.stack)
 
 
 def families_for(design: Design) -> list[Family]:
@@ -120,7 +152,13 @@ def _search_family(
         redrawn += block_redrawn
         parts.append(Scored.from_evaluation(cand, ev))
         if progress is not None:
-            progress(f"{family.topology}: sampling", (block + 1) / n_blocks)
+            progress(
+                f"{family.topology}: sampling",
+                (block + 1) / n_blocks,
+                samples=block * BLOCK + size,
+                removed=dict(removed),
+                valid=sum(len(part) for part in parts),
+            )
     scored = Scored.concat(parts)
     t0 = time.perf_counter()
     rng = np.random.default_rng(
@@ -131,9 +169,14 @@ def _search_family(
     elite: Scored | None = None
     if len(scored):
 
-        def tick(it: int) -> None:
+        def tick(it: int, best_cost: float) -> None:
             if progress is not None:
-                progress(f"{family.topology}: particle filter", it / max(1, search.iterations))
+                progress(
+                    f"{family.topology}: particle filter",
+                    it / max(1, search.iterations),
+                    iteration=it,
+                    best_cost=best_cost,
+                )
 
         elite, history, pfo_removed = particle_filter(
             problem, family, scored, rng, search, checks, jobs, tick
@@ -235,11 +278,13 @@ def synthesize(
     seed: int | None = None,
     jobs: int | None = None,
     progress: Progress | None = None,
+    candidates: int = 0,
 ) -> SynthesisResult:
     """The lowest-cost valid linkage for ``design`` (Sec. 4-6); `NoSolutionError` if none.
 
     samples, seed override ``design.search``; jobs is the number of threads (default: all
-    cores). The result does not depend on jobs.
+    cores). The result does not depend on jobs. ``candidates`` > 0 also returns that many
+    of the cheapest distinct linkages that meet the poses, the winner first.
     """
     start = time.perf_counter()
     search = design.search
@@ -267,10 +312,81 @@ def synthesize(
     total = time.perf_counter() - start
     record = _record(design, problem, run, runs, jobs, total)
     record["layerable"] = layerable
-    record["stack"] = (
-        None if stack is None else {"layers": stack.n_layers, "servo_hub": stack.servo_hub}
+    record["stack"] = _stack_summary(stack)
+    chosen: tuple[Candidate, ...] = ()
+    if candidates > 0:
+        winner = Candidate(linkage, _candidate_record(problem, run, run.best, layerable), stack)
+        others = _candidates(design, problem, families, runs, linkage, candidates - 1)
+        chosen = (winner, *others)
+    return SynthesisResult(linkage, record, runs, stack, chosen)
+
+
+def _stack_summary(stack: Stack | None) -> dict[str, Any] | None:
+    return None if stack is None else {"layers": stack.n_layers, "servo_hub": stack.servo_hub}
+
+
+def _candidates(
+    design: Design,
+    problem: Problem,
+    families: list[Family],
+    runs: tuple[FamilyRun, ...],
+    winner: Linkage,
+    n: int,
+) -> list[Candidate]:
+    """Up to ``n`` elite linkages after the winner, in cost order, that meet every key pose
+    (`POSE_MISS_EXTENT`) and differ from the winner and each other by more than 0.1 mm in
+    some joint."""
+    entries = sorted(
+        (float(run.elite.total[i]), r, i)
+        for r, run in enumerate(runs)
+        if run.elite is not None
+        for i in range(len(run.elite))
     )
-    return SynthesisResult(linkage, record, runs, stack)
+    seen = [winner]
+    out: list[Candidate] = []
+    for _, r, i in entries:
+        if len(out) >= n:
+            break
+        run = runs[r]
+        assert run.elite is not None
+        family = families[[f.topology for f in families].index(run.topology)]
+        pick = run.elite.take(np.array([i]))
+        linkage = build_linkage(problem, family, pick)
+        if np.max(_pose_miss(problem, linkage)) > POSE_MISS_EXTENT:
+            continue
+        if any(_same_joints(linkage, other) for other in seen):
+            continue
+        seen.append(linkage)
+        stack = None
+        if is_layerable(design, linkage):
+            try:
+                stack = plan_stack(design, linkage)
+            except NoLayeringError:
+                stack = None
+        record = _candidate_record(problem, replace(run, best=pick), pick, stack is not None)
+        out.append(Candidate(linkage, record, stack))
+    return out
+
+
+def _same_joints(a: Linkage, b: Linkage, tol_mm: float = 0.1) -> bool:
+    return a.joint_names == b.joint_names and bool(np.max(np.abs(a.xy - b.xy)) <= tol_mm)
+
+
+def _candidate_record(
+    problem: Problem, run: FamilyRun, best: Scored | None, layerable: bool
+) -> dict[str, Any]:
+    """The parts of ``synthesis.json`` that belong to one linkage of the run."""
+    assert best is not None
+    costs = dict(zip(COSTS, (float(c) for c in best.costs[0]), strict=True))
+    return {
+        "mechanism": run.family,
+        "topology": run.topology,
+        "cost": {**costs, "total": float(best.total[0])},
+        "pose_errors": _pose_errors(problem, best),
+        "mean_link_mm": float(best.costs[0, 3]) * problem.d_ref_mm / SCENE_UNITS_PER_D,
+        "min_transmission_deg": float(np.degrees(best.min_transmission_rad[0])),
+        "layerable": layerable,
+    }
 
 
 def _pick_layerable(
@@ -421,7 +537,7 @@ def _record(
     for r in runs:
         for k in times:
             times[k] += r.seconds[k]
-    costs = dict(zip(COSTS, (float(c) for c in run.best.costs[0]), strict=True))
+    own = _candidate_record(problem, run, run.best, layerable=False)  # synthesize sets it
     return {
         "format": SYNTHESIS_FORMAT,
         "design": design.name,
@@ -434,14 +550,14 @@ def _record(
             "valid": sum(r.valid for r in runs),
         },
         "rejected": {name: sum(r.removed[name] for r in runs) for name in CONSTRAINTS},
-        "cost": {**costs, "total": float(run.best.total[0])},
+        "cost": own["cost"],
         "cost_units": (
             f"lengths in units of d / {SCENE_UNITS_PER_D:g} (the paper's scene units), E_acc's "
             f"in d / {ACCURACY_UNITS_PER_D:g}; d the shorter side of the body's bounding box"
         ),
-        "pose_errors": _pose_errors(problem, run.best),
-        "mean_link_mm": float(run.best.costs[0, 3]) * problem.d_ref_mm / SCENE_UNITS_PER_D,
-        "min_transmission_deg": float(np.degrees(run.best.min_transmission_rad[0])),
+        "pose_errors": own["pose_errors"],
+        "mean_link_mm": own["mean_link_mm"],
+        "min_transmission_deg": own["min_transmission_deg"],
         "min_transmission_bound_deg": design.search.min_transmission_deg,
         "search": {
             "samples": design.search.samples,
@@ -513,7 +629,7 @@ def progress_bar(stream: Any = None) -> Progress | None:
     if not stream.isatty():
         return None
 
-    def show(stage: str, fraction: float) -> None:
+    def show(stage: str, fraction: float, /, **detail: Any) -> None:
         filled = int(30 * fraction)
         stream.write(f"\r{stage:<28} [{'#' * filled}{'.' * (30 - filled)}] {100 * fraction:3.0f}%")
         if fraction >= 1.0:

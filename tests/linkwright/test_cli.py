@@ -28,6 +28,7 @@ DESIGN_COMMANDS = (
     "virtual-servo",
     "demo",
     "import",
+    "studio",
 )
 
 

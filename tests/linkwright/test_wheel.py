@@ -59,6 +59,11 @@ def test_the_installed_wheel_runs_the_demo(tmp_path: Path) -> None:
         text=True,
     ).stdout.strip()
     assert Path(where).is_relative_to(venv), where
+    # The studio's page ships whole: every file of its static folder.
+    static = Path(where).parent / "studio" / "static"
+    shipped = {p.name for p in static.iterdir()}
+    assert shipped == {p.name for p in (ROOT / "linkwright" / "studio" / "static").iterdir()}
+    assert "index.html" in shipped
     unknown = linkwright("demo", "--example", "nope")
     assert unknown.returncode == 2
     assert (

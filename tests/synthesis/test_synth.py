@@ -419,6 +419,27 @@ def test_generated_chain_problems_are_solved(seed: int, k_bodies: int) -> None:
     _recheck(design, result.linkage)
 
 
+def test_candidates_are_the_winner_then_cheaper_distinct_answers_each_checked() -> None:
+    """What the studio shows to choose from: the winner first, then distinct linkages in
+    cost order, each re-checked by the Newton solver, each its own synthesis record."""
+    linkage, angles = _random_chain(3, 1, 70.0)
+    design = _design_from(linkage, angles)
+    result = synthesize(design, jobs=2, candidates=4)
+    assert result.candidates[0].linkage is result.linkage
+    assert len(result.candidates) >= 2
+    costs = [c.record["cost"]["total"] for c in result.candidates]
+    assert costs == sorted(costs)
+    assert costs[0] == result.record["cost"]["total"]
+    for i, c in enumerate(result.candidates):
+        _recheck(design, c.linkage)
+        for other in result.candidates[:i]:
+            assert np.max(np.abs(c.linkage.xy - other.linkage.xy)) > 0.1
+        record = result.for_candidate(i).record
+        assert record["cost"] == c.record["cost"]
+        assert record["layerable"] == (c.stack is not None)
+    assert synthesize(design, jobs=2).candidates == ()
+
+
 @pytest.mark.parametrize(("seed", "k_bodies"), [(3, 2), (6, 3)])
 def test_four_bars_in_series_keep_their_exact_answer(seed: int, k_bodies: int) -> None:
     """The series family's loops, plan and defect test accept the linkage a problem was

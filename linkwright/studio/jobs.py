@@ -1,0 +1,160 @@
+"""The studio's jobs as the server sees them: one running at a time in the worker, each
+with the log of its events for the page's event stream (replayed from the start, so a
+page that connects late misses nothing)."""
+
+from __future__ import annotations
+
+import asyncio
+import itertools
+from collections.abc import AsyncIterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from linkwright.studio.worker import Message, Worker, log
+
+FINAL = ("done", "failed", "cancelled")
+_KEEPALIVE_S = 15.0
+
+
+class BusyError(Exception):
+    """A job is running; the message names it."""
+
+
+@dataclass
+class Job:
+    id: str
+    kind: str
+    state: str = "running"  # running, done, failed, cancelled
+    events: list[tuple[str, dict[str, Any]]] = field(default_factory=list)
+    changed: asyncio.Event = field(default_factory=asyncio.Event)
+
+    def add(self, event: str, data: dict[str, Any]) -> None:
+        if self.state != "running":
+            return  # a cancelled job's last messages, still in the pipe
+        self.events.append((event, data))
+        if event in FINAL:
+            self.state = event
+        self.changed.set()
+        self.changed = asyncio.Event()
+
+    def status(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"job": self.id, "kind": self.kind, "state": self.state}
+        progress = [d for e, d in self.events if e == "progress"]
+        out["progress"] = progress[-1] if progress else None
+        for event, data in self.events:
+            if event == "done":
+                out["result"] = data["result"]
+            elif event == "failed":
+                out["error"] = data
+        return out
+
+    async def stream(self) -> AsyncIterator[str]:
+        """The job's events as server-sent events, from the first, until its last."""
+        import json
+
+        sent = 0
+        while True:
+            while sent < len(self.events):
+                event, data = self.events[sent]
+                sent += 1
+                yield f"event: {event}\ndata: {json.dumps(data, allow_nan=False)}\n\n"
+            if self.state in FINAL:
+                return
+            waiter = self.changed
+            try:
+                await asyncio.wait_for(waiter.wait(), _KEEPALIVE_S)
+            except TimeoutError:
+                yield ": still working\n\n"
+
+
+class Board:
+    """The jobs of one server and the worker that runs them."""
+
+    def __init__(self, workspace: Path) -> None:
+        self.workspace = workspace
+        self.jobs: dict[str, Job] = {}
+        self._ids = itertools.count(1)
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._worker: Worker | None = None
+        self.running: Job | None = None
+        self.ready = False  # the worker has loaded the kernels
+
+    def start(self) -> None:
+        self._loop = asyncio.get_running_loop()
+        self._worker = Worker(self._from_worker)
+
+    def _from_worker(self, message: Message) -> None:
+        assert self._loop is not None
+        self._loop.call_soon_threadsafe(self._dispatch, message)
+
+    def _dispatch(self, message: Message) -> None:
+        job_id, event, data = message
+        if event == "ready":
+            self.ready = True
+            return
+        job = self.jobs.get(job_id)
+        if job is None:
+            return
+        if event == "died":
+            event, data = (
+                "failed",
+                {
+                    "message": f"the worker process died (exit code {data['exitcode']}) "
+                    "running this job; a fresh one is starting: try again",
+                    "status": 3,
+                },
+            )
+            self._restart()
+        if "result" in data or event == "progress":
+            data = _finite(data)
+        job.add(event, data)
+        if job.state != "running" and self.running is job:
+            self.running = None
+
+    async def submit(self, kind: str, request: dict[str, Any]) -> Job:
+        if self.running is not None:
+            raise BusyError(
+                f"job {self.running.id} ({self.running.kind}) is running: wait for it or "
+                "cancel it first; the studio runs one job at a time"
+            )
+        assert self._worker is not None
+        job = Job(f"j{next(self._ids)}", kind)
+        self.jobs[job.id] = job
+        self.running = job
+        # A big design could fill the pipe while the worker warms up: off the event loop.
+        await asyncio.to_thread(self._worker.submit, job.id, kind, request, self.workspace)
+        return job
+
+    async def cancel(self, job: Job) -> None:
+        if job.state != "running":
+            return
+        job.add("cancelled", {})
+        self.running = None
+        await asyncio.to_thread(self._restart)
+
+    def _restart(self) -> None:
+        self.ready = False
+        if self._worker is not None:
+            self._worker.kill()
+        log("worker stopped; a fresh one is warming up")
+        self._worker = Worker(self._from_worker)
+
+    def stop(self) -> None:
+        if self.running is not None:
+            self.running.add("cancelled", {})
+            self.running = None
+        if self._worker is not None:
+            self._worker.kill()
+            self._worker = None
+
+
+def _finite(value: Any) -> Any:
+    """JSON has no inf or NaN: they become null."""
+    if isinstance(value, float):
+        return value if value == value and abs(value) != float("inf") else None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    return value

@@ -1,0 +1,287 @@
+// Canvas drawing primitives shared by the two modes: polygons, hatching, joints, ground
+// marks, and a linkage drawn from one crank step of its motion.json.
+
+import { finitePoint, placed, poseOk } from "./geom.js";
+
+export const BODY_COLORS = ["#2563eb", "#d9480f", "#0f9d58", "#7c3aed", "#c2255c", "#0b7285", "#a16207", "#475569"];
+export const LINK_COLORS = ["#4263eb", "#f08c00", "#2f9e44", "#ae3ec9", "#e8590c", "#1098ad", "#c92a2a", "#5c7cfa"];
+export const CRANK_COLOR = "#f59f00";
+export const ERROR_COLOR = "#e03131";
+
+export function bodyColor(i) {
+  return BODY_COLORS[i % BODY_COLORS.length];
+}
+
+export function alpha(hex, a) {
+  const v = parseInt(hex.slice(1), 16);
+  return `rgba(${(v >> 16) & 255}, ${(v >> 8) & 255}, ${v & 255}, ${a})`;
+}
+
+const patterns = new Map();
+
+/** A diagonal hatch pattern in `color` over `background`. */
+export function hatch(ctx, color, background = "transparent", spacing = 7) {
+  const key = `${color}|${background}|${spacing}`;
+  if (patterns.has(key)) return patterns.get(key);
+  const size = spacing * 2;
+  const tile = document.createElement("canvas");
+  tile.width = size;
+  tile.height = size;
+  const t = tile.getContext("2d");
+  if (background !== "transparent") {
+    t.fillStyle = background;
+    t.fillRect(0, 0, size, size);
+  }
+  t.strokeStyle = color;
+  t.lineWidth = 1;
+  t.beginPath();
+  for (let k = -1; k <= 2; k++) {
+    t.moveTo(k * spacing - 1, size + 1);
+    t.lineTo(k * spacing + size + 1, -1);
+  }
+  t.stroke();
+  const pattern = ctx.createPattern(tile, "repeat");
+  patterns.set(key, pattern);
+  return pattern;
+}
+
+export function tracePolygon(ctx, view, pts, closed = true) {
+  ctx.beginPath();
+  pts.forEach((p, i) => {
+    const [x, y] = view.toScreen(p);
+    if (i === 0) ctx.moveTo(x, y);
+    else ctx.lineTo(x, y);
+  });
+  if (closed) ctx.closePath();
+}
+
+/** Fill and stroke a world polygon. style: {fill, stroke, width, dash, closed} */
+export function polygon(ctx, view, pts, style) {
+  if (pts.length < 2) return;
+  tracePolygon(ctx, view, pts, style.closed !== false);
+  if (style.fill && style.closed !== false) {
+    ctx.fillStyle = style.fill;
+    ctx.fill();
+  }
+  if (style.stroke) {
+    ctx.setLineDash(style.dash || []);
+    ctx.lineWidth = style.width || 1.5;
+    ctx.strokeStyle = style.stroke;
+    ctx.lineJoin = "round";
+    ctx.stroke();
+    ctx.setLineDash([]);
+  }
+}
+
+export function polyline(ctx, view, pts, style) {
+  polygon(ctx, view, pts, { ...style, closed: false });
+}
+
+/** A label with a light background at a screen point. */
+export function tag(ctx, text, sx, sy, color = "#1f2937", opts = {}) {
+  ctx.font = opts.font || "600 11px system-ui, sans-serif";
+  const w = ctx.measureText(text).width + 8;
+  const h = 16;
+  ctx.fillStyle = opts.background || "rgba(255,255,255,0.85)";
+  ctx.strokeStyle = color;
+  ctx.lineWidth = 1;
+  ctx.beginPath();
+  ctx.roundRect(sx - w / 2, sy - h / 2, w, h, 4);
+  ctx.fill();
+  if (opts.border !== false) ctx.stroke();
+  ctx.fillStyle = color;
+  ctx.textAlign = "center";
+  ctx.textBaseline = "middle";
+  ctx.fillText(text, sx, sy + 0.5);
+}
+
+export function circle(ctx, sx, sy, r, fill, stroke, width = 1.5) {
+  ctx.beginPath();
+  ctx.arc(sx, sy, r, 0, 2 * Math.PI);
+  if (fill) {
+    ctx.fillStyle = fill;
+    ctx.fill();
+  }
+  if (stroke) {
+    ctx.lineWidth = width;
+    ctx.strokeStyle = stroke;
+    ctx.stroke();
+  }
+}
+
+/** The ground mark under a pivot at a screen point: a small triangle on a hatched base. */
+export function groundMark(ctx, sx, sy, size = 9) {
+  const top = sy + 3;
+  ctx.beginPath();
+  ctx.moveTo(sx, top - 3);
+  ctx.lineTo(sx - size, top + size * 1.3);
+  ctx.lineTo(sx + size, top + size * 1.3);
+  ctx.closePath();
+  ctx.fillStyle = "rgba(255,255,255,0.9)";
+  ctx.fill();
+  ctx.lineWidth = 1.5;
+  ctx.strokeStyle = "#343a40";
+  ctx.stroke();
+  const base = top + size * 1.3;
+  ctx.beginPath();
+  ctx.moveTo(sx - size - 4, base);
+  ctx.lineTo(sx + size + 4, base);
+  for (let x = -size - 2; x <= size + 4; x += 4) {
+    ctx.moveTo(sx + x, base);
+    ctx.lineTo(sx + x - 4, base + 4);
+  }
+  ctx.stroke();
+}
+
+export function joint(ctx, sx, sy, r = 4.5, color = "#212529") {
+  circle(ctx, sx, sy, r, "#ffffff", color, 2);
+}
+
+/** Convex hull (monotone chain) of screen points, for links with three or more joints. */
+function hull(points) {
+  const p = points.slice().sort((a, b) => a[0] - b[0] || a[1] - b[1]);
+  if (p.length < 3) return p;
+  const cross = (o, a, b) => (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0]);
+  const lower = [];
+  for (const q of p) {
+    while (lower.length >= 2 && cross(lower[lower.length - 2], lower[lower.length - 1], q) <= 0) lower.pop();
+    lower.push(q);
+  }
+  const upper = [];
+  for (let i = p.length - 1; i >= 0; i--) {
+    const q = p[i];
+    while (upper.length >= 2 && cross(upper[upper.length - 2], upper[upper.length - 1], q) <= 0) upper.pop();
+    upper.push(q);
+  }
+  upper.pop();
+  lower.pop();
+  return lower.concat(upper);
+}
+
+/** A rigid link through screen points: a thick translucent bar or a rounded plate. */
+export function linkShape(ctx, pts, color, width, opts = {}) {
+  if (pts.length < 2) return;
+  const shape = pts.length === 2 ? pts : hull(pts);
+  ctx.beginPath();
+  shape.forEach(([x, y], i) => (i ? ctx.lineTo(x, y) : ctx.moveTo(x, y)));
+  if (shape.length > 2) ctx.closePath();
+  ctx.lineJoin = "round";
+  ctx.lineCap = "round";
+  if (opts.outline) {
+    ctx.lineWidth = width + 4;
+    ctx.strokeStyle = opts.outline;
+    ctx.stroke();
+  }
+  ctx.lineWidth = width;
+  ctx.strokeStyle = alpha(color, opts.alpha ?? 0.55);
+  ctx.stroke();
+  if (shape.length > 2) {
+    ctx.fillStyle = alpha(color, opts.alpha ?? 0.55);
+    ctx.fill();
+  }
+  ctx.lineCap = "butt";
+}
+
+/**
+ * The linkage at crank step `step` of `motion`: every link through its joints, the crank
+ * highlighted, ground pivots marked, the slider's rail. Bodies are drawn by the caller.
+ */
+export function drawLinkage(ctx, view, linkage, motion, step, bodies = {}) {
+  if (!linkage || !motion || !motion.joints) return;
+  const at = {};
+  for (const [name, track] of Object.entries(motion.joints)) {
+    const p = Array.isArray(track) ? track[Math.min(step, track.length - 1)] : null;
+    if (finitePoint(p)) at[name] = view.toScreen(p);
+  }
+  const joints = linkage.joints || {};
+  const crank = linkage.crank || {};
+  const width = Math.max(6, Math.min(14, 5 * view.scale));
+
+  const slider = linkage.slider;
+  if (slider && finitePoint(slider.origin) && finitePoint(slider.direction)) {
+    const [s0, s1] = Array.isArray(slider.stroke_mm) ? slider.stroke_mm : [0, 0];
+    const pad = Math.max(5, 0.15 * Math.abs(s1 - s0));
+    const a = [slider.origin[0] + (s0 - pad) * slider.direction[0], slider.origin[1] + (s0 - pad) * slider.direction[1]];
+    const b = [slider.origin[0] + (s1 + pad) * slider.direction[0], slider.origin[1] + (s1 + pad) * slider.direction[1]];
+    const [ax, ay] = view.toScreen(a);
+    const [bx, by] = view.toScreen(b);
+    ctx.lineCap = "round";
+    ctx.strokeStyle = "#495057";
+    ctx.lineWidth = 4;
+    ctx.beginPath();
+    ctx.moveTo(ax, ay);
+    ctx.lineTo(bx, by);
+    ctx.stroke();
+    ctx.strokeStyle = "#ced4da";
+    ctx.lineWidth = 1.5;
+    ctx.stroke();
+    ctx.lineCap = "butt";
+  }
+
+  const links = Array.isArray(linkage.links) ? linkage.links : [];
+  // A link that carries a body is rigidly joined to it: dashed ties to the body's centre.
+  for (const link of links) {
+    const b = link.body ? bodies[link.body] : null;
+    const track = link.body && motion.bodies ? motion.bodies[link.body] : null;
+    const pose = Array.isArray(track) ? track[Math.min(step, track.length - 1)] : null;
+    if (!b || !poseOk(pose)) continue;
+    const pts = placed(b.polygon, pose);
+    if (!pts.length) continue;
+    const c = view.toScreen([pts.reduce((a, p) => a + p[0], 0) / pts.length, pts.reduce((a, p) => a + p[1], 0) / pts.length]);
+    ctx.setLineDash([5, 4]);
+    ctx.lineWidth = 2;
+    ctx.strokeStyle = alpha(b.color || "#495057", 0.8);
+    ctx.beginPath();
+    for (const name of link.joints || []) {
+      if (!at[name]) continue;
+      ctx.moveTo(at[name][0], at[name][1]);
+      ctx.lineTo(c[0], c[1]);
+    }
+    ctx.stroke();
+    ctx.setLineDash([]);
+    circle(ctx, c[0], c[1], 3, b.color || "#495057", null);
+  }
+  links.forEach((link, i) => {
+    const names = Array.isArray(link.joints) ? link.joints : [];
+    const pts = names.map((n) => at[n]).filter(Boolean);
+    const isCrank = names.includes(crank.ground) && names.includes(crank.tip) && names.length === 2;
+    if (isCrank) return; // drawn last, on top
+    linkShape(ctx, pts, LINK_COLORS[i % LINK_COLORS.length], width);
+  });
+  if (at[crank.ground] && at[crank.tip]) {
+    linkShape(ctx, [at[crank.ground], at[crank.tip]], CRANK_COLOR, width + 2, {
+      alpha: 0.9,
+      outline: "rgba(120, 70, 0, 0.35)",
+    });
+    // The crank's sweep direction, a small arc about its ground pivot.
+    const [gx, gy] = at[crank.ground];
+    circle(ctx, gx, gy, width + 7, null, alpha(CRANK_COLOR, 0.55), 1.5);
+  }
+
+  for (const [name, j] of Object.entries(joints)) {
+    if (j && j.ground && at[name]) groundMark(ctx, at[name][0], at[name][1]);
+  }
+  if (slider && at[slider.joint]) {
+    const [x, y] = at[slider.joint];
+    ctx.fillStyle = "#ffffff";
+    ctx.strokeStyle = "#343a40";
+    ctx.lineWidth = 2;
+    ctx.beginPath();
+    ctx.rect(x - 8, y - 6, 16, 12);
+    ctx.fill();
+    ctx.stroke();
+  }
+  for (const [name, p] of Object.entries(at)) {
+    const ground = joints[name] && joints[name].ground;
+    joint(ctx, p[0], p[1], ground ? 5 : 4.5, name === crank.tip ? "#b35c00" : "#212529");
+  }
+}
+
+/** A moving body's polygon placed at `pose`, with the given style. */
+export function body(ctx, view, poly, pose, style) {
+  if (!poseOk(pose)) return [];
+  const pts = placed(poly, pose);
+  polygon(ctx, view, pts, style);
+  return pts;
+}
+

@@ -1,0 +1,1678 @@
+/*
+ * linkwright studio: the page's main module (docs/studio-api.md is its server contract).
+ *
+ * Modules: api.js (HTTP, jobs over server-sent events), geom.js (poses, polygons, splines,
+ * field paths), model.js (the design object), view.js (canvas, grid, pan/zoom), draw.js
+ * (drawing), sketch.js (motion-mode canvas and tools), path.js (path-mode canvas).
+ *
+ * data-testid of the controls and results (tests find elements by these):
+ *   header      mode-motion, mode-path, open-design (file input), open-xml (file input),
+ *               example (select), save, session-info,
+ *               path-open-svg (file input), path-open-curve (file input), path-example
+ *   tool row    tool-select, tool-pan, tool-rect, tool-polygon,
+ *               kind-fixed, kind-moving, kind-region, kind-avoid, snap (select),
+ *               fit, delete, undo, redo, path-delete, path-clear
+ *   canvas      canvas (motion), path-canvas (path), cursor, status,
+ *               error (the error box), error-title, error-message, error-field,
+ *               error-close, notice
+ *   design      design-name, check-status, items (list; rows item-<field path>, e.g.
+ *               item-moving_bodies[0], item-moving_bodies[0].linkage_region),
+ *               selection, selection-body, sel-name, sel-delete, add-pose, draw-region,
+ *               edit-poses (hides the shown candidate, to edit the poses on the canvas),
+ *               pose-<i>-x, pose-<i>-y, pose-<i>-theta, pose-<i>-up, pose-<i>-down,
+ *               pose-<i>-delete, pose-row-<i>
+ *               (inputs also carry data-field="<design field path>"; the one an error
+ *               names gets class "invalid", as do item-* rows and pose rows)
+ *   synthesize  mechanism, weights, weight-<name> (number), weight-<name>-slider,
+ *               preset-accuracy, preset-smooth, preset-size, preset-defaults,
+ *               samples, iterations, seed, synthesize, cancel,
+ *               progress, progress-bar, progress-stage, progress-elapsed,
+ *               progress-stats, progress-samples, progress-iteration, progress-cost,
+ *               progress-removed,
+ *               job-status (the last job's outcome; class ok | no | bad | cancelled)
+ *   results     results, run-name, synth-summary, candidates, candidate-<i> (card),
+ *               play, scrub, crank-angle, show-result, pose-errors (table), off (list)
+ *   build       build, verify, fabricate, report, verify-result, verdict, failures,
+ *               verify-figures, torque-png, clearance-png, animation-gif,
+ *               fabricate-result, parts, part-<i>, part-stl-<i>, fabricate-files,
+ *               assembly-3mf, report-result, report-link
+ *   path        path-name, path-count, path-samples, path-time, path-method, path-seed,
+ *               path-run, path-cancel, path-progress, path-progress-bar,
+ *               path-progress-stage, path-progress-elapsed, path-progress-q, path-status,
+ *               path-result, path-run-name, path-q, path-bound, path-play, path-scrub,
+ *               path-angle, path-fourbar, path-files
+ *
+ * window.studio (read-only, for tests and the console; getters return live objects):
+ *   design      the design object being edited (a design.json)
+ *   candidate   the selected candidate (CANDIDATE of the contract) or null
+ *   candidateIndex, frame (the animation's crank step index), playing
+ *   synth       the last SYNTH result, or null
+ *   outputs     {verify, fabricate, report} of the selected candidate
+ *   job         {id, kind, state, progress (its progress fields so far)} of the last job,
+ *               or null
+ *   mode        "motion" | "path"
+ *   selection   {item: field path | null, pose}
+ *   error       {message, field, origin, where: {item, pose, key}} | null
+ *   check       {state: idle | pending | incomplete | ok | bad, summary}
+ *   session     GET /api/session's answer
+ *   params      the synthesis panel's {mechanism, weights, samples, iterations, seed}
+ *   path        {points (control points), curve (the curve.json sent), result (PATH),
+ *               frame, playing}
+ *   toClient(x, y), pathToClient(x, y)   page coordinates of a world point (mm)
+ *   poseHandles(k, i)   {position, rotation}: page coordinates of pose i's handles of
+ *                       moving body k (shown while it is selected and no result animates)
+ *   scale, pathScale    the views' px per mm
+ */
+
+import { ApiError, download, followJob, get, post, readText } from "./api.js";
+import { bodyColor } from "./draw.js";
+import { fieldFromMessage, locateField, num, poseOk, resampleClosed, round } from "./geom.js";
+import { deleteItem, designPoints, editable, emptyDesign, exists, forEditor, incomplete, itemKind, items } from "./model.js";
+import { PathEditor } from "./path.js";
+import { Sketch } from "./sketch.js";
+import { isTyping } from "./view.js";
+
+const $ = (id) => document.querySelector(`[data-testid="${CSS.escape(id)}"]`);
+const WEIGHTS = ["accuracy", "smoothness", "location", "size"];
+const PAPER_WEIGHTS = { accuracy: 1, smoothness: 1, location: 10, size: 1 };
+// The paper's Fig. 11 trade-offs: a) accuracy only, b) smoother at the cost of accuracy and
+// size, c) smaller at the cost of accuracy and smoothness.
+const PRESETS = {
+  accuracy: { accuracy: 1, smoothness: 0, location: 0, size: 0 },
+  smooth: { accuracy: 1, smoothness: 5, location: 0, size: 0 },
+  size: { accuracy: 1, smoothness: 0, location: 0, size: 5 },
+};
+const MOTION_KINDS = new Set(["synth", "verify", "fabricate", "report"]);
+const STEPS_PER_S = 30;
+
+function el(tag, attrs = {}, ...children) {
+  const node = document.createElement(tag);
+  for (const [k, v] of Object.entries(attrs)) {
+    if (v === undefined || v === null || v === false) continue;
+    if (k === "class") node.className = v;
+    else if (k === "text") node.textContent = v;
+    else if (k.startsWith("on")) node.addEventListener(k.slice(2), v);
+    else if (k === "testid") node.dataset.testid = v;
+    else if (k === "field") node.dataset.field = v;
+    else node.setAttribute(k, v === true ? "" : v);
+  }
+  for (const c of children.flat()) {
+    if (c === null || c === undefined || c === false) continue;
+    node.append(c instanceof Node ? c : document.createTextNode(String(c)));
+  }
+  return node;
+}
+
+function fmt(v, digits = 2) {
+  const n = Number(v);
+  if (!Number.isFinite(n)) return "–";
+  return n.toFixed(digits);
+}
+
+function fmtCount(v) {
+  const n = Number(v);
+  return Number.isFinite(n) ? n.toLocaleString("en-US") : "–";
+}
+
+function fmtCost(v) {
+  const n = Number(v);
+  if (!Number.isFinite(n)) return "–";
+  if (n !== 0 && (Math.abs(n) < 1e-3 || Math.abs(n) >= 1e5)) return n.toExponential(2);
+  return n.toPrecision(4);
+}
+
+/** A pose input's text as the design value: a number when it reads as one. */
+function parseValue(text) {
+  const t = text.trim();
+  const v = Number(t);
+  return t !== "" && Number.isFinite(v) ? v : t;
+}
+
+// The application state ---------------------------------------------------------------
+
+const app = {
+  session: null,
+  mode: "motion",
+  design: emptyDesign(),
+  selection: { item: null, pose: 0 },
+  tool: "select",
+  kind: "fixed",
+  snap: 1,
+  undo: [],
+  redo: [],
+  error: null,
+  check: { state: "idle", summary: "" },
+  synth: null,
+  candidateIndex: null,
+  candidate: null,
+  frame: 0,
+  phase: 0,
+  direction: 1,
+  playing: false,
+  showResult: true,
+  outputs: new Map(), // candidate folder -> {verify, fabricate, report}
+  job: null,
+  params: { mechanism: "auto", weights: { ...PAPER_WEIGHTS }, samples: 2000, iterations: 5, seed: 0, candidates: 4 },
+  path: { result: null, frame: 0, phase: 0, playing: false },
+
+  // Used by the sketch --------------------------------------------------------------
+  snapshot() {
+    return JSON.stringify(this.design);
+  },
+  commit(edit) {
+    const before = this.snapshot();
+    edit(this.design);
+    this.commitFrom(before);
+  },
+  commitFrom(before) {
+    if (before === this.snapshot()) {
+      refresh();
+      return;
+    }
+    this.undo.push(before);
+    if (this.undo.length > 300) this.undo.shift();
+    this.redo = [];
+    designChanged();
+  },
+  dragging() {
+    sketch.render();
+    renderSelection();
+  },
+  select(item, pose = 0) {
+    this.selection = { item, pose };
+    refresh();
+  },
+  animating() {
+    return !!(this.candidate && this.showResult);
+  },
+  regionTarget() {
+    const k = this.selection.item ? itemKind(this.selection.item) : null;
+    if (k && k.body !== null && k.body !== undefined) return k.body;
+    return this.design.moving_bodies.length === 1 ? 0 : null;
+  },
+  errorWhere() {
+    return this.error ? this.error.where : null;
+  },
+  cursor(w) {
+    $("cursor").textContent = w ? `x ${fmt(w[0], 1)}  y ${fmt(w[1], 1)} mm` : "";
+  },
+  notify(message) {
+    notify(message);
+  },
+  pathChanged(shape) {
+    renderPathPanel();
+    pathEditor.render();
+    if (shape) $("path-status").hidden = true;
+  },
+};
+
+const sketch = new Sketch(app, $("canvas"));
+const pathEditor = new PathEditor(app, $("path-canvas"));
+
+// History and checking ------------------------------------------------------------------
+
+function designChanged() {
+  fixSelection();
+  refresh();
+  scheduleCheck("design");
+}
+
+function fixSelection() {
+  const sel = app.selection;
+  if (sel.item && !exists(app.design, sel.item)) app.selection = { item: null, pose: 0 };
+  const k = app.selection.item ? itemKind(app.selection.item) : null;
+  if (k && k.type === "moving") {
+    const n = (app.design.moving_bodies[k.body].poses || []).length;
+    app.selection.pose = Math.max(0, Math.min(app.selection.pose, n - 1));
+  }
+}
+
+function undo() {
+  if (!app.undo.length) return;
+  app.redo.push(app.snapshot());
+  app.design = JSON.parse(app.undo.pop());
+  designChanged();
+}
+
+function redo() {
+  if (!app.redo.length) return;
+  app.undo.push(app.snapshot());
+  app.design = JSON.parse(app.redo.pop());
+  designChanged();
+}
+
+/** The design as synthesis (or a saved file) gets it: the panel's settings written in. */
+function withParams(design, forSynth) {
+  const d = structuredClone(design);
+  d.mechanism = app.params.mechanism;
+  d.weights = { ...app.params.weights };
+  if (forSynth) {
+    d.search = { ...(d.search || {}), samples: app.params.samples, iterations: app.params.iterations, seed: app.params.seed };
+  }
+  return d;
+}
+
+let checkTimer = null;
+let checkSeq = 0;
+
+function scheduleCheck(origin, delay = 300) {
+  clearTimeout(checkTimer);
+  app.check = { state: "pending", summary: "checking…" };
+  renderCheck();
+  checkTimer = setTimeout(() => runCheck(origin), delay);
+}
+
+/** Ask the server whether the design reads; `raw` (an opened file as written) in its place. */
+async function runCheck(origin = "design", raw = undefined) {
+  clearTimeout(checkTimer);
+  const seq = ++checkSeq;
+  const why = incomplete(app.design);
+  if (why && origin === "design") {
+    app.check = { state: "incomplete", summary: `Sketch in progress: ${why}.` };
+    clearError("design");
+    clearError("open");
+    renderCheck();
+    return;
+  }
+  app.check = { state: "pending", summary: "checking…" };
+  renderCheck();
+  try {
+    const design = raw !== undefined ? raw : withParams(app.design, false);
+    const answer = await post("/api/design/check", { design });
+    if (seq !== checkSeq) return;
+    app.check = { state: "ok", summary: answer && answer.summary ? answer.summary : "valid" };
+    clearError("design");
+    clearError("open");
+  } catch (exc) {
+    if (seq !== checkSeq) return;
+    if (exc instanceof ApiError && exc.status === 422) {
+      app.check = { state: "bad", summary: exc.message };
+      showError(exc, origin === "open" ? "open" : "design");
+    } else {
+      app.check = { state: "idle", summary: "" };
+      showError(exc, "server");
+    }
+  }
+  renderCheck();
+}
+
+// Errors and notices ------------------------------------------------------------------
+
+const ERROR_TITLES = {
+  design: "The design does not check",
+  open: "Could not open the file",
+  job: "The job could not run",
+  server: "Server",
+  path: "Path",
+};
+
+function showError(exc, origin) {
+  const message = exc && exc.message ? exc.message : String(exc);
+  const field = (exc && exc.field) || fieldFromMessage(message);
+  const where = field ? locateField(field) : null;
+  app.error = { message, field: field || null, source: exc && exc.source ? exc.source : null, origin, where };
+  if (where && where.item && exists(app.design, where.item) && origin === "open") {
+    app.selection = { item: where.item, pose: where.pose ?? 0 };
+  } else if (where && where.item && origin === "design" && where.pose !== null) {
+    const k = itemKind(where.item);
+    const sel = app.selection.item ? itemKind(app.selection.item) : null;
+    if (k && sel && k.type === "moving" && sel.type === "moving" && k.body === sel.body) app.selection.pose = where.pose;
+  }
+  refresh();
+}
+
+function clearError(origin) {
+  if (!app.error || (origin && app.error.origin !== origin)) return;
+  app.error = null;
+  refresh();
+}
+
+function describeWhere(where) {
+  if (!where || !where.field) return "";
+  const d = app.design;
+  const parts = [];
+  const k = where.item ? itemKind(where.item) : null;
+  if (!k && !["name", "mechanism", "weights", "search", "format", "units"].includes(where.key)) return `at ${where.field}`;
+  if (k) {
+    if (k.type === "fixed") parts.push(`fixed body ${JSON.stringify(d.fixed_bodies[k.index]?.name ?? k.index)}`);
+    else if (k.type === "avoid") parts.push(`avoid region ${k.index + 1}`);
+    else {
+      const name = d.moving_bodies[k.body]?.name ?? k.body;
+      if (k.type === "moving") parts.push(`moving body ${JSON.stringify(name)}`);
+      else if (k.type === "region") parts.push(`the linkage region of ${JSON.stringify(name)}`);
+      else parts.push(`avoid region ${k.index + 1} of ${JSON.stringify(name)}`);
+    }
+  }
+  if (where.pose !== null && where.pose !== undefined) parts.push(`key pose ${where.pose + 1}`);
+  if (where.key && !(where.key === "polygon" || where.key === where.item)) parts.push(where.key);
+  return `at ${where.field}${parts.length ? ` (${parts.join(", ")})` : ""}`;
+}
+
+function renderError() {
+  const box = $("error");
+  const e = app.error;
+  box.hidden = !e;
+  if (!e) return;
+  $("error-title").textContent = ERROR_TITLES[e.origin] || "Error";
+  $("error-message").textContent = e.message;
+  $("error-field").textContent = describeWhere(e.where);
+}
+
+function markInvalid() {
+  document.querySelectorAll(".invalid").forEach((n) => n.classList.remove("invalid"));
+  const e = app.error;
+  if (!e || !e.field) return;
+  document.querySelectorAll("[data-field]").forEach((n) => {
+    if (n.dataset.field === e.field) n.classList.add("invalid");
+  });
+  const where = e.where;
+  if (where && where.item) {
+    const row = document.querySelector(`[data-testid="${CSS.escape(`item-${where.item}`)}"]`);
+    if (row) row.classList.add("invalid");
+    if (where.pose !== null && app.selection.item === where.item) {
+      const tr = $(`pose-row-${where.pose}`);
+      if (tr) tr.classList.add("invalid");
+    }
+  }
+}
+
+let noticeTimer = null;
+function notify(message) {
+  const n = $("notice");
+  n.textContent = message;
+  n.hidden = false;
+  clearTimeout(noticeTimer);
+  noticeTimer = setTimeout(() => {
+    n.hidden = true;
+  }, 3500);
+}
+
+const statusByMode = { motion: "", path: "" };
+
+/** The status bar's text for a mode (the current one by default). */
+function status(text, mode = app.mode) {
+  statusByMode[mode] = text || "";
+  if (mode === app.mode) $("status").textContent = statusByMode[mode];
+}
+
+// Panels ---------------------------------------------------------------------------------
+
+function refresh() {
+  renderDesignPanel();
+  renderItems();
+  renderSelection();
+  renderError();
+  renderCheck();
+  renderButtons();
+  markInvalid();
+  sketch.render();
+}
+
+function renderDesignPanel() {
+  const name = $("design-name");
+  if (document.activeElement !== name) name.value = app.design.name ?? "";
+}
+
+function renderCheck() {
+  const box = $("check-status");
+  const c = app.check;
+  box.className = `check ${c.state === "ok" ? "ok" : c.state === "bad" ? "bad" : c.state === "pending" ? "pending" : ""}`;
+  box.dataset.state = c.state;
+  const label = { ok: "✓ Valid design. ", bad: "✗ ", pending: "", incomplete: "", idle: "" }[c.state] ?? "";
+  box.textContent = c.state === "idle" ? "Draw a fixed body, a moving body, its linkage region and key poses." : `${label}${c.summary}`;
+}
+
+function renderItems() {
+  const list = $("items");
+  list.replaceChildren();
+  const all = items(app.design);
+  if (!all.length) {
+    list.append(el("li", { class: "empty", text: "No items yet." }));
+    return;
+  }
+  const typeLabel = { fixed: "fixed", moving: "moving", region: "linkage region", avoid: "avoid", bodyavoid: "avoid (own)" };
+  for (const it of all) {
+    const swatch = el("i", { class: `sw sw-${it.type === "bodyavoid" ? "avoid" : it.type}` });
+    if (it.type === "moving" || it.type === "region") {
+      swatch.style.borderColor = bodyColor(it.body);
+      if (it.type === "moving") swatch.style.background = `${bodyColor(it.body)}40`;
+    }
+    let label = it.name;
+    if (it.type === "moving") {
+      const n = (app.design.moving_bodies[it.body].poses || []).length;
+      label = `${it.name} · ${n} pose${n === 1 ? "" : "s"}`;
+    }
+    const li = el(
+      "li",
+      {
+        class: `${app.selection.item === it.path ? "selected" : ""} ${it.type === "region" || it.type === "bodyavoid" ? "child" : ""}`,
+        testid: `item-${it.path}`,
+        onclick: () => app.select(it.path, 0),
+      },
+      swatch,
+      el("span", { text: it.type === "region" ? "linkage region" : label }),
+      el("span", { class: "type", text: typeLabel[it.type] }),
+    );
+    list.append(li);
+  }
+}
+
+let selectionKey = "";
+
+function renderSelection() {
+  const host = $("selection-body");
+  const sel = app.selection;
+  const d = app.design;
+  const kind = sel.item && exists(d, sel.item) ? itemKind(sel.item) : null;
+  const poses = kind && kind.type === "moving" ? d.moving_bodies[kind.body].poses || [] : [];
+  const key = kind ? `${sel.item}|${poses.length}|${sel.pose}` : "none";
+  if (key === selectionKey && host.childElementCount) {
+    updateSelectionValues(kind, poses);
+    return;
+  }
+  selectionKey = key;
+  host.replaceChildren();
+  if (!kind) {
+    host.append(el("p", { class: "hint", text: "Nothing selected. Pick a tool and what it draws above, then draw on the canvas; click an item to select it." }));
+    return;
+  }
+  const nameField = (obj, field) =>
+    el(
+      "label",
+      { class: "field" },
+      el("span", { text: "Name" }),
+      el("input", {
+        type: "text",
+        testid: "sel-name",
+        field,
+        value: obj.name ?? "",
+        spellcheck: "false",
+        onchange: (e) => {
+          const value = e.target.value;
+          app.commit(() => {
+            obj.name = value;
+          });
+        },
+      }),
+    );
+  if (kind.type === "fixed") {
+    const b = d.fixed_bodies[kind.index];
+    host.append(
+      nameField(b, `${sel.item}.name`),
+      el("div", { class: "kv" }, el("span", { text: "Fixed body" }), el("b", { text: `${(b.polygon || []).length} vertices` })),
+      el("p", { class: "hint", text: "Drag it to move it, or drag a vertex." }),
+      el("div", { class: "row-actions" }, el("button", { type: "button", testid: "sel-delete", onclick: deleteSelection, text: "Delete body" })),
+    );
+    return;
+  }
+  if (kind.type === "avoid" || kind.type === "region" || kind.type === "bodyavoid") {
+    const owner = kind.body !== null ? d.moving_bodies[kind.body] : null;
+    const what = kind.type === "region" ? `Linkage region of ${owner.name}` : owner ? `Avoid region of ${owner.name}` : "Avoid region";
+    const poly = kind.type === "region" ? owner.linkage_region : kind.type === "avoid" ? d.avoid_regions[kind.index] : owner.avoid_regions[kind.index];
+    host.append(
+      el("div", { class: "kv" }, el("span", { text: what }), el("b", { text: `${(poly || []).length} vertices` })),
+      el("p", {
+        class: "hint",
+        text: kind.type === "region" ? "The linkage's pivots are placed inside this polygon." : "No link may pass through this region.",
+      }),
+      el(
+        "div",
+        { class: "row-actions" },
+        owner ? el("button", { type: "button", onclick: () => app.select(`moving_bodies[${kind.body}]`, 0), text: `Select ${owner.name}` }) : null,
+        el("button", { type: "button", testid: "sel-delete", onclick: deleteSelection, text: "Delete region" }),
+      ),
+    );
+    return;
+  }
+  // A moving body and its key poses.
+  const k = kind.body;
+  const b = d.moving_bodies[k];
+  if (app.animating()) {
+    host.append(
+      el(
+        "div",
+        { class: "note" },
+        "A candidate is shown over the sketch; its pose handles are hidden. ",
+        el("button", {
+          type: "button",
+          testid: "edit-poses",
+          onclick: () => {
+            app.showResult = false;
+            $("show-result").checked = false;
+            selectionKey = "";
+            refresh();
+          },
+          text: "Edit poses",
+        }),
+      ),
+    );
+  }
+  const table = el(
+    "table",
+    { class: "poses", testid: "poses" },
+    el("thead", {}, el("tr", {}, el("th", {}), el("th", { text: "x mm" }), el("th", { text: "y mm" }), el("th", { text: "θ deg" }), el("th", {}))),
+  );
+  const tbody = el("tbody");
+  poses.forEach((pose, i) => {
+    const input = (key, label) =>
+      el("input", {
+        type: "text",
+        inputmode: "decimal",
+        spellcheck: "false",
+        testid: `pose-${i}-${key === "theta_deg" ? "theta" : key}`,
+        field: `moving_bodies[${k}].poses[${i}].${key}`,
+        "aria-label": `pose ${i + 1} ${label}`,
+        value: pose && pose[key] !== undefined ? String(pose[key]) : "",
+        onfocus: () => {
+          if (app.selection.pose !== i) {
+            app.selection.pose = i;
+            selectionKey = `${sel.item}|${poses.length}|${i}`;
+            document.querySelectorAll(".poses tr.current").forEach((n) => n.classList.remove("current"));
+            document.querySelector(`[data-testid="pose-row-${i}"]`)?.classList.add("current");
+            sketch.render();
+          }
+        },
+        onchange: (e) => {
+          const value = parseValue(e.target.value);
+          app.commit((dd) => {
+            dd.moving_bodies[k].poses[i][key] = value;
+          });
+        },
+      });
+    const op = (label, title, testid, disabled, action) =>
+      el("button", { type: "button", title, testid, disabled, onclick: action, text: label });
+    const swatch = el("span", { text: `${i + 1}` });
+    swatch.style.background = bodyColor(k);
+    tbody.append(
+      el(
+        "tr",
+        { class: i === sel.pose ? "current" : "", testid: `pose-row-${i}`, onclick: (e) => {
+          if (e.target.tagName !== "INPUT" && e.target.tagName !== "BUTTON") app.select(sel.item, i);
+        } },
+        el("td", { class: "n" }, swatch),
+        el("td", {}, input("x", "x")),
+        el("td", {}, input("y", "y")),
+        el("td", {}, input("theta_deg", "theta")),
+        el(
+          "td",
+          { class: "ops" },
+          op("↑", "Move up", `pose-${i}-up`, i === 0, () => movePose(k, i, -1)),
+          op("↓", "Move down", `pose-${i}-down`, i === poses.length - 1, () => movePose(k, i, 1)),
+          op("✕", "Delete this pose", `pose-${i}-delete`, poses.length <= 1, () => deletePose(k, i)),
+        ),
+      ),
+    );
+  });
+  table.append(tbody);
+  const regionMissing = !Array.isArray(b.linkage_region) || b.linkage_region.length < 3;
+  host.append(
+    nameField(b, `${sel.item}.name`),
+    el("div", { class: "kv" }, el("span", { text: "Moving body" }), el("b", { text: `${(b.polygon || []).length} vertices` })),
+    el("h3", { text: "Key poses" }),
+    table,
+    el(
+      "div",
+      { class: "row-actions" },
+      el("button", { type: "button", testid: "add-pose", onclick: () => addPose(k), text: "+ Add pose" }),
+      el("button", {
+        type: "button",
+        testid: "draw-region",
+        class: regionMissing ? "primary" : "",
+        onclick: () => {
+          setKind("region");
+          setTool("rect");
+          notify(`Drag a rectangle for ${b.name}'s linkage region`);
+        },
+        text: regionMissing ? "Draw linkage region" : "Redraw region",
+      }),
+      el("button", { type: "button", testid: "sel-delete", onclick: deleteSelection, text: "Delete body" }),
+    ),
+    el("p", { class: "hint", text: "Drag a numbered handle to move a pose, its round end to turn it (Shift: 15° steps). Each body's polygon is in its own frame; pose i places it." }),
+  );
+  markInvalid();
+}
+
+function updateSelectionValues(kind, poses) {
+  const active = document.activeElement;
+  if (kind && kind.type === "moving") {
+    poses.forEach((pose, i) => {
+      for (const [key, id] of [["x", "x"], ["y", "y"], ["theta_deg", "theta"]]) {
+        const input = $(`pose-${i}-${id}`);
+        if (input && input !== active) input.value = pose && pose[key] !== undefined ? String(pose[key]) : "";
+      }
+    });
+  }
+  const name = $("sel-name");
+  if (name && name !== active && kind) {
+    const obj = kind.type === "fixed" ? app.design.fixed_bodies[kind.index] : kind.type === "moving" ? app.design.moving_bodies[kind.body] : null;
+    if (obj) name.value = obj.name ?? "";
+  }
+}
+
+function addPose(k) {
+  const b = app.design.moving_bodies[k];
+  const poses = b.poses || [];
+  const last = poses[poses.length - 1] || { x: 0, y: 0, theta_deg: 0 };
+  let reach = 10;
+  for (const p of Array.isArray(b.polygon) ? b.polygon : []) reach = Math.max(reach, Math.hypot(num(p[0]) || 0, num(p[1]) || 0));
+  const offset = Math.max(5, Math.round(reach * 0.6));
+  const next = poseOk(last)
+    ? { x: round(num(last.x) + offset, 3), y: round(num(last.y) + offset, 3), theta_deg: num(last.theta_deg) }
+    : { x: 0, y: 0, theta_deg: 0 };
+  app.commit((d) => {
+    d.moving_bodies[k].poses.push(next);
+  });
+  app.select(`moving_bodies[${k}]`, app.design.moving_bodies[k].poses.length - 1);
+}
+
+function movePose(k, i, delta) {
+  const j = i + delta;
+  app.commit((d) => {
+    const poses = d.moving_bodies[k].poses;
+    if (j < 0 || j >= poses.length) return;
+    [poses[i], poses[j]] = [poses[j], poses[i]];
+  });
+  app.select(`moving_bodies[${k}]`, j);
+}
+
+function deletePose(k, i) {
+  app.commit((d) => {
+    d.moving_bodies[k].poses.splice(i, 1);
+  });
+  app.select(`moving_bodies[${k}]`, Math.max(0, i - 1));
+}
+
+function deleteSelection() {
+  const item = app.selection.item;
+  if (!item) return;
+  app.commit((d) => {
+    deleteItem(d, item);
+  });
+  app.select(null, 0);
+}
+
+function renderButtons() {
+  $("undo").disabled = !app.undo.length;
+  $("redo").disabled = !app.redo.length;
+  $("delete").disabled = !app.selection.item;
+  const running = !!(app.job && app.job.state === "running");
+  const motionJob = running && MOTION_KINDS.has(app.job.kind);
+  $("synthesize").disabled = running;
+  $("cancel").disabled = !motionJob;
+  for (const id of ["verify", "fabricate", "report"]) $(id).disabled = running || !app.candidate;
+  $("path-run").disabled = running;
+  $("path-cancel").disabled = !(running && app.job.kind === "path");
+  $("path-delete").disabled = pathEditor.selected === null;
+}
+
+// Tools --------------------------------------------------------------------------------
+
+function setTool(tool) {
+  app.tool = tool;
+  document.body.classList.toggle("drawing", tool === "rect" || tool === "polygon");
+  if (tool !== "polygon" && tool !== "rect") sketch.cancelDraft();
+  document.querySelectorAll("[data-tool]").forEach((b) => b.classList.toggle("active", b.dataset.tool === tool));
+  const cursor = tool === "pan" ? "grab" : tool === "select" ? "default" : "crosshair";
+  $("canvas").style.cursor = cursor;
+}
+
+function setKind(kind) {
+  app.kind = kind;
+  document.querySelectorAll("[data-kind]").forEach((b) => b.classList.toggle("active", b.dataset.kind === kind));
+}
+
+function fit() {
+  if (app.mode === "path") {
+    const pts = pathEditor.allPoints();
+    if (!pathEditor.view.fit(pts)) defaultView(pathEditor.view);
+    return;
+  }
+  const pts = designPoints(app.design);
+  const c = app.candidate;
+  if (c && c.motion && c.motion.joints) {
+    for (const track of Object.values(c.motion.joints)) if (Array.isArray(track)) pts.push(...track);
+  }
+  if (!sketch.view.fit(pts)) defaultView(sketch.view);
+}
+
+function defaultView(view) {
+  view.fit([
+    [-20, -20],
+    [260, 180],
+  ]);
+}
+
+// Opening and saving -------------------------------------------------------------------
+
+/** Load a design into the sketch (undoable); clears results that belonged to another. */
+function loadDesign(raw, { keepResults = false } = {}) {
+  const before = app.snapshot();
+  app.design = forEditor(raw);
+  app.selection = { item: null, pose: 0 };
+  if (!keepResults) clearResults();
+  app.params.mechanism = ["auto", "multibar", "slider_crank"].includes(raw.mechanism) ? raw.mechanism : "auto";
+  const weights = raw.weights && typeof raw.weights === "object" ? raw.weights : {};
+  for (const key of WEIGHTS) {
+    const v = num(weights[key]);
+    app.params.weights[key] = Number.isFinite(v) ? v : defaultWeights()[key];
+  }
+  const seed = num(raw.search && raw.search.seed);
+  app.params.seed = Number.isInteger(seed) ? seed : 0;
+  renderParams();
+  if (before !== app.snapshot()) {
+    app.undo.push(before);
+    app.redo = [];
+  }
+  fixSelection();
+  refresh();
+  fit();
+}
+
+async function openDesignFile(file) {
+  let raw;
+  try {
+    raw = JSON.parse(await readText(file));
+  } catch (exc) {
+    showError({ message: `${file.name}: not a JSON file (${exc.message})` }, "open");
+    return;
+  }
+  await openDesignObject(raw, file.name);
+}
+
+async function openDesignObject(raw, label) {
+  if (!editable(raw)) {
+    // Not drawable: the server says what is wrong with it.
+    try {
+      const answer = await post("/api/design/check", { design: raw });
+      loadDesign(answer.design);
+      await runCheck("open");
+    } catch (exc) {
+      showError(exc, "open");
+    }
+    return;
+  }
+  loadDesign(raw);
+  status(`opened ${label}`);
+  await runCheck("open", raw);
+}
+
+async function importXml(file) {
+  try {
+    const text = await readText(file);
+    const answer = await post("/api/import/xml", { xml: text, mm_per_unit: 10 });
+    loadDesign(answer.design);
+    status(`imported ${file.name}`);
+    await runCheck("open");
+  } catch (exc) {
+    showError(exc, "open");
+  }
+}
+
+async function openExample(name) {
+  try {
+    const answer = await get(`/api/examples/${encodeURIComponent(name)}`);
+    loadDesign(answer.design);
+    status(`example ${name}`);
+    await runCheck("open");
+  } catch (exc) {
+    showError(exc, "open");
+  }
+}
+
+function saveDesign() {
+  const d = withParams(app.design, false);
+  const name = (typeof d.name === "string" && d.name.trim() ? d.name.trim() : "design").replace(/[^\w.-]+/g, "_");
+  download(`${name}.json`, `${JSON.stringify(d, null, 2)}\n`);
+  status(`saved ${name}.json`);
+}
+
+// Synthesis parameters -------------------------------------------------------------------
+
+function defaultWeights() {
+  const w = app.session && app.session.defaults && app.session.defaults.weights;
+  return { ...PAPER_WEIGHTS, ...(w || {}) };
+}
+
+function buildWeights() {
+  const host = $("weights");
+  host.replaceChildren();
+  for (const key of WEIGHTS) {
+    const slider = el("input", { type: "range", min: "0", max: "20", step: "0.1", testid: `weight-${key}-slider`, "aria-label": `${key} weight` });
+    const box = el("input", { type: "number", min: "0", step: "any", testid: `weight-${key}`, field: `weights.${key}`, "aria-label": `${key} weight value` });
+    slider.addEventListener("input", () => {
+      app.params.weights[key] = Number(slider.value);
+      box.value = slider.value;
+      markPreset();
+    });
+    box.addEventListener("change", () => {
+      const v = Number(box.value);
+      if (box.value.trim() !== "" && Number.isFinite(v) && v >= 0) app.params.weights[key] = v;
+      renderParams();
+      scheduleCheck("design");
+    });
+    host.append(el("label", { for: undefined, text: key }), slider, box);
+  }
+}
+
+function renderParams() {
+  const p = app.params;
+  $("mechanism").value = p.mechanism;
+  for (const key of WEIGHTS) {
+    const v = p.weights[key];
+    $(`weight-${key}-slider`).value = String(Math.min(20, v));
+    $(`weight-${key}`).value = String(v);
+  }
+  $("samples").value = String(p.samples);
+  $("iterations").value = String(p.iterations);
+  $("seed").value = String(p.seed);
+  markPreset();
+}
+
+function markPreset() {
+  const same = (w) => WEIGHTS.every((k) => Number(app.params.weights[k]) === Number(w[k]));
+  $("preset-accuracy").classList.toggle("active", same(PRESETS.accuracy));
+  $("preset-smooth").classList.toggle("active", same(PRESETS.smooth));
+  $("preset-size").classList.toggle("active", same(PRESETS.size));
+  $("preset-defaults").classList.toggle("active", same(defaultWeights()));
+}
+
+function readIntegers() {
+  const read = (id, fallback, min) => {
+    const v = Number($(id).value);
+    return Number.isInteger(v) && v >= min ? v : fallback;
+  };
+  app.params.samples = read("samples", app.params.samples, 1);
+  app.params.iterations = read("iterations", app.params.iterations, 0);
+  app.params.seed = read("seed", app.params.seed, 0);
+  renderParams();
+}
+
+// Jobs ---------------------------------------------------------------------------------
+
+async function startJob(body, extra = {}) {
+  if (app.job && app.job.state === "running") {
+    notify(`job ${app.job.id} (${app.job.kind}) is still running`);
+    return;
+  }
+  const kind = body.kind;
+  const isPath = kind === "path";
+  const statusBox = $(isPath ? "path-status" : "job-status");
+  statusBox.hidden = true;
+  clearError("job");
+  let answer;
+  try {
+    answer = await post("/api/jobs", body);
+  } catch (exc) {
+    showError(exc, "job");
+    statusBox.hidden = false;
+    statusBox.className = "job-status bad";
+    statusBox.textContent = exc.message;
+    return;
+  }
+  const job = { id: answer.job, kind, state: "running", started: performance.now(), progress: null, ...extra };
+  app.job = job;
+  showProgress(kind, { stage: "starting", fraction: 0, elapsed_s: 0 });
+  renderButtons();
+  job.follower = followJob(job.id, {
+    progress: (p) => {
+      // Each stage reports its own fields: keep the last known value of every one.
+      job.progress = { ...(job.progress || {}), ...p };
+      showProgress(kind, job.progress);
+    },
+    done: (result) => finishJob(job, "done", result),
+    failed: (f) => finishJob(job, "failed", f),
+    cancelled: () => finishJob(job, "cancelled"),
+  });
+}
+
+function showProgress(kind, p) {
+  const isPath = kind === "path";
+  const prefix = isPath ? "path-progress" : "progress";
+  $(prefix).hidden = false;
+  const fraction = Number(p.fraction);
+  const bar = $(`${prefix}-bar`);
+  bar.parentElement.classList.toggle("indeterminate", !Number.isFinite(fraction));
+  if (Number.isFinite(fraction)) bar.style.width = `${Math.round(Math.max(0, Math.min(1, fraction)) * 100)}%`;
+  $(`${prefix}-stage`).textContent = `${kind}${p.stage ? ` · ${p.stage}` : ""}`;
+  $(`${prefix}-elapsed`).textContent = Number.isFinite(Number(p.elapsed_s)) ? `${fmt(p.elapsed_s, 1)} s` : "";
+  if (isPath) {
+    $("path-progress-q").textContent = p.best_q !== undefined && p.best_q !== null ? `${fmt(p.best_q, 3)} %` : "–";
+    return;
+  }
+  const synth = kind === "synth";
+  $("progress-stats").hidden = !synth;
+  $("progress-removed").hidden = !synth;
+  if (!synth) return;
+  $("progress-samples").textContent =
+    p.samples !== undefined ? `${fmtCount(p.samples)}${p.valid !== undefined ? ` · ${fmtCount(p.valid)} ok` : ""}` : "–";
+  $("progress-samples").title = `${fmtCount(p.samples)} of ${fmtCount(app.params.samples)} drawn; ${fmtCount(p.valid)} valid`;
+  $("progress-iteration").textContent = p.iteration !== undefined ? `${p.iteration} / ${app.params.iterations}` : "–";
+  $("progress-cost").textContent = p.best_cost !== undefined && p.best_cost !== null ? fmtCost(p.best_cost) : "–";
+  const removed = $("progress-removed");
+  removed.replaceChildren();
+  if (p.removed && typeof p.removed === "object") {
+    for (const [name, count] of Object.entries(p.removed)) {
+      removed.append(el("span", { title: `samples rejected by the ${name} constraint` }, `${name.replace(/_/g, " ")} `, el("b", { text: fmtCount(count) })));
+    }
+  }
+}
+
+function finishJob(job, outcome, data) {
+  job.state = outcome === "done" ? "done" : outcome;
+  const isPath = job.kind === "path";
+  const statusBox = $(isPath ? "path-status" : "job-status");
+  const elapsed = (performance.now() - job.started) / 1000;
+  const prefix = isPath ? "path-progress" : "progress";
+  $(`${prefix}-bar`).parentElement.classList.remove("indeterminate");
+  statusBox.hidden = false;
+  statusBox.dataset.outcome = outcome;
+  if (outcome === "done") {
+    $(`${prefix}-bar`).style.width = "100%";
+    $(`${prefix}-stage`).textContent = `${job.kind} · done`;
+    statusBox.className = "job-status ok";
+    statusBox.textContent = `${job.kind} done in ${fmt(elapsed, 1)} s`;
+    onResult(job, data);
+  } else if (outcome === "failed") {
+    const f = data || {};
+    $(`${prefix}-stage`).textContent = `${job.kind} · ${f.status === 1 ? "no answer" : "failed"}`;
+    if (f.status === 1) {
+      // The work ran and its answer is no: an answer, not a crash.
+      statusBox.className = "job-status no";
+      statusBox.textContent = job.kind === "synth" ? `No linkage found: ${f.message}` : f.message;
+      if (job.kind === "verify") setOutputs(job.candidate, { verify: { passed: false, failures: [f.message], files: {} } });
+    } else {
+      statusBox.className = "job-status bad";
+      statusBox.textContent = f.message || "the job failed";
+      showError({ message: f.message || "the job failed" }, "job");
+    }
+  } else {
+    $(`${prefix}-stage`).textContent = `${job.kind} · cancelled`;
+    statusBox.className = "job-status cancelled";
+    statusBox.textContent = `${job.kind} cancelled after ${fmt(elapsed, 1)} s`;
+  }
+  renderButtons();
+}
+
+function onResult(job, result) {
+  if (!result) return;
+  if (job.kind === "synth") {
+    showSynth(result);
+    $("results").scrollIntoView({ block: "start", behavior: "smooth" });
+  } else if (job.kind === "path") {
+    showPathResult(result);
+  } else {
+    setOutputs(job.candidate, { [job.kind]: result });
+  }
+}
+
+async function cancelJob() {
+  const job = app.job;
+  if (!job || job.state !== "running") return;
+  try {
+    const answer = await post(`/api/jobs/${encodeURIComponent(job.id)}/cancel`);
+    if (answer && answer.state === "cancelled" && job.follower) job.follower.settle({ state: "cancelled" });
+  } catch (exc) {
+    showError(exc, "job");
+  }
+}
+
+function synthesize() {
+  readIntegers();
+  const why = incomplete(app.design);
+  if (why) {
+    notify(`Not a design yet: ${why}`);
+    return;
+  }
+  const design = withParams(app.design, true);
+  startJob({
+    kind: "synth",
+    design,
+    samples: app.params.samples,
+    iterations: app.params.iterations,
+    seed: app.params.seed,
+    candidates: app.params.candidates,
+  });
+}
+
+function candidateJob(kind) {
+  const c = app.candidate;
+  if (!c || !app.synth) return;
+  startJob({ kind, run: app.synth.run, candidate: c.index }, { candidate: c });
+}
+
+// Results ------------------------------------------------------------------------------
+
+function clearResults() {
+  app.synth = null;
+  app.candidate = null;
+  app.candidateIndex = null;
+  app.playing = false;
+  app.frame = 0;
+  $("results").hidden = true;
+  $("build").hidden = true;
+}
+
+function worstError(c) {
+  let mm = 0;
+  let deg = 0;
+  for (const list of Object.values(c.pose_errors || {})) {
+    for (const e of Array.isArray(list) ? list : []) {
+      mm = Math.max(mm, Math.abs(num(e.position_mm)) || 0);
+      deg = Math.max(deg, Math.abs(num(e.angle_deg)) || 0);
+    }
+  }
+  return { mm, deg };
+}
+
+function showSynth(synth, { select = 0 } = {}) {
+  app.synth = synth;
+  const list = $("candidates");
+  list.replaceChildren();
+  const cands = Array.isArray(synth.candidates) ? synth.candidates : [];
+  $("results").hidden = false;
+  $("run-name").textContent = synth.run || "";
+  const rec = synth.record || {};
+  const counts = rec.counts || {};
+  const times = rec.times_s || {};
+  const bits = [];
+  if (counts.valid !== undefined && counts.samples !== undefined) bits.push(`${fmtCount(counts.valid)} of ${fmtCount(counts.samples)} samples valid`);
+  if (times.total !== undefined) bits.push(`${fmt(times.total, 1)} s`);
+  $("synth-summary").textContent = bits.length ? bits.join(" · ") : synth.summary || "";
+  $("synth-summary").title = synth.summary || "";
+  cands.forEach((c, i) => {
+    const w = worstError(c);
+    const cost = c.cost || {};
+    list.append(
+      el(
+        "div",
+        { class: "cand", testid: `candidate-${i}`, role: "button", tabindex: "0", onclick: () => selectCandidate(i), onkeydown: (e) => e.key === "Enter" && selectCandidate(i) },
+        el("div", { class: "rank", text: `${i + 1}` }),
+        el("div", { class: "title" }, `${c.label || c.topology || "?"} `, el("small", { text: c.mechanism || "" })),
+        el("div", { class: "cost", title: `accuracy ${fmtCost(cost.accuracy)}, smoothness ${fmtCost(cost.smoothness)}, location ${fmtCost(cost.location)}, size ${fmtCost(cost.size)}`, text: fmtCost(cost.total) }),
+        el(
+          "div",
+          { class: "meta" },
+          el("span", { text: `links ${fmt(c.mean_link_mm, 1)} mm` }),
+          el("span", { class: c.layerable ? "yes" : "no", text: c.layerable ? "layerable" : "not layerable" }),
+          el("span", { text: `worst ${fmt(w.mm, 2)} mm / ${fmt(w.deg, 2)}°` }),
+          c.min_transmission_deg !== undefined ? el("span", { text: `μ ≥ ${fmt(c.min_transmission_deg, 0)}°` }) : null,
+        ),
+      ),
+    );
+  });
+  if (!cands.length) list.append(el("p", { class: "hint", text: "No candidates." }));
+  $("build").hidden = !cands.length;
+  if (cands.length) selectCandidate(Math.min(select, cands.length - 1), true, true);
+  else {
+    app.candidate = null;
+    app.candidateIndex = null;
+  }
+  refresh();
+}
+
+function selectCandidate(i, play = true, refit = false) {
+  const c = app.synth && app.synth.candidates ? app.synth.candidates[i] : null;
+  if (!c) return;
+  app.candidate = c;
+  app.candidateIndex = i;
+  app.frame = 0;
+  app.phase = 0;
+  app.direction = 1;
+  app.playing = play;
+  app.showResult = true;
+  $("show-result").checked = true;
+  document.querySelectorAll(".cand").forEach((n) => n.classList.toggle("selected", n.dataset.testid === `candidate-${i}`));
+  const steps = c.motion && Array.isArray(c.motion.crank_deg) ? c.motion.crank_deg.length : 1;
+  $("scrub").max = String(Math.max(0, steps - 1));
+  renderFrameControls();
+  renderPoseErrors(c);
+  renderOutputs();
+  selectionKey = "";
+  refresh();
+  if (refit) fit();
+  sketch.render();
+}
+
+function renderPoseErrors(c) {
+  const tbody = $("pose-errors").querySelector("tbody");
+  tbody.replaceChildren();
+  for (const [name, list] of Object.entries(c.pose_errors || {})) {
+    (Array.isArray(list) ? list : []).forEach((e, i) => {
+      const bad = num(e.position_mm) > 1 || num(e.angle_deg) > 1;
+      tbody.append(el("tr", { class: bad ? "bad" : "" }, el("td", { text: name }), el("td", { text: `${i + 1}` }), el("td", { text: fmt(e.position_mm, 3) }), el("td", { text: fmt(e.angle_deg, 3) })));
+    });
+  }
+  const off = $("off");
+  off.replaceChildren();
+  for (const reason of Array.isArray(c.off) ? c.off : []) off.append(el("li", { text: reason }));
+}
+
+function renderFrameControls() {
+  const c = app.candidate;
+  $("play").textContent = app.playing ? "Pause" : "Play";
+  if (!c || !c.motion) return;
+  const scrub = $("scrub");
+  if (document.activeElement !== scrub || app.playing) scrub.value = String(app.frame);
+  const angles = c.motion.crank_deg || [];
+  const a = angles[Math.min(app.frame, angles.length - 1)];
+  $("crank-angle").textContent = a !== undefined ? `${fmt(a, 1)}°` : "";
+}
+
+// Verify / fabricate / report outputs ----------------------------------------------------
+
+function outputsOf(c) {
+  return c ? app.outputs.get(c.folder) || {} : {};
+}
+
+function setOutputs(c, patch) {
+  const target = c || app.candidate;
+  if (!target) return;
+  app.outputs.set(target.folder, { ...outputsOf(target), ...patch });
+  if (target === app.candidate) renderOutputs();
+}
+
+function figure(caption, url, testid) {
+  return el("figure", {}, el("figcaption", { text: caption }), el("a", { href: url, target: "_blank", rel: "noopener" }, el("img", { src: url, alt: caption, testid, loading: "lazy" })));
+}
+
+function renderOutputs() {
+  const out = outputsOf(app.candidate);
+  const v = out.verify;
+  $("verify-result").hidden = !v;
+  if (v) {
+    const verdict = $("verdict");
+    verdict.className = `verdict ${v.passed ? "passed" : "failed"}`;
+    verdict.textContent = v.passed ? "✓ Passed: the physics moves it through its poses" : "✗ Failed";
+    const failures = $("failures");
+    failures.replaceChildren(...(v.failures || []).map((f) => el("li", { text: f })));
+    const figs = $("verify-figures");
+    figs.replaceChildren();
+    const files = v.files || {};
+    if (files["torque.png"]) figs.append(figure("Crank torque", files["torque.png"], "torque-png"));
+    if (files["clearance.png"]) figs.append(figure("Clearance", files["clearance.png"], "clearance-png"));
+    if (files["animation.gif"]) figs.append(figure("Simulated motion", files["animation.gif"], "animation-gif"));
+    if (files["model.xml"]) figs.append(el("a", { href: files["model.xml"], download: "model.xml", text: "model.xml (MJCF)" }));
+  }
+  const f = out.fabricate;
+  $("fabricate-result").hidden = !f;
+  if (f) {
+    const parts = $("parts");
+    parts.replaceChildren();
+    (f.parts || []).forEach((p, i) => {
+      parts.append(
+        el(
+          "li",
+          { testid: `part-${i}` },
+          p.png ? el("img", { src: p.png, alt: p.name, loading: "lazy" }) : null,
+          el("span", { class: "name", title: p.file || p.name, text: `${p.name}${p.count > 1 ? ` ×${p.count}` : ""}` }),
+          p.stl ? el("a", { href: p.stl, download: "", testid: `part-stl-${i}`, text: "STL" }) : null,
+        ),
+      );
+    });
+    const files = $("fabricate-files");
+    files.replaceChildren();
+    const fl = f.files || {};
+    if (fl["assembly.3mf"]) files.append(el("a", { href: fl["assembly.3mf"], download: "", testid: "assembly-3mf", text: "assembly.3mf" }));
+    if (fl["assembly.svg"]) files.append(el("a", { href: fl["assembly.svg"], target: "_blank", rel: "noopener", text: "assembly.svg" }));
+    (Array.isArray(fl.plates) ? fl.plates : []).forEach((u, i) => files.append(el("a", { href: u, download: "", text: `plate ${i + 1} (3MF)` })));
+  }
+  const r = out.report;
+  $("report-result").hidden = !r;
+  if (r) $("report-link").href = r.url;
+}
+
+// Path mode ----------------------------------------------------------------------------
+
+function pathCurve() {
+  const name = $("path-name").value.trim() || "sketch";
+  const points = pathEditor.points.length >= 3 ? pathEditor.samples().points.map((p) => [round(p[0], 3), round(p[1], 3)]) : [];
+  return { format: "linkwright/curve@1", name, units: "mm", closed: true, points };
+}
+
+function renderPathPanel() {
+  $("path-count").textContent = String(pathEditor.points.length);
+  $("path-samples").textContent = String(pathEditor.points.length >= 3 ? pathEditor.samples().points.length : 0);
+  renderButtons();
+}
+
+function loadCurve(curve) {
+  const pts = Array.isArray(curve.points) ? curve.points.filter((p) => Array.isArray(p) && p.length >= 2) : [];
+  if (pts.length < 3) {
+    showError({ message: "the curve has fewer than 3 points" }, "path");
+    return;
+  }
+  if (typeof curve.name === "string") $("path-name").value = curve.name;
+  status(`curve ${curve.name ?? ""}: ${pts.length} points, fitted with 12 control points`, "path");
+  pathEditor.setPoints(resampleClosed(pts, 12), pts);
+  app.path.result = null;
+  $("path-result").hidden = true;
+  $("path-status").hidden = true;
+  clearError("path");
+  renderPathPanel();
+  fit();
+}
+
+async function openSvg(file) {
+  try {
+    const answer = await post("/api/import/svg", { svg: await readText(file) });
+    loadCurve(answer.curve);
+  } catch (exc) {
+    showError(exc, "path");
+  }
+}
+
+async function openCurveFile(file) {
+  let raw;
+  try {
+    raw = JSON.parse(await readText(file));
+  } catch (exc) {
+    showError({ message: `${file.name}: not a JSON file (${exc.message})` }, "path");
+    return;
+  }
+  try {
+    const answer = await post("/api/curve/check", { curve: raw });
+    loadCurve(answer.curve);
+  } catch (exc) {
+    showError(exc, "path");
+  }
+}
+
+async function openBundledCurve(name) {
+  try {
+    const answer = await get(`/api/curves/${encodeURIComponent(name)}`);
+    loadCurve(answer.curve);
+  } catch (exc) {
+    showError(exc, "path");
+  }
+}
+
+function runPath() {
+  if (pathEditor.points.length < 3) {
+    notify("place at least 3 control points first");
+    return;
+  }
+  const t = Number($("path-time").value);
+  const seed = Number($("path-seed").value);
+  const body = { kind: "path", curve: pathCurve(), time_limit_s: Number.isFinite(t) && t > 0 ? t : 5, method: $("path-method").value };
+  if (Number.isInteger(seed) && seed >= 0) body.seed = seed;
+  startJob(body);
+}
+
+function showPathResult(result) {
+  app.path.result = result;
+  app.path.frame = 0;
+  app.path.phase = 0;
+  app.path.playing = true;
+  $("path-result").hidden = false;
+  $("path-run-name").textContent = result.run || "";
+  $("path-q").textContent = fmt(result.Q, 3);
+  $("path-bound").textContent = result.bound !== null && result.bound !== undefined ? `bound ${fmt(result.bound, 3)} %` : "";
+  const n = result.frames && Array.isArray(result.frames.C) ? result.frames.C.length : 1;
+  $("path-scrub").max = String(Math.max(0, n - 1));
+  const tbody = $("path-fourbar").querySelector("tbody");
+  tbody.replaceChildren();
+  const fb = result.fourbar || {};
+  const pt = (p) => (Array.isArray(p) ? `(${fmt(p[0], 2)}, ${fmt(p[1], 2)})` : "–");
+  const rows = [
+    ["A (ground)", pt(fb.A)],
+    ["B (ground)", pt(fb.B)],
+    ["AC crank", `${fmt(fb.AC, 2)} mm`],
+    ["CD coupler", `${fmt(fb.CD, 2)} mm`],
+    ["BD rocker", `${fmt(fb.BD, 2)} mm`],
+    ["CE", `${fmt(fb.CE, 2)} mm`],
+    ["branch", fb.branch ?? "–"],
+    ["method", fb.method ?? "–"],
+    ["time", `${fmt(fb.time_s, 2)} s`],
+  ];
+  for (const [k, v] of rows) tbody.append(el("tr", {}, el("td", { text: k }), el("td", { text: String(v) })));
+  const files = $("path-files");
+  files.replaceChildren();
+  for (const [name, url] of Object.entries(result.files || {})) {
+    if (typeof url === "string") files.append(el("a", { href: url, target: "_blank", rel: "noopener", text: name }));
+  }
+  renderPathFrame();
+  fit();
+}
+
+function renderPathFrame() {
+  const r = app.path.result;
+  $("path-play").textContent = app.path.playing ? "Pause" : "Play";
+  if (!r) return;
+  const scrub = $("path-scrub");
+  if (document.activeElement !== scrub || app.path.playing) scrub.value = String(app.path.frame);
+  const n = Number(scrub.max) + 1;
+  $("path-angle").textContent = `${fmt((app.path.frame * 360) / n, 0)}°`;
+}
+
+// Modes and the animation clock ----------------------------------------------------------
+
+function setMode(mode) {
+  app.mode = mode;
+  document.body.classList.toggle("mode-motion", mode === "motion");
+  document.body.classList.toggle("mode-path", mode === "path");
+  document.querySelectorAll("[data-mode]").forEach((b) => {
+    b.classList.toggle("active", b.dataset.mode === mode);
+    b.setAttribute("aria-selected", String(b.dataset.mode === mode));
+  });
+  $("status").textContent = statusByMode[mode];
+  $("canvas").hidden = mode !== "motion";
+  $("path-canvas").hidden = mode !== "path";
+  if (mode === "path" && !["select", "pan"].includes(app.tool)) setTool("select");
+  requestAnimationFrame(() => {
+    const view = mode === "path" ? pathEditor.view : sketch.view;
+    view.resize();
+    if (!view.fitted) fit();
+    view.render();
+  });
+}
+
+let lastTick = performance.now();
+function tick(now) {
+  const dt = Math.min(0.1, (now - lastTick) / 1000);
+  lastTick = now;
+  const c = app.candidate;
+  if (app.mode === "motion" && app.playing && c && c.motion && Array.isArray(c.motion.crank_deg)) {
+    const n = c.motion.crank_deg.length;
+    if (n > 1) {
+      app.phase += app.direction * dt * STEPS_PER_S;
+      if (app.phase >= n - 1) {
+        app.phase = n - 1;
+        app.direction = -1;
+      } else if (app.phase <= 0) {
+        app.phase = 0;
+        app.direction = 1;
+      }
+      const f = Math.round(app.phase);
+      if (f !== app.frame) {
+        app.frame = f;
+        renderFrameControls();
+        sketch.render();
+      }
+    }
+  }
+  const r = app.path.result;
+  if (app.mode === "path" && app.path.playing && r && r.frames && Array.isArray(r.frames.C)) {
+    const n = r.frames.C.length;
+    app.path.phase = (app.path.phase + dt * 24) % n;
+    const f = Math.floor(app.path.phase);
+    if (f !== app.path.frame) {
+      app.path.frame = f;
+      renderPathFrame();
+      pathEditor.render();
+    }
+  }
+  requestAnimationFrame(tick);
+}
+
+// Wiring ---------------------------------------------------------------------------------
+
+function onFile(id, handler) {
+  const input = $(id);
+  input.addEventListener("change", async () => {
+    const file = input.files && input.files[0];
+    input.value = "";
+    if (file) await handler(file);
+  });
+}
+
+function wire() {
+  document.querySelectorAll("[data-mode]").forEach((b) => b.addEventListener("click", () => setMode(b.dataset.mode)));
+  document.querySelectorAll("[data-tool]").forEach((b) => b.addEventListener("click", () => setTool(b.dataset.tool)));
+  document.querySelectorAll("[data-kind]").forEach((b) =>
+    b.addEventListener("click", () => {
+      setKind(b.dataset.kind);
+      if (app.tool === "select" || app.tool === "pan") setTool("rect");
+    }),
+  );
+  $("snap").addEventListener("change", (e) => {
+    app.snap = Number(e.target.value) || 0;
+  });
+  $("fit").addEventListener("click", fit);
+  $("delete").addEventListener("click", deleteSelection);
+  $("undo").addEventListener("click", undo);
+  $("redo").addEventListener("click", redo);
+  $("save").addEventListener("click", saveDesign);
+  onFile("open-design", openDesignFile);
+  onFile("open-xml", importXml);
+  $("example").addEventListener("change", (e) => {
+    const name = e.target.value;
+    e.target.value = "";
+    if (name) openExample(name);
+  });
+  $("design-name").addEventListener("change", (e) => {
+    const value = e.target.value;
+    app.commit((d) => {
+      d.name = value;
+    });
+  });
+  $("error-close").addEventListener("click", () => {
+    app.error = null;
+    refresh();
+  });
+
+  // Synthesis.
+  buildWeights();
+  $("mechanism").addEventListener("change", (e) => {
+    app.params.mechanism = e.target.value;
+    scheduleCheck("design");
+  });
+  for (const [id, key] of [["preset-accuracy", "accuracy"], ["preset-smooth", "smooth"], ["preset-size", "size"]]) {
+    $(id).addEventListener("click", () => {
+      app.params.weights = { ...PRESETS[key] };
+      renderParams();
+    });
+  }
+  $("preset-defaults").addEventListener("click", () => {
+    app.params.weights = defaultWeights();
+    renderParams();
+  });
+  for (const id of ["samples", "iterations", "seed"]) $(id).addEventListener("change", readIntegers);
+  $("synthesize").addEventListener("click", synthesize);
+  $("cancel").addEventListener("click", cancelJob);
+  $("path-cancel").addEventListener("click", cancelJob);
+  for (const kind of ["verify", "fabricate", "report"]) $(kind).addEventListener("click", () => candidateJob(kind));
+
+  // Animation.
+  $("play").addEventListener("click", () => {
+    app.playing = !app.playing;
+    app.phase = app.frame;
+    renderFrameControls();
+  });
+  $("scrub").addEventListener("input", (e) => {
+    app.playing = false;
+    app.frame = Number(e.target.value);
+    app.phase = app.frame;
+    renderFrameControls();
+    sketch.render();
+  });
+  $("show-result").addEventListener("change", (e) => {
+    app.showResult = e.target.checked;
+    selectionKey = "";
+    refresh();
+  });
+
+  // Path mode.
+  onFile("path-open-svg", openSvg);
+  onFile("path-open-curve", openCurveFile);
+  $("path-example").addEventListener("change", (e) => {
+    const name = e.target.value;
+    e.target.value = "";
+    if (name) openBundledCurve(name);
+  });
+  $("path-run").addEventListener("click", runPath);
+  $("path-delete").addEventListener("click", () => pathEditor.remove(pathEditor.selected));
+  $("path-clear").addEventListener("click", () => {
+    pathEditor.setPoints([]);
+    app.path.result = null;
+    $("path-result").hidden = true;
+    app.pathChanged(true);
+  });
+  $("path-play").addEventListener("click", () => {
+    app.path.playing = !app.path.playing;
+    app.path.phase = app.path.frame;
+    renderPathFrame();
+  });
+  $("path-scrub").addEventListener("input", (e) => {
+    app.path.playing = false;
+    app.path.frame = Number(e.target.value);
+    app.path.phase = app.path.frame;
+    renderPathFrame();
+    pathEditor.render();
+  });
+
+  window.addEventListener("keydown", onKey);
+}
+
+function onKey(e) {
+  if (isTyping(e.target)) {
+    if (e.key === "Escape") e.target.blur();
+    return;
+  }
+  const mod = e.ctrlKey || e.metaKey;
+  const key = e.key.toLowerCase();
+  if (mod && key === "z") {
+    e.preventDefault();
+    if (app.mode === "motion") (e.shiftKey ? redo : undo)();
+    return;
+  }
+  if (mod && key === "y") {
+    e.preventDefault();
+    if (app.mode === "motion") redo();
+    return;
+  }
+  if (mod || e.altKey) return;
+  if (e.key === "Delete" || e.key === "Backspace") {
+    e.preventDefault();
+    if (app.mode === "path") pathEditor.remove(pathEditor.selected);
+    else deleteSelection();
+    return;
+  }
+  if (e.key === "Escape") {
+    if (app.mode === "motion" && !sketch.cancelDraft()) app.select(null, 0);
+    if (app.mode === "path") {
+      pathEditor.selected = null;
+      app.pathChanged(false);
+    }
+    return;
+  }
+  if (e.key === "Enter" && app.mode === "motion") {
+    sketch.finishPolygon();
+    return;
+  }
+  const tools = { v: "select", h: "pan", r: "rect", p: "polygon" };
+  if (tools[key] && (app.mode === "motion" || ["select", "pan"].includes(tools[key]))) setTool(tools[key]);
+  else if (key === "f") fit();
+}
+
+// The session ------------------------------------------------------------------------------
+
+async function init() {
+  wire();
+  renderParams();
+  refresh();
+  requestAnimationFrame(tick);
+  requestAnimationFrame(() => defaultView(sketch.view));
+  let session;
+  try {
+    session = await get("/api/session");
+  } catch (exc) {
+    showError(exc, "server");
+    return;
+  }
+  app.session = session;
+  $("session-info").textContent = `v${session.version ?? "?"} · workspace ${session.workspace ?? "?"}`;
+  $("session-info").title = session.workspace ?? "";
+  const examples = $("example");
+  for (const name of session.examples || []) examples.append(el("option", { value: name, text: name }));
+  const curves = $("path-example");
+  for (const name of session.curves || []) curves.append(el("option", { value: name, text: name }));
+  app.params.weights = defaultWeights();
+  const first = session.first_answer || {};
+  if (Number.isInteger(first.samples)) app.params.samples = first.samples;
+  if (Number.isInteger(first.iterations)) app.params.iterations = first.iterations;
+  renderParams();
+
+  const opened = session.opened;
+  if (opened && opened.design) {
+    loadDesign(opened.design);
+    app.undo = [];
+    status(`opened ${opened.source ?? ""}`);
+    if (opened.kind === "folder") {
+      if (opened.synth) showSynth(opened.synth);
+      const target = app.synth && app.synth.candidates && app.synth.candidates[0];
+      if (target) {
+        const patch = {};
+        if (opened.verify) patch.verify = opened.verify;
+        if (opened.fabricate) patch.fabricate = opened.fabricate;
+        setOutputs(target, patch);
+      }
+    }
+    await runCheck("open");
+  }
+  refresh();
+}
+
+window.studio = Object.freeze({
+  get design() {
+    return app.design;
+  },
+  get candidate() {
+    return app.candidate;
+  },
+  get candidateIndex() {
+    return app.candidateIndex;
+  },
+  get frame() {
+    return app.frame;
+  },
+  get playing() {
+    return app.playing;
+  },
+  get synth() {
+    return app.synth;
+  },
+  get outputs() {
+    return outputsOf(app.candidate);
+  },
+  get job() {
+    return app.job ? { id: app.job.id, kind: app.job.kind, state: app.job.state, progress: app.job.progress } : null;
+  },
+  get mode() {
+    return app.mode;
+  },
+  get selection() {
+    return { ...app.selection };
+  },
+  get error() {
+    return app.error;
+  },
+  get check() {
+    return { ...app.check };
+  },
+  get session() {
+    return app.session;
+  },
+  get params() {
+    return structuredClone(app.params);
+  },
+  get path() {
+    return { points: pathEditor.points.map((p) => p.slice()), curve: pathCurve(), result: app.path.result, frame: app.path.frame, playing: app.path.playing };
+  },
+  get scale() {
+    return sketch.view.scale;
+  },
+  get pathScale() {
+    return pathEditor.view.scale;
+  },
+  toClient(x, y) {
+    return sketch.view.toClient([x, y]);
+  },
+  pathToClient(x, y) {
+    return pathEditor.view.toClient([x, y]);
+  },
+  poseHandles(k, i) {
+    return sketch.poseClient(k, i);
+  },
+});
+
+init();

@@ -1,0 +1,461 @@
+"""What the studio's jobs do, in its worker process: synthesis with its best few
+candidates, verify, fabricate, the report, and path synthesis, each written into a run
+folder of the workspace the way the commands write theirs.
+
+Each job takes its request (already checked by the server with the CLI's readers), the
+workspace and ``emit(event, data)`` for progress, and returns the result the page shows
+(docs/studio-api.md). Errors are the library's own: `LinkwrightError` (exit status 1 or
+2) or, for a bug, anything else.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from synthesis.design import Design, parse_design
+from synthesis.errors import InputError, LinkwrightError
+
+Emit = Callable[[str, dict[str, Any]], None]
+
+# How far off a key pose may be before the page says why: a printed part is this exact.
+POSE_TOLERANCE_MM = 0.5
+POSE_TOLERANCE_DEG = 0.5
+# Four-bar path frames the page animates, and points of the drawn coupler curve.
+PATH_FRAMES = 72
+COUPLER_POINTS = 360
+
+
+def file_url(workspace: Path, path: Path) -> str:
+    return "/files/" + path.relative_to(workspace).as_posix()
+
+
+def new_run(workspace: Path, prefix: str) -> Path:
+    """A fresh ``prefix-N`` folder in the workspace (N one above the highest there)."""
+    workspace.mkdir(parents=True, exist_ok=True)
+    taken = [
+        int(p.name.rsplit("-", 1)[1])
+        for p in workspace.glob(f"{prefix}-*")
+        if p.name.rsplit("-", 1)[1].isdigit()
+    ]
+    n = max(taken, default=0) + 1
+    while True:
+        folder = workspace / f"{prefix}-{n}"
+        try:
+            folder.mkdir()
+            return folder
+        except FileExistsError:
+            n += 1
+
+
+# Synthesis ---------------------------------------------------------------------------------
+
+
+def synth(request: dict[str, Any], workspace: Path, emit: Emit) -> dict[str, Any]:
+    """``synth`` with its best ``candidates``, each in a folder ``run-N/cI`` of its own
+    (``c0`` the winner), as ``linkwright synth`` would write it."""
+    from synthesis.stage import write_synth
+    from synthesis.synth.run import synthesize
+
+    design = _searched(parse_design(request["design"], "design"), request)
+    start = time.perf_counter()
+
+    def progress(stage: str, fraction: float, /, **detail: Any) -> None:
+        emit(
+            "progress",
+            {
+                "stage": stage,
+                "fraction": fraction,
+                "elapsed_s": time.perf_counter() - start,
+                **detail,
+            },
+        )
+
+    result = synthesize(design, progress=progress, candidates=int(request.get("candidates", 4)))
+    run = new_run(workspace, "run")
+    progress("writing", 1.0)
+    candidates = []
+    for i in range(len(result.candidates)):
+        folder = run / f"c{i}"
+        write_synth(design, result.for_candidate(i), folder, design.search.step_deg)
+        candidates.append(candidate_view(workspace, folder, design, i))
+    return {
+        "run": run.name,
+        "design": design.to_json(),
+        "summary": summary(design, result.record),
+        "record": result.record,
+        "candidates": candidates,
+        "seconds": time.perf_counter() - start,
+    }
+
+
+def _searched(design: Design, request: dict[str, Any]) -> Design:
+    """``design`` with the request's samples, iterations and seed, where it gives them."""
+    given = {k: request[k] for k in ("samples", "iterations", "seed") if request.get(k) is not None}
+    return replace(design, search=replace(design.search, **given)) if given else design
+
+
+def summary(design: Design, record: dict[str, Any]) -> str:
+    counts = record["counts"]
+    return (
+        f"{design.name}: {record['topology']}, cost {record['cost']['total']:.4g}; "
+        f"{counts['valid']} of {counts['samples']} samples valid; "
+        f"{record['times_s']['total']:.1f} s"
+    )
+
+
+def candidate_view(workspace: Path, folder: Path, design: Design, index: int) -> dict[str, Any]:
+    """What the page shows of one candidate folder: synth's files in it, or a folder with
+    only a design and a linkage (its motion and pose errors computed, no costs)."""
+    from synthesis.linkage import load_linkage
+    from synthesis.motion import simulate_motion
+
+    record_file = folder / "synthesis.json"
+    record = json.loads(record_file.read_text()) if record_file.is_file() else {}
+    linkage = load_linkage(folder / "linkage.json")
+    motion_file = folder / "motion.json"
+    if motion_file.is_file():
+        motion = json.loads(motion_file.read_text())
+    else:
+        motion = simulate_motion(design, linkage, design.search.step_deg).to_json()
+    pose_errors = record.get("pose_errors") or achieved_errors(design, linkage)
+    files = {
+        p.name: file_url(workspace, p)
+        for p in sorted(folder.iterdir())
+        if p.is_file() and not p.name.startswith(".")
+    }
+    return {
+        "index": index,
+        "folder": folder.relative_to(workspace).as_posix(),
+        "mechanism": record.get("mechanism", linkage.mechanism),
+        "topology": record.get("topology", linkage.mechanism),
+        "label": label(record.get("topology", ""), linkage),
+        "cost": record.get("cost"),
+        "layerable": bool(record.get("layerable", (folder / "stack.json").is_file())),
+        "mean_link_mm": record.get("mean_link_mm"),
+        "min_transmission_deg": record.get(
+            "min_transmission_deg", float(min(motion["transmission_deg"]))
+        ),
+        "pose_errors": pose_errors,
+        "off": off_reasons(design, record.get("topology", ""), pose_errors),
+        "linkage": linkage.to_json(),
+        "motion": motion,
+        "files": files,
+    }
+
+
+def label(topology: str, linkage: Any) -> str:
+    """The linkage's name as an engineer says it: 4R four-bar, Watt-I six-bar, ..."""
+    if linkage.slider is not None:
+        return "RRRP slider-crank"
+    bars = len(linkage.links) + 1  # the ground is a link too
+    named = {4: "4R four-bar", 6: "Watt-I six-bar"}
+    if topology == "series":
+        return f"{len(linkage.body_links())} four-bars in series"
+    return named.get(bars, f"{bars}-bar chain")
+
+
+def achieved_errors(design: Design, linkage: Any) -> dict[str, list[dict[str, float]]]:
+    """Per body and key pose, how far the linkage's achieved pose is from the input one:
+    the frame origin [mm] and the angle [deg]."""
+    out = {}
+    for body in design.moving_bodies:
+        rows = []
+        for want, got in zip(body.poses, linkage.achieved_poses[body.name], strict=True):
+            turn = (got.theta_rad - want.theta_rad + math.pi) % (2 * math.pi) - math.pi
+            rows.append(
+                {
+                    "position_mm": math.hypot(got.x_mm - want.x_mm, got.y_mm - want.y_mm),
+                    "angle_deg": abs(math.degrees(turn)),
+                }
+            )
+        out[body.name] = rows
+    return out
+
+
+def off_reasons(
+    design: Design, topology: str, pose_errors: dict[str, list[dict[str, float]]]
+) -> list[str]:
+    """Why a key pose is missed by more than a print's tolerance, one line per pose."""
+    weights = design.weights
+    others = {
+        "smoothness": weights.smoothness,
+        "location": weights.location,
+        "size": weights.size,
+    }
+    traded = [f"{name} ({w:g})" for name, w in others.items() if w > 0]
+    exact = _exact_poses(topology, len(design.moving_bodies))
+    reasons = []
+    for body, errors in pose_errors.items():
+        for i, e in enumerate(errors):
+            mm, deg = e["position_mm"], e["angle_deg"]
+            if mm <= POSE_TOLERANCE_MM and deg <= POSE_TOLERANCE_DEG:
+                continue
+            why = []
+            if exact is not None and design.n_poses > exact:
+                kind = "four-bar" if topology == "chain" else topology
+                why.append(f"a {kind} passes through at most {exact} poses exactly")
+            if traded:
+                why.append(
+                    f"the cost trades accuracy ({weights.accuracy:g}) against "
+                    f"{', '.join(traded)}: raise accuracy or try the accuracy-only preset"
+                )
+            if not why:
+                why.append("the hard constraints (defects, collisions) keep it from the pose")
+            reasons.append(
+                f"{body}, pose {i + 1}: off by {mm:.2f} mm and {deg:.2f} deg; " + ("; ".join(why))
+            )
+    return reasons
+
+
+def _exact_poses(topology: str, n_bodies: int) -> int | None:
+    """How many poses a body of this linkage can meet exactly, where known: Burmester's
+    five for the four-bar's coupler (the one-body chain: its two RR dyads), four for the
+    slider-crank's (its slider point, on a line through four poses at most: Ball's
+    points)."""
+    if topology == "chain" and n_bodies == 1:
+        return 5
+    return 4 if topology == "slider-crank" else None
+
+
+# Verify, fabricate, report -----------------------------------------------------------------
+
+
+def candidate_folder(workspace: Path, request: dict[str, Any]) -> Path:
+    return workspace / str(request["run"]) / f"c{int(request['candidate'])}"
+
+
+def verify(request: dict[str, Any], workspace: Path, emit: Emit) -> dict[str, Any]:
+    """``linkwright verify`` of a candidate folder; a failed verdict is a result, not an
+    error (the page shows why)."""
+    from sim.stage import write_verification
+    from sim.verify import VerifySettings, verify_folder
+
+    folder = candidate_folder(workspace, request)
+    emit("progress", {"stage": "verify: simulating", "fraction": 0.1})
+    result = verify_folder(folder, VerifySettings())
+
+    def progress(text: str) -> None:
+        emit("progress", {"stage": text, "fraction": 0.7})
+
+    write_verification(result, folder, render=True, progress=progress)
+    return verify_view(workspace, folder)
+
+
+def verify_view(workspace: Path, folder: Path) -> dict[str, Any]:
+    record = json.loads((folder / "verify.json").read_text())
+    files = {
+        name: file_url(workspace, folder / name)
+        for name in ("torque.png", "clearance.png", "animation.gif", "model.xml")
+        if (folder / name).is_file()
+    }
+    return {
+        "passed": bool(record.get("passed")),
+        "failures": list(record.get("failures", [])),
+        "verify": record,
+        "files": files,
+    }
+
+
+def fabricate(request: dict[str, Any], workspace: Path, emit: Emit) -> dict[str, Any]:
+    """``linkwright fabricate`` of a candidate folder, with a picture of each part."""
+    from fabrication.pipeline import fabricate as make
+    from linkwright.report import part_pictures
+
+    folder = candidate_folder(workspace, request)
+    emit("progress", {"stage": "fabricate: parts and checks", "fraction": 0.1})
+    record = make(folder, None, folder, pictures=True).record
+    emit("progress", {"stage": "fabricate: part pictures", "fraction": 0.8})
+    files = sorted({p["file"] for p in record["parts"]})
+    pictures = folder / "pictures"
+    pictures.mkdir(exist_ok=True)
+    for name, png in part_pictures(folder, files).items():
+        (pictures / (Path(name).stem + ".png")).write_bytes(png)
+    return fabricate_view(workspace, folder)
+
+
+def fabricate_view(workspace: Path, folder: Path) -> dict[str, Any]:
+    record = json.loads((folder / "fabrication.json").read_text())
+    parts = []
+    for part in record["parts"]:
+        png = folder / "pictures" / (Path(part["file"]).stem + ".png")
+        parts.append(
+            {
+                "name": part.get("name", Path(part["file"]).stem),
+                "file": part["file"],
+                "count": part.get("count", 1),
+                "stl": file_url(workspace, folder / part["file"]),
+                "png": file_url(workspace, png) if png.is_file() else None,
+            }
+        )
+    files: dict[str, Any] = {
+        name: file_url(workspace, folder / name)
+        for name in ("assembly.3mf", "assembly.svg")
+        if (folder / name).is_file()
+    }
+    files["plates"] = [file_url(workspace, p) for p in sorted((folder / "plates").glob("*.3mf"))]
+    return {"fabrication": record, "parts": parts, "files": files}
+
+
+def report(request: dict[str, Any], workspace: Path, emit: Emit) -> dict[str, Any]:
+    """The ``design`` command's report.html, from what the candidate folder holds."""
+    from linkwright.report import ReportInput, StageOutcome, build_report, part_pictures
+    from synthesis.fileio import write_text_atomic
+    from synthesis.stage import read_stage
+
+    folder = candidate_folder(workspace, request)
+    design, linkage = read_stage(folder)
+    emit("progress", {"stage": "report: writing", "fraction": 0.2})
+    records: dict[str, dict[str, Any] | None] = {}
+    for key, name in (
+        ("synthesis", "synthesis.json"),
+        ("verification", "verify.json"),
+        ("fabrication", "fabrication.json"),
+    ):
+        path = folder / name
+        records[key] = json.loads(path.read_text()) if path.is_file() else None
+    stages = [StageOutcome("synth", True, 0.0)]
+    verification = records["verification"]
+    if verification is not None:
+        failures = "; ".join(verification.get("failures", []))
+        stages.append(StageOutcome("verify", bool(verification.get("passed")), 0.0, failures))
+    else:
+        stages.append(StageOutcome("verify", False))
+    fabrication = records["fabrication"]
+    made = fabrication is not None
+    stages.append(StageOutcome("fabricate", made, 0.0 if made else None))
+    pictures = {}
+    if fabrication is not None:
+        pictures = part_pictures(folder, sorted({p["file"] for p in fabrication["parts"]}))
+    page = build_report(
+        ReportInput(
+            design=design,
+            out=folder,
+            stages=tuple(stages),
+            linkage=linkage,
+            synthesis=records["synthesis"],
+            verification=verification,
+            fabrication=fabrication,
+            part_pictures=pictures,
+            command="linkwright studio",
+        )
+    )
+    write_text_atomic(page, folder / "report.html")
+    return {"url": file_url(workspace, folder / "report.html")}
+
+
+# Path synthesis ----------------------------------------------------------------------------
+
+
+def path(request: dict[str, Any], workspace: Path, emit: Emit) -> dict[str, Any]:
+    """``linkwright path`` of the request's curve, its progress the best Q so far and the
+    time spent against the time limit."""
+    from synthesis.path.curve import parse_curve
+    from synthesis.path.portfolio import PathSettings, synthesize
+    from synthesis.path.stage import write_path
+
+    curve = parse_curve(request["curve"], "curve")
+    limit = float(request.get("time_limit_s") or 5.0)
+    settings = PathSettings(
+        method=str(request.get("method") or "auto"),
+        time_limit_s=limit,
+        threshold_q=float(request.get("threshold_q") or 0.5),
+        jobs=2,
+        seed=int(request.get("seed") or 0),
+    )
+    start = time.perf_counter()
+    best = {"q": math.inf, "stage": ""}
+    done = threading.Event()
+
+    def tell() -> None:
+        elapsed = time.perf_counter() - start
+        data: dict[str, Any] = {
+            "stage": f"path: {best['stage'] or 'searching'}",
+            "fraction": min(1.0, elapsed / limit),
+            "elapsed_s": elapsed,
+        }
+        if math.isfinite(best["q"]):  # type: ignore[arg-type]
+            data["best_q"] = best["q"]
+        emit("progress", data)
+
+    def better(q: float, stage: str) -> None:
+        best.update(q=q, stage=stage)
+        tell()
+
+    def ticker() -> None:
+        while not done.wait(0.25):
+            tell()
+
+    clock = threading.Thread(target=ticker, daemon=True)
+    clock.start()
+    try:
+        result = synthesize(curve, settings, on_better=better)
+    finally:
+        done.set()
+        clock.join()
+    run = new_run(workspace, "path")
+    write_path(curve, result, run)
+    fb = result.fourbar
+    angles = np.linspace(0.0, 2.0 * np.pi, PATH_FRAMES, endpoint=False)
+    points = fb.points(angles)
+    return {
+        "run": run.name,
+        "Q": fb.Q,
+        "met": result.met_threshold,
+        "fourbar": fb.to_json(),
+        "target": np.round(curve.points, 4).tolist(),
+        "coupler": np.round(fb.coupler_curve(COUPLER_POINTS), 4).tolist(),
+        "frames": {
+            "A": np.round(fb.A, 4).tolist(),
+            "B": np.round(fb.B, 4).tolist(),
+            **{k: np.round(getattr(points, k)[0], 4).tolist() for k in ("C", "D", "E")},
+        },
+        "bound": None,
+        "files": {
+            name: file_url(workspace, run / name)
+            for name in ("fourbar.png", "fourbar.json", "linkage.json")
+            if (run / name).is_file()
+        },
+    }
+
+
+# The worker's start-up: the compiled kernels, loaded once before the first job ------------
+
+
+def warm_up() -> None:
+    """Run a tiny synthesis of each mechanism family on bundled designs, so that the
+    first job does not pay for loading (or, on a fresh install, compiling) the kernels."""
+    from linkwright.pipeline import EXAMPLES
+    from synthesis.design import load_design
+    from synthesis.synth.run import synthesize
+
+    for name in ("garbage-truck", "bulldozer"):
+        design = load_design(EXAMPLES / name / "design.json")
+        design = replace(design, search=replace(design.search, samples=256, iterations=1))
+        # 256 samples may find nothing: the kernels ran, which is the point.
+        with contextlib.suppress(LinkwrightError):
+            synthesize(design, jobs=1)
+
+
+JOBS: dict[str, Callable[[dict[str, Any], Path, Emit], dict[str, Any]]] = {
+    "synth": synth,
+    "verify": verify,
+    "fabricate": fabricate,
+    "report": report,
+    "path": path,
+}
+
+
+def require(condition: bool, field: str, message: str) -> None:
+    """`InputError` on the request's ``field`` unless ``condition``."""
+    if not condition:
+        raise InputError("request", field, message)

@@ -1,0 +1,140 @@
+"""The studio's worker: one warm process that runs the jobs, one at a time, so that no
+synthesis ever runs in the server's event loop and a cancel is a kill.
+
+The process is spawned (not forked from a server with threads), loads the compiled
+kernels before its first job (`work.warm_up`), and leads a process group of its own: a
+cancel kills the group, path synthesis's portfolio processes with it, and a fresh worker
+starts warming at once. Messages go over two one-way pipes, each with one writer, so a
+killed worker can leave no lock held: the reader sees the pipe close.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import signal
+import sys
+import threading
+import traceback
+from collections.abc import Callable
+from multiprocessing.connection import Connection
+from pathlib import Path
+from typing import Any
+
+# (job id, event, data): event is "progress", "done", "failed"; ("", "ready", {}) once warm.
+Message = tuple[str, str, dict[str, Any]]
+_PARENT_CHECK_S = 1.0
+
+
+def _serve(requests: Connection, events: Connection, parent: int) -> None:
+    """The worker process: warm up, then run each job it is sent until the pipe closes
+    or the server is gone."""
+    os.setsid()  # a process group of its own: Ctrl-C in the terminal reaches the server only
+    from linkwright.studio import work
+    from synthesis.errors import LinkwrightError
+
+    lock = threading.Lock()  # path's progress comes from a clock thread too
+
+    def send(message: Message) -> None:
+        with lock:
+            events.send(message)
+
+    try:
+        work.warm_up()
+    except Exception:
+        traceback.print_exc()  # the jobs will say what is wrong
+    send(("", "ready", {}))
+    while True:
+        if not requests.poll(_PARENT_CHECK_S):
+            if os.getppid() != parent:
+                return  # the server died without stopping us
+            continue
+        try:
+            job, kind, request, workspace = requests.recv()
+        except EOFError:
+            return
+
+        def emit(event: str, data: dict[str, Any], job: str = job) -> None:
+            send((job, event, data))
+
+        try:
+            result = work.JOBS[kind](request, Path(workspace), emit)
+        except LinkwrightError as exc:
+            emit("failed", {"message": str(exc), "status": exc.exit_status})
+        except Exception as exc:
+            traceback.print_exc()
+            emit(
+                "failed",
+                {
+                    "message": f"internal error: {type(exc).__name__}: {exc}; please report it "
+                    "with the design (the traceback is on the studio's terminal)",
+                    "status": 3,
+                },
+            )
+        else:
+            emit("done", {"result": result})
+
+
+class Worker:
+    """The parent's handle on one worker process.
+
+    ``on_message(message)`` is called on a reader thread for every message, and with
+    ``(job, "died", {"exitcode": n})`` if the process ends while a job runs; the owner
+    hands it to its event loop.
+    """
+
+    def __init__(self, on_message: Callable[[Message], None]) -> None:
+        ctx = mp.get_context("spawn")
+        self._on_message = on_message
+        requests_in, self._requests = ctx.Pipe(duplex=False)
+        self._events, events_out = ctx.Pipe(duplex=False)
+        self.process = ctx.Process(
+            target=_serve,
+            args=(requests_in, events_out, os.getpid()),
+            name="linkwright-studio-worker",
+            # Not daemonic: path synthesis starts processes of its own, which a daemonic
+            # process may not. `kill` stops it; a worker whose server died stops itself.
+        )
+        self.process.start()
+        requests_in.close()
+        events_out.close()
+        self.job: str | None = None  # the job it runs
+        self._stopping = False
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def submit(self, job: str, kind: str, request: dict[str, Any], workspace: Path) -> None:
+        """Send a job (blocks while the pipe is full: call it off the event loop)."""
+        self.job = job
+        self._requests.send((job, kind, request, str(workspace)))
+
+    def _read(self) -> None:
+        while True:
+            try:
+                message: Message = self._events.recv()
+            except (EOFError, OSError):
+                break
+            if message[1] in ("done", "failed"):
+                self.job = None
+            self._on_message(message)
+        if not self._stopping and self.job is not None:
+            self.process.join(timeout=1.0)
+            self._on_message((self.job, "died", {"exitcode": self.process.exitcode}))
+
+    def kill(self) -> None:
+        """Stop the worker and everything it started, now."""
+        self._stopping = True
+        pid = self.process.pid
+        if pid is not None and self.process.is_alive():
+            try:
+                os.killpg(pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                self.process.kill()
+        self.process.join(timeout=5.0)
+        self._requests.close()
+        self._reader.join(timeout=5.0)
+        self._events.close()
+
+
+def log(text: str) -> None:
+    print(f"linkwright studio: {text}", file=sys.stderr, flush=True)

@@ -1,0 +1,46 @@
+"""The folder ``linkwright path`` writes: fourbar.json, its plot and, where the four-bar
+makes one, a linkage.json with a design.json whose coupler body rides E."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from synthesis.errors import LinkwrightError
+from synthesis.fileio import write_bytes_atomic, write_json_atomic, write_stage
+from synthesis.linkage import save_linkage
+from synthesis.path.curve import Curve
+from synthesis.path.fourbar import save_fourbar
+from synthesis.path.plot import fourbar_png
+from synthesis.path.portfolio import PathResult
+
+# The files path owns in its folder.
+PATH_FILES = ("fourbar.json", "fourbar.png", "linkage.json", "design.json")
+
+
+def write_path(curve: Curve, result: PathResult, out: Path) -> tuple[list[str], str]:
+    """Write ``result`` into ``out``, all or none; the folder's other files stay.
+
+    Returns the paths written and a note ("" or why there is no linkage.json).
+    """
+    fb = result.fourbar
+    samples = result.samples[min(result.samples)]
+    written = [str(out / "fourbar.json"), str(out / "fourbar.png")]
+    note = ""
+
+    def write(folder: Path) -> None:
+        nonlocal note
+        save_fourbar(fb, folder / "fourbar.json")
+        write_bytes_atomic(fourbar_png(curve.points, fb, samples), folder / "fourbar.png")
+        try:
+            linkage = fb.to_linkage()
+        except LinkwrightError as exc:
+            # A curve drawn a few mm wide gives links under the linkage model's 1 mm pin
+            # spacing; an earlier run's linkage.json and design.json then go too.
+            note = f"no linkage.json: {exc}"
+            return
+        save_linkage(linkage, folder / "linkage.json")
+        write_json_atomic(fb.design_json(curve.name), folder / "design.json")
+        written.extend([str(out / "linkage.json"), str(out / "design.json")])
+
+    write_stage(out, PATH_FILES, write)
+    return written, note

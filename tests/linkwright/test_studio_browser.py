@@ -1,0 +1,581 @@
+"""The studio's page (linkwright/studio/static/) in a real browser against a real
+``linkwright studio``: Chromium driven by Playwright, the server a subprocess as a user
+starts it. Drawing a design with the mouse and synthesizing it, bundled examples and the
+original tool's .xml, cancelling, path mode, a bad file, a stage folder named on the command
+line; no page may log a console error."""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import subprocess
+import sys
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pytest
+from playwright.sync_api import Browser, ConsoleMessage, Page, expect, sync_playwright
+
+from tests.conftest import debian_tool
+from tests.linkwright.studio import Studio, start_studio, stop_studio
+from tests.synthesis.test_design_xml import BED  # the tool's bed.xml, cut down
+
+ROOT = Path(__file__).resolve().parents[2]
+CHROMIUM = "/usr/bin/chromium"
+VIEWPORT = {"width": 1600, "height": 1000}
+# The page's quick budget for the tests: a few seconds of synthesis each.
+SAMPLES, ITERATIONS = 2000, 5
+JOB_TIMEOUT_MS = 150_000  # the first synthesis of a fresh install compiles numba kernels
+
+pytestmark = pytest.mark.slow
+
+
+# The server --------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def studio(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Studio]:
+    server = start_studio(tmp_path_factory.mktemp("studio") / "workspace")
+    yield server
+    stopped(server)
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[Browser]:
+    debian_tool(CHROMIUM, "chromium")
+    with sync_playwright() as playwright:
+        chromium = playwright.chromium.launch(
+            executable_path=CHROMIUM, args=["--no-sandbox"], headless=True
+        )
+        yield chromium
+        chromium.close()
+
+
+def stopped(server: Studio) -> None:
+    """Ctrl-C, as a user stops it: it must exit 0 within 10 s."""
+    status, err = stop_studio(server)
+    assert status == 0, f"linkwright studio exited {status} on SIGINT: {err}"
+
+
+# The page and its console ------------------------------------------------------------------------
+
+
+@dataclass
+class Console:
+    """Console errors and warnings and uncaught exceptions of one page."""
+
+    problems: list[str] = field(default_factory=list)
+    # HTTP statuses the test provokes on purpose: the browser logs each 4xx answer to a
+    # fetch as "Failed to load resource", which no script can silence.
+    expected_statuses: set[int] = field(default_factory=set)
+
+    def message(self, msg: ConsoleMessage) -> None:
+        if msg.type not in ("error", "warning"):
+            return
+        found = re.match(
+            r"Failed to load resource: the server responded with a status of (\d+)", msg.text
+        )
+        if found and int(found.group(1)) in self.expected_statuses:
+            return
+        self.problems.append(f"console {msg.type}: {msg.text} ({msg.location.get('url')})")
+
+    def page_error(self, error: Exception) -> None:
+        self.problems.append(f"page error: {error}")
+
+
+@pytest.fixture
+def console() -> Console:
+    return Console()
+
+
+@pytest.fixture
+def page(browser: Browser, console: Console) -> Iterator[Page]:
+    context = browser.new_context(viewport=VIEWPORT, accept_downloads=True)
+    tab = context.new_page()
+    tab.on("console", console.message)
+    tab.on("pageerror", console.page_error)
+    tab.set_default_timeout(20_000)
+    yield tab
+    tab.wait_for_timeout(200)  # let late messages arrive
+    context.close()
+    assert console.problems == []
+
+
+def tid(name: str) -> str:
+    return f'[data-testid="{name}"]'
+
+
+def open_studio(page: Page, server: Studio) -> None:
+    page.goto(server.url)
+    page.wait_for_function("window.studio && window.studio.session !== null")
+
+
+def to_client(page: Page, x: float, y: float) -> tuple[float, float]:
+    point = page.evaluate("([x, y]) => window.studio.toClient(x, y)", [x, y])
+    return point["x"], point["y"]
+
+
+def path_client(page: Page, x: float, y: float) -> tuple[float, float]:
+    point = page.evaluate("([x, y]) => window.studio.pathToClient(x, y)", [x, y])
+    return point["x"], point["y"]
+
+
+def drag(page: Page, start: tuple[float, float], end: tuple[float, float]) -> None:
+    page.mouse.move(*start)
+    page.mouse.down()
+    page.mouse.move(*end, steps=8)
+    page.mouse.up()
+
+
+def draw_rectangle(
+    page: Page, kind: str, corner: tuple[float, float], other: tuple[float, float]
+) -> None:
+    page.click(tid(f"kind-{kind}"))  # picks the rectangle tool too
+    drag(page, to_client(page, *corner), to_client(page, *other))
+
+
+def studio_value(page: Page, expression: str) -> Any:
+    return page.evaluate(f"JSON.parse(JSON.stringify(window.studio.{expression}))")
+
+
+def set_budget(page: Page, samples: int = SAMPLES, iterations: int = ITERATIONS) -> None:
+    page.fill(tid("samples"), str(samples))
+    page.fill(tid("iterations"), str(iterations))
+    page.press(tid("iterations"), "Tab")
+
+
+def synthesize(page: Page) -> dict[str, Any]:
+    """Click Synthesize and wait for the job's end; the selected candidate."""
+    before = studio_value(page, "job") or {}
+    page.click(tid("synthesize"))
+    page.wait_for_function(
+        "(id) => window.studio.job && window.studio.job.id !== id"
+        " && window.studio.job.state !== 'running'",
+        arg=before.get("id"),
+        timeout=JOB_TIMEOUT_MS,
+    )
+    job = studio_value(page, "job")
+    assert job["state"] == "done", page.inner_text(tid("job-status"))
+    expect(page.locator(tid("candidate-0"))).to_be_visible()
+    candidate = studio_value(page, "candidate")
+    assert candidate is not None
+    return candidate
+
+
+def assert_animates(page: Page, canvas: str = "canvas") -> None:
+    """Two screenshots of the canvas some time apart differ: the linkage moves."""
+    first = page.locator(tid(canvas)).screenshot()
+    page.wait_for_timeout(600)
+    second = page.locator(tid(canvas)).screenshot()
+    assert first != second
+
+
+# Drawing a design from scratch -------------------------------------------------------------------
+
+# A Grashof four-bar's coupler (ground pivots (0, 0) and (100, 0), crank 30 mm) carries a
+# 60 x 20 mm plate; its key poses are read off the linkage at 0, 60 and 120 deg of crank
+# (tests/conftest.py's four_bar_problem), its frame at the plate's centre, rounded to 0.1.
+PLATE_POSES = [(48.0, 34.0, 0.0), (18.7, 36.1, -2.8), (-1.0, 16.6, 5.8)]
+
+
+def test_draw_a_design_with_the_mouse_synthesize_it_and_trade_weights(
+    page: Page, studio: Studio
+) -> None:
+    open_studio(page, studio)
+    canvas = page.locator(tid("canvas"))
+    box = canvas.bounding_box()
+    assert box is not None
+    # Zoom out a little around the centre (the wheel), so that the floor fits.
+    page.mouse.move(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+    page.mouse.wheel(0, 150)
+    page.wait_for_timeout(100)
+
+    draw_rectangle(page, "fixed", (-50, -40), (200, -20))
+    draw_rectangle(page, "moving", (18, 24), (78, 44))
+    draw_rectangle(page, "region", (-20, -10), (150, 120))
+    design = studio_value(page, "design")
+    assert design["fixed_bodies"][0]["polygon"] == [[-50, -40], [200, -40], [200, -20], [-50, -20]]
+    body = design["moving_bodies"][0]
+    assert body["poses"] == [{"x": 48, "y": 34, "theta_deg": 0}]  # the frame at its centre
+    assert body["polygon"] == [[-30, -10], [30, -10], [30, 10], [-30, 10]]
+    assert body["linkage_region"] == [[-20, -10], [150, -10], [150, 120], [-20, 120]]
+
+    # Key poses: the second dragged by its handle, the third turned by its rotation handle,
+    # then both typed exactly.
+    page.click(tid("tool-select"))
+    page.click(tid("item-moving_bodies[0]"))
+    page.click(tid("add-pose"))
+    handles = page.evaluate("window.studio.poseHandles(0, 1)")
+    drag(page, (handles["position"]["x"], handles["position"]["y"]), to_client(page, 19, 36))
+    second = studio_value(page, "design.moving_bodies[0].poses[1]")
+    assert (second["x"], second["y"]) == (19, 36)  # on the 1 mm snap grid
+    page.click(tid("add-pose"))
+    pose = studio_value(page, "design.moving_bodies[0].poses[2]")
+    handles = page.evaluate("window.studio.poseHandles(0, 2)")
+    origin = to_client(page, pose["x"], pose["y"])
+    arm = (handles["rotation"]["x"] - origin[0], handles["rotation"]["y"] - origin[1])
+    turn = math.radians(-30)  # screen y points down: -30 deg on screen is +30 in the world
+    cos, sin = math.cos(turn), math.sin(turn)
+    target = (origin[0] + cos * arm[0] - sin * arm[1], origin[1] + sin * arm[0] + cos * arm[1])
+    drag(page, (handles["rotation"]["x"], handles["rotation"]["y"]), target)
+    assert studio_value(page, "design.moving_bodies[0].poses[2].theta_deg") == pytest.approx(
+        30, abs=1
+    )
+    for i, (x, y, theta) in enumerate(PLATE_POSES[1:], start=1):
+        for key, value in (("x", x), ("y", y), ("theta", theta)):
+            page.fill(tid(f"pose-{i}-{key}"), str(value))
+            page.press(tid(f"pose-{i}-{key}"), "Tab")
+    poses = studio_value(page, "design.moving_bodies[0].poses")
+    assert [(p["x"], p["y"], p["theta_deg"]) for p in poses] == PLATE_POSES
+    expect(page.locator(tid("check-status"))).to_have_attribute("data-state", "ok", timeout=10_000)
+
+    # Undo takes the last typed number back, redo restores it.
+    page.click(tid("undo"))
+    assert studio_value(page, "design.moving_bodies[0].poses[2].theta_deg") != 5.8
+    page.keyboard.press("Control+Shift+Z")
+    assert studio_value(page, "design.moving_bodies[0].poses[2].theta_deg") == 5.8
+
+    set_budget(page)
+    first = synthesize(page)
+    assert first["index"] == 0 and first["motion"]["crank_deg"]
+    assert_animates(page)
+
+    # Accuracy only (Fig. 11a): another linkage.
+    page.click(tid("preset-accuracy"))
+    assert studio_value(page, "params.weights") == {
+        "accuracy": 1,
+        "smoothness": 0,
+        "location": 0,
+        "size": 0,
+    }
+    second_answer = synthesize(page)
+    assert second_answer["linkage"]["joints"] != first["linkage"]["joints"]
+    assert studio_value(page, "synth.design.weights")["size"] == 0
+
+
+# Bundled examples, the original tool's .xml ------------------------------------------------------
+
+
+def test_open_a_bundled_example_and_an_original_xml(page: Page, studio: Studio) -> None:
+    open_studio(page, studio)
+    page.select_option(tid("example"), "garbage-truck")
+    page.wait_for_function("window.studio.design.name === 'garbage-truck'")
+    design = studio_value(page, "design")
+    assert [b["name"] for b in design["moving_bodies"]] == ["container"]
+    assert len(design["moving_bodies"][0]["poses"]) == 4
+    expect(page.locator(tid("item-fixed_bodies[0]"))).to_contain_text("truck")
+    expect(page.locator(tid("check-status"))).to_have_attribute("data-state", "ok")
+    assert studio_value(page, "params.mechanism") == "multibar"
+
+    # Pan with the middle button: the world moves with the mouse.
+    origin = to_client(page, 0, 0)
+    page.mouse.move(origin[0] + 300, origin[1] - 100)
+    page.mouse.down(button="middle")
+    page.mouse.move(origin[0] + 340, origin[1] - 70, steps=4)
+    page.mouse.up(button="middle")
+    moved = to_client(page, 0, 0)
+    assert (moved[0] - origin[0], moved[1] - origin[1]) == (pytest.approx(40), pytest.approx(30))
+
+    # An avoid region with the polygon tool: clicked vertices, a double-click closes it.
+    page.click(tid("kind-avoid"))
+    page.click(tid("tool-polygon"))
+    triangle = [(20, 150), (60, 150), (40, 180)]
+    for x, y in triangle:
+        page.mouse.click(*to_client(page, x, y))
+    page.mouse.dblclick(*to_client(page, *triangle[-1]))
+    assert studio_value(page, "design.avoid_regions") == [[list(p) for p in triangle]]
+    # Selected with the select tool and deleted with the Delete key; undo, redo.
+    page.click(tid("tool-select"))
+    page.mouse.click(*to_client(page, 40, 160))
+    assert studio_value(page, "selection.item") == "avoid_regions[0]"
+    page.keyboard.press("Delete")
+    assert studio_value(page, "design.avoid_regions") == []
+    page.keyboard.press("Control+z")
+    assert len(studio_value(page, "design.avoid_regions")) == 1
+    page.keyboard.press("Control+y")
+    assert studio_value(page, "design.avoid_regions") == []
+
+    # Save: a design.json download of what is drawn, with the panel's weights.
+    with page.expect_download() as download:
+        page.click(tid("save"))
+    saved = json.loads(Path(download.value.path()).read_text())
+    assert saved["format"] == "linkwright/design@1" and saved["name"] == "garbage-truck"
+    assert saved["moving_bodies"] == studio_value(page, "design.moving_bodies")
+    assert saved["weights"] == studio_value(page, "params.weights")
+
+    page.set_input_files(
+        tid("open-xml"),
+        files=[{"name": "bed.xml", "mimeType": "text/xml", "buffer": BED.encode()}],
+    )
+    page.wait_for_function("window.studio.design.name !== 'garbage-truck'")
+    design = studio_value(page, "design")
+    assert len(design["fixed_bodies"]) == 1
+    assert len(design["moving_bodies"]) == 1
+    assert len(design["moving_bodies"][0]["poses"]) == 3
+    # 1 unit = 10 mm: the slab is 300 mm wide, the board's first pose at (305, 50).
+    xs = [p[0] for p in design["fixed_bodies"][0]["polygon"]]
+    assert max(xs) - min(xs) == pytest.approx(300)
+    first = design["moving_bodies"][0]["poses"][0]
+    assert (first["x"], first["y"]) == (pytest.approx(305), pytest.approx(50))
+    expect(page.locator(tid("check-status"))).to_have_attribute("data-state", "ok")
+    # The sketch draws it: the canvas is no longer what the example was.
+    page.click(tid("item-moving_bodies[0]"))
+    expect(page.locator(tid("pose-row-2"))).to_be_visible()
+    # Undo goes back to the example.
+    page.click(tid("undo"))
+    assert studio_value(page, "design.name") == "garbage-truck"
+
+
+# Cancelling --------------------------------------------------------------------------------------
+
+
+def test_cancel_a_running_synthesis_then_synthesize_again(
+    page: Page, studio: Studio, console: Console
+) -> None:
+    open_studio(page, studio)
+    page.select_option(tid("example"), "garbage-truck")
+    page.wait_for_function("window.studio.design.name === 'garbage-truck'")
+    set_budget(page, samples=3_000_000, iterations=20)
+    page.click(tid("synthesize"))
+    page.wait_for_function(
+        "window.studio.job && window.studio.job.state === 'running' && window.studio.job.progress",
+        timeout=JOB_TIMEOUT_MS,
+    )
+    expect(page.locator(tid("progress"))).to_be_visible()
+    expect(page.locator(tid("progress-samples"))).not_to_have_text("–")
+    running = studio_value(page, "job.id")
+
+    # A second tab cannot start another job meanwhile: the 409 is shown with its message.
+    console.expected_statuses.add(409)
+    other = page.context.new_page()
+    other.on("console", console.message)
+    other.on("pageerror", console.page_error)
+    open_studio(other, studio)
+    other.select_option(tid("example"), "wall-bed")
+    other.wait_for_function("window.studio.design.name === 'wall-bed'")
+    other.click(tid("synthesize"))
+    expect(other.locator(tid("error"))).to_contain_text(running)
+    other.close()
+
+    expect(page.locator(tid("cancel"))).to_be_enabled()
+    page.click(tid("cancel"))
+    page.wait_for_function("window.studio.job.state === 'cancelled'")
+    expect(page.locator(tid("job-status"))).to_contain_text("cancelled")
+    expect(page.locator(tid("synthesize"))).to_be_enabled()
+    assert studio_value(page, "candidate") is None
+
+    set_budget(page)
+    candidate = synthesize(page)
+    assert candidate["topology"]
+
+
+# Path mode ---------------------------------------------------------------------------------------
+
+
+def test_path_mode_finds_a_four_bar_for_a_bundled_curve(page: Page, studio: Studio) -> None:
+    open_studio(page, studio)
+    page.click(tid("mode-path"))
+    expect(page.locator(tid("path-canvas"))).to_be_visible()
+    expect(page.locator(tid("canvas"))).to_be_hidden()
+    # An SVG's closed path becomes the target, fitted with 12 control points.
+    page.set_input_files(tid("path-open-svg"), str(ROOT / "examples" / "curves" / "drop.svg"))
+    page.wait_for_function("window.studio.path.points.length === 12")
+    drop = studio_value(page, "path.points")
+    page.select_option(tid("path-example"), "kidney")
+    page.wait_for_function(
+        "(drop) => JSON.stringify(window.studio.path.points) !== drop", arg=json.dumps(drop)
+    )
+    page.wait_for_function("window.studio.path.points.length === 12")
+    curve = studio_value(page, "path.curve")
+    assert curve["format"] == "linkwright/curve@1" and curve["closed"] is True
+    assert len(curve["points"]) == 120
+
+    # Edit it: a click on empty space adds a control point, a right-click removes it.
+    pts = studio_value(page, "path.points")
+    above = (sum(p[0] for p in pts) / len(pts), max(p[1] for p in pts) + 8)
+    page.mouse.click(*path_client(page, *above))
+    assert len(studio_value(page, "path.points")) == 13
+    page.mouse.click(*path_client(page, *above), button="right")
+    assert len(studio_value(page, "path.points")) == 12
+
+    page.fill(tid("path-time"), "3")
+    page.select_option(tid("path-method"), "auto")  # local, then the SCIP portfolio
+    page.click(tid("path-run"))
+    page.wait_for_function(
+        "window.studio.job && window.studio.job.kind === 'path'"
+        " && window.studio.job.state !== 'running'",
+        timeout=JOB_TIMEOUT_MS,
+    )
+    assert studio_value(page, "job.state") == "done", page.inner_text(tid("path-status"))
+    expect(page.locator(tid("path-q"))).to_have_text(re.compile(r"^\d+\.\d+$"))
+    result = studio_value(page, "path.result")
+    assert float(page.inner_text(tid("path-q"))) == pytest.approx(result["Q"], abs=1e-3)
+    assert len(result["frames"]["C"]) > 1
+    assert_animates(page, "path-canvas")
+    page.fill(tid("path-scrub"), "10")
+    assert studio_value(page, "path.frame") == 10
+
+
+# A bad file --------------------------------------------------------------------------------------
+
+
+def test_a_bad_design_file_shows_its_error_at_its_field(
+    page: Page, studio: Studio, console: Console
+) -> None:
+    console.expected_statuses.add(422)
+    design = json.loads((ROOT / "examples" / "garbage-truck" / "design.json").read_text())
+    design["moving_bodies"][0]["poses"][2]["x"] = "a"
+    open_studio(page, studio)
+    page.set_input_files(
+        tid("open-design"),
+        files=[
+            {
+                "name": "broken.json",
+                "mimeType": "application/json",
+                "buffer": json.dumps(design).encode(),
+            }
+        ],
+    )
+    error = page.locator(tid("error"))
+    expect(error).to_be_visible()
+    expect(error).to_contain_text("moving_bodies[0].poses[2].x")
+    expect(error).to_contain_text("'a'")
+    where = studio_value(page, "error.where")
+    assert where == {
+        "field": "moving_bodies[0].poses[2].x",
+        "item": "moving_bodies[0]",
+        "pose": 2,
+        "key": "x",
+    }
+    # The body is selected and the pose's input marked where the reader stopped.
+    expect(page.locator(tid("pose-2-x"))).to_have_class(re.compile(r"\binvalid\b"))
+    expect(page.locator(tid("pose-2-x"))).to_have_value("a")
+    expect(page.locator(tid("pose-row-2"))).to_have_class(re.compile(r"\binvalid\b"))
+    expect(page.locator(tid("item-moving_bodies[0]"))).to_have_class(re.compile(r"\binvalid\b"))
+    # Typing a number there fixes it.
+    page.fill(tid("pose-2-x"), "225.4")
+    page.press(tid("pose-2-x"), "Tab")
+    expect(error).to_be_hidden()
+    expect(page.locator(tid("check-status"))).to_have_attribute("data-state", "ok")
+
+
+def test_no_linkage_is_shown_as_an_answer(page: Page, studio: Studio) -> None:
+    """A design no linkage can satisfy (a 89 deg transmission angle): status 1 is an answer."""
+    design = json.loads((ROOT / "examples" / "garbage-truck" / "design.json").read_text())
+    design["search"] = {"min_transmission_deg": 89}
+    open_studio(page, studio)
+    page.set_input_files(
+        tid("open-design"),
+        files=[
+            {
+                "name": "strict.json",
+                "mimeType": "application/json",
+                "buffer": json.dumps(design).encode(),
+            }
+        ],
+    )
+    expect(page.locator(tid("check-status"))).to_have_attribute("data-state", "ok")
+    set_budget(page, samples=500)
+    page.click(tid("synthesize"))
+    page.wait_for_function(
+        "window.studio.job && window.studio.job.state !== 'running'", timeout=JOB_TIMEOUT_MS
+    )
+    assert studio_value(page, "job.state") == "failed"
+    status = page.locator(tid("job-status"))
+    expect(status).to_have_class(re.compile(r"\bno\b"))
+    expect(status).to_contain_text("no valid linkage")
+    expect(page.locator(tid("error"))).to_be_hidden()  # not a crash
+    expect(page.locator(tid("results"))).to_be_hidden()
+
+
+# On the command line: a design, a stage folder ---------------------------------------------------
+
+
+def test_a_design_on_the_command_line_opens_in_the_sketch(page: Page, tmp_path: Path) -> None:
+    xml = tmp_path / "bed.xml"
+    xml.write_text(BED)
+    server = start_studio(tmp_path / "workspace", str(xml))
+    try:
+        open_studio(page, server)
+        page.wait_for_function("window.studio.design.moving_bodies.length === 1")
+        assert len(studio_value(page, "design.moving_bodies[0].poses")) == 3
+        expect(page.locator(tid("check-status"))).to_have_attribute("data-state", "ok")
+        expect(page.locator(tid("results"))).to_be_hidden()
+    finally:
+        stopped(server)
+
+
+@pytest.fixture(scope="module")
+def synth_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("folder") / "truck"
+    design = ROOT / "examples" / "garbage-truck" / "design.json"
+    command = ["synth", str(design), "-o", str(out), "--samples", str(SAMPLES)]
+    subprocess.run(
+        [sys.executable, "-m", "linkwright", *command],
+        check=True,
+        cwd=ROOT,
+        capture_output=True,
+        timeout=300,
+    )
+    return out
+
+
+def test_a_folder_on_the_command_line_shows_its_candidate(
+    page: Page, synth_folder: Path, tmp_path: Path
+) -> None:
+    server = start_studio(tmp_path / "workspace", str(synth_folder))
+    try:
+        open_studio(page, server)
+        page.wait_for_function("window.studio.candidate !== null")
+        assert studio_value(page, "design.name") == "garbage-truck"
+        expect(page.locator(tid("candidate-0"))).to_be_visible()
+        linkage = json.loads((synth_folder / "linkage.json").read_text())
+        assert studio_value(page, "candidate.linkage.joints") == linkage["joints"]
+        assert studio_value(page, "playing") is True
+        assert_animates(page)
+        # The scrub slider shows a crank angle of the motion.
+        page.fill(tid("scrub"), "5")
+        angle = studio_value(page, "candidate.motion.crank_deg")[5]
+        expect(page.locator(tid("crank-angle"))).to_have_text(f"{angle:.1f}°")
+        assert studio_value(page, "frame") == 5
+
+        # Verify, fabricate and report the candidate from the page.
+        for kind in ("verify", "fabricate", "report"):
+            page.click(tid(kind))
+            page.wait_for_function(
+                "(kind) => window.studio.job && window.studio.job.kind === kind"
+                " && window.studio.job.state !== 'running'",
+                arg=kind,
+                timeout=JOB_TIMEOUT_MS,
+            )
+            assert studio_value(page, "job.state") == "done", page.inner_text(tid("job-status"))
+        outputs = studio_value(page, "outputs")
+        verdict = page.locator(tid("verdict"))
+        expect(verdict).to_contain_text("Passed" if outputs["verify"]["passed"] else "Failed")
+        expect(page.locator(f"{tid('failures')} li")).to_have_count(
+            len(outputs["verify"]["failures"])
+        )
+        for image in ("torque-png", "clearance-png", "animation-gif"):
+            page.locator(tid(image)).scroll_into_view_if_needed()
+            page.wait_for_function(
+                "(id) => { const i = document.querySelector(`[data-testid='${id}']`);"
+                " return i && i.complete && i.naturalWidth > 0; }",
+                arg=image,
+            )
+        parts = outputs["fabricate"]["parts"]
+        assert parts
+        expect(page.locator(f"{tid('parts')} > li")).to_have_count(len(parts))
+        stl = page.locator(tid("part-stl-0")).get_attribute("href")
+        assert stl is not None and page.request.get(server.url + stl.lstrip("/")).ok
+        expect(page.locator(tid("assembly-3mf"))).to_be_visible()
+        report = page.locator(tid("report-link"))
+        expect(report).to_have_attribute("target", "_blank")
+        href = report.get_attribute("href")
+        assert href is not None
+        answer = page.request.get(server.url + href.lstrip("/"))
+        assert answer.ok and "<html" in answer.text().lower()
+    finally:
+        stopped(server)
