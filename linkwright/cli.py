@@ -17,7 +17,7 @@ from collections.abc import Sequence
 from types import FrameType
 
 from fabrication import cli as fabrication_cli
-from linkwright import __version__, pipeline
+from linkwright import __version__, batch, pipeline
 from linkwright.studio import cli as studio_cli
 from rig import cli as rig_cli
 from sim import cli as sim_cli
@@ -27,7 +27,7 @@ from synthesis.path import cli as path_cli
 
 # Each stage's command line, in the order of the pipeline; each adds its subcommands
 # with ``register(subparsers)``.
-STAGES = (synthesis_cli, sim_cli, fabrication_cli, rig_cli, pipeline, path_cli, studio_cli)
+STAGES = (synthesis_cli, sim_cli, fabrication_cli, rig_cli, pipeline, path_cli, studio_cli, batch)
 
 
 def build_parser() -> argparse.ArgumentParser:

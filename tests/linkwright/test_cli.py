@@ -29,6 +29,7 @@ DESIGN_COMMANDS = (
     "demo",
     "import",
     "studio",
+    "batch",
 )
 
 

@@ -1,0 +1,114 @@
+"""`linkwright batch` on a real local Dask cluster: one row per job, each row what its
+command writes in the job's folder, a failed job a row with its reason that does not stop
+the others, a grid of seeds and weights, and a resumed batch that redoes nothing."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+
+from linkwright import cli
+from linkwright.batch import RESULTS, SUMMARY, finished_rows, path_jobs, run_batch, synth_jobs
+from synthesis.design import Design, save_design
+from synthesis.linkage import Linkage
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+PATH_OPTIONS = {"method": "local", "time_limit_s": 1.5, "threshold_q": 5.0, "jobs": 1, "seed": 0}
+
+pytestmark = pytest.mark.slow
+
+
+def test_a_path_batch_writes_a_row_per_curve_and_a_bad_one_does_not_stop_it(
+    tmp_path: Path,
+) -> None:
+    curves = tmp_path / "curves"
+    curves.mkdir()
+    shutil.copy(EXAMPLES / "curves" / "kidney.json", curves / "kidney.json")
+    shutil.copy(EXAMPLES / "curves" / "drop.svg", curves / "drop.svg")
+    broken = json.loads((curves / "kidney.json").read_text())
+    broken["points"][3] = ["a", 1]
+    (curves / "broken.json").write_text(json.dumps(broken))
+    out = tmp_path / "out"
+    result = run_batch(path_jobs(curves, PATH_OPTIONS), out, workers=2)
+    rows = {r["job"]: r for r in result.rows}
+    assert sorted(rows) == ["broken", "drop", "kidney"]
+    assert (rows["broken"]["status"], rows["broken"]["exit"]) == ("bad input", 2)
+    assert "points[3]" in rows["broken"]["reason"]
+    for name in ("drop", "kidney"):
+        row = rows[name]
+        assert row["status"] == "ok", row
+        written = json.loads((out / row["folder"] / "fourbar.json").read_text())
+        assert row["Q"] == pytest.approx(written["Q"])
+    assert len(finished_rows(out)) == 3
+    summary = (out / SUMMARY).read_text()
+    assert "3 jobs (1 bad input, 2 ok)" in summary
+    assert "| broken | bad input |" in summary
+
+    # Interrupted after the first row, with a half-written second one: only the rest runs.
+    lines = (out / RESULTS).read_text().splitlines()
+    kept = next(line for line in lines if json.loads(line)["status"] == "ok")
+    cut = next(line for line in lines if line != kept)[:20]
+    (out / RESULTS).write_text(kept + "\n" + cut)
+    folder = out / json.loads(kept)["folder"]
+    stamp = max(p.stat().st_mtime_ns for p in folder.iterdir())
+    again = run_batch(path_jobs(curves, PATH_OPTIONS), out, workers=2)
+    assert (again.ran, again.skipped) == (2, 1)
+    assert max(p.stat().st_mtime_ns for p in folder.iterdir()) == stamp
+    assert sorted(r["job"] for r in finished_rows(out)) == ["broken", "drop", "kidney"]
+    done = run_batch(path_jobs(curves, PATH_OPTIONS), out, workers=2)
+    assert (done.ran, done.skipped) == (0, 3)
+
+
+def test_a_synth_grid_gives_each_jobs_synthesis(
+    tmp_path: Path, four_bar_problem: Callable[[list[float]], tuple[Design, Linkage]]
+) -> None:
+    design, _ = four_bar_problem([100.0, 150.0])
+    designs = tmp_path / "designs"
+    designs.mkdir()
+    save_design(design, designs / "plate.json")
+    jobs = synth_jobs(designs, [0, 1], [("size", [0.0, 2.0])], {"samples": 1500, "jobs": 1})
+    assert [j.key for j in jobs] == [
+        "plate-seed0-size0", "plate-seed0-size2", "plate-seed1-size0", "plate-seed1-size2",
+    ]  # fmt: skip
+    out = tmp_path / "out"
+    rows = run_batch(jobs, out, workers=2).rows
+    assert [r["status"] for r in rows] == ["ok"] * 4, rows
+    for row in rows:
+        record = json.loads((out / row["folder"] / "synthesis.json").read_text())
+        assert row["cost"] == pytest.approx(record["cost"]["total"])
+        assert row["seed"] == record["seed"]
+        used = json.loads((out / row["folder"] / "design.json").read_text())
+        assert used["weights"]["size"] == row["weights"]["size"]
+    # A job is the command: seed 1, size 2 by `linkwright synth` gives the same linkage.
+    edited = json.loads((designs / "plate.json").read_text())
+    edited["weights"] = {**edited.get("weights", {}), "size": 2.0}
+    (tmp_path / "edited.json").write_text(json.dumps(edited))
+    alone = tmp_path / "alone"
+    args = ["--samples", "1500", "--seed", "1", "--jobs", "1"]
+    assert cli.main(["synth", str(tmp_path / "edited.json"), "-o", str(alone), *args]) == 0
+    assert json.loads((out / "jobs" / "plate-seed1-size2" / "linkage.json").read_text()) == (
+        json.loads((alone / "linkage.json").read_text())
+    )
+
+
+@pytest.mark.parametrize(
+    ("argv", "says"),
+    [
+        (["synth", "examples/garbage-truck/design.json", "--seeds", "a"], "--seeds"),
+        (["synth", "examples/garbage-truck/design.json", "--seeds", "5-2"], "ascending"),
+        (["synth", "examples/garbage-truck/design.json", "--weight", "mass=1"], "--weight"),
+        (["synth", "examples/garbage-truck/design.json", "--weight", "size=-1"], "[0, 1e6]"),
+        (["path", "examples/curves", "--method", "magic"], "--method"),
+        (["path", "no/such/folder"], "no such folder"),
+    ],
+)
+def test_bad_batch_options_are_exit_2(
+    argv: list[str], says: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert cli.main(["batch", *argv, "-o", str(tmp_path / "out")]) == 2
+    assert says in capsys.readouterr().err
+    assert not (tmp_path / "out" / RESULTS).exists()
