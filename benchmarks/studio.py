@@ -53,13 +53,13 @@ def main() -> None:
             env={**os.environ, "MUJOCO_GL": "egl"},
         )
         assert server.stdout is not None
-        url = server.stdout.readline().strip()
-        start = time.monotonic()
-        while not _session(url)["worker_ready"]:
-            time.sleep(0.1)
-        warm_s = time.monotonic() - start
         rows = []
         try:
+            url = server.stdout.readline().strip()
+            start = time.monotonic()
+            while not _session(url)["worker_ready"]:
+                time.sleep(0.1)
+            warm_s = time.monotonic() - start
             with sync_playwright() as p:
                 browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
                 page = browser.new_page(viewport={"width": 1400, "height": 900})

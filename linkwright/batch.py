@@ -193,7 +193,10 @@ def _run_path(job: Job, folder: Path) -> dict[str, Any]:
 
     o = job.options
     curve = load_curve(job.source)
-    settings = PathSettings(o["method"], o["time_limit_s"], o["threshold_q"], o["jobs"], o["seed"])
+    settings = PathSettings(
+        o["method"], o["time_limit_s"], o["threshold_q"], o["jobs"], o["seed"],
+        coupler=o.get("coupler", "collinear"),
+    )  # fmt: skip
     result = synthesize(curve, settings)
     _, note = write_path(curve, result, folder)
     fb = result.fourbar
@@ -202,6 +205,7 @@ def _run_path(job: Job, folder: Path) -> dict[str, Any]:
         "met": result.met_threshold,
         "stage": fb.stage,
         "method": fb.method,
+        "coupler": fb.coupler,
         "note": note,
     }
     if not result.met_threshold:
@@ -365,7 +369,7 @@ def _json_default(value: Any) -> Any:
 
 
 _COLUMNS = {
-    "path": ("Q", "met", "stage", "seconds"),
+    "path": ("Q", "met", "stage", "coupler", "seconds"),
     "synth": (
         "seed",
         "weights",
@@ -435,6 +439,7 @@ def register(sub: Any) -> None:
     path.add_argument("--threshold", type=float, default=5.0, help="Q [%%] to stop at (default 5)")
     path.add_argument("--method", default="auto", help="solver (default auto)")
     path.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    path.add_argument("--coupler", default="collinear", help="collinear (default), general or auto")
     path.set_defaults(handler=_batch_path)
 
     synth = kinds.add_parser("synth", parents=[common], help="motion synthesis over designs")
@@ -463,7 +468,7 @@ def _common(args: argparse.Namespace) -> None:
 
 def _batch_path(args: argparse.Namespace) -> int:
     from synthesis.path.cli import MAX_TIME_LIMIT_S
-    from synthesis.path.portfolio import METHODS
+    from synthesis.path.portfolio import COUPLERS, METHODS
 
     _common(args)
     check_option("--time-limit", args.time_limit, 0.1, MAX_TIME_LIMIT_S)
@@ -473,7 +478,12 @@ def _batch_path(args: argparse.Namespace) -> int:
         raise InputError(
             "--method", None, f"must be one of {', '.join(METHODS)}, got {args.method!r}"
         )
+    if args.coupler not in COUPLERS:
+        raise InputError(
+            "--coupler", None, f"must be one of {', '.join(COUPLERS)}, got {args.coupler!r}"
+        )
     options = {
+        "coupler": args.coupler,
         "method": args.method,
         "time_limit_s": args.time_limit,
         "threshold_q": args.threshold,

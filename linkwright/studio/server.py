@@ -329,7 +329,7 @@ def _check_candidate(data: dict[str, Any], workspace: Path) -> dict[str, Any]:
 
 def _check_path(data: dict[str, Any], workspace: Path) -> dict[str, Any]:
     from synthesis.path.curve import parse_curve
-    from synthesis.path.portfolio import METHODS
+    from synthesis.path.portfolio import COUPLERS, METHODS
 
     curve = parse_curve(_field(data, "curve", dict), "curve")
     method = data.get("method") or "auto"
@@ -340,8 +340,17 @@ def _check_path(data: dict[str, Any], workspace: Path) -> dict[str, Any]:
             "request",
             "method",
         )
+    coupler = data.get("coupler") or "collinear"
+    if coupler not in COUPLERS:
+        raise RequestError(
+            422,
+            f"request: coupler: must be one of {', '.join(COUPLERS)}, got {coupler!r}",
+            "request",
+            "coupler",
+        )
     return {
         "curve": _curve_json(curve),
+        "coupler": coupler,
         "time_limit_s": _number(data, "time_limit_s", 0.1, MAX_PATH_SECONDS, integer=False),
         "threshold_q": _number(data, "threshold_q", 1e-6, 100.0, integer=False),
         "method": method,

@@ -371,6 +371,7 @@ def path(request: dict[str, Any], workspace: Path, emit: Emit) -> dict[str, Any]
         threshold_q=float(request.get("threshold_q") or 0.5),
         jobs=2,
         seed=int(request.get("seed") or 0),
+        coupler=str(request.get("coupler") or "collinear"),
     )
     start = time.perf_counter()
     best = {"q": math.inf, "stage": ""}

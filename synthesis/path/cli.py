@@ -17,7 +17,7 @@ from synthesis.design import MAX_SEED
 from synthesis.errors import MAX_JOBS, NoSolutionError, check_option
 from synthesis.fileio import check_output_folder
 from synthesis.path.curve import load_curve
-from synthesis.path.portfolio import METHODS, PathSettings, synthesize
+from synthesis.path.portfolio import COUPLERS, METHODS, PathSettings, synthesize
 from synthesis.path.stage import write_path
 
 
@@ -33,6 +33,13 @@ def register(sub: Any) -> None:
     p.add_argument("--time-limit", type=float, default=30.0, help="seconds (default 30)")
     p.add_argument("--threshold", type=float, default=5.0, help="Q [%%] to stop at (default 5)")
     p.add_argument("--method", choices=METHODS, default="auto", help="solver (default auto)")
+    p.add_argument(
+        "--coupler",
+        choices=COUPLERS,
+        default="collinear",
+        help="where the coupler point may be: on the line C-D (collinear, the paper's "
+        "model; default), anywhere on the coupler (general), or both tried (auto)",
+    )
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="processes")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--json", action="store_true", help="print the result record on stdout")
@@ -49,7 +56,9 @@ def _path(args: argparse.Namespace) -> int:
     check_option("--seed", args.seed, 0, MAX_SEED)
     check_output_folder(args.out)
     curve = load_curve(args.curve)
-    settings = PathSettings(args.method, args.time_limit, args.threshold, args.jobs, args.seed)
+    settings = PathSettings(
+        args.method, args.time_limit, args.threshold, args.jobs, args.seed, coupler=args.coupler
+    )
     result = synthesize(curve, settings)
     out: Path = args.out
     written, note = write_path(curve, result, out)
@@ -60,6 +69,7 @@ def _path(args: argparse.Namespace) -> int:
         "met": result.met_threshold,
         "method": fb.method,
         "stage": fb.stage,
+        "coupler": fb.coupler,
         "time_s": fb.time_s,
         "files": written,
         "note": note,

@@ -1,8 +1,11 @@
-"""The collinear four-bar of path synthesis and its coupler curve, batched.
+"""The four-bar of path synthesis and its coupler curve, batched.
 
 Eight defining parameters (the paper's Table 1) ``p = (Ax, Ay, Bx, By, AC, BD,
-CD, CE)`` and an assembly ``branch``; `coupler_points` evaluates S of them at A
-crank angles at once. `FourBar` is the record of ``fourbar.json``; it turns into
+CD, CE)`` and an assembly ``branch`` make the paper's collinear four-bar, its coupler
+point E on the line C-D; a ninth, ``CE_normal``, puts E anywhere on the coupler (the
+general four-bar, the paper's stated next step): E = C + (CE (D - C) + CE_normal
+R90 (D - C)) / CD. `coupler_points` evaluates S of either kind at A crank angles at once.
+`FourBar` is the record of ``fourbar.json``; it turns into
 the one `Linkage` model (A -> q0, B -> r0, C -> p1, D -> q1) for the later stages.
 """
 
@@ -23,7 +26,9 @@ from synthesis.linkage import Linkage, chain_linkage
 from synthesis.path.curve import MAX_COORD_MM as MAX_MM
 
 FOURBAR_FORMAT = "linkwright/fourbar@1"
-N_PARAMS = 8
+N_PARAMS = 8  # the collinear four-bar's parameters
+N_GENERAL = 9  # and the general one's: CE_normal last
+COUPLERS = ("collinear", "general")
 COUPLER_BODY = "coupler"
 # Grashof security constant of Sec. 4.3, in the normalised frame (curves 4 units wide).
 SECURITY = 0.1
@@ -70,9 +75,12 @@ class CouplerPoints:
 def coupler_points(params: ArrayLike, branch: ArrayLike, crank_rad: ArrayLike) -> CouplerPoints:
     """Positions of S four-bars at crank angles ``(A,)`` or ``(S, A)`` [rad].
 
-    params: ``(S, 8)``; branch: ``(S,)`` of +1/-1, the sign of cross(B - C, D - C).
+    params: ``(S, 8)`` collinear or ``(S, 9)`` general; branch: ``(S,)`` of +1/-1, the
+    sign of cross(B - C, D - C).
     """
     p = np.atleast_2d(np.asarray(params, dtype=np.float64))
+    if p.shape[-1] not in (N_PARAMS, N_GENERAL):
+        raise ValueError(f"params must be (S, 8) or (S, 9), got {p.shape}")
     k = np.broadcast_to(np.asarray(branch, dtype=np.float64), (p.shape[0],))[:, None]
     t = np.asarray(crank_rad, dtype=np.float64)
     t = np.broadcast_to(t, (p.shape[0], t.shape[-1]))
@@ -87,9 +95,14 @@ def coupler_points(params: ArrayLike, branch: ArrayLike, crank_rad: ArrayLike) -
     h = np.sqrt(np.maximum(h2, 0.0))
     dx = cx + (a * ux - k * h * uy) / d
     dy = cy + (a * uy + k * h * ux) / d
-    w = ce / np.where(np.abs(cd) > 1e-300, cd, 1e-300)
+    safe_cd = np.where(np.abs(cd) > 1e-300, cd, 1e-300)
+    w = ce / safe_cd
     ex = cx + w * (dx - cx)
     ey = cy + w * (dy - cy)
+    if p.shape[-1] == N_GENERAL:
+        v = p[:, 8:9] / safe_cd  # E off the line C-D, to the left of C -> D
+        ex = ex - v * (dy - cy)
+        ey = ey + v * (dx - cx)
     return CouplerPoints(
         np.stack([cx, cy], -1), np.stack([dx, dy], -1), np.stack([ex, ey], -1), h2 >= 0.0
     )
@@ -97,13 +110,14 @@ def coupler_points(params: ArrayLike, branch: ArrayLike, crank_rad: ArrayLike) -
 
 @dataclass(frozen=True)
 class FourBar:
-    """A collinear four-bar: the record of ``fourbar.json`` (DESIGN.md), lengths in mm.
+    """A four-bar: the record of ``fourbar.json`` (DESIGN.md), lengths in mm.
 
     ``A``, ``B`` ``(2,)`` ground pivots of the crank and of the rocker; C = A +
     AC (cos t, sin t); D on the side where cross(B - C, D - C) has the sign of
-    ``branch``; E = C + (CE/CD)(D - C). ``Q`` is in percent, ``time_s`` the
-    wall time of the run; ``method`` the solver asked for and ``stage`` the one
-    whose answer this is; ``scip`` what the global stage proved, if it ran.
+    ``branch``; E = C + (CE/CD)(D - C) + (CE_normal/CD) R90 (D - C): on the line C-D for
+    the collinear four-bar (CE_normal 0), to its left for CE_normal > 0. ``Q`` is in
+    percent, ``time_s`` the wall time of the run; ``method`` the solver asked for and
+    ``stage`` the one whose answer this is; ``scip`` what the global stage proved, if it ran.
     """
 
     A: FloatArray
@@ -118,17 +132,29 @@ class FourBar:
     method: str = ""
     stage: str = ""
     scip: dict[str, Any] | None = None
+    CE_normal: float = 0.0
+
+    @property
+    def coupler(self) -> str:
+        return "collinear" if self.CE_normal == 0.0 else "general"
 
     @property
     def params(self) -> FloatArray:
-        """``(8,)`` ``(Ax, Ay, Bx, By, AC, BD, CD, CE)``."""
-        return np.array([*self.A, *self.B, self.AC, self.BD, self.CD, self.CE], dtype=np.float64)
+        """``(8,)`` ``(Ax, Ay, Bx, By, AC, BD, CD, CE)``, and ``CE_normal`` last (``(9,)``)
+        for a general four-bar."""
+        p = [*self.A, *self.B, self.AC, self.BD, self.CD, self.CE]
+        return np.array(p if self.CE_normal == 0.0 else [*p, self.CE_normal], dtype=np.float64)
 
     @classmethod
     def from_params(cls, params: ArrayLike, branch: int, **extra: Any) -> FourBar:
-        p = np.asarray(params, dtype=np.float64).reshape(N_PARAMS)
+        """From ``(8,)`` collinear or ``(9,)`` general parameters."""
+        p = np.asarray(params, dtype=np.float64).reshape(-1)
+        if p.size not in (N_PARAMS, N_GENERAL):
+            raise ValueError(f"params must be (8,) or (9,), got {p.shape}")
         ac, bd, cd, ce = (float(v) for v in p[4:8])
-        return cls(p[0:2].copy(), p[2:4].copy(), ac, bd, cd, ce, int(branch), **extra)
+        normal = float(p[8]) if p.size == N_GENERAL else 0.0
+        return cls(p[0:2].copy(), p[2:4].copy(), ac, bd, cd, ce, int(branch), **extra,
+                   CE_normal=normal)  # fmt: skip
 
     def points(self, crank_rad: ArrayLike) -> CouplerPoints:
         """The linkage at crank angles ``(A,)``, with a leading S = 1 axis."""
@@ -147,6 +173,7 @@ class FourBar:
             "BD": self.BD,
             "CD": self.CD,
             "CE": self.CE,
+            "CE_normal": self.CE_normal,
             "branch": self.branch,
             "Q": None if math.isnan(self.Q) else self.Q,
             "time_s": self.time_s,
@@ -187,7 +214,8 @@ class FourBar:
         linkage's ``pose_angles_deg``, so the design and the linkage agree exactly.
         The linkage region is the box around the linkage's joints over a turn.
         """
-        size = max(self.AC, self.BD, self.CD, self.CE, float(np.hypot(*(self.A - self.B))))
+        size = max(self.AC, self.BD, self.CD, math.hypot(self.CE, self.CE_normal),
+                   float(np.hypot(*(self.A - self.B))))  # fmt: skip
         r = 0.05 * size
         angles = crank_deg + np.linspace(0.0, 360.0, n_poses)
         conf = self.points(np.radians(np.linspace(0.0, 360.0, 73)))
@@ -219,7 +247,7 @@ class FourBar:
 def parse_fourbar(data: object, source: str) -> FourBar:
     """Validate decoded ``fourbar.json`` content; `CurveError` names the offending field."""
     required = {"format", "A", "B", "AC", "BD", "CD", "CE", "branch"}
-    optional = {"Q", "time_s", "method", "stage", "scip"}
+    optional = {"Q", "time_s", "method", "stage", "scip", "CE_normal"}
     if not isinstance(data, dict):
         raise CurveError(source, None, "expected a JSON object")
     for key in data:
@@ -271,6 +299,7 @@ def parse_fourbar(data: object, source: str) -> FourBar:
         text("method"),
         text("stage"),
         scip,
+        number("CE_normal", data.get("CE_normal", 0.0), -MAX_MM, MAX_MM),
     )
 
 
@@ -283,10 +312,11 @@ def save_fourbar(fourbar: FourBar, path: str | os.PathLike[str]) -> None:
 
 
 def transform_params(params: ArrayLike, offset: ArrayLike, scale: float) -> FloatArray:
-    """``(S, 8)``: four-bars mapped by ``x -> offset + scale * x`` (lengths scale too)."""
+    """``(S, 8)`` or ``(S, 9)``: four-bars mapped by ``x -> offset + scale * x`` (lengths
+    scale too)."""
     p = np.array(np.atleast_2d(params), dtype=np.float64)
     off = np.asarray(offset, dtype=np.float64)
     p[:, 0:2] = off + scale * p[:, 0:2]
     p[:, 2:4] = off + scale * p[:, 2:4]
-    p[:, 4:8] *= scale
+    p[:, 4:] *= scale
     return p

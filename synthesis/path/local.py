@@ -20,7 +20,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from synthesis.geometry import FloatArray
 from synthesis.path.curve import resample_closed
-from synthesis.path.fourbar import N_PARAMS, SECURITY, coupler_points, grashof_margins
+from synthesis.path.fourbar import N_GENERAL, N_PARAMS, SECURITY, coupler_points, grashof_margins
 from synthesis.path.metric import q_batch, q_percent, squared_distances
 
 # Bounds of the model's search space (Table 1): coordinates, lengths, w = CE/CD.
@@ -50,11 +50,13 @@ class LocalSettings:
     targets: int = 72
     seed: int = 0
     security: float = SECURITY
+    general: bool = False  # the general four-bar (9 parameters) instead of the collinear
 
 
 @dataclass(frozen=True)
 class LocalResult:
-    """The best four-bar: ``params`` ``(8,)``, ``branch`` +-1, ``q`` [%] on the dense curve."""
+    """The best four-bar: ``params`` ``(8,)`` (``(9,)`` general), ``branch`` +-1, ``q`` [%]
+    on the dense curve."""
 
     params: FloatArray
     branch: int
@@ -64,12 +66,13 @@ class LocalResult:
 
 
 def random_fourbars(
-    rng: np.random.Generator, n: int, security: float = SECURITY
+    rng: np.random.Generator, n: int, security: float = SECURITY, general: bool = False
 ) -> tuple[FloatArray, NDArray[np.int64]]:
     """``(n, 8)`` params and ``(n,)`` branches of crank-rockers with A at 0, B on +x, AC = 1.
 
     Lengths are log-uniform in [1, 8] AC and w = CE/CD uniform in [0, 3.5]: the
-    coupler curves of the model's search space up to a similarity.
+    coupler curves of the model's search space up to a similarity. ``general``: ``(n, 9)``,
+    half of them with E off the line C-D by CE_normal / CD uniform in [-1.5, 1.5].
     """
     out: list[FloatArray] = []
     have = 0
@@ -77,8 +80,13 @@ def random_fourbars(
         m = 3 * (n - have) + 16
         ab, bd, cd = np.exp(rng.uniform(0.0, np.log(8.0), (3, m)))
         w = rng.uniform(0.0, 3.5, m)
-        p = np.zeros((m, N_PARAMS))
+        p = np.zeros((m, N_GENERAL if general else N_PARAMS))
         p[:, 2], p[:, 4], p[:, 5], p[:, 6], p[:, 7] = ab, 1.0, bd, cd, w * cd
+        if general:
+            # Half start on the line C-D, where the collinear search starts: the general
+            # search then covers the collinear one and moves E off the line where it pays.
+            off = rng.uniform(-1.5, 1.5, m) * (rng.random(m) < 0.5)
+            p[:, 8] = off * cd
         ok = np.all(grashof_margins(p, security) > 0.0, axis=1)
         out.append(p[ok])
         have += int(ok.sum())
@@ -111,21 +119,22 @@ def _similarity(
     scale: FloatArray,
     angle: FloatArray,
 ) -> FloatArray:
-    """``(S, 8)``: x -> centre_to + scale R(angle) (x - centre_from) applied to each four-bar."""
+    """``(S, 8|9)``: x -> centre_to + scale R(angle) (x - centre_from) applied to each
+    four-bar (E's place on the coupler turns with it)."""
     c, s = np.cos(angle)[:, None], np.sin(angle)[:, None]
     out = params.copy()
     for i in (0, 2):
         rel = params[:, i : i + 2] - centre_from
         out[:, i] = centre_to[:, 0] + scale * (c[:, 0] * rel[:, 0] - s[:, 0] * rel[:, 1])
         out[:, i + 1] = centre_to[:, 1] + scale * (s[:, 0] * rel[:, 0] + c[:, 0] * rel[:, 1])
-    out[:, 4:8] *= scale[:, None]
+    out[:, 4:] *= scale[:, None]
     return out
 
 
 def align_to(
     params: FloatArray, branch: NDArray[np.int64], target: FloatArray, angles: FloatArray
 ) -> tuple[FloatArray, NDArray[np.int64]]:
-    """Each four-bar moved, scaled and turned 4 ways onto the target's moments: ``(4S, 8)``."""
+    """Each four-bar moved, scaled and turned 4 ways onto the target's moments: ``(4S, 8|9)``."""
     curves = coupler_points(params, branch, angles).E
     c_e, r_e, a_e = _moments(curves)
     c_t, r_t, a_t = _moments(target[None])
@@ -138,11 +147,15 @@ def align_to(
 
 
 def clip_to_space(params: FloatArray) -> FloatArray:
-    """Clip to Table 1's box: |coordinates| <= 10, lengths in (0, 10], CE <= 5 CD."""
+    """Clip to Table 1's box: |coordinates| <= 10, lengths in (0, 10], CE <= 5 CD; and
+    for the general four-bar |CE_normal| <= 5 CD too."""
     p = params.copy()
     p[:, 0:4] = np.clip(p[:, 0:4], -COORD_BOUND, COORD_BOUND)
     p[:, 4:7] = np.clip(p[:, 4:7], 1e-3, LENGTH_BOUND)
-    p[:, 7] = np.clip(p[:, 7], 0.0, np.minimum(LENGTH_BOUND, W_BOUND * p[:, 6]))
+    reach = np.minimum(LENGTH_BOUND, W_BOUND * p[:, 6])
+    p[:, 7] = np.clip(p[:, 7], 0.0, reach)
+    if p.shape[1] == N_GENERAL:
+        p[:, 8] = np.clip(p[:, 8], -reach, reach)
     return p
 
 
@@ -219,36 +232,36 @@ def refine(
     security: float = SECURITY,
     deadline: float = np.inf,
 ) -> tuple[FloatArray, FloatArray]:
-    """Levenberg-Marquardt on S four-bars at once; returns params ``(S, 8)`` and costs ``(S,)``.
+    """Levenberg-Marquardt on S four-bars at once; returns params ``(S, P)`` and costs ``(S,)``.
 
-    The Jacobian is by forward differences at fixed correspondences: one batched
-    coupler evaluation of 9 S four-bars per iteration.
+    P is 8 (collinear) or 9 (general). The Jacobian is by forward differences at fixed
+    correspondences: one batched coupler evaluation of (P + 1) S four-bars per iteration.
     """
     prob = _Problem(target, n_angles, security)
     p = clip_to_space(params)
-    n = p.shape[0]
+    n, dim = p.shape
     cost = prob.cost(p, branch)
     mu = np.full(n, 1e-2)
-    eye = np.eye(N_PARAMS)
+    eye = np.eye(dim)
     for _ in range(iterations):
         if time.monotonic() > deadline:
             break
         e = prob.coupler(p, branch)
         m = prob.match(e)
         r0 = prob.residuals(p, e, m)
-        h = 1e-6 * np.maximum(1.0, np.abs(p))  # (S, 8)
-        shifted = p[:, None, :] + h[:, :, None] * eye[None]  # (S, 8, 8)
-        flat = shifted.reshape(-1, N_PARAMS)
-        br = np.repeat(branch, N_PARAMS)
+        h = 1e-6 * np.maximum(1.0, np.abs(p))  # (S, P)
+        shifted = p[:, None, :] + h[:, :, None] * eye[None]  # (S, P, P)
+        flat = shifted.reshape(-1, dim)
+        br = np.repeat(branch, dim)
         e_h = prob.coupler(flat, br)
         m_h = _Match(
-            np.repeat(m.nearest_e, N_PARAMS, axis=0),
-            np.repeat(m.nearest_t, N_PARAMS, axis=0),
-            np.repeat(m.normal_e, N_PARAMS, axis=0),
-            np.repeat(m.normal_t, N_PARAMS, axis=0),
+            np.repeat(m.nearest_e, dim, axis=0),
+            np.repeat(m.nearest_t, dim, axis=0),
+            np.repeat(m.normal_e, dim, axis=0),
+            np.repeat(m.normal_t, dim, axis=0),
         )
-        r_h = prob.residuals(flat, e_h, m_h).reshape(n, N_PARAMS, -1)
-        jac = (r_h - r0[:, None, :]) / h[:, :, None]  # (S, 8, R): rows are d r / d p_i
+        r_h = prob.residuals(flat, e_h, m_h).reshape(n, dim, -1)
+        jac = (r_h - r0[:, None, :]) / h[:, :, None]  # (S, P, R): rows are d r / d p_i
         hess = jac @ jac.transpose(0, 2, 1)
         grad = jac @ r0[..., None]
         damp = mu[:, None, None] * (hess * eye + 1e-9 * eye)
@@ -273,8 +286,10 @@ def local_search(
     """Multistart rounds until ``time_limit_s`` or Q < ``threshold_q``; the best four-bar.
 
     target_points: ``(P, 2)`` the closed curve, normalised frame. ``seed_params``
-    ``(K, 8)`` / ``seed_branch`` ``(K,)``: extra starts (a global answer to polish).
+    ``(K, 8)`` / ``seed_branch`` ``(K,)``: extra starts (a global answer to polish); for
+    the general four-bar, collinear seeds start with E on the line C-D.
     """
+    dim = N_GENERAL if settings.general else N_PARAMS
     start = time.monotonic()
     deadline = start + time_limit_s
     dense = resample_closed(target_points, 1024)
@@ -284,7 +299,7 @@ def local_search(
     best: LocalResult | None = None
     rounds = evaluated = 0
     while True:
-        params, branch = random_fourbars(rng, settings.starts, settings.security)
+        params, branch = random_fourbars(rng, settings.starts, settings.security, settings.general)
         params, branch = align_to(params, branch, target, angles)
         params = clip_to_space(params)
         proxy = np.concatenate(
@@ -300,11 +315,14 @@ def local_search(
         params, branch = params[keep], branch[keep]
         if best is not None:
             # Later rounds also restart from jittered copies of the best so far.
-            jitter = best.params + rng.normal(0.0, 0.05, (16, N_PARAMS))
+            jitter = best.params + rng.normal(0.0, 0.05, (16, dim))
             params = np.vstack([params, best.params[None], jitter])
             branch = np.concatenate([branch, np.full(17, best.branch)])
         if seed_params is not None and seed_branch is not None:
-            params = np.vstack([params, np.atleast_2d(seed_params)])
+            seeds = np.atleast_2d(np.asarray(seed_params, dtype=np.float64))
+            if seeds.shape[1] < dim:
+                seeds = np.hstack([seeds, np.zeros((seeds.shape[0], dim - seeds.shape[1]))])
+            params = np.vstack([params, seeds[:, :dim]])
             branch = np.concatenate([branch, np.asarray(seed_branch, dtype=np.int64)])
         evaluated += params.shape[0]
         params, cost = refine(

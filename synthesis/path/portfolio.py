@@ -32,6 +32,9 @@ from synthesis.path.sampling import feature_samples
 from synthesis.path.scip_model import CONFIGURATIONS, solve_global
 
 METHODS = ("auto", "global", "local", "ga")
+# Where the coupler point may be: on the line C-D (the paper's model), anywhere on the
+# coupler, or both tried and the better kept.
+COUPLERS = ("collinear", "general", "auto")
 # The paper's best sample numbers with the area constraint (Table 4) and for the GA (Sec. 5.2).
 SCIP_SAMPLE_NUMBERS = (4, 5, 6)
 GA_SAMPLE_NUMBERS = (6, 7, 8)
@@ -44,7 +47,11 @@ _GRACE_S = 2.0
 @dataclass(frozen=True, slots=True)
 class PathSettings:
     """method: one of `METHODS`; time_limit_s: wall time of the run; threshold_q [%]: Q that
-    stops the search; jobs: processes for the portfolio; security: Grashof s (normalised)."""
+    stops the search; jobs: processes for the portfolio; security: Grashof s (normalised);
+    coupler: one of `COUPLERS`. The general coupler is searched by the local stage; the
+    global model (SCIP) and the GA stay collinear (the global model is warm-started from
+    the best collinear answer), and in ``auto`` the local stage's LM, general unless the
+    coupler is collinear, polishes the global model's answer."""
 
     method: str = "auto"
     time_limit_s: float = 30.0
@@ -52,6 +59,7 @@ class PathSettings:
     jobs: int = 1
     seed: int = 0
     security: float = SECURITY
+    coupler: str = "collinear"
 
 
 @dataclass(frozen=True)
@@ -187,6 +195,8 @@ def synthesize(
     """
     if settings.method not in METHODS:
         raise ValueError(f"method must be one of {', '.join(METHODS)}, got {settings.method!r}")
+    if settings.coupler not in COUPLERS:
+        raise ValueError(f"coupler must be one of {', '.join(COUPLERS)}, got {settings.coupler!r}")
     start = time.monotonic()
     deadline = start + settings.time_limit_s
     frame = Frame.for_curve(curve)
@@ -198,26 +208,37 @@ def synthesize(
     threshold = settings.threshold_q
     sample_numbers = GA_SAMPLE_NUMBERS if settings.method == "ga" else SCIP_SAMPLE_NUMBERS
     samples = {n: feature_samples(norm, n) for n in sample_numbers}
-    local_settings = LocalSettings(seed=settings.seed, security=settings.security)
+    general = settings.coupler != "collinear"
+    local_settings = LocalSettings(seed=settings.seed, security=settings.security, general=general)
+    # The best collinear answer so far: the only kind the global model can start from.
+    collinear: tuple[FloatArray, int] | None = None
 
     if settings.method in ("local", "auto"):
         budget = settings.time_limit_s * (1.0 if settings.method == "local" else _LOCAL_SHARE)
-        t0 = time.monotonic()
-        res = local_search(norm, local_settings, budget, threshold)
-        best.offer(res.params, res.branch, res.q, "local")
-        attempts.append(
-            Attempt(
-                "local",
-                0,
-                "both",
-                res.q,
-                time.monotonic() - t0,
-                {"rounds": res.rounds, "starts_refined": res.evaluated},
+        kinds = {"collinear": [False], "general": [True], "auto": [False, True]}[settings.coupler]
+        for i, kind in enumerate(kinds):
+            t0 = time.monotonic()
+            share = budget / len(kinds) if i < len(kinds) - 1 else start + budget - t0
+            res = local_search(norm, replace(local_settings, general=kind), share, threshold)
+            stage = "local (general)" if kind else "local"
+            best.offer(res.params, res.branch, res.q, stage)
+            if not kind:
+                collinear = (res.params, res.branch)
+            attempts.append(
+                Attempt(
+                    stage,
+                    0,
+                    "both",
+                    res.q,
+                    time.monotonic() - t0,
+                    {"rounds": res.rounds, "starts_refined": res.evaluated},
+                )
             )
-        )
+            if best.q < threshold:
+                break
 
     if settings.method in ("global", "auto") and best.q >= threshold:
-        warm = None if best.params is None else (best.params, best.branch)
+        warm = collinear
         tasks: list[tuple[Callable[..., Any], dict[str, Any]]] = []
         keys: list[tuple[int, str]] = []
         for n in sample_numbers:

@@ -36,7 +36,7 @@
  *               verify-figures, torque-png, clearance-png, animation-gif,
  *               fabricate-result, parts, part-<i>, part-stl-<i>, fabricate-files,
  *               assembly-3mf, report-result, report-link
- *   path        path-name, path-count, path-samples, path-time, path-method, path-seed,
+ *   path        path-name, path-count, path-samples, path-time, path-method, path-coupler, path-seed,
  *               path-run, path-cancel, path-progress, path-progress-bar,
  *               path-progress-stage, path-progress-elapsed, path-progress-q, path-status,
  *               path-result, path-run-name, path-q, path-bound, path-play, path-scrub,
@@ -1293,7 +1293,7 @@ function runPath() {
   }
   const t = Number($("path-time").value);
   const seed = Number($("path-seed").value);
-  const body = { kind: "path", curve: pathCurve(), time_limit_s: Number.isFinite(t) && t > 0 ? t : 5, method: $("path-method").value };
+  const body = { kind: "path", curve: pathCurve(), time_limit_s: Number.isFinite(t) && t > 0 ? t : 5, method: $("path-method").value, coupler: $("path-coupler").value };
   if (Number.isInteger(seed) && seed >= 0) body.seed = seed;
   startJob(body);
 }

@@ -13,10 +13,12 @@ import numpy as np
 import pytest
 
 from linkwright.cli import main
+from synthesis.design import parse_design
 from synthesis.kinematics import compile_plan, solve
 from synthesis.linkage import load_linkage
+from synthesis.motion import simulate_motion
 from synthesis.path.curve import Curve, save_curve
-from synthesis.path.fourbar import FourBar, grashof_margins
+from synthesis.path.fourbar import FourBar, grashof_margins, parse_fourbar, transform_params
 from synthesis.path.metric import q_percent
 from synthesis.path.portfolio import PathSettings, synthesize
 from synthesis.path.sampling import feature_indices, feature_samples, squared_exterior_angles
@@ -32,6 +34,8 @@ from tests.signals import STOPS, stop_after
 # Two crank-rockers of different character: a kidney with a near-cusp, a smooth oval.
 KIDNEY = FourBar.from_params([0.0, 0.0, 3.0, 0.5, 1.0, 2.5, 3.0, 4.5], 1)
 OVAL = FourBar.from_params([-1.0, 0.5, 2.0, -1.0, 0.8, 3.0, 2.6, 1.2], -1)
+# A general four-bar: its coupler point 2 units off the line C-D (a coupler triangle).
+TRIANGLE = FourBar.from_params([0.0, 0.0, 3.0, 0.5, 1.0, 2.5, 3.0, 1.5, 2.0], 1)
 
 
 def _mm(fb: FourBar, scale: float = 20.0, offset: tuple[float, float] = (7.0, -3.0)) -> Curve:
@@ -93,6 +97,44 @@ def test_coupler_points_agree_with_the_linkage_kinematics() -> None:
     names = linkage.joint_names
     assert np.allclose(conf.joints[0, :, names.index("p1")], ours.C[0], atol=1e-9)
     assert np.allclose(conf.joints[0, :, names.index("q1")], ours.D[0], atol=1e-9)
+
+
+def test_a_general_coupler_point_keeps_its_place_on_the_coupler() -> None:
+    """E stays at (CE along C -> D, CE_normal to its left) in the coupler's frame, and the
+    linkage and design made from the four-bar carry the coupler body on that point."""
+    conf = TRIANGLE.points(np.linspace(0.0, 2 * np.pi, 37))
+    along = conf.D[0] - conf.C[0]
+    rel = conf.E[0] - conf.C[0]
+    cd = np.hypot(*along.T)
+    assert np.allclose(cd, TRIANGLE.CD)
+    assert np.allclose(np.sum(rel * along, axis=1) / cd, TRIANGLE.CE)
+    assert np.allclose((along[:, 0] * rel[:, 1] - along[:, 1] * rel[:, 0]) / cd, 2.0)
+    # The one Linkage model moves the coupler body's frame origin along E's curve.
+    linkage = TRIANGLE.to_linkage()
+    poses = linkage.achieved_poses["coupler"]
+    e = TRIANGLE.points(np.radians(linkage.pose_angles_deg)).E[0]
+    assert np.allclose([[p.x_mm, p.y_mm] for p in poses], e, atol=1e-9)
+    design = parse_design(TRIANGLE.design_json("triangle"), "design")
+    assert simulate_motion(design, linkage).bodies.shape[1] == 1
+    # fourbar.json keeps it; one without CE_normal is collinear.
+    again = parse_fourbar(json.loads(json.dumps(TRIANGLE.to_json())), "fourbar.json")
+    assert again.CE_normal == 2.0 and again.coupler == "general"
+    old = {k: v for k, v in KIDNEY.to_json().items() if k != "CE_normal"}
+    assert parse_fourbar(old, "fourbar.json").coupler == "collinear"
+    # Scaled with the curve: the offset is a length too.
+    world = transform_params(TRIANGLE.params[None], [5.0, 1.0], 10.0)[0]
+    assert world[8] == pytest.approx(20.0)
+
+
+def test_the_general_search_matches_a_general_four_bars_curve() -> None:
+    curve = _mm(TRIANGLE)
+    res = synthesize(curve, PathSettings("local", 4.0, 1.0, coupler="general"))
+    assert res.fourbar.Q < 1.0
+    assert q_percent(curve.points, res.fourbar.coupler_curve(2000)) < 1.05
+    both = synthesize(curve, PathSettings("local", 4.0, 1.0, coupler="auto"))
+    assert both.fourbar.Q < 1.0
+    with pytest.raises(ValueError, match="coupler must be one of"):
+        synthesize(curve, PathSettings("local", 1.0, coupler="elsewhere"))
 
 
 # The SCIP model ----------------------------------------------------------------
