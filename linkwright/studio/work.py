@@ -420,7 +420,8 @@ def path(request: dict[str, Any], workspace: Path, emit: Emit) -> dict[str, Any]
             "B": np.round(fb.B, 4).tolist(),
             **{k: np.round(getattr(points, k)[0], 4).tolist() for k in ("C", "D", "E")},
         },
-        "bound": None,
+        "bound": fb.bound,
+        "bound_text": fb.bound_text(),
         "files": {
             name: file_url(workspace, run / name)
             for name in ("fourbar.png", "fourbar.json", "linkage.json")

@@ -70,6 +70,7 @@ def _path(args: argparse.Namespace) -> int:
         "method": fb.method,
         "stage": fb.stage,
         "coupler": fb.coupler,
+        "bound": fb.bound,
         "time_s": fb.time_s,
         "files": written,
         "note": note,
@@ -78,7 +79,9 @@ def _path(args: argparse.Namespace) -> int:
         print(json.dumps(summary))
     else:
         print(
-            f"{curve.name}: Q = {fb.Q:.2f} % by {fb.stage} ({fb.method}) in {fb.time_s:.1f} s\n"
+            f"{curve.name}: Q = {fb.Q:.2f} % by {fb.stage} ({fb.method}) in {fb.time_s:.1f} s"
+            + (f"; {fb.bound_text()}" if fb.bound else "")
+            + "\n"
             f"wrote {', '.join(written)}" + (f"\n{note}" if note else "")
         )
     if not result.met_threshold:

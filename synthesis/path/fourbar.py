@@ -133,6 +133,8 @@ class FourBar:
     stage: str = ""
     scip: dict[str, Any] | None = None
     CE_normal: float = 0.0
+    # What SCIP proved about the sampled-points model (`portfolio.proven_bound`), if it ran.
+    bound: dict[str, Any] | None = None
 
     @property
     def coupler(self) -> str:
@@ -182,7 +184,29 @@ class FourBar:
         }
         if self.scip is not None:
             record["scip"] = self.scip
+        record["bound"] = self.bound
         return record
+
+    def bound_text(self) -> str:
+        """How far from optimal the answer is proven to be, in words ("" without a bound)."""
+        b = self.bound
+        if not b:
+            return ""
+        if b["optimal"] or b["gap_percent"] < 1e-6:
+            return (
+                f"SCIP proved the {b['n_points']}-point sampled model solved to optimality "
+                f"(e = {b['e_found']:.3g})"
+            )
+        if b["e_lower"] <= 0.0:
+            return (
+                f"SCIP proved no lower bound above 0 on the {b['n_points']}-point sampled "
+                f"model's error (e = {b['e_found']:.3g} found): not proven near optimal"
+            )
+        return (
+            f"SCIP proved the {b['n_points']}-point sampled model's best error within "
+            f"{b['gap_percent']:.0f} % of the one found (e = {b['e_found']:.3g}, optimum "
+            f">= {b['e_lower']:.3g})"
+        )
 
     def to_linkage(self, crank_deg: float = 0.0, n_poses: int = 5) -> Linkage:
         """The same four-bar as the one `Linkage` model, at crank angle ``crank_deg``.
@@ -247,7 +271,7 @@ class FourBar:
 def parse_fourbar(data: object, source: str) -> FourBar:
     """Validate decoded ``fourbar.json`` content; `CurveError` names the offending field."""
     required = {"format", "A", "B", "AC", "BD", "CD", "CE", "branch"}
-    optional = {"Q", "time_s", "method", "stage", "scip", "CE_normal"}
+    optional = {"Q", "time_s", "method", "stage", "scip", "CE_normal", "bound"}
     if not isinstance(data, dict):
         raise CurveError(source, None, "expected a JSON object")
     for key in data:
@@ -286,6 +310,14 @@ def parse_fourbar(data: object, source: str) -> FourBar:
     scip = data.get("scip")
     if scip is not None and not isinstance(scip, dict):
         raise CurveError(source, "scip", f"expected an object or null, got {scip!r:.40}")
+    bound = data.get("bound")
+    if bound is not None:
+        if not isinstance(bound, dict):
+            raise CurveError(source, "bound", f"expected an object or null, got {bound!r:.40}")
+        for key in ("n_points", "e_found", "e_lower", "gap_percent"):
+            number(f"bound.{key}", bound.get(key), 0.0, math.inf)
+        if not isinstance(bound.get("optimal"), bool):
+            raise CurveError(source, "bound.optimal", "expected true or false")
     return FourBar(
         point("A"),
         point("B"),
@@ -300,6 +332,7 @@ def parse_fourbar(data: object, source: str) -> FourBar:
         text("stage"),
         scip,
         number("CE_normal", data.get("CE_normal", 0.0), -MAX_MM, MAX_MM),
+        bound,
     )
 
 

@@ -32,8 +32,12 @@ def fourbar_png(
         ax.plot(*np.asarray(samples).T, "x", color="tab:red", ms=7, label="sample points")
     ax.plot([a[0], c[0]], [a[1], c[1]], color="tab:blue", lw=3, label="crank AC")
     ax.plot([b[0], d[0]], [b[1], d[1]], color="tab:green", lw=3, label="rocker BD")
-    far = e if fourbar.CE > fourbar.CD else d
-    ax.plot([c[0], far[0]], [c[1], far[1]], color="tab:purple", lw=3, label="coupler CDE")
+    if fourbar.coupler == "general":
+        triangle = np.array([c, d, e, c])
+        ax.plot(*triangle.T, color="tab:purple", lw=3, label="coupler CDE")
+    else:
+        far = e if fourbar.CE > fourbar.CD else d
+        ax.plot([c[0], far[0]], [c[1], far[1]], color="tab:purple", lw=3, label="coupler CDE")
     ax.plot(*np.array([a, b]).T, "^", color="k", ms=10, label="ground A, B")
     ax.plot(*np.array([c, d]).T, "o", color="k", ms=5)
     ax.plot(*e, "o", color="tab:orange", ms=8)
@@ -43,7 +47,10 @@ def fourbar_png(
     ax.grid(alpha=0.3)
     ax.set_xlabel("x (mm)")
     ax.set_ylabel("y (mm)")
-    ax.set_title(f"Q = {fourbar.Q:.2f} %  ({fourbar.method}: {fourbar.stage})")
+    title = f"Q = {fourbar.Q:.2f} %  ({fourbar.method}: {fourbar.stage}, {fourbar.coupler})"
+    if fourbar.bound:
+        title += "\n" + fourbar.bound_text().replace(" (e =", "\n(e =")
+    ax.set_title(title, fontsize=10)
     ax.legend(loc="best", fontsize=8)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", bbox_inches="tight")

@@ -91,6 +91,7 @@ class _Best:
     q: float = math.inf
     stage: str = ""
     scip: dict[str, Any] | None = None
+    bound: dict[str, Any] | None = None
     on_better: Callable[[float, str], None] | None = None
 
     def offer(self, params: FloatArray, branch: int, q: float, stage: str) -> None:
@@ -98,6 +99,42 @@ class _Best:
             self.params, self.branch, self.q, self.stage = params.copy(), branch, q, stage
             if self.on_better is not None:
                 self.on_better(q, stage)
+
+
+def proven_bound(records: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """What SCIP proved about the sampled-points model, for the sample number where it
+    proved most: the best error e it found and the lower bound on e it proved.
+
+    The left and right configurations of one sample number together cover every
+    four-bar of that model (constraints (1) and (2) of the paper), so the smaller of their
+    two dual bounds bounds the model's optimum, and the smaller of their two errors is a
+    four-bar that reaches it. The bound is on the model's e (squared distances at the
+    sample points, with its area band, Grashof margin and parameter box), not on Q.
+    None when no sample number has both configurations solved to a four-bar.
+    """
+    best: dict[str, Any] | None = None
+    for n in sorted({r["n_points"] for r in records}):
+        models = [r for r in records if r["n_points"] == n]
+        if {r["configuration"] for r in models} != set(CONFIGURATIONS):
+            continue
+        found = [r["e"] for r in models if r["e"] is not None]
+        if not found:
+            continue
+        e_found = max(0.0, min(found))  # SCIP may report -1e-8 for an exact fit
+        e_lower = max(0.0, min(float(r["bound_e"]) for r in models))
+        gap = 0.0 if e_found <= 0.0 else max(0.0, (e_found - e_lower) / e_found)
+        entry = {
+            "n_points": n,
+            "e_found": e_found,
+            "e_lower": e_lower,
+            "gap_percent": 100.0 * gap,
+            "optimal": all(r["status"] == "optimal" for r in models),
+            "of": "the sampled-points model's error e (not Q): squared distances at the "
+            f"{n} sample points in the normalised frame, area band and Grashof margin included",
+        }
+        if best is None or entry["gap_percent"] < best["gap_percent"]:
+            best = entry
+    return best
 
 
 def score(params: FloatArray, dense: FloatArray) -> tuple[float, int]:
@@ -284,6 +321,7 @@ def synthesize(
                 "e_units": "squared distance in the normalised frame (curve 4 units wide)",
                 "scale_mm_per_unit": frame.scale,
             }
+            best.bound = proven_bound(scip_records)
         left = deadline - time.monotonic()
         if settings.method == "auto" and best.params is not None and best.stage == "global":
             # Polish the global answer with the local stage's LM (seeded, short).
@@ -345,6 +383,7 @@ def synthesize(
         method=settings.method,
         stage=best.stage,
         scip=best.scip,
+        bound=best.bound,
     )
     return PathResult(
         fourbar,

@@ -1306,7 +1306,7 @@ function showPathResult(result) {
   $("path-result").hidden = false;
   $("path-run-name").textContent = result.run || "";
   $("path-q").textContent = fmt(result.Q, 3);
-  $("path-bound").textContent = result.bound !== null && result.bound !== undefined ? `bound ${fmt(result.bound, 3)} %` : "";
+  $("path-bound").textContent = result.bound_text || "";
   const n = result.frames && Array.isArray(result.frames.C) ? result.frames.C.length : 1;
   $("path-scrub").max = String(Math.max(0, n - 1));
   const tbody = $("path-fourbar").querySelector("tbody");

@@ -20,7 +20,7 @@ from synthesis.motion import simulate_motion
 from synthesis.path.curve import Curve, save_curve
 from synthesis.path.fourbar import FourBar, grashof_margins, parse_fourbar, transform_params
 from synthesis.path.metric import q_percent
-from synthesis.path.portfolio import PathSettings, synthesize
+from synthesis.path.portfolio import PathSettings, proven_bound, synthesize
 from synthesis.path.sampling import feature_indices, feature_samples, squared_exterior_angles
 from synthesis.path.scip_model import (
     AREA_TOLERANCE,
@@ -227,9 +227,41 @@ def test_auto_falls_back_from_the_local_stage_to_scip_when_the_threshold_is_miss
     assert local_q + 1e-9 >= res.fourbar.Q
     assert res.fourbar.scip is not None and res.fourbar.scip["models"]
     assert any(m["warm_started"] for m in res.fourbar.scip["models"])
+    # What SCIP proved, if anything, is a bound below what it found, and survives the file.
+    bound = res.fourbar.bound
+    if bound is not None:
+        assert 0.0 <= bound["e_lower"] <= bound["e_found"] + 1e-12
+        again = parse_fourbar(json.loads(json.dumps(res.fourbar.to_json())), "fourbar.json")
+        assert again.bound == bound
+        assert f"{bound['n_points']}-point sampled model" in again.bound_text()
     # With a threshold the local stage meets, SCIP never runs.
     met = synthesize(_mm(OVAL), PathSettings("auto", time_limit_s=6.0, threshold_q=5.0, jobs=1))
     assert [a.stage for a in met.attempts] == ["local"] and met.fourbar.scip is None
+
+
+def _record(n: int, configuration: str, e: float | None, bound: float, status: str) -> dict:
+    return {"n_points": n, "configuration": configuration, "e": e, "bound_e": bound,
+            "status": status}  # fmt: skip
+
+
+def test_the_proven_bound_is_the_weaker_of_the_two_configurations() -> None:
+    """Left and right cover every four-bar of a model between them: the model's optimum is
+    at least the smaller dual bound and at most the smaller error found."""
+    records = [
+        _record(4, "left", 0.50, 0.10, "timelimit"),
+        _record(4, "right", 0.30, 0.20, "timelimit"),
+        _record(5, "left", 0.40, 0.38, "timelimit"),  # its right model never ran
+        _record(6, "left", None, 0.0, "timelimit"),
+        _record(6, "right", None, 0.0, "timelimit"),
+    ]
+    bound = proven_bound(records)
+    assert bound is not None
+    assert (bound["n_points"], bound["e_found"], bound["e_lower"]) == (4, 0.30, 0.10)
+    assert bound["gap_percent"] == pytest.approx(100 * (0.30 - 0.10) / 0.30)
+    assert not bound["optimal"]
+    solved = [_record(5, "left", 0.2, 0.2, "optimal"), _record(5, "right", 0.4, 0.25, "optimal")]
+    assert proven_bound(solved)["gap_percent"] == 0.0  # type: ignore[index]
+    assert proven_bound(records[2:]) is None
 
 
 # The solvers -------------------------------------------------------------------
