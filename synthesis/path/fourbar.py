@@ -192,18 +192,16 @@ class FourBar:
         b = self.bound
         if not b:
             return ""
+        model = f"{b['n_points']}-point sampled model ({b.get('coupler', 'collinear')})"
         if b["optimal"] or b["gap_percent"] < 1e-6:
-            return (
-                f"SCIP proved the {b['n_points']}-point sampled model solved to optimality "
-                f"(e = {b['e_found']:.3g})"
-            )
+            return f"SCIP proved the {model} solved to optimality (e = {b['e_found']:.3g})"
         if b["e_lower"] <= 0.0:
             return (
-                f"SCIP proved no lower bound above 0 on the {b['n_points']}-point sampled "
-                f"model's error (e = {b['e_found']:.3g} found): not proven near optimal"
+                f"SCIP proved no lower bound above 0 on the {model}'s error "
+                f"(e = {b['e_found']:.3g} found): not proven near optimal"
             )
         return (
-            f"SCIP proved the {b['n_points']}-point sampled model's best error within "
+            f"SCIP proved the {model}'s best error within "
             f"{b['gap_percent']:.0f} % of the one found (e = {b['e_found']:.3g}, optimum "
             f">= {b['e_lower']:.3g})"
         )

@@ -48,10 +48,10 @@ _GRACE_S = 2.0
 class PathSettings:
     """method: one of `METHODS`; time_limit_s: wall time of the run; threshold_q [%]: Q that
     stops the search; jobs: processes for the portfolio; security: Grashof s (normalised);
-    coupler: one of `COUPLERS`. The general coupler is searched by the local stage; the
-    global model (SCIP) and the GA stay collinear (the global model is warm-started from
-    the best collinear answer), and in ``auto`` the local stage's LM, general unless the
-    coupler is collinear, polishes the global model's answer."""
+    coupler: one of `COUPLERS`. The local stage searches the general coupler (``auto``:
+    both kinds, half its time each); the global model (SCIP) and the GA stay collinear, the
+    global model warm-started from the best collinear answer, and in ``auto`` the local
+    stage's LM, general unless the coupler is collinear, polishes its answer."""
 
     method: str = "auto"
     time_limit_s: float = 30.0
@@ -113,8 +113,10 @@ def proven_bound(records: list[dict[str, Any]]) -> dict[str, Any] | None:
     None when no sample number has both configurations solved to a four-bar.
     """
     best: dict[str, Any] | None = None
-    for n in sorted({r["n_points"] for r in records}):
-        models = [r for r in records if r["n_points"] == n]
+    for n, kind in sorted({(r["n_points"], r.get("coupler", "collinear")) for r in records}):
+        models = [
+            r for r in records if r["n_points"] == n and r.get("coupler", "collinear") == kind
+        ]
         if {r["configuration"] for r in models} != set(CONFIGURATIONS):
             continue
         found = [r["e"] for r in models if r["e"] is not None]
@@ -125,12 +127,14 @@ def proven_bound(records: list[dict[str, Any]]) -> dict[str, Any] | None:
         gap = 0.0 if e_found <= 0.0 else max(0.0, (e_found - e_lower) / e_found)
         entry = {
             "n_points": n,
+            "coupler": kind,
             "e_found": e_found,
             "e_lower": e_lower,
             "gap_percent": 100.0 * gap,
             "optimal": all(r["status"] == "optimal" for r in models),
-            "of": "the sampled-points model's error e (not Q): squared distances at the "
-            f"{n} sample points in the normalised frame, area band and Grashof margin included",
+            "of": f"the {kind} sampled-points model's error e (not Q): squared distances at "
+            f"the {n} sample points in the normalised frame, its area band (collinear only) "
+            "and Grashof margin included",
         }
         if best is None or entry["gap_percent"] < best["gap_percent"]:
             best = entry
@@ -275,30 +279,33 @@ def synthesize(
                 break
 
     if settings.method in ("global", "auto") and best.q >= threshold:
-        warm = collinear
+        # The global model stays collinear: the general one (scip_model, general=True) has
+        # exact answers at these few sample points, since no area constraint holds for it,
+        # and at 10 points SCIP found nothing better than Q 24 % in 5 s on a drawn bean.
         tasks: list[tuple[Callable[..., Any], dict[str, Any]]] = []
-        keys: list[tuple[int, str]] = []
+        keys: list[tuple[int, str, str]] = []
         for n in sample_numbers:
             for configuration in CONFIGURATIONS:
                 kwargs: dict[str, Any] = {
                     "targets": samples[n],
                     "configuration": configuration,
                     "area": area,
-                    "warm": warm,
+                    "warm": collinear,
                     "security": settings.security,
                 }
                 tasks.append((solve_global, kwargs))
-                keys.append((n, configuration))
+                keys.append((n, configuration, "collinear"))
         scip_records: list[dict[str, Any]] = []
 
         def on_global(index: int, result: Any) -> bool:
-            n, configuration = keys[index]
+            n, configuration, kind = keys[index]
             q, branch = (math.inf, 1)
             if result.params is not None:
                 q, branch = score(result.params, dense)
             record = {
                 "n_points": n,
                 "configuration": configuration,
+                "coupler": kind,
                 "status": result.status,
                 "e": None if math.isinf(result.e) else result.e,
                 "bound_e": result.bound,

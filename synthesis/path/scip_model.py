@@ -19,7 +19,7 @@ from numpy.typing import ArrayLike
 from pyscipopt import Model
 
 from synthesis.geometry import FloatArray
-from synthesis.path.fourbar import SECURITY, coupler_points
+from synthesis.path.fourbar import N_GENERAL, N_PARAMS, SECURITY, coupler_points
 
 Configuration = Literal["left", "right"]
 CONFIGURATIONS: tuple[Configuration, Configuration] = ("left", "right")
@@ -69,12 +69,17 @@ def build_model(
     security: float = SECURITY,
     e_upper: float = E_UPPER,
     area_band: tuple[float, float] | None = None,
+    general: bool = False,
 ) -> PathModel:
     """Table 2 on sample points ``targets`` ``(n, 2)``; ``area``: the curve's |area| or None.
 
     With ``area`` None the area constraint (Eq. 3) is left out.
 
     ``area_band`` overrides the band ``area (1 -+ AREA_TOLERANCE)`` of Eq. 3.
+
+    ``general``: the coupler point anywhere on the coupler, E - C = (w I + v R90)(D - C)
+    with CN = v CD (``CE_normal``); still bilinear. Eq. 3 holds for the collinear four-bar
+    only, so the general model has no area constraint.
     """
     t = np.asarray(targets, dtype=np.float64)
     m = Model("collinear-four-bar")
@@ -86,6 +91,10 @@ def build_model(
         v[name] = m.addVar(name, lb=0.0, ub=_LENGTH)
     v["w"] = m.addVar("w", lb=0.0, ub=_W)
     v["e"] = m.addVar("e", lb=0.0, ub=e_upper)
+    if general:
+        v["v"] = m.addVar("v", lb=-_W, ub=_W)
+        v["CN"] = m.addVar("CN", lb=-_LENGTH, ub=_LENGTH)
+        area, area_band = None, None
     for i in range(len(t)):
         for name in ("Cx", "Cy", "Dx", "Dy", "Ex", "Ey"):
             v[name, i] = m.addVar(f"{name}_{i}", lb=-_COORD, ub=_COORD)
@@ -96,9 +105,15 @@ def build_model(
         cx, cy, dx, dy, ex, ey = (v[n, i] for n in ("Cx", "Cy", "Dx", "Dy", "Ex", "Ey"))
         m.addCons((ax - cx) ** 2 + (ay - cy) ** 2 == ac * ac, f"AC_{i}")
         m.addCons((bx - dx) ** 2 + (by - dy) ** 2 == bd * bd, f"BD_{i}")
-        m.addCons((cx - ex) ** 2 + (cy - ey) ** 2 == ce * ce, f"CE_{i}")
-        m.addCons(w * (dx - cx) == ex - cx, f"collinear_x_{i}")
-        m.addCons(w * (dy - cy) == ey - cy, f"collinear_y_{i}")
+        if general:
+            vn, cn = v["v"], v["CN"]
+            m.addCons((cx - ex) ** 2 + (cy - ey) ** 2 == ce * ce + cn * cn, f"CE_{i}")
+            m.addCons(w * (dx - cx) - vn * (dy - cy) == ex - cx, f"coupler_x_{i}")
+            m.addCons(w * (dy - cy) + vn * (dx - cx) == ey - cy, f"coupler_y_{i}")
+        else:
+            m.addCons((cx - ex) ** 2 + (cy - ey) ** 2 == ce * ce, f"CE_{i}")
+            m.addCons(w * (dx - cx) == ex - cx, f"collinear_x_{i}")
+            m.addCons(w * (dy - cy) == ey - cy, f"collinear_y_{i}")
         left = (float(tx) - cx) * (by - cy)
         right = (float(ty) - cy) * (bx - cx)
         if configuration == "left":
@@ -109,6 +124,8 @@ def build_model(
     # Issue 8: CD enters through CE = w CD alone (with |E - C| = CE and E - C = w (D - C)
     # this makes |D - C| = CD); per-point |C - D| = CD made SCIP far slower.
     m.addCons(ce == w * cd, "CE_w_CD")
+    if general:
+        m.addCons(v["CN"] == v["v"] * cd, "CN_v_CD")
     m.addCons(ab >= ac, "grashof_AB")
     m.addCons(bd >= ac, "grashof_BD")
     m.addCons(cd >= ac, "grashof_CD")
@@ -139,13 +156,14 @@ def solution_values(
     crank_rad: ArrayLike | None = None,
     crank_samples: int = 3600,
 ) -> dict[Any, float]:
-    """Every model variable for four-bar ``params`` ``(8,)`` placed at the sample points.
+    """Every model variable for four-bar ``params`` ``(8,)`` (``(9,)`` general) placed at
+    the sample points.
 
     Target i gets crank angle ``crank_rad[i]`` if given, else the one (of
     ``crank_samples`` over a turn) whose coupler point is nearest it; e is the
     largest squared distance.
     """
-    p = np.asarray(params, dtype=np.float64).reshape(8)
+    p = np.asarray(params, dtype=np.float64).reshape(-1)
     t = np.asarray(targets, dtype=np.float64)
     if crank_rad is None:
         angles = np.linspace(0.0, 2.0 * np.pi, crank_samples, endpoint=False)
@@ -158,6 +176,8 @@ def solution_values(
     vals.update(AB=float(np.hypot(p[0] - p[2], p[1] - p[3])), AC=float(p[4]), BD=float(p[5]))
     vals.update(CD=float(p[6]), CE=float(p[7]), w=float(p[7] / p[6]))
     vals.update(AC2=float(p[4] ** 2), u=abs(float(p[7] / p[6]) - 1.0))
+    if p.size == 9:
+        vals.update(CN=float(p[8]), v=float(p[8] / p[6]))
     for i, j in enumerate(k):
         for name, xy in (("C", conf.C), ("D", conf.D), ("E", conf.E)):
             vals[f"{name}x", i] = float(xy[0, j, 0])
@@ -215,8 +235,12 @@ def solve_global(
     warm: tuple[FloatArray, int] | None = None,
     security: float = SECURITY,
     e_upper: float = E_UPPER,
+    general: bool = False,
 ) -> GlobalResult:
     """Build and solve one model within ``time_limit_s``; warm-started from ``warm`` if it fits.
+
+    ``general``: the general four-bar's model (`build_model`); a collinear warm start is
+    the general four-bar with CE_normal 0.
 
     A warm start outside the model's e bound or area band widens them to admit it,
     so SCIP starts from the local answer and can only improve on it.
@@ -226,16 +250,24 @@ def solve_global(
     vals = None
     band = None
     if warm is not None:
-        vals = solution_values(warm[0], warm[1], t)
+        start_params: FloatArray | None = np.asarray(warm[0], dtype=np.float64)
+        assert start_params is not None
+        if general and start_params.size == N_PARAMS:
+            start_params = np.append(start_params, 0.0)
+        elif not general and start_params.size == N_GENERAL:
+            # The collinear model can start from a collinear four-bar only.
+            start_params = start_params[:N_PARAMS] if start_params[8] == 0.0 else None
+        vals = None if start_params is None else solution_values(start_params, warm[1], t)
+    if vals is not None:
         if not satisfies_configuration(vals, t)[configuration]:
             vals = None
         else:
             e_upper = max(e_upper, 1.0001 * vals["e"])
-            if area is not None:
+            if area is not None and not general:
                 got = math.pi * vals["AC2"] * vals["u"]
                 lo, hi = area * (1 - AREA_TOLERANCE), area * (1 + AREA_TOLERANCE)
                 band = (min(lo, got * (1 - 1e-6)), max(hi, got * (1 + 1e-6)))
-    pm = build_model(t, configuration, area, security, e_upper, band)
+    pm = build_model(t, configuration, area, security, e_upper, band, general)
     m = pm.model
     m.setParam("limits/time", max(0.1, time_limit_s - (time.monotonic() - start)))
     m.setParam("parallel/maxnthreads", 1)
@@ -248,9 +280,8 @@ def solve_global(
     extra: dict[str, Any] = {}
     if m.getNSols() > 0:
         sol = m.getBestSol()
-        params = np.array(
-            [m.getSolVal(sol, pm.var[k]) for k in ("Ax", "Ay", "Bx", "By", "AC", "BD", "CD", "CE")]
-        )
+        names = ["Ax", "Ay", "Bx", "By", "AC", "BD", "CD", "CE"] + (["CN"] if general else [])
+        params = np.array([m.getSolVal(sol, pm.var[k]) for k in names])
         e = float(m.getSolObjVal(sol))
         values = {k: m.getSolVal(sol, var) for k, var in pm.var.items()}
         extra["branch"] = branch_of(params, values, len(t))

@@ -24,6 +24,7 @@ from synthesis.path.portfolio import PathSettings, proven_bound, synthesize
 from synthesis.path.sampling import feature_indices, feature_samples, squared_exterior_angles
 from synthesis.path.scip_model import (
     AREA_TOLERANCE,
+    CONFIGURATIONS,
     add_solution,
     build_model,
     solution_values,
@@ -167,6 +168,31 @@ def test_scip_model_is_feasible_with_zero_error_at_a_four_bars_own_points() -> N
     pm = build_model(targets, "right", area)
     assert _solve_fixed((pm, vals)) == "optimal"
     assert abs(pm.model.getObjVal()) < 1e-9
+
+
+def test_the_general_scip_model_holds_a_general_four_bar_and_finds_one() -> None:
+    """The general model admits a coupler triangle at its own points with e = 0, which
+    the collinear model cannot hold; solved from nothing it finds a general four-bar as
+    good, its bound at most its error."""
+    targets, crank = _own_points(TRIANGLE, 5)
+    vals = solution_values(TRIANGLE.params, TRIANGLE.branch, targets, crank)
+    assert vals["e"] < 1e-20
+    fits = {
+        c: add_solution(build_model(targets, c, None, general=True), vals, check_only=True)
+        for c in CONFIGURATIONS
+    }
+    assert any(fits.values())
+    configuration = next(c for c, ok in fits.items() if ok)
+    collinear = solution_values(TRIANGLE.params[:8], TRIANGLE.branch, targets, crank)
+    assert collinear["e"] > 1e-3  # on the line C-D, E misses its own points
+    found = solve_global(targets, configuration, None, 10.0, general=True)
+    assert found.params is not None and found.params.shape == (9,)
+    assert found.status == "optimal"
+    assert found.e < 1e-6 and found.bound <= found.e + 1e-9
+    # Its answer puts a coupler point at each of the five (the model, like the paper's,
+    # lets each point pick its assembly branch: Q on the whole turn scores that).
+    vals = solution_values(found.params, int(found.extra["branch"]), targets)
+    assert vals["e"] < 0.1
 
 
 def test_scip_model_rejects_a_four_bar_inside_the_grashof_security_margin() -> None:
