@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from synthesis.geometry import FloatArray
-from synthesis.path.fourbar import N_PARAMS, SECURITY, coupler_points, grashof_margins
+from synthesis.path.fourbar import N_GENERAL, N_PARAMS, SECURITY, coupler_points, grashof_margins
 from synthesis.path.local import clip_to_space
 from synthesis.path.metric import q_percent
 
@@ -37,20 +37,23 @@ class GASettings:
     check_every: int = 200
     seed: int = 0
     security: float = SECURITY
+    general: bool = False  # individuals carry CE_normal too: the general four-bar
 
 
 @dataclass(frozen=True)
 class GAResult:
-    params: FloatArray  # (8,)
+    params: FloatArray  # (8,), or (9,) general
     branch: int
     q: float
     generations: int
 
 
-def _fitness(pop: FloatArray, branch: int, targets: FloatArray, security: float) -> FloatArray:
-    """``(S,)`` Cabrera et al.'s penalised objective of individuals ``(S, 8 + n)``."""
-    params = pop[:, :N_PARAMS]
-    theta = pop[:, N_PARAMS:]
+def _fitness(
+    pop: FloatArray, branch: int, targets: FloatArray, security: float, dim: int = N_PARAMS
+) -> FloatArray:
+    """``(S,)`` Cabrera et al.'s penalised objective of individuals ``(S, dim + n)``."""
+    params = pop[:, :dim]
+    theta = pop[:, dim:]
     conf = coupler_points(params, np.full(len(pop), branch), theta)
     error = np.sum((conf.E - targets[None]) ** 2, axis=(1, 2))
     grashof = np.sum(np.minimum(grashof_margins(params, security), 0.0) ** 2, axis=1)
@@ -81,12 +84,14 @@ def run_ga(
     t = np.asarray(targets, dtype=np.float64)
     n = len(t)
     rng = np.random.default_rng(settings.seed)
-    lo = np.array([-10, -10, -10, -10, 0, 0, 0, 0] + [0.0] * n, dtype=np.float64)
-    hi = np.array([10, 10, 10, 10, 10, 10, 10, 10] + [2 * np.pi] * n, dtype=np.float64)
+    dim = N_GENERAL if settings.general else N_PARAMS
+    normal = [-10.0] if settings.general else []
+    lo = np.array([-10, -10, -10, -10, 0, 0, 0, 0, *normal] + [0.0] * n, dtype=np.float64)
+    hi = np.array([10] * dim + [2 * np.pi] * n, dtype=np.float64)
     size = settings.population
     pop = rng.uniform(lo, hi, (size, lo.size))
-    pop[:, N_PARAMS:] = np.sort(pop[:, N_PARAMS:], axis=1)
-    fit = _fitness(pop, branch, t, settings.security)
+    pop[:, dim:] = np.sort(pop[:, dim:], axis=1)
+    fit = _fitness(pop, branch, t, settings.security, dim)
     angles = np.linspace(0.0, 2 * np.pi, 720, endpoint=False)
     best: GAResult | None = None
     generation = 0
@@ -96,23 +101,23 @@ def run_ga(
         cross = rng.random(pop.shape) < settings.cr
         cross[np.arange(size), rng.integers(0, lo.size, size)] = True
         child = np.where(cross, mutant, pop)
-        child[:, :N_PARAMS] = clip_to_space(child[:, :N_PARAMS])
-        child[:, N_PARAMS:] = np.clip(child[:, N_PARAMS:], -np.pi, 3 * np.pi)
-        child_fit = _fitness(child, branch, t, settings.security)
+        child[:, :dim] = clip_to_space(child[:, :dim])
+        child[:, dim:] = np.clip(child[:, dim:], -np.pi, 3 * np.pi)
+        child_fit = _fitness(child, branch, t, settings.security, dim)
         better = child_fit < fit
         pop[better], fit[better] = child[better], child_fit[better]
         generation += 1
         done = time.monotonic() > deadline
         if generation % settings.check_every == 0 or done:
             i = int(np.argmin(fit))
-            curve = coupler_points(pop[i : i + 1, :N_PARAMS], [branch], angles)
+            curve = coupler_points(pop[i : i + 1, :dim], [branch], angles)
             if curve.valid.all():
                 q = q_percent(dense, curve.E[0])
                 if best is None or q < best.q:
-                    best = GAResult(pop[i, :N_PARAMS].copy(), branch, q, generation)
+                    best = GAResult(pop[i, :dim].copy(), branch, q, generation)
             if done or (best is not None and best.q < threshold_q):
                 break
     if best is None:
         i = int(np.argmin(fit))
-        return GAResult(pop[i, :N_PARAMS].copy(), branch, float("inf"), generation)
+        return GAResult(pop[i, :dim].copy(), branch, float("inf"), generation)
     return best

@@ -49,9 +49,10 @@ class PathSettings:
     """method: one of `METHODS`; time_limit_s: wall time of the run; threshold_q [%]: Q that
     stops the search; jobs: processes for the portfolio; security: Grashof s (normalised);
     coupler: one of `COUPLERS`. The local stage searches the general coupler (``auto``:
-    both kinds, half its time each); the global model (SCIP) and the GA stay collinear, the
-    global model warm-started from the best collinear answer, and in ``auto`` the local
-    stage's LM, general unless the coupler is collinear, polishes its answer."""
+    both kinds, half its time each), and so does the GA (``auto``: general); the global
+    model (SCIP) stays collinear, warm-started from the best collinear answer, and in
+    ``auto`` the local stage's LM, general unless the coupler is collinear, polishes its
+    answer."""
 
     method: str = "auto"
     time_limit_s: float = 30.0
@@ -353,7 +354,9 @@ def synthesize(
                     "branch": branch,
                     "dense": dense,
                     "threshold_q": threshold,
-                    "settings": GASettings(seed=settings.seed + 7 * n + (branch > 0)),
+                    "settings": GASettings(
+                        seed=settings.seed + 7 * n + (branch > 0), general=general
+                    ),
                 }
                 ga_tasks.append((run_ga, ga_kwargs))
                 ga_keys.append((n, branch))

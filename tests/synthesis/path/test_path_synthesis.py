@@ -307,6 +307,13 @@ def test_ga_baseline_returns_a_scored_four_bar() -> None:
     assert res.fourbar.stage == "ga"
     assert math.isfinite(res.fourbar.Q) and res.fourbar.Q < 60.0
     assert len(res.attempts) >= 2
+    general = synthesize(
+        _mm(TRIANGLE), PathSettings("ga", 3.0, 0.01, jobs=2, coupler="general")
+    ).fourbar
+    assert general.stage == "ga" and general.params.shape == (9,)  # E off the line C-D
+    recomputed = q_percent(_mm(TRIANGLE).points, general.coupler_curve(720))
+    found = general.Q
+    assert found == pytest.approx(recomputed, rel=0.05)
 
 
 # The command line ----------------------------------------------------------------
