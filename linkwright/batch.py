@@ -197,7 +197,13 @@ def _run_path(job: Job, folder: Path) -> dict[str, Any]:
         o["method"], o["time_limit_s"], o["threshold_q"], o["jobs"], o["seed"],
         coupler=o.get("coupler", "collinear"),
     )  # fmt: skip
-    result = synthesize(curve, settings)
+    start = time.monotonic()
+    anytime: list[list[float]] = []  # (s, best Q so far [%]) each time it improves
+
+    def better(q: float, stage: str) -> None:
+        anytime.append([round(time.monotonic() - start, 4), q])
+
+    result = synthesize(curve, settings, on_better=better)
     _, note = write_path(curve, result, folder)
     fb = result.fourbar
     row = {
@@ -206,7 +212,11 @@ def _run_path(job: Job, folder: Path) -> dict[str, Any]:
         "stage": fb.stage,
         "method": fb.method,
         "coupler": fb.coupler,
+        "bound": fb.bound,
         "note": note,
+        "anytime": anytime,
+        # When the best Q so far first came within 10 % of the final one.
+        "within_10pct_s": next((t for t, q in anytime if q <= 1.1 * fb.Q), None),
     }
     if not result.met_threshold:
         miss = f"best Q = {fb.Q:.2f} %, above the threshold {o['threshold_q']:g} % (files written)"
@@ -369,7 +379,7 @@ def _json_default(value: Any) -> Any:
 
 
 _COLUMNS = {
-    "path": ("Q", "met", "stage", "coupler", "seconds"),
+    "path": ("Q", "met", "stage", "coupler", "within_10pct_s", "seconds"),
     "synth": (
         "seed",
         "weights",

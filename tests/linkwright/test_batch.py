@@ -43,6 +43,11 @@ def test_a_path_batch_writes_a_row_per_curve_and_a_bad_one_does_not_stop_it(
         assert row["status"] == "ok", row
         written = json.loads((out / row["folder"] / "fourbar.json").read_text())
         assert row["Q"] == pytest.approx(written["Q"])
+        # The anytime record ends at the answer and only ever improves.
+        times, qs = zip(*row["anytime"], strict=True)
+        assert list(times) == sorted(times) and list(qs) == sorted(qs, reverse=True)
+        assert qs[-1] == pytest.approx(row["Q"])
+        assert row["within_10pct_s"] in times
     assert len(finished_rows(out)) == 3
     summary = (out / SUMMARY).read_text()
     assert "3 jobs (1 bad input, 2 ok)" in summary
