@@ -13,6 +13,7 @@ All arrays are in the normalised frame of `synthesis.path.curve.Frame`.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -282,12 +283,14 @@ def local_search(
     threshold_q: float = 0.0,
     seed_params: ArrayLike | None = None,
     seed_branch: ArrayLike | None = None,
+    on_better: Callable[[FloatArray, int, float], None] | None = None,
 ) -> LocalResult:
     """Multistart rounds until ``time_limit_s`` or Q < ``threshold_q``; the best four-bar.
 
     target_points: ``(P, 2)`` the closed curve, normalised frame. ``seed_params``
     ``(K, 8)`` / ``seed_branch`` ``(K,)``: extra starts (a global answer to polish); for
     the general four-bar, collinear seeds start with E on the line C-D.
+    ``on_better(params, branch, q)`` is called each round the best four-bar improves.
     """
     dim = N_GENERAL if settings.general else N_PARAMS
     start = time.monotonic()
@@ -346,6 +349,8 @@ def local_search(
             q = q_percent(dense, fine)
             if best is None or q < best.q:
                 best = LocalResult(params[i].copy(), int(branch[i]), q, rounds, evaluated)
+                if on_better is not None:
+                    on_better(best.params, best.branch, q)
         if best is not None:
             best = LocalResult(best.params, best.branch, best.q, rounds, evaluated)
         if time.monotonic() > deadline or (best is not None and best.q < threshold_q):

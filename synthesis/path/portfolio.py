@@ -261,8 +261,18 @@ def synthesize(
         for i, kind in enumerate(kinds):
             t0 = time.monotonic()
             share = budget / len(kinds) if i < len(kinds) - 1 else start + budget - t0
-            res = local_search(norm, replace(local_settings, general=kind), share, threshold)
             stage = "local (general)" if kind else "local"
+
+            def round_better(params: FloatArray, branch: int, q: float, stage: str = stage) -> None:
+                best.offer(params, branch, q, stage)
+
+            res = local_search(
+                norm,
+                replace(local_settings, general=kind),
+                share,
+                threshold,
+                on_better=round_better,
+            )
             best.offer(res.params, res.branch, res.q, stage)
             if not kind:
                 collinear = (res.params, res.branch)
