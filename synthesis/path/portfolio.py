@@ -39,7 +39,7 @@ COUPLERS = ("collinear", "general", "auto")
 SCIP_SAMPLE_NUMBERS = (4, 5, 6)
 GA_SAMPLE_NUMBERS = (6, 7, 8)
 # In auto, the local stage may use this share of the time before the global stage starts.
-_LOCAL_SHARE = 0.5
+LOCAL_SHARE = 0.5
 # A worker past its deadline by this much is stopped (SCIP overshoots its limit a little).
 _GRACE_S = 2.0
 
@@ -256,7 +256,7 @@ def synthesize(
     collinear: tuple[FloatArray, int] | None = None
 
     if settings.method in ("local", "auto"):
-        budget = settings.time_limit_s * (1.0 if settings.method == "local" else _LOCAL_SHARE)
+        budget = settings.time_limit_s * (1.0 if settings.method == "local" else LOCAL_SHARE)
         kinds = {"collinear": [False], "general": [True], "auto": [False, True]}[settings.coupler]
         for i, kind in enumerate(kinds):
             t0 = time.monotonic()
