@@ -37,7 +37,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.drawn_curves import drawn_curves
+from benchmarks.drawn_curves import drawn_curves, write_drawn_set
 from synthesis.path.curve import Curve
 from synthesis.path.fourbar import SECURITY, FourBar, coupler_points, grashof_margins
 from synthesis.path.portfolio import LOCAL_SHARE, METHODS, PathSettings, synthesize
@@ -356,6 +356,57 @@ def run_drawn(
     return drawn_table(runs, couplers, time_limit)
 
 
+def run_drawn_batch(
+    n_curves: int,
+    time_limit: float,
+    couplers: Sequence[str],
+    jobs: int,
+    threshold: float,
+    plot: Path | None,
+    out: Path,
+) -> str:
+    """The drawn set through `linkwright batch path` (Dask, one worker so that each job has
+    the machine as `run_drawn` gives it): one job per curve and coupler, its rows in
+    ``out/results.jsonl`` (a second call resumes), the same table and plot from them."""
+    from linkwright.batch import Job, path_jobs, run_batch
+
+    folder = out / "curves"
+    write_drawn_set(folder, n_curves)
+    batch: list[Job] = []
+    for coupler in couplers:
+        options = {"method": "auto", "time_limit_s": time_limit, "threshold_q": threshold,
+                   "jobs": jobs, "seed": 0, "coupler": coupler}  # fmt: skip
+        for job in path_jobs(folder, options):
+            batch.append(Job(f"{job.key}--{coupler}", job.kind, job.source, job.options))
+    rows = run_batch(batch, out, workers=1).rows
+    runs = []
+    for row in rows:
+        name, coupler = row["job"].rsplit("--", 1)
+        if row["status"] not in ("ok", "no answer"):
+            print(f"  {row['job']}: {row['status']}: {row['reason']}", flush=True)
+            continue
+        trajectory = [(float(t), float(q), "") for t, q in row["anytime"]]
+        q = float(row["Q"])
+        runs.append(
+            DrawnRun(
+                name,
+                coupler,
+                q,
+                float(row["seconds"]),
+                row["stage"],
+                trajectory,
+                time_within(trajectory, q),
+                row.get("bound"),
+                row.get("scip_best_bound_e"),
+            )
+        )
+    order = {c.name: i for i, c in enumerate(drawn_curves(n_curves))}
+    runs.sort(key=lambda r: (order.get(r.curve, len(order)), couplers.index(r.coupler)))
+    if plot is not None:
+        anytime_plot(runs, couplers, time_limit, plot)
+    return drawn_table(runs, couplers, time_limit)
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--curves", type=int, help="curves (default 100; --drawn: 24)")
@@ -372,6 +423,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument(
         "--replot", type=Path, help="--drawn: the table and plot of a --json file, no solving"
     )
+    parser.add_argument(
+        "--batch", type=Path, help="--drawn: run through `linkwright batch` into this folder"
+    )
     args = parser.parse_args(argv)
     t0 = time.monotonic()
     if args.drawn and args.replot is not None:
@@ -379,6 +433,19 @@ def main(argv: Sequence[str] | None = None) -> None:
         couplers = [c for c in args.couplers if any(r.coupler == c for r in runs)]
         anytime_plot(runs, couplers, limit, args.plot)
         table = drawn_table(runs, couplers, limit)
+    elif args.drawn and args.batch is not None:
+        limits = args.time_limit or [5.0]
+        if len(limits) != 1:
+            parser.error("--drawn takes one --time-limit")
+        table = run_drawn_batch(
+            args.curves or 24,
+            limits[0],
+            args.couplers,
+            args.jobs,
+            args.threshold,
+            args.plot,
+            args.batch,
+        )
     elif args.drawn:
         limits = args.time_limit or [5.0]
         if len(limits) != 1:

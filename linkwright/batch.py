@@ -213,6 +213,9 @@ def _run_path(job: Job, folder: Path) -> dict[str, Any]:
         "method": fb.method,
         "coupler": fb.coupler,
         "bound": fb.bound,
+        # SCIP's largest single-model dual bound (one configuration: not a bound on the
+        # model, which `bound` is), None when the global stage did not run.
+        "scip_best_bound_e": None if fb.scip is None else fb.scip.get("best_bound_e"),
         "note": note,
         "anytime": anytime,
         # When the best Q so far first came within 10 % of the final one.
