@@ -302,13 +302,9 @@ def synthesize(
     if not winners:
         raise NoSolutionError(_no_solution_message(design, runs))
     run, linkage, layerable = _pick_layerable(design, problem, families, runs, progress)
-    stack = None
-    if layerable:
-        # The stack verify and fabricate read (stack.json): solved once, here.
-        try:
-            stack = plan_stack(design, linkage)
-        except NoLayeringError:  # the hub's extra room is not the difference: no stack
-            layerable = False
+    # The stack verify and fabricate read (stack.json): solved once, here.
+    stack = _planned_stack(design, linkage) if layerable else None
+    layerable = stack is not None
     total = time.perf_counter() - start
     record = _record(design, problem, run, runs, jobs, total)
     record["layerable"] = layerable
@@ -336,36 +332,50 @@ def _candidates(
     """Up to ``n`` elite linkages after the winner, in cost order, that meet every key pose
     (`POSE_MISS_EXTENT`) and differ from the winner and each other by more than 0.1 mm in
     some joint."""
+    seen = [winner]
+    out: list[Candidate] = []
+    for run, pick in _elites_by_cost(runs):
+        if len(out) >= n:
+            break
+        linkage = build_linkage(problem, _family_of(families, run), pick)
+        if np.max(_pose_miss(problem, linkage)) > POSE_MISS_EXTENT:
+            continue
+        if any(_same_joints(linkage, other) for other in seen):
+            continue
+        seen.append(linkage)
+        stack = _planned_stack(design, linkage) if is_layerable(design, linkage) else None
+        record = _candidate_record(problem, run, pick, stack is not None)
+        out.append(Candidate(linkage, record, stack))
+    return out
+
+
+def _elites_by_cost(runs: tuple[FamilyRun, ...]) -> list[tuple[FamilyRun, Scored]]:
+    """Every family's elite linkages, one at a time, cheapest first across families."""
     entries = sorted(
         (float(run.elite.total[i]), r, i)
         for r, run in enumerate(runs)
         if run.elite is not None
         for i in range(len(run.elite))
     )
-    seen = [winner]
-    out: list[Candidate] = []
+    out = []
     for _, r, i in entries:
-        if len(out) >= n:
-            break
-        run = runs[r]
-        assert run.elite is not None
-        family = families[[f.topology for f in families].index(run.topology)]
-        pick = run.elite.take(np.array([i]))
-        linkage = build_linkage(problem, family, pick)
-        if np.max(_pose_miss(problem, linkage)) > POSE_MISS_EXTENT:
-            continue
-        if any(_same_joints(linkage, other) for other in seen):
-            continue
-        seen.append(linkage)
-        stack = None
-        if is_layerable(design, linkage):
-            try:
-                stack = plan_stack(design, linkage)
-            except NoLayeringError:
-                stack = None
-        record = _candidate_record(problem, replace(run, best=pick), pick, stack is not None)
-        out.append(Candidate(linkage, record, stack))
+        elite = runs[r].elite
+        assert elite is not None
+        out.append((runs[r], elite.take(np.array([i]))))
     return out
+
+
+def _family_of(families: list[Family], run: FamilyRun) -> Family:
+    return families[[f.topology for f in families].index(run.topology)]
+
+
+def _planned_stack(design: Design, linkage: Linkage) -> Stack | None:
+    """The linkage's depth stack with the default print settings; None when the servo
+    hub's extra room leaves it none."""
+    try:
+        return plan_stack(design, linkage)
+    except NoLayeringError:
+        return None
 
 
 def _same_joints(a: Linkage, b: Linkage, tol_mm: float = 0.1) -> bool:
@@ -375,7 +385,7 @@ def _same_joints(a: Linkage, b: Linkage, tol_mm: float = 0.1) -> bool:
 def _candidate_record(
     problem: Problem, run: FamilyRun, best: Scored | None, layerable: bool
 ) -> dict[str, Any]:
-    """The parts of ``synthesis.json`` that belong to one linkage of the run."""
+    """The parts of ``synthesis.json`` that belong to linkage ``best`` of ``run``'s family."""
     assert best is not None
     costs = dict(zip(COSTS, (float(c) for c in best.costs[0]), strict=True))
     return {
@@ -407,22 +417,13 @@ def _pick_layerable(
     answer at all:
     `NoSolutionError` if every elite does.
     """
-    entries = sorted(
-        (float(run.elite.total[i]), r, i)
-        for r, run in enumerate(runs)
-        if run.elite is not None
-        for i in range(len(run.elite))
-    )
+    elites = _elites_by_cost(runs)
     chosen: tuple[FamilyRun, Linkage, bool] | None = None
     closest: tuple[float, str, str, int] | None = None
-    for n, (_, r, i) in enumerate(entries):
-        run = runs[r]
-        assert run.elite is not None
-        family = families[[f.topology for f in families].index(run.topology)]
-        pick = run.elite.take(np.array([i]))
-        linkage = build_linkage(problem, family, pick)
+    for n, (run, pick) in enumerate(elites):
+        linkage = build_linkage(problem, _family_of(families, run), pick)
         if progress is not None:
-            progress("depth ordering", (n + 1) / len(entries))
+            progress("depth ordering", (n + 1) / len(elites))
         miss = _pose_miss(problem, linkage)
         k, pose = np.unravel_index(int(np.argmax(miss)), miss.shape)
         if miss[k, pose] > POSE_MISS_EXTENT:
