@@ -433,32 +433,15 @@ def main(argv: Sequence[str] | None = None) -> None:
         couplers = [c for c in args.couplers if any(r.coupler == c for r in runs)]
         anytime_plot(runs, couplers, limit, args.plot)
         table = drawn_table(runs, couplers, limit)
-    elif args.drawn and args.batch is not None:
-        limits = args.time_limit or [5.0]
-        if len(limits) != 1:
-            parser.error("--drawn takes one --time-limit")
-        table = run_drawn_batch(
-            args.curves or 24,
-            limits[0],
-            args.couplers,
-            args.jobs,
-            args.threshold,
-            args.plot,
-            args.batch,
-        )
     elif args.drawn:
         limits = args.time_limit or [5.0]
         if len(limits) != 1:
             parser.error("--drawn takes one --time-limit")
-        table = run_drawn(
-            args.curves or 24,
-            limits[0],
-            args.couplers,
-            args.jobs,
-            args.threshold,
-            args.plot,
-            args.json,
-        )
+        common = (args.curves or 24, limits[0], args.couplers, args.jobs, args.threshold)
+        if args.batch is not None:
+            table = run_drawn_batch(*common, args.plot, args.batch)
+        else:
+            table = run_drawn(*common, args.plot, args.json)
     else:
         table = run(args.curves or 100, args.time_limit or [5.0, 60.0], args.methods, args.jobs)
     print(table)

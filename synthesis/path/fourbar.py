@@ -28,7 +28,6 @@ from synthesis.path.curve import MAX_COORD_MM as MAX_MM
 FOURBAR_FORMAT = "linkwright/fourbar@1"
 N_PARAMS = 8  # the collinear four-bar's parameters
 N_GENERAL = 9  # and the general one's: CE_normal last
-COUPLERS = ("collinear", "general")
 COUPLER_BODY = "coupler"
 # Grashof security constant of Sec. 4.3, in the normalised frame (curves 4 units wide).
 SECURITY = 0.1

@@ -114,10 +114,8 @@ def proven_bound(records: list[dict[str, Any]]) -> dict[str, Any] | None:
     None when no sample number has both configurations solved to a four-bar.
     """
     best: dict[str, Any] | None = None
-    for n, kind in sorted({(r["n_points"], r.get("coupler", "collinear")) for r in records}):
-        models = [
-            r for r in records if r["n_points"] == n and r.get("coupler", "collinear") == kind
-        ]
+    for n in sorted({r["n_points"] for r in records}):
+        models = [r for r in records if r["n_points"] == n]
         if {r["configuration"] for r in models} != set(CONFIGURATIONS):
             continue
         found = [r["e"] for r in models if r["e"] is not None]
@@ -128,14 +126,14 @@ def proven_bound(records: list[dict[str, Any]]) -> dict[str, Any] | None:
         gap = 0.0 if e_found <= 0.0 else max(0.0, (e_found - e_lower) / e_found)
         entry = {
             "n_points": n,
-            "coupler": kind,
+            "coupler": "collinear",  # the portfolio's global model (see `synthesize`)
             "e_found": e_found,
             "e_lower": e_lower,
             "gap_percent": 100.0 * gap,
             "optimal": all(r["status"] == "optimal" for r in models),
-            "of": f"the {kind} sampled-points model's error e (not Q): squared distances at "
-            f"the {n} sample points in the normalised frame, its area band (collinear only) "
-            "and Grashof margin included",
+            "of": "the collinear sampled-points model's error e (not Q): squared distances at "
+            f"the {n} sample points in the normalised frame, its area band and Grashof margin "
+            "included",
         }
         if best is None or entry["gap_percent"] < best["gap_percent"]:
             best = entry
@@ -294,7 +292,7 @@ def synthesize(
         # exact answers at these few sample points, since no area constraint holds for it,
         # and at 10 points SCIP found nothing better than Q 24 % in 5 s on a drawn bean.
         tasks: list[tuple[Callable[..., Any], dict[str, Any]]] = []
-        keys: list[tuple[int, str, str]] = []
+        keys: list[tuple[int, str]] = []
         for n in sample_numbers:
             for configuration in CONFIGURATIONS:
                 kwargs: dict[str, Any] = {
@@ -305,18 +303,17 @@ def synthesize(
                     "security": settings.security,
                 }
                 tasks.append((solve_global, kwargs))
-                keys.append((n, configuration, "collinear"))
+                keys.append((n, configuration))
         scip_records: list[dict[str, Any]] = []
 
         def on_global(index: int, result: Any) -> bool:
-            n, configuration, kind = keys[index]
+            n, configuration = keys[index]
             q, branch = (math.inf, 1)
             if result.params is not None:
                 q, branch = score(result.params, dense)
             record = {
                 "n_points": n,
                 "configuration": configuration,
-                "coupler": kind,
                 "status": result.status,
                 "e": None if math.isinf(result.e) else result.e,
                 "bound_e": result.bound,
