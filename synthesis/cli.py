@@ -14,7 +14,6 @@ from synthesis.design import (
     MAX_SEED,
     MAX_STEP_DEG,
     MIN_STEP_DEG,
-    Design,
     read_design,
     save_design,
 )
@@ -153,27 +152,5 @@ def _import(args: argparse.Namespace) -> int:
         raise InputError("-o", None, f"{out} is a folder; give the design.json file to write")
     design = load_xml_design(args.design, scale)
     save_design(design, out)
-    print(f"wrote {out}: {_summary(design)} (1 unit = {scale:g} mm)")
+    print(f"wrote {out}: {design.summary()} (1 unit = {scale:g} mm)")
     return 0
-
-
-def _summary(design: Design) -> str:
-    """``bed, 1 fixed body, 1 moving body x 3 poses, 1 linkage region, 0 avoid regions``."""
-
-    def count(n: int, one: str, many: str) -> str:
-        return f"{n} {one if n == 1 else many}"
-
-    return ", ".join(
-        [
-            design.name,
-            count(len(design.fixed_bodies), "fixed body", "fixed bodies"),
-            f"{count(design.n_bodies, 'moving body', 'moving bodies')} x {design.n_poses} poses",
-            # One per moving body: design.json has no other kind.
-            count(design.n_bodies, "linkage region", "linkage regions"),
-            count(
-                len(design.avoid_regions) + sum(len(b.avoid_regions) for b in design.moving_bodies),
-                "avoid region",
-                "avoid regions",
-            ),
-        ]
-    )

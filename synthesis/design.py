@@ -231,6 +231,27 @@ class Design:
         valid = ", ".join(body.name for body in self.moving_bodies)
         raise ValueError(f"no moving body named {name!r}; moving bodies: {valid}")
 
+    def summary(self) -> str:
+        """``bed, 1 fixed body, 1 moving body x 3 poses, 1 linkage region, 0 avoid regions``."""
+
+        def count(n: int, one: str, many: str) -> str:
+            return f"{n} {one if n == 1 else many}"
+
+        return ", ".join(
+            [
+                self.name,
+                count(len(self.fixed_bodies), "fixed body", "fixed bodies"),
+                f"{count(self.n_bodies, 'moving body', 'moving bodies')} x {self.n_poses} poses",
+                # One per moving body: design.json has no other kind.
+                count(self.n_bodies, "linkage region", "linkage regions"),
+                count(
+                    len(self.avoid_regions) + sum(len(b.avoid_regions) for b in self.moving_bodies),
+                    "avoid region",
+                    "avoid regions",
+                ),
+            ]
+        )
+
     def to_json(self) -> dict[str, Any]:
         """The ``design.json`` object, with every default written out.
 

@@ -184,14 +184,14 @@ def create_app(workspace: Path, opened: Path | None = None) -> Starlette:
         found = [p for p in _curves_folder().glob(f"{name}.*") if p.suffix in (".json", ".svg")]
         if not re.fullmatch(r"[\w.-]+", name) or not found:
             raise RequestError(404, f"no bundled curve {name!r}", "curve")
-        return JSONResponse({"curve": _curve_json(load_curve(found[0]))})
+        return JSONResponse({"curve": load_curve(found[0]).to_json()})
 
     async def check_design(request: Request) -> Response:
         from synthesis.design import Design
 
         data = await _body(request)
         design: Design = parse_design(_field(data, "design", dict), "design")
-        return JSONResponse({"design": design.to_json(), "summary": _design_summary(design)})
+        return JSONResponse({"design": design.to_json(), "summary": design.summary()})
 
     async def import_xml(request: Request) -> Response:
         from synthesis.design_xml import DEFAULT_MM_PER_UNIT, load_xml_design
@@ -207,9 +207,7 @@ def create_app(workspace: Path, opened: Path | None = None) -> Starlette:
         from synthesis.path.curve import parse_curve
 
         data = await _body(request)
-        return JSONResponse(
-            {"curve": _curve_json(parse_curve(_field(data, "curve", dict), "curve"))}
-        )
+        return JSONResponse({"curve": parse_curve(_field(data, "curve", dict), "curve").to_json()})
 
     async def import_svg(request: Request) -> Response:
         from synthesis.path.curve import read_svg
@@ -218,7 +216,7 @@ def create_app(workspace: Path, opened: Path | None = None) -> Starlette:
         text = _field(data, "svg", str)
         name = str(data.get("name") or "curve")
         return JSONResponse(
-            {"curve": _curve_json(_from_text(text, _safe_name(name, ".svg"), read_svg))}
+            {"curve": _from_text(text, _safe_name(name, ".svg"), read_svg).to_json()}
         )
 
     async def start_job(request: Request) -> Response:
@@ -349,7 +347,7 @@ def _check_path(data: dict[str, Any], workspace: Path) -> dict[str, Any]:
             "coupler",
         )
     return {
-        "curve": _curve_json(curve),
+        "curve": curve.to_json(),
         "coupler": coupler,
         "time_limit_s": _number(data, "time_limit_s", 0.1, MAX_PATH_SECONDS, integer=False),
         "threshold_q": _number(data, "threshold_q", 1e-6, 100.0, integer=False),
@@ -377,16 +375,6 @@ def _curves_folder() -> Path:
     return EXAMPLES / "curves"
 
 
-def _curve_json(curve: Any) -> dict[str, Any]:
-    return {
-        "format": "linkwright/curve@1",
-        "name": curve.name,
-        "units": "mm",
-        "closed": True,
-        "points": [[round(float(x), 4), round(float(y), 4)] for x, y in curve.points],
-    }
-
-
 def _safe_name(name: str, suffix: str) -> str:
     stem = re.sub(r"[^\w.-]+", "_", Path(name).name)[:80].removesuffix(suffix) or "upload"
     return stem + suffix
@@ -403,14 +391,6 @@ def _from_text(text: str, name: str, read: Callable[[Path], Any]) -> Any:
         except InputError as exc:
             source = exc.source.replace(str(path), name)
             raise RequestError(422, str(exc).replace(str(path), name), source, exc.field) from None
-
-
-def _design_summary(design: Any) -> str:
-    k, n = len(design.moving_bodies), design.n_poses
-    return (
-        f"{design.name}: {k} moving bod{'y' if k == 1 else 'ies'}, {n} key poses, "
-        f"{len(design.fixed_bodies)} fixed bod{'y' if len(design.fixed_bodies) == 1 else 'ies'}"
-    )
 
 
 def _opened(workspace: Path, opened: Path | None) -> dict[str, Any] | None:

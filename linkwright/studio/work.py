@@ -24,6 +24,8 @@ import numpy as np
 
 from synthesis.design import Design, parse_design
 from synthesis.errors import InputError, LinkwrightError
+from synthesis.geometry import wrap_angle
+from synthesis.linkage import Linkage, load_linkage
 
 Emit = Callable[[str, dict[str, Any]], None]
 
@@ -116,7 +118,6 @@ def summary(design: Design, record: dict[str, Any]) -> str:
 def candidate_view(workspace: Path, folder: Path, design: Design, index: int) -> dict[str, Any]:
     """What the page shows of one candidate folder: synth's files in it, or a folder with
     only a design and a linkage (its motion and pose errors computed, no costs)."""
-    from synthesis.linkage import load_linkage
     from synthesis.motion import simulate_motion
 
     record_file = folder / "synthesis.json"
@@ -153,7 +154,7 @@ def candidate_view(workspace: Path, folder: Path, design: Design, index: int) ->
     }
 
 
-def label(topology: str, linkage: Any) -> str:
+def label(topology: str, linkage: Linkage) -> str:
     """The linkage's name as an engineer says it: 4R four-bar, Watt-I six-bar, ..."""
     if linkage.slider is not None:
         return "RRRP slider-crank"
@@ -164,14 +165,14 @@ def label(topology: str, linkage: Any) -> str:
     return named.get(bars, f"{bars}-bar chain")
 
 
-def achieved_errors(design: Design, linkage: Any) -> dict[str, list[dict[str, float]]]:
+def achieved_errors(design: Design, linkage: Linkage) -> dict[str, list[dict[str, float]]]:
     """Per body and key pose, how far the linkage's achieved pose is from the input one:
     the frame origin [mm] and the angle [deg]."""
     out = {}
     for body in design.moving_bodies:
         rows = []
         for want, got in zip(body.poses, linkage.achieved_poses[body.name], strict=True):
-            turn = (got.theta_rad - want.theta_rad + math.pi) % (2 * math.pi) - math.pi
+            turn = float(wrap_angle(got.theta_rad - want.theta_rad))
             rows.append(
                 {
                     "position_mm": math.hypot(got.x_mm - want.x_mm, got.y_mm - want.y_mm),
