@@ -27,7 +27,7 @@ from typing import Any
 
 from synthesis.design import MAX_SEED
 from synthesis.errors import MAX_JOBS, InputError, LinkwrightError, check_option
-from synthesis.fileio import write_text_atomic
+from synthesis.fileio import finite_json, write_text_atomic
 
 RESULTS = "results.jsonl"
 SUMMARY = "summary.md"
@@ -313,7 +313,7 @@ def run_batch(
     if (out / RESULTS).is_file():
         # A batch killed mid-line left half a row: the file keeps the whole ones only, so
         # the rows appended now start on a line of their own.
-        text = "".join(json.dumps(row, default=_json_default) + "\n" for row in kept)
+        text = "".join(json.dumps(row) + "\n" for row in kept)
         if (out / RESULTS).read_text() != text:
             write_text_atomic(text, out / RESULTS)
     earlier = {row["job"]: row for row in kept}
@@ -356,9 +356,8 @@ def run_batch(
                                 "reason": "the worker running it was lost: "
                                 f"{type(exc).__name__}: {exc}",
                             }
-                        results.write(
-                            json.dumps(row, allow_nan=False, default=_json_default) + "\n"
-                        )
+                        row = finite_json(row)  # an unbounded figure is null, not a crash
+                        results.write(json.dumps(row, allow_nan=False) + "\n")
                         results.flush()
                         os.fsync(results.fileno())
                         rows.append(row)
@@ -373,12 +372,6 @@ def run_batch(
     rows.sort(key=lambda r: order.get(r["job"], len(order)))
     write_text_atomic(summary_table(rows), out / SUMMARY)
     return BatchResult(rows, len(todo), len(jobs) - len(todo))
-
-
-def _json_default(value: Any) -> Any:
-    if isinstance(value, float):
-        return None
-    raise TypeError(f"not JSON: {type(value).__name__}")
 
 
 _COLUMNS = {
@@ -527,7 +520,7 @@ def _run(args: argparse.Namespace, jobs: list[Job]) -> int:
     result = run_batch(jobs, args.out, args.scheduler, args.workers, show)
     if args.json:
         for row in result.rows:
-            print(json.dumps(row, default=_json_default))
+            print(json.dumps(row))
     failed = sum(r["status"] != "ok" for r in result.rows)
     print(
         f"{len(result.rows)} jobs ({result.ran} run now, {result.skipped} finished before), "

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import fcntl
 import json
+import math
 import os
 import secrets
 import shutil
@@ -19,6 +20,7 @@ import tempfile
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 from synthesis.errors import InputError
 
@@ -42,6 +44,18 @@ def write_bytes_atomic(data: bytes, path: str | os.PathLike[str]) -> None:
 
 def write_text_atomic(text: str, path: str | os.PathLike[str]) -> None:
     write_bytes_atomic(text.encode("utf-8"), path)
+
+
+def finite_json(value: Any) -> Any:
+    """``value`` with every inf and NaN (which JSON has not) made None, through dicts and
+    lists: for records whose figures may be unbounded (a Q of no four-bar)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: finite_json(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [finite_json(v) for v in value]
+    return value
 
 
 def write_json_atomic(data: object, path: str | os.PathLike[str]) -> None:

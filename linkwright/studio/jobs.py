@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from linkwright.studio.worker import Message, Worker, log
+from synthesis.fileio import finite_json
 
 FINAL = ("done", "failed", "cancelled")
 _KEEPALIVE_S = 15.0
@@ -107,7 +108,7 @@ class Board:
             )
             self._restart()
         if "result" in data or event == "progress":
-            data = _finite(data)
+            data = finite_json(data)
         job.add(event, data)
         if job.state != "running" and self.running is job:
             self.running = None
@@ -147,14 +148,3 @@ class Board:
         if self._worker is not None:
             self._worker.kill()
             self._worker = None
-
-
-def _finite(value: Any) -> Any:
-    """JSON has no inf or NaN: they become null."""
-    if isinstance(value, float):
-        return value if value == value and abs(value) != float("inf") else None
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_finite(v) for v in value]
-    return value

@@ -12,7 +12,7 @@ import pytest
 
 from linkwright.cli import main
 from synthesis.errors import InputError
-from synthesis.fileio import folder_lock, write_stage
+from synthesis.fileio import finite_json, folder_lock, write_stage
 
 
 def _text(value: str) -> Callable[[Path], None]:
@@ -137,3 +137,13 @@ def test_a_place_that_cannot_be_written_is_exit_2(
     err = capsys.readouterr().err
     assert f"{out}: cannot write there" in err and "Traceback" not in err
     assert blocker.read_text() == "mine"
+
+
+def test_unbounded_figures_become_null_so_that_the_record_is_json() -> None:
+    import json
+    import math
+
+    record = {"Q": math.inf, "rows": [{"e": math.nan, "n": 3}, (1.5, -math.inf)], "ok": True}
+    safe = finite_json(record)
+    assert safe == {"Q": None, "rows": [{"e": None, "n": 3}, [1.5, None]], "ok": True}
+    assert json.loads(json.dumps(safe, allow_nan=False)) == safe
