@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from synthesis.design import Design, parse_design
-from synthesis.errors import InputError, LinkwrightError
+from synthesis.errors import LinkwrightError
 from synthesis.geometry import wrap_angle
 from synthesis.linkage import Linkage, load_linkage
 
@@ -456,9 +456,3 @@ JOBS: dict[str, Callable[[dict[str, Any], Path, Emit], dict[str, Any]]] = {
     "report": report,
     "path": path,
 }
-
-
-def require(condition: bool, field: str, message: str) -> None:
-    """`InputError` on the request's ``field`` unless ``condition``."""
-    if not condition:
-        raise InputError("request", field, message)
