@@ -17,6 +17,16 @@ sampled-points model's e where the SCIP stage ran; a markdown table and summary,
 anytime plot (best Q against time) ``benchmarks/path_anytime.png``.
 
     .venv/bin/python benchmarks/path.py --drawn --time-limit 5 --jobs 2 --couplers collinear general
+
+``--gripper`` (issue 14, item 1) solves the bundled gripper task (the paper's Sec. 5, Fig.
+16: four targets in order, low precision on three and high on the grasp, the pivots in a
+box) ``--rounds`` times with other seeds, by each of ``--methods`` (auto, global, local),
+and as many tasks read off random four-bars of the model's space (targets on their
+coupler curves in crank order, the pivots boxed), so that each has an answer: whether the
+task was met, the worst target's error relative to its tolerance, the grasp error, time.
+
+    .venv/bin/python benchmarks/path.py --gripper --rounds 10 --time-limit 20 \
+        --methods auto global local
 """
 
 from __future__ import annotations
@@ -407,6 +417,70 @@ def run_drawn_batch(
     return drawn_table(runs, couplers, time_limit)
 
 
+GRIPPER = Path(__file__).resolve().parents[1] / "linkwright/examples/gripper/curve.json"
+
+
+def known_tasks(n: int, seed: int = 14) -> list[Curve]:
+    """Tasks of targets alone read off ``n`` random four-bars of the model's space: four
+    targets on the coupler curve over 0.8-1.6 half turns of the crank, in order, 2 mm
+    tolerance on the first three and 0.2 mm on the last; the pivots' box 2-15 mm larger
+    than theirs. The four-bar is 20 mm per unit, so its links are 20-160 mm."""
+    from synthesis.path.task import Target, Task
+
+    rng = np.random.default_rng(seed)
+    out: list[Curve] = []
+    for _, fb in benchmark_curves(n, seed):
+        mm = FourBar.from_params(fb.params * 20.0, fb.branch)
+        start, span = rng.uniform(0, 2 * np.pi), rng.uniform(0.8, 1.6) * np.pi
+        e = mm.points(start + np.sort(rng.uniform(0, span, 4))).E[0]
+        targets = tuple(Target(e[i], 2.0 if i < 3 else 0.2, f"t{i}") for i in range(4))
+        lo = np.minimum(mm.A, mm.B) - rng.uniform(2, 15, 2)
+        hi = np.maximum(mm.A, mm.B) + rng.uniform(2, 15, 2)
+        box = np.array([[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]])
+        out.append(Curve(np.zeros((0, 2)), f"known-{len(out)}", Task(targets, True, box)))
+    return out
+
+
+def run_gripper(rounds: int, time_limit: float, methods: Sequence[str], jobs: int) -> str:
+    from synthesis.path.curve import load_curve
+
+    gripper = load_curve(GRIPPER)
+    sets = {
+        "gripper (bundled)": [gripper] * rounds,
+        "read off known four-bars": known_tasks(rounds),
+    }
+    lines = [
+        f"Tasks of targets alone, {time_limit:g} s limit, --jobs {jobs}; a run stops once every "
+        "target is within 5 % of its tolerance.",
+        "",
+        "| tasks | method | met | median time (s) | worst time (s) | median worst error / "
+        "tolerance | median last-target error (mm) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for label, curves in sets.items():
+        for method in methods:
+            if method == "ga":
+                continue
+            met, times, ratios, last = 0, [], [], []
+            for k, curve in enumerate(curves):
+                t0 = time.monotonic()
+                result = synthesize(curve, PathSettings(method, time_limit, 5.0, jobs, seed=k))
+                times.append(time.monotonic() - t0)
+                rec = result.fourbar.task
+                assert rec is not None
+                met += bool(rec["met"])
+                ratios.append(rec["worst_ratio"])
+                last.append(rec["constraints"][3]["value_mm"])
+                print(f"  {label} {method} {k}: met {rec['met']} ratio {rec['worst_ratio']:.3g} "
+                      f"{times[-1]:.1f} s", file=sys.stderr, flush=True)  # fmt: skip
+            lines.append(
+                f"| {label} | {method} | {met}/{len(curves)} | {statistics.median(times):.2f} | "
+                f"{max(times):.2f} | {statistics.median(ratios):.2g} | "
+                f"{statistics.median(last):.2g} |"
+            )
+    return "\n".join(lines)
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--curves", type=int, help="curves (default 100; --drawn: 24)")
@@ -416,6 +490,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--drawn", action="store_true", help="the drawn curves (issue 14)")
+    parser.add_argument("--gripper", action="store_true", help="the gripper tasks (issue 14)")
+    parser.add_argument("--rounds", type=int, default=10, help="--gripper: runs per set")
     parser.add_argument("--couplers", nargs="+", default=list(COUPLERS), choices=COUPLERS)
     parser.add_argument("--threshold", type=float, default=1e-3, help="--drawn: Q to stop at")
     parser.add_argument("--plot", type=Path, default=PLOT, help="--drawn: the anytime plot")
@@ -428,7 +504,11 @@ def main(argv: Sequence[str] | None = None) -> None:
     )
     args = parser.parse_args(argv)
     t0 = time.monotonic()
-    if args.drawn and args.replot is not None:
+    if args.gripper:
+        limits = args.time_limit or [20.0]
+        methods = [m for m in args.methods if m != "ga"]
+        table = run_gripper(args.rounds, limits[0], methods, args.jobs)
+    elif args.drawn and args.replot is not None:
         limit, runs = load_runs(args.replot)
         couplers = [c for c in args.couplers if any(r.coupler == c for r in runs)]
         anytime_plot(runs, couplers, limit, args.plot)

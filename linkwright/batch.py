@@ -187,6 +187,7 @@ def run_job(job: Job, out: str) -> dict[str, Any]:
 
 
 def _run_path(job: Job, folder: Path) -> dict[str, Any]:
+    from synthesis.path.cli import failure
     from synthesis.path.curve import load_curve
     from synthesis.path.portfolio import PathSettings, synthesize
     from synthesis.path.stage import write_path
@@ -213,6 +214,9 @@ def _run_path(job: Job, folder: Path) -> dict[str, Any]:
         "method": fb.method,
         "coupler": fb.coupler,
         "bound": fb.bound,
+        "task": None
+        if fb.task is None
+        else {k: fb.task[k] for k in ("met", "worst_ratio") if k in fb.task},
         # SCIP's largest single-model dual bound (one configuration: not a bound on the
         # model, which `bound` is), None when the global stage did not run.
         "scip_best_bound_e": None if fb.scip is None else fb.scip.get("best_bound_e"),
@@ -222,8 +226,7 @@ def _run_path(job: Job, folder: Path) -> dict[str, Any]:
         "within_10pct_s": next((t for t, q in anytime if q <= 1.1 * fb.Q), None),
     }
     if not result.met_threshold:
-        miss = f"best Q = {fb.Q:.2f} %, above the threshold {o['threshold_q']:g} % (files written)"
-        raise _PartialAnswerError(row, miss)
+        raise _PartialAnswerError(row, failure(curve, fb, o["threshold_q"], o["time_limit_s"]))
     return row
 
 

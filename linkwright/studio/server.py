@@ -330,6 +330,18 @@ def _check_path(data: dict[str, Any], workspace: Path) -> dict[str, Any]:
     from synthesis.path.portfolio import COUPLERS, METHODS
 
     curve = parse_curve(_field(data, "curve", dict), "curve")
+    if not curve.traced:
+        raise RequestError(
+            422,
+            "curve: points: the studio traces curves; a task of target points alone is run "
+            "by `linkwright path CURVE.json -o OUT`",
+            "curve",
+            "points",
+        )
+    if curve.task is not None and (data.get("method") or "auto") == "ga":
+        raise RequestError(
+            422, "request: method: the GA takes no task constraints", "request", "method"
+        )
     method = data.get("method") or "auto"
     if method not in METHODS:
         raise RequestError(

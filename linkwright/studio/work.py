@@ -423,6 +423,8 @@ def path(request: dict[str, Any], workspace: Path, emit: Emit) -> dict[str, Any]
         },
         "bound": fb.bound,
         "bound_text": fb.bound_text(),
+        "task": fb.task,
+        "result_text": fb.result_text(),
         "files": {
             name: file_url(workspace, run / name)
             for name in ("fourbar.png", "fourbar.json", "linkage.json")

@@ -9,16 +9,21 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
+from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 from synthesis.design import MAX_SEED
-from synthesis.errors import MAX_JOBS, NoSolutionError, check_option
+from synthesis.errors import MAX_JOBS, CurveError, InputError, NoSolutionError, check_option
 from synthesis.fileio import check_output_folder
-from synthesis.path.curve import load_curve
+from synthesis.path.curve import Curve, load_curve
+from synthesis.path.fourbar import FourBar
 from synthesis.path.portfolio import COUPLERS, METHODS, PathSettings, synthesize
 from synthesis.path.stage import write_path
+from synthesis.path.task import parse_task
 
 
 def register(sub: Any) -> None:
@@ -31,7 +36,13 @@ def register(sub: Any) -> None:
     p.add_argument("curve", type=Path, help="curve.json or .svg")
     p.add_argument("-o", "--out", type=Path, required=True, help="output folder")
     p.add_argument("--time-limit", type=float, default=30.0, help="seconds (default 30)")
-    p.add_argument("--threshold", type=float, default=5.0, help="Q [%%] to stop at (default 5)")
+    p.add_argument(
+        "--threshold",
+        type=float,
+        default=5.0,
+        help="Q [%%] to stop at (default 5); for a task of targets alone, the worst target's "
+        "error in %% of its tolerance",
+    )
     p.add_argument("--method", choices=METHODS, default="auto", help="solver (default auto)")
     p.add_argument(
         "--coupler",
@@ -39,6 +50,24 @@ def register(sub: Any) -> None:
         default="collinear",
         help="where the coupler point may be: on the line C-D (collinear, the paper's "
         "model; default), anywhere on the coupler (general), or both tried (auto)",
+    )
+    p.add_argument(
+        "--anchor-box",
+        type=_floats(4),
+        metavar="XMIN,YMIN,XMAX,YMAX",
+        help="task: both fixed pivots inside this box [mm] (replaces the file's anchor_region)",
+    )
+    p.add_argument(
+        "--link-mm",
+        type=_floats(2),
+        metavar="MIN,MAX",
+        help="task: the moving links' pin spacings within [MIN, MAX] mm (replaces link_mm)",
+    )
+    p.add_argument(
+        "--frame-mm",
+        type=_floats(2),
+        metavar="MIN,MAX",
+        help="task: the fixed link A-B within [MIN, MAX] mm (replaces frame_mm)",
     )
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="processes")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
@@ -49,13 +78,84 @@ def register(sub: Any) -> None:
 MAX_TIME_LIMIT_S = 24 * 3600.0
 
 
+def _floats(n: int) -> Callable[[str], list[float]]:
+    """An argparse type: ``n`` comma-separated finite numbers."""
+
+    def parse(text: str) -> list[float]:
+        try:
+            values = [float(v) for v in text.split(",")]
+        except ValueError:
+            values = []
+        if len(values) != n or not all(math.isfinite(v) for v in values):
+            raise argparse.ArgumentTypeError(f"expected {n} comma-separated numbers, got {text!r}")
+        return values
+
+    return parse
+
+
+def with_options(curve: Curve, args: argparse.Namespace) -> Curve:
+    """``curve`` with the task options of the command line in place of the file's."""
+    given = {
+        "anchor_region": None
+        if args.anchor_box is None
+        else [[args.anchor_box[0], args.anchor_box[1]], [args.anchor_box[2], args.anchor_box[1]],
+              [args.anchor_box[2], args.anchor_box[3]], [args.anchor_box[0], args.anchor_box[3]]],
+        "link_mm": args.link_mm,
+        "frame_mm": args.frame_mm,
+    }  # fmt: skip
+    options = {"anchor_region": "--anchor-box", "link_mm": "--link-mm", "frame_mm": "--frame-mm"}
+    if all(v is None for v in given.values()):
+        return curve
+    data = {} if curve.task is None else curve.task.to_json()
+    for key, value in given.items():
+        if value is not None:
+            try:
+                parse_task({key: value}, options[key])
+            except CurveError as exc:
+                raise InputError(options[key], None, exc.reason) from None
+            data[key] = value
+    return replace(curve, task=parse_task(data, "the command line"))
+
+
+def failure(curve: Curve, fourbar: FourBar, threshold: float, time_limit: float) -> str:
+    """Why the answer is not one: the task's constraints it misses (and what SCIP proved
+    cannot be met together), or Q above the threshold."""
+    task = fourbar.task
+    if task is None or task["met"]:
+        return (
+            f"no four-bar with Q below {threshold:g} % within {time_limit:g} s; "
+            f"best Q = {fourbar.Q:.2f} % (files written)"
+        )
+    missed = [r for r in task["constraints"] if not r["met"]]
+    what = "; ".join(
+        r["constraint"]
+        + (f" by {-r['slack_mm']:.3g} mm" if r["slack_mm"] is not None else " (out of order)")
+        for r in missed
+    )
+    proof = task.get("infeasible") or {}
+    if proof.get("proven"):
+        groups = proof["groups"]
+        told = (
+            f"SCIP proved that no crank-rocker of the model (its Grashof margin and parameter box "
+            f"included) meets {' together with '.join(proof['what'])}; relax "
+            + ("it" if len(groups) == 1 else "one of them")
+        )
+    else:
+        told = "SCIP proved no infeasibility in its time: a four-bar may exist that was missed"
+    return f"the task is not met: the best four-bar misses {what}. {told} (files written)"
+
+
 def _path(args: argparse.Namespace) -> int:
     check_option("--time-limit", args.time_limit, 0.1, MAX_TIME_LIMIT_S)
     check_option("--threshold", args.threshold, 1e-6, 100.0)
     check_option("--jobs", args.jobs, 1, MAX_JOBS)
     check_option("--seed", args.seed, 0, MAX_SEED)
     check_output_folder(args.out)
-    curve = load_curve(args.curve)
+    curve = with_options(load_curve(args.curve), args)
+    if curve.task is not None and args.method == "ga":
+        raise InputError(
+            "--method", None, "the GA takes no task constraints; use auto, local or global"
+        )
     settings = PathSettings(
         args.method, args.time_limit, args.threshold, args.jobs, args.seed, coupler=args.coupler
     )
@@ -71,6 +171,7 @@ def _path(args: argparse.Namespace) -> int:
         "stage": fb.stage,
         "coupler": fb.coupler,
         "bound": fb.bound,
+        "task": fb.task,
         "time_s": fb.time_s,
         "files": written,
         "note": note,
@@ -79,14 +180,12 @@ def _path(args: argparse.Namespace) -> int:
         print(json.dumps(summary))
     else:
         print(
-            f"{curve.name}: Q = {fb.Q:.2f} % by {fb.stage} ({fb.method}) in {fb.time_s:.1f} s"
+            f"{curve.name}: {fb.result_text()} by {fb.stage} ({fb.method}) in {fb.time_s:.1f} s"
             + (f"; {fb.bound_text()}" if fb.bound else "")
+            + "".join(f"\n  {line}" for line in fb.slack_lines())
             + "\n"
             f"wrote {', '.join(written)}" + (f"\n{note}" if note else "")
         )
     if not result.met_threshold:
-        raise NoSolutionError(
-            f"no four-bar with Q below {args.threshold:g} % within {args.time_limit:g} s; "
-            f"best Q = {fb.Q:.2f} % (files written)"
-        )
+        raise NoSolutionError(failure(curve, fb, args.threshold, args.time_limit))
     return 0

@@ -19,9 +19,10 @@ from numpy.typing import ArrayLike
 from synthesis.errors import CurveError
 from synthesis.fileio import MAX_FILE_BYTES, read_json, write_json_atomic
 from synthesis.geometry import FloatArray
+from synthesis.path.task import Task, parse_task
 
 CURVE_FORMAT = "linkwright/curve@1"
-_KEYS = {"format", "points", "closed", "units", "name"}
+_KEYS = {"format", "points", "closed", "units", "name", "task"}
 _MIN_POINTS = 4
 # Consecutive points closer than this fraction of the curve's size are one point:
 # a drawn curve often repeats its last point, and a zero-length segment has no direction.
@@ -40,22 +41,43 @@ NORMALISED_SIZE = 4.0
 
 @dataclass(frozen=True, slots=True)
 class Curve:
-    """A closed curve: ``points`` ``(P, 2) float64`` in order [mm], the first not repeated."""
+    """A closed curve: ``points`` ``(P, 2) float64`` in order [mm], the first not repeated,
+    and the task's constraints, if any (`synthesis.path.task`).
+
+    A task with targets may come without a curve: ``points`` is then ``(0, 2)`` and
+    `traced` false.
+    """
 
     points: FloatArray
     name: str = "curve"
+    task: Task | None = None
 
     def __post_init__(self) -> None:
-        pts = np.array(self.points, dtype=np.float64)
-        if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] < _MIN_POINTS:
+        pts = np.array(self.points, dtype=np.float64).reshape(-1, 2)
+        points_only = self.task is not None and len(self.task.targets) > 0
+        if pts.shape[0] < _MIN_POINTS and not (points_only and pts.shape[0] == 0):
             raise ValueError(f"expected shape (P >= {_MIN_POINTS}, 2), got {pts.shape}")
         pts.setflags(write=False)
         object.__setattr__(self, "points", pts)
 
     @property
+    def traced(self) -> bool:
+        """Whether there is a curve to trace (false for a task of target points only)."""
+        return self.points.shape[0] > 0
+
+    @property
     def size(self) -> float:
-        """max(dx, dy) of the curve's bounding box [mm]: the normaliser of Q (Sec. 4.1)."""
-        return float(np.max(np.ptp(self.points, axis=0)))
+        """max(dx, dy) of the curve's bounding box [mm]: the normaliser of Q (Sec. 4.1).
+
+        Without a curve, of the task's targets and anchor region."""
+        pts = self.points if self.traced else self.extent_points()
+        return float(np.max(np.ptp(pts, axis=0)))
+
+    def extent_points(self) -> FloatArray:
+        """``(K, 2)``: the curve's points and the task's targets and anchor region."""
+        if self.task is None:
+            return self.points
+        return np.vstack([self.points, self.task.extent_points()])
 
     def resampled(self, n: int) -> FloatArray:
         """``(n, 2)``: n points evenly spaced in arc length around the closed curve."""
@@ -67,13 +89,13 @@ class Curve:
         return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
 
     def to_json(self) -> dict[str, Any]:
-        return {
-            "format": CURVE_FORMAT,
-            "name": self.name,
-            "units": "mm",
-            "closed": True,
-            "points": [[float(x), float(y)] for x, y in self.points],
-        }
+        out: dict[str, Any] = {"format": CURVE_FORMAT, "name": self.name, "units": "mm"}
+        if self.traced:
+            out["closed"] = True
+            out["points"] = [[float(x), float(y)] for x, y in self.points]
+        if self.task is not None:
+            out["task"] = self.task.to_json()
+        return out
 
 
 @dataclass(frozen=True, slots=True)
@@ -85,9 +107,17 @@ class Frame:
 
     @classmethod
     def for_curve(cls, curve: Curve) -> Frame:
-        """The frame that puts the curve's bounding box, centred, 4 units at its widest."""
-        lo, hi = curve.points.min(axis=0), curve.points.max(axis=0)
-        return cls((lo + hi) / 2.0, curve.size / NORMALISED_SIZE)
+        """The frame that puts the curve's bounding box, centred, 4 units at its widest.
+
+        Without a curve, the box of the task's targets and anchor region; a single target
+        with no region gets a box 20 tolerances wide."""
+        pts = curve.points if curve.traced else curve.extent_points()
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        size = float(np.max(hi - lo))
+        if size <= 0.0:
+            assert curve.task is not None
+            size = 20.0 * max(t.tolerance for t in curve.task.targets)
+        return cls((lo + hi) / 2.0, size / NORMALISED_SIZE)
 
     def to_normalised(self, xy: ArrayLike) -> FloatArray:
         return (np.asarray(xy, dtype=np.float64) - self.offset) / self.scale
@@ -154,20 +184,32 @@ def parse_curve(data: object, source: str) -> Curve:
     for key in data:
         if key not in _KEYS:
             raise CurveError(source, key, f"unknown key; allowed: {', '.join(sorted(_KEYS))}")
-    for key in ("format", "points", "closed"):
-        if key not in data:
-            raise CurveError(source, key, "missing required key")
+    if "format" not in data:
+        raise CurveError(source, "format", "missing required key")
     if data["format"] != CURVE_FORMAT:
         raise CurveError(source, "format", f"expected {CURVE_FORMAT!r}, got {data['format']!r}")
+    if data.get("units", "mm") != "mm":
+        raise CurveError(source, "units", f"only 'mm' is supported, got {data['units']!r}")
+    task = parse_task(data["task"], source) if "task" in data else None
+    if task is not None and task.targets and "points" not in data:
+        # A task of target points only: the four-bar need not trace a curve.
+        if "closed" in data:
+            raise CurveError(source, "closed", "a task without points has no curve to close")
+        return Curve(np.zeros((0, 2)), _name(data, source), task)
+    for key in ("points", "closed"):
+        if key not in data:
+            raise CurveError(
+                source,
+                key,
+                "missing required key (a task of targets alone may leave out points and closed)"
+                if key == "points"
+                else "missing required key",
+            )
     if data["closed"] is not True:
         raise CurveError(
             source, "closed", f"path synthesis needs a closed curve (true), got {data['closed']!r}"
         )
-    if data.get("units", "mm") != "mm":
-        raise CurveError(source, "units", f"only 'mm' is supported, got {data['units']!r}")
-    name = data.get("name", Path(source).stem)
-    if not isinstance(name, str) or not name:
-        raise CurveError(source, "name", f"expected a non-empty string, got {name!r}")
+    name = _name(data, source)
     raw = data["points"]
     if not isinstance(raw, list):
         raise CurveError(source, "points", f"expected a list of [x, y], got {type(raw).__name__}")
@@ -183,7 +225,16 @@ def parse_curve(data: object, source: str) -> Curve:
                 raise CurveError(
                     source, f"points[{i}][{k}]", f"expected a finite number, got {v!r}"
                 )
-    return curve_from_points(np.array(raw, dtype=np.float64).reshape(-1, 2), source, "points", name)
+    raw_points = np.array(raw, dtype=np.float64).reshape(-1, 2)
+    curve = curve_from_points(raw_points, source, "points", name)
+    return curve if task is None else Curve(curve.points, name, task)
+
+
+def _name(data: dict[str, Any], source: str) -> str:
+    name = data.get("name", Path(source).stem)
+    if not isinstance(name, str) or not name:
+        raise CurveError(source, "name", f"expected a non-empty string, got {name!r}")
+    return name
 
 
 def read_svg(path: str | os.PathLike[str]) -> Curve:

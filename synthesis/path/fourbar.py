@@ -134,6 +134,8 @@ class FourBar:
     CE_normal: float = 0.0
     # What SCIP proved about the sampled-points model (`portfolio.proven_bound`), if it ran.
     bound: dict[str, Any] | None = None
+    # Each task constraint's slack (`constraints.report`), if the curve came with a task.
+    task: dict[str, Any] | None = None
 
     @property
     def coupler(self) -> str:
@@ -184,14 +186,45 @@ class FourBar:
         if self.scip is not None:
             record["scip"] = self.scip
         record["bound"] = self.bound
+        if self.task is not None:
+            record["task"] = self.task
         return record
+
+    def result_text(self) -> str:
+        """Q, and whether the task is met ("Q = 1.23 %", "task met, worst target at 0.41 of its
+        tolerance", ...)."""
+        parts = [] if math.isnan(self.Q) else [f"Q = {self.Q:.2f} %"]
+        if self.task is not None:
+            state = "task met" if self.task["met"] else "task NOT met"
+            ratio = self.task.get("worst_ratio")
+            if ratio is not None:
+                state += f", worst target at {ratio:.2g} of its tolerance"
+            parts.append(state)
+        return "; ".join(parts)
+
+    def slack_lines(self) -> list[str]:
+        """One line per task constraint: met or not, value, limit and slack (mm)."""
+        if self.task is None:
+            return []
+        lines = []
+        for r in self.task["constraints"]:
+            mark = "ok  " if r["met"] else "MISS"
+            slack = r["slack_mm"]
+            tail = "" if slack is None else f": slack {slack:+.3g} mm"
+            lines.append(f"{mark} {r['what']}{tail}")
+        return lines
 
     def bound_text(self) -> str:
         """How far from optimal the answer is proven to be, in words ("" without a bound)."""
         b = self.bound
         if not b:
             return ""
-        model = f"{b['n_points']}-point sampled model ({b.get('coupler', 'collinear')})"
+        kind = b.get("coupler", "collinear")
+        model = (
+            f"{b['n_points']}-point sampled model ({kind})"
+            if b["n_points"]
+            else f"task's model ({kind}, e = worst (error / tolerance)^2)"
+        )
         if b["optimal"] or b["gap_percent"] < 1e-6:
             return f"SCIP proved the {model} solved to optimality (e = {b['e_found']:.3g})"
         if b["e_lower"] <= 0.0:
@@ -268,7 +301,7 @@ class FourBar:
 def parse_fourbar(data: object, source: str) -> FourBar:
     """Validate decoded ``fourbar.json`` content; `CurveError` names the offending field."""
     required = {"format", "A", "B", "AC", "BD", "CD", "CE", "branch"}
-    optional = {"Q", "time_s", "method", "stage", "scip", "CE_normal", "bound"}
+    optional = {"Q", "time_s", "method", "stage", "scip", "CE_normal", "bound", "task"}
     if not isinstance(data, dict):
         raise CurveError(source, None, "expected a JSON object")
     for key in data:
@@ -315,6 +348,9 @@ def parse_fourbar(data: object, source: str) -> FourBar:
             number(f"bound.{key}", bound.get(key), 0.0, math.inf)
         if not isinstance(bound.get("optimal"), bool):
             raise CurveError(source, "bound.optimal", "expected true or false")
+    task = data.get("task")
+    if task is not None and not isinstance(task, dict):
+        raise CurveError(source, "task", f"expected an object or null, got {task!r:.40}")
     return FourBar(
         point("A"),
         point("B"),
@@ -330,6 +366,7 @@ def parse_fourbar(data: object, source: str) -> FourBar:
         scip,
         number("CE_normal", data.get("CE_normal", 0.0), -MAX_MM, MAX_MM),
         bound,
+        task,
     )
 
 

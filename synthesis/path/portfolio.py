@@ -23,13 +23,15 @@ from typing import Any
 import numpy as np
 
 from synthesis.geometry import FloatArray
+from synthesis.path.constraints import Merit, Scorer, report
 from synthesis.path.curve import Curve, Frame, resample_closed
-from synthesis.path.fourbar import SECURITY, FourBar, coupler_points, transform_params
+from synthesis.path.fourbar import SECURITY, FourBar, transform_params
 from synthesis.path.ga import GASettings, run_ga
 from synthesis.path.local import LocalSettings, local_search
-from synthesis.path.metric import DENSE_POINTS, q_percent
+from synthesis.path.metric import DENSE_POINTS
 from synthesis.path.sampling import feature_samples
-from synthesis.path.scip_model import CONFIGURATIONS, solve_global
+from synthesis.path.scip_model import CONFIGURATIONS, E_UPPER, solve_global
+from synthesis.path.task import Task
 
 METHODS = ("auto", "global", "local", "ga")
 # Where the coupler point may be: on the line C-D (the paper's model), anywhere on the
@@ -40,6 +42,12 @@ SCIP_SAMPLE_NUMBERS = (4, 5, 6)
 GA_SAMPLE_NUMBERS = (6, 7, 8)
 # In auto, the local stage may use this share of the time before the global stage starts.
 LOCAL_SHARE = 0.5
+# In auto, for a task of targets alone, the local stage's time [s] before the global stage;
+# the time [s] each SCIP run should have (a run that solves the gripper takes 0.4-0.5 s),
+# and at most how many seeds each model is run with, as many as fit in the time left.
+TARGETS_LOCAL_S = 1.0
+TARGETS_MODEL_S = 0.8
+TARGETS_RESTARTS = 64
 # A worker past its deadline by this much is stopped (SCIP overshoots its limit a little).
 _GRACE_S = 2.0
 
@@ -87,19 +95,26 @@ class PathResult:
 
 @dataclass
 class _Best:
+    """The best four-bar so far by merit (violation of the task, then Q or, for targets
+    only, the worst error relative to tolerance)."""
+
     params: FloatArray | None = None
     branch: int = 1
-    q: float = math.inf
+    merit: Merit = (math.inf, math.inf)
     stage: str = ""
     scip: dict[str, Any] | None = None
     bound: dict[str, Any] | None = None
     on_better: Callable[[float, str], None] | None = None
 
-    def offer(self, params: FloatArray, branch: int, q: float, stage: str) -> None:
-        if q < self.q:
-            self.params, self.branch, self.q, self.stage = params.copy(), branch, q, stage
+    @property
+    def q(self) -> float:
+        return self.merit[1]
+
+    def offer(self, params: FloatArray, branch: int, merit: Merit, stage: str) -> None:
+        if merit < self.merit:
+            self.params, self.branch, self.merit, self.stage = params.copy(), branch, merit, stage
             if self.on_better is not None:
-                self.on_better(q, stage)
+                self.on_better(merit[1], stage)
 
 
 def proven_bound(records: list[dict[str, Any]]) -> dict[str, Any] | None:
@@ -114,9 +129,11 @@ def proven_bound(records: list[dict[str, Any]]) -> dict[str, Any] | None:
     None when no sample number has both configurations solved to a four-bar.
     """
     best: dict[str, Any] | None = None
+    directions = {r.get("direction", 1) for r in records}
+    every = {(c, d) for c in CONFIGURATIONS for d in directions}
     for n in sorted({r["n_points"] for r in records}):
         models = [r for r in records if r["n_points"] == n]
-        if {r["configuration"] for r in models} != set(CONFIGURATIONS):
+        if {(r["configuration"], r.get("direction", 1)) for r in models} != every:
             continue
         found = [r["e"] for r in models if r["e"] is not None]
         if not found:
@@ -131,29 +148,16 @@ def proven_bound(records: list[dict[str, Any]]) -> dict[str, Any] | None:
             "e_lower": e_lower,
             "gap_percent": 100.0 * gap,
             "optimal": all(r["status"] == "optimal" for r in models),
-            "of": "the collinear sampled-points model's error e (not Q): squared distances at "
+            "of": f"the collinear sampled-points model's error e (not Q): squared distances at "
             f"the {n} sample points in the normalised frame, its area band and Grashof margin "
-            "included",
+            "included"
+            if n
+            else "the collinear model's error e for the task's targets: the worst squared "
+            "error over squared tolerance, the task's constraints and Grashof margin included",
         }
         if best is None or entry["gap_percent"] < best["gap_percent"]:
             best = entry
     return best
-
-
-def score(params: FloatArray, dense: FloatArray) -> tuple[float, int]:
-    """(Q [%], branch) of the better assembly branch of ``params`` ``(8,)`` on curve ``dense``.
-
-    The configuration constraints of the model test the target, not D, so a
-    solution may not say which branch it is on: both are tried, and a branch
-    that does not assemble over the whole turn scores inf.
-    """
-    angles = np.linspace(0.0, 2.0 * np.pi, 720, endpoint=False)
-    conf = coupler_points(np.stack([params, params]), [1, -1], angles)
-    out = []
-    for k, branch in enumerate((1, -1)):
-        q = q_percent(dense, conf.E[k]) if conf.valid[k].all() else math.inf
-        out.append((q, branch))
-    return min(out)
 
 
 def _run_task(out: Any, index: int, fn: Callable[..., Any], kwargs: dict[str, Any]) -> None:
@@ -231,30 +235,53 @@ def synthesize(
 ) -> PathResult:
     """A four-bar whose coupler curve matches ``curve``, by ``settings.method``.
 
-    ``on_better(q, stage)`` is called each time the best Q [%] so far improves.
+    With a task (``curve.task``) its constraints are the global model's constraints and
+    the local stage's penalties; four-bars rank by (violation, Q), and the answer's
+    ``task`` record gives each constraint's slack. When no four-bar found meets the task,
+    SCIP is asked which constraints cannot be met together (`explain_infeasible`).
+
+    ``on_better(q, stage)`` is called each time the best Q [%] so far improves (for a task
+    of targets only, the worst error relative to tolerance).
     """
     if settings.method not in METHODS:
         raise ValueError(f"method must be one of {', '.join(METHODS)}, got {settings.method!r}")
     if settings.coupler not in COUPLERS:
         raise ValueError(f"coupler must be one of {', '.join(COUPLERS)}, got {settings.coupler!r}")
+    if curve.task is not None and settings.method == "ga":
+        raise ValueError("the GA takes no task constraints: use method auto, local or global")
     start = time.monotonic()
     deadline = start + settings.time_limit_s
     frame = Frame.for_curve(curve)
-    norm = frame.to_normalised(curve.points)
-    dense = resample_closed(norm, DENSE_POINTS)
-    area = abs(Curve(norm).signed_area())
+    norm = frame.to_normalised(curve.points).reshape(-1, 2)
+    task = None if curve.task is None else curve.task.scaled(frame.offset, frame.scale)
+    traced = curve.traced
+    dense = resample_closed(norm, DENSE_POINTS) if traced else None
+    area = abs(Curve(norm).signed_area()) if traced else None
+    scorer = Scorer(dense, task)
     best = _Best(on_better=on_better)
     attempts: list[Attempt] = []
     threshold = settings.threshold_q
-    sample_numbers = GA_SAMPLE_NUMBERS if settings.method == "ga" else SCIP_SAMPLE_NUMBERS
-    samples = {n: feature_samples(norm, n) for n in sample_numbers}
+    if not traced:
+        sample_numbers: tuple[int, ...] = (0,)
+    elif settings.method == "ga":
+        sample_numbers = GA_SAMPLE_NUMBERS
+    else:
+        sample_numbers = SCIP_SAMPLE_NUMBERS
+    samples = {n: feature_samples(norm, n) if n else np.zeros((0, 2)) for n in sample_numbers}
     general = settings.coupler != "collinear"
     local_settings = LocalSettings(seed=settings.seed, security=settings.security, general=general)
     # The best collinear answer so far: the only kind the global model can start from.
     collinear: tuple[FloatArray, int] | None = None
 
+    def done() -> bool:
+        return scorer.met(best.merit, threshold)
+
     if settings.method in ("local", "auto"):
         budget = settings.time_limit_s * (1.0 if settings.method == "local" else LOCAL_SHARE)
+        if settings.method == "auto" and not traced:
+            # Targets alone: the global model is small and exact (the paper's gripper took
+            # 0.2 s), so the local stage only finds it a warm start.
+            budget = min(budget, TARGETS_LOCAL_S)
         kinds = {"collinear": [False], "general": [True], "auto": [False, True]}[settings.coupler]
         for i, kind in enumerate(kinds):
             t0 = time.monotonic()
@@ -262,7 +289,7 @@ def synthesize(
             stage = "local (general)" if kind else "local"
 
             def round_better(params: FloatArray, branch: int, q: float, stage: str = stage) -> None:
-                best.offer(params, branch, q, stage)
+                best.offer(params, branch, scorer.best_branch(params)[0], stage)
 
             res = local_search(
                 norm,
@@ -270,8 +297,9 @@ def synthesize(
                 share,
                 threshold,
                 on_better=round_better,
+                task=task,
             )
-            best.offer(res.params, res.branch, res.q, stage)
+            best.offer(res.params, res.branch, res.merit, stage)
             if not kind:
                 collinear = (res.params, res.branch)
             attempts.append(
@@ -281,36 +309,53 @@ def synthesize(
                     "both",
                     res.q,
                     time.monotonic() - t0,
-                    {"rounds": res.rounds, "starts_refined": res.evaluated},
+                    {
+                        "rounds": res.rounds,
+                        "starts_refined": res.evaluated,
+                        "violation": res.violation,
+                    },
                 )
             )
-            if best.q < threshold:
+            if done():
                 break
 
-    if settings.method in ("global", "auto") and best.q >= threshold:
+    if settings.method in ("global", "auto") and not done():
         # The global model stays collinear: the general one (scip_model, general=True) has
         # exact answers at these few sample points, since no area constraint holds for it,
         # and at 10 points SCIP found nothing better than Q 24 % in 5 s on a drawn bean.
         tasks: list[tuple[Callable[..., Any], dict[str, Any]]] = []
-        keys: list[tuple[int, str]] = []
-        for n in sample_numbers:
+        keys: list[tuple[int, str, int, int]] = []
+        # Targets alone: few tiny models, whose time to a first answer is heavy-tailed,
+        # so each is run again with other SCIP seeds, each run a short share of the time.
+        variants = len(CONFIGURATIONS) * len(_directions(task))
+        fit = (deadline - time.monotonic()) * max(1, settings.jobs) / (variants * TARGETS_MODEL_S)
+        restarts = range(1 if traced else int(np.clip(fit, 1, TARGETS_RESTARTS)))
+        for n, seed in ((n, seed) for seed in restarts for n in sample_numbers):
             for configuration in CONFIGURATIONS:
-                kwargs: dict[str, Any] = {
-                    "targets": samples[n],
-                    "configuration": configuration,
-                    "area": area,
-                    "warm": collinear,
-                    "security": settings.security,
-                }
-                tasks.append((solve_global, kwargs))
-                keys.append((n, configuration))
+                for direction in _directions(task):
+                    kwargs: dict[str, Any] = {
+                        "targets": samples[n],
+                        "configuration": configuration,
+                        "area": area,
+                        "warm": collinear if seed == 0 else None,
+                        "security": settings.security,
+                        "task": task,
+                        "direction": direction,
+                        "seed": seed,
+                    }
+                    if seed % 2:  # restarts alternate the error bound: the task's own, 0.1
+                        kwargs["e_upper"] = 1.0
+                    tasks.append((solve_global, kwargs))
+                    keys.append((n, configuration, direction, seed))
         scip_records: list[dict[str, Any]] = []
 
         def on_global(index: int, result: Any) -> bool:
-            n, configuration = keys[index]
-            q, branch = (math.inf, 1)
+            n, configuration, direction, seed = keys[index]
+            merit: Merit = (math.inf, math.inf)
+            branch = 1
             if result.params is not None:
-                q, branch = score(result.params, dense)
+                merit, branch = scorer.best_branch(result.params)
+            q = merit[1]
             record = {
                 "n_points": n,
                 "configuration": configuration,
@@ -318,14 +363,18 @@ def synthesize(
                 "e": None if math.isinf(result.e) else result.e,
                 "bound_e": result.bound,
                 "warm_started": result.warm_started,
-                "Q": None if math.isinf(q) else q,
+                "Q": None if math.isinf(q) or not traced else q,
                 "time_s": result.time_s,
             }
+            if task is not None:
+                record["direction"] = direction
+                record["seed"] = seed
+                record["violation"] = None if math.isinf(merit[0]) else merit[0]
             scip_records.append(record)
             attempts.append(Attempt("global", n, configuration, q, result.time_s, record))
             if result.params is not None:
-                best.offer(result.params, branch, q, "global")
-            return best.q < threshold
+                best.offer(result.params, branch, merit, "global")
+            return done()
 
         run_portfolio(tasks, max(1, settings.jobs), deadline, on_global)
         if scip_records:
@@ -333,10 +382,14 @@ def synthesize(
                 "models": scip_records,
                 # The strongest claim SCIP made: the lowest e it proved optimal for a model.
                 "best_bound_e": max(r["bound_e"] for r in scip_records),
-                "e_units": "squared distance in the normalised frame (curve 4 units wide)",
+                "e_units": "squared distance in the normalised frame (curve 4 units wide)"
+                if traced
+                else "squared error over squared tolerance, worst target",
                 "scale_mm_per_unit": frame.scale,
             }
-            best.bound = proven_bound(scip_records)
+            # For targets alone the model's optimum is 0 when a four-bar meets every target
+            # exactly, as one usually can (up to 9 points): a bound there says nothing.
+            best.bound = proven_bound(scip_records) if traced else None
         left = deadline - time.monotonic()
         if settings.method == "auto" and best.params is not None and best.stage == "global":
             # Polish the global answer with the local stage's LM (seeded, short).
@@ -347,11 +400,12 @@ def synthesize(
                 threshold,
                 best.params[None],
                 [best.branch],
+                task=task,
             )
-            if polish.q < best.q:
-                best.offer(polish.params, polish.branch, polish.q, "global+local")
+            best.offer(polish.params, polish.branch, polish.merit, "global+local")
 
     if settings.method == "ga":
+        assert dense is not None
         ga_tasks: list[tuple[Callable[..., Any], dict[str, Any]]] = []
         ga_keys: list[tuple[int, int]] = []
         for n in sample_numbers:
@@ -380,31 +434,110 @@ def synthesize(
                     {"generations": result.generations},
                 )
             )
-            best.offer(result.params, result.branch, result.q, "ga")
-            return best.q < threshold
+            best.offer(result.params, result.branch, (0.0, result.q), "ga")
+            return done()
 
         run_portfolio(ga_tasks, max(1, settings.jobs), deadline, on_ga)
 
     if best.params is None:
         # Nothing returned a four-bar at all (every model timed out empty): fall back
         # to a quick local answer so there is always a mechanism to show.
-        res = local_search(norm, replace(local_settings, starts=500, refine=32), 1.0)
-        best.offer(res.params, res.branch, res.q, "local (fallback)")
+        res = local_search(norm, replace(local_settings, starts=500, refine=32), 1.0, task=task)
+        best.offer(res.params, res.branch, res.merit, "local (fallback)")
     assert best.params is not None
     world = transform_params(best.params[None], frame.offset, frame.scale)[0]
+    task_record = None
+    if curve.task is not None:
+        task_record = report(curve.task, world, best.branch)
+        if not task_record["met"]:
+            task_record["infeasible"] = explain_infeasible(
+                samples[min(sample_numbers)], area, task, curve.task, settings
+            )
     fourbar = FourBar.from_params(
         world,
         best.branch,
-        Q=best.q,
+        Q=best.q if traced else math.nan,
         time_s=time.monotonic() - start,
         method=settings.method,
         stage=best.stage,
         scip=best.scip,
         bound=best.bound,
+        task=task_record,
     )
     return PathResult(
         fourbar,
         tuple(attempts),
-        best.q < threshold,
+        (task_record is None or task_record["met"]) and (not traced or best.q < threshold),
         {n: frame.to_world(s) for n, s in samples.items()},
     )
+
+
+def _directions(task: Task | None) -> tuple[int, ...]:
+    """The crank's turning ways the global model tries: both when the order is kept."""
+    return (1, -1) if task is not None and task.ordered else (1,)
+
+
+# Time each SCIP model of the infeasibility search may take [s], and the search in all.
+EXPLAIN_MODEL_S = 5.0
+EXPLAIN_TOTAL_S = 60.0
+
+
+def explain_infeasible(
+    samples: FloatArray,
+    area: float | None,
+    task: Task | None,
+    task_mm: Task,
+    settings: PathSettings,
+) -> dict[str, Any]:
+    """Which of the task's constraint groups cannot be met together, as SCIP proves it.
+
+    First the whole model (every configuration and turning way) must be proven
+    infeasible; then a deletion filter drops each group whose removal leaves the rest
+    still proven infeasible. What stays is a smallest set of groups that no four-bar of
+    the model meets together (the curve, with a curve, is one of the groups: its sample
+    points within the model's error bound). Unproven checks (time) keep their group, so
+    the answer may name more than needed, never fewer. ``proven`` false: SCIP proved
+    nothing (a four-bar may exist that the search missed).
+    """
+    assert task is not None
+    started = time.monotonic()
+    groups = task.groups() + (["curve"] if len(samples) else [])
+
+    def proven(relaxed: set[str]) -> bool | None:
+        """True: SCIP proved the model without ``relaxed`` infeasible; False: it found a
+        four-bar; None: neither in time."""
+        kept = task.relax(relaxed - {"curve"})
+        free_curve = "curve" in relaxed
+        answer: bool | None = True
+        for configuration in CONFIGURATIONS:
+            for direction in _directions(kept):
+                left = EXPLAIN_TOTAL_S - (time.monotonic() - started)
+                if left <= 0.1:
+                    return None
+                result = solve_global(
+                    samples,
+                    configuration,
+                    None if free_curve else area,
+                    min(EXPLAIN_MODEL_S, left),
+                    security=settings.security,
+                    e_upper=1e3 if free_curve else E_UPPER,
+                    task=kept,
+                    direction=direction,
+                )
+                if result.params is not None:
+                    return False
+                if result.status != "infeasible":
+                    answer = None
+        return answer
+
+    whole = proven(set())
+    record: dict[str, Any] = {"proven": whole is True, "groups": [], "model_s": 0.0}
+    if whole is True:
+        core = list(groups)
+        for g in list(core):
+            if proven(set(groups) - set(core) | {g}) is True:
+                core.remove(g)
+        record["groups"] = core
+        record["what"] = [task_mm.describe(g) for g in core]
+    record["model_s"] = time.monotonic() - started
+    return record

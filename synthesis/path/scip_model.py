@@ -20,6 +20,7 @@ from pyscipopt import Model
 
 from synthesis.geometry import FloatArray
 from synthesis.path.fourbar import N_GENERAL, N_PARAMS, SECURITY, coupler_points
+from synthesis.path.task import Task
 
 Configuration = Literal["left", "right"]
 CONFIGURATIONS: tuple[Configuration, Configuration] = ("left", "right")
@@ -70,6 +71,8 @@ def build_model(
     e_upper: float = E_UPPER,
     area_band: tuple[float, float] | None = None,
     general: bool = False,
+    task: Task | None = None,
+    direction: int = 1,
 ) -> PathModel:
     """Table 2 on sample points ``targets`` ``(n, 2)``; ``area``: the curve's |area| or None.
 
@@ -80,28 +83,65 @@ def build_model(
     ``general``: the coupler point anywhere on the coupler, E - C = (w I + v R90)(D - C)
     with CN = v CD (``CE_normal``); still bilinear. Eq. 3 holds for the collinear four-bar
     only, so the general model has no area constraint.
+
+    ``task`` (normalised frame) adds, as the paper's gripper does (Sec. 5): a point per
+    kept target, after the n sample points, held within its tolerance; the anchor region
+    as bounds and half-planes on A and B; link and frame bounds on the lengths; with the
+    order kept, each step from one target's crank position to the next turning the
+    ``direction`` way (+1 counter-clockwise) by at most half a turn (the return from the
+    last to the first is free). With no sample points (a task of targets only) the
+    objective e is the worst squared error relative to the squared tolerance, at most 1.
     """
-    t = np.asarray(targets, dtype=np.float64)
+    t = np.asarray(targets, dtype=np.float64).reshape(-1, 2)
+    kept = [] if task is None else [tg for _, tg in task.active_targets()]
+    n_curve = len(t)
+    points = np.vstack([t, np.array([tg.point for tg in kept]).reshape(-1, 2)])
     m = Model("collinear-four-bar")
     m.hideOutput()
     v: dict[Any, Any] = {}
+    lo_xy, hi_xy = np.full(2, -_COORD), np.full(2, _COORD)
+    if task is not None and task.has("anchor_region"):
+        assert task.anchor_region is not None
+        # The region's box replaces Table 1's: the paper's gripper does just this.
+        lo_xy, hi_xy = task.anchor_region.min(axis=0), task.anchor_region.max(axis=0)
     for name in ("Ax", "Ay", "Bx", "By"):
-        v[name] = m.addVar(name, lb=-_COORD, ub=_COORD)
-    for name in ("AB", "AC", "BD", "CD", "CE"):
-        v[name] = m.addVar(name, lb=0.0, ub=_LENGTH)
+        k = 0 if name.endswith("x") else 1
+        v[name] = m.addVar(name, lb=float(lo_xy[k]), ub=float(hi_xy[k]))
+    spans = {name: (0.0, _LENGTH) for name in ("AB", "AC", "BD", "CD", "CE")}
+    if task is not None and task.has("link_mm"):
+        assert task.link is not None
+        lo, hi = task.link
+        for name in ("AC", "BD", "CD"):
+            spans[name] = (lo, min(hi, _LENGTH))
+        spans["CE"] = (0.0, min(hi, _LENGTH))
+    if task is not None and task.has("frame_mm"):
+        assert task.frame is not None
+        spans["AB"] = (task.frame[0], min(task.frame[1], _LENGTH))
+    for name, (lo, hi) in spans.items():
+        v[name] = m.addVar(name, lb=lo, ub=max(lo, hi))
     v["w"] = m.addVar("w", lb=0.0, ub=_W)
+    if n_curve == 0:
+        e_upper = min(e_upper, 1.0)
     v["e"] = m.addVar("e", lb=0.0, ub=e_upper)
     if general:
         v["v"] = m.addVar("v", lb=-_W, ub=_W)
         v["CN"] = m.addVar("CN", lb=-_LENGTH, ub=_LENGTH)
         area, area_band = None, None
-    for i in range(len(t)):
+    for i in range(len(points)):
         for name in ("Cx", "Cy", "Dx", "Dy", "Ex", "Ey"):
             v[name, i] = m.addVar(f"{name}_{i}", lb=-_COORD, ub=_COORD)
+        if i >= n_curve:
+            # A target's coupler point lies in the box round its tolerance circle: implied
+            # by its error constraint, and it lets SCIP propagate from the start.
+            tg = kept[i - n_curve]
+            reach = tg.tolerance * (math.sqrt(e_upper) if n_curve == 0 else 1.0)
+            for k, name in enumerate(("Ex", "Ey")):
+                m.chgVarLb(v[name, i], float(tg.point[k]) - reach)
+                m.chgVarUb(v[name, i], float(tg.point[k]) + reach)
     ax, ay, bx, by = v["Ax"], v["Ay"], v["Bx"], v["By"]
     ab, ac, bd, cd, ce, w = v["AB"], v["AC"], v["BD"], v["CD"], v["CE"], v["w"]
     m.addCons((ax - bx) ** 2 + (ay - by) ** 2 == ab * ab, "AB")
-    for i, (tx, ty) in enumerate(t):
+    for i, (tx, ty) in enumerate(points):
         cx, cy, dx, dy, ex, ey = (v[n, i] for n in ("Cx", "Cy", "Dx", "Dy", "Ex", "Ey"))
         m.addCons((ax - cx) ** 2 + (ay - cy) ** 2 == ac * ac, f"AC_{i}")
         m.addCons((bx - dx) ** 2 + (by - dy) ** 2 == bd * bd, f"BD_{i}")
@@ -120,7 +160,15 @@ def build_model(
             m.addCons(left >= right, f"configuration_{i}")  # constraint (1)
         else:
             m.addCons(left <= right, f"configuration_{i}")  # constraint (2)
-        m.addCons((float(tx) - ex) ** 2 + (float(ty) - ey) ** 2 <= v["e"], f"error_{i}")
+        miss = (float(tx) - ex) ** 2 + (float(ty) - ey) ** 2
+        if i < n_curve:
+            m.addCons(miss <= v["e"], f"error_{i}")
+        elif n_curve == 0:  # targets only: e is the worst (error / tolerance)^2
+            m.addCons(miss <= kept[i - n_curve].tolerance ** 2 * v["e"], f"target_{i - n_curve}")
+        else:
+            m.addCons(miss <= kept[i - n_curve].tolerance ** 2, f"target_{i - n_curve}")
+    if task is not None:
+        _task_constraints(m, v, task, n_curve, general, direction)
     # Issue 8: CD enters through CE = w CD alone (with |E - C| = CE and E - C = w (D - C)
     # this makes |D - C| = CD); per-point |C - D| = CD made SCIP far slower.
     m.addCons(ce == w * cd, "CE_w_CD")
@@ -147,6 +195,29 @@ def build_model(
         m.addCons(math.pi * v["AC2"] * v["u"] <= hi, "area_hi")
     m.setObjective(v["e"], "minimize")
     return PathModel(m, v, t, configuration)
+
+
+def _task_constraints(
+    m: Any, v: dict[Any, Any], task: Task, n_curve: int, general: bool, direction: int
+) -> None:
+    """The anchor region's half-planes, the coupler point's reach and the targets' order."""
+    if task.has("anchor_region"):
+        normal, c = task.half_planes()
+        for k, ((nx, ny), ck) in enumerate(zip(normal, c, strict=True)):
+            for pivot in ("A", "B"):
+                m.addCons(
+                    float(nx) * v[f"{pivot}x"] + float(ny) * v[f"{pivot}y"] <= float(ck),
+                    f"anchor_{pivot}_{k}",
+                )
+    if general and task.has("link_mm"):
+        assert task.link is not None
+        m.addCons(v["CE"] * v["CE"] + v["CN"] * v["CN"] <= task.link[1] ** 2, "reach_E")
+    if task.ordered and len(task.active_targets()) == len(task.targets):
+        ax, ay = v["Ax"], v["Ay"]
+        for j in range(len(task.targets) - 1):
+            i, k = n_curve + j, n_curve + j + 1
+            turn = (v["Cx", i] - ax) * (v["Cy", k] - ay) - (v["Cy", i] - ay) * (v["Cx", k] - ax)
+            m.addCons(float(direction) * turn >= 0.0, f"order_{j}")
 
 
 def solution_values(
@@ -211,8 +282,23 @@ def add_solution(pm: PathModel, vals: dict[Any, float], check_only: bool = False
     # addSol, not trySol: SCIP accepts it before presolving and checks it when the
     # problem is transformed; checkSol first so the caller knows whether it counts.
     ok = bool(pm.model.checkSol(sol, printreason=False, completely=True))
-    stored = bool(pm.model.addSol(sol, free=True))
-    return ok and stored
+    if not ok:
+        # An infeasible start is no help, and SCIP handed one can lose its way: measured
+        # on the gripper task, the model timed out at 10 s instead of solving in 0.5 s.
+        pm.model.freeSol(sol)
+        return False
+    return bool(pm.model.addSol(sol, free=True))
+
+
+def _objective(vals: dict[Any, float], points: FloatArray, n_curve: int, kept: list[Any]) -> float:
+    """The model's e for values placed at ``points``: the worst squared error at the n_curve
+    sample points, or, with none, the worst squared error over squared tolerance."""
+    miss = np.array(
+        [(x - vals["Ex", i]) ** 2 + (y - vals["Ey", i]) ** 2 for i, (x, y) in enumerate(points)]
+    )
+    if n_curve:
+        return float(miss[:n_curve].max())
+    return float(np.max(miss / np.array([tg.tolerance**2 for tg in kept])))
 
 
 def branch_of(params: ArrayLike, vals: dict[Any, float], n: int) -> int:
@@ -236,17 +322,23 @@ def solve_global(
     security: float = SECURITY,
     e_upper: float = E_UPPER,
     general: bool = False,
+    task: Task | None = None,
+    direction: int = 1,
+    seed: int = 0,
 ) -> GlobalResult:
     """Build and solve one model within ``time_limit_s``; warm-started from ``warm`` if it fits.
 
     ``general``: the general four-bar's model (`build_model`); a collinear warm start is
-    the general four-bar with CE_normal 0.
+    the general four-bar with CE_normal 0. ``task``, ``direction``: as `build_model`;
+    ``seed``: SCIP's random seed shift.
 
     A warm start outside the model's e bound or area band widens them to admit it,
     so SCIP starts from the local answer and can only improve on it.
     """
     start = time.monotonic()
-    t = np.asarray(targets, dtype=np.float64)
+    t = np.asarray(targets, dtype=np.float64).reshape(-1, 2)
+    kept = [] if task is None else [tg for _, tg in task.active_targets()]
+    points = np.vstack([t, np.array([tg.point for tg in kept]).reshape(-1, 2)])
     vals = None
     band = None
     if warm is not None:
@@ -257,9 +349,10 @@ def solve_global(
         elif not general and start_params.size == N_GENERAL:
             # The collinear model can start from a collinear four-bar only.
             start_params = start_params[:N_PARAMS] if start_params[8] == 0.0 else None
-        vals = None if start_params is None else solution_values(start_params, warm[1], t)
+        vals = None if start_params is None else solution_values(start_params, warm[1], points)
     if vals is not None:
-        if not satisfies_configuration(vals, t)[configuration]:
+        vals["e"] = _objective(vals, points, len(t), kept)
+        if not satisfies_configuration(vals, points)[configuration]:
             vals = None
         else:
             e_upper = max(e_upper, 1.0001 * vals["e"])
@@ -267,10 +360,14 @@ def solve_global(
                 got = math.pi * vals["AC2"] * vals["u"]
                 lo, hi = area * (1 - AREA_TOLERANCE), area * (1 + AREA_TOLERANCE)
                 band = (min(lo, got * (1 - 1e-6)), max(hi, got * (1 + 1e-6)))
-    pm = build_model(t, configuration, area, security, e_upper, band, general)
+    pm = build_model(t, configuration, area, security, e_upper, band, general, task, direction)
     m = pm.model
     m.setParam("limits/time", max(0.1, time_limit_s - (time.monotonic() - start)))
     m.setParam("parallel/maxnthreads", 1)
+    if seed:
+        # SCIP's time to a first solution of these nonconvex models is heavy-tailed
+        # (0.5 s or over 4 s on the gripper task, by seed): restarts with other seeds help.
+        m.setParam("randomization/randomseedshift", seed)
     m.setParam("misc/catchctrlc", False)  # a Ctrl-C is the caller's to handle
     accepted = add_solution(pm, vals) if vals is not None else False
     m.optimize()
@@ -284,7 +381,7 @@ def solve_global(
         params = np.array([m.getSolVal(sol, pm.var[k]) for k in names])
         e = float(m.getSolObjVal(sol))
         values = {k: m.getSolVal(sol, var) for k, var in pm.var.items()}
-        extra["branch"] = branch_of(params, values, len(t))
+        extra["branch"] = branch_of(params, values, len(points))
     return GlobalResult(
         configuration,
         len(t),

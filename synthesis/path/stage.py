@@ -30,7 +30,9 @@ def write_path(curve: Curve, result: PathResult, out: Path) -> tuple[list[str], 
     def write(folder: Path) -> None:
         nonlocal note
         save_fourbar(fb, folder / "fourbar.json")
-        write_bytes_atomic(fourbar_png(curve.points, fb, samples), folder / "fourbar.png")
+        write_bytes_atomic(
+            fourbar_png(curve.points, fb, samples, curve.task), folder / "fourbar.png"
+        )
         try:
             linkage = fb.to_linkage()
         except LinkwrightError as exc:

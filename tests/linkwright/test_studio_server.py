@@ -102,6 +102,13 @@ def test_design_check_is_the_readers_answer(studio: Studio) -> None:
         ("/api/import/xml", b'{"xml": "<design><fixed_body>"}', 422, "design.xml: not valid XML"),
         ("/api/import/svg", b'{"svg": "<svg/>", "name": "a.svg"}', 422, "a.svg"),
         ("/api/design/check", b" " * (8 * 2**20 + 1), 413, "8 MB"),
+        (
+            "/api/jobs",
+            b'{"kind": "path", "curve": {"format": "linkwright/curve@1", "task": {"targets": '
+            b'[{"point": [0, 0], "tolerance_mm": 1}]}}}',
+            422,
+            "task of target points alone is run by `linkwright path",
+        ),
     ],
 )
 def test_bad_requests_name_what_is_wrong(
