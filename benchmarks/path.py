@@ -50,7 +50,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks.drawn_curves import drawn_curves, write_drawn_set
 from synthesis.path.curve import Curve
 from synthesis.path.fourbar import SECURITY, FourBar, coupler_points, grashof_margins
-from synthesis.path.portfolio import LOCAL_SHARE, METHODS, PathSettings, synthesize
+from synthesis.path.portfolio import (
+    LOCAL_SHARE,
+    LOCAL_SHARE_GENERAL,
+    METHODS,
+    PathSettings,
+    synthesize,
+)
 
 
 def benchmark_curves(n: int, seed: int = 2016) -> list[tuple[Curve, FourBar]]:
@@ -318,7 +324,10 @@ def anytime_plot(
     ax.axhline(5.0, color="grey", lw=0.8, ls="--")
     ax.text(0.01 * t_end, 5.0, " Q = 5 %", va="bottom", color="grey", fontsize=8)
     top = ax.get_ylim()[1]
-    for x, label in ((time_limit * LOCAL_SHARE, "local stage's share "), (time_limit, "limit ")):
+    marks = [(time_limit * LOCAL_SHARE, "local stage's share (collinear) ")]
+    if "general" in couplers:
+        marks.append((time_limit * LOCAL_SHARE_GENERAL, "(general) "))
+    for x, label in (*marks, (time_limit, "limit ")):
         ax.axvline(x, color="grey", lw=0.8, ls=":")
         ax.text(x, top, label, ha="right", va="top", color="grey", fontsize=8)
     ax.grid(True, which="both", alpha=0.25)

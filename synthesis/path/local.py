@@ -63,6 +63,10 @@ class LocalSettings:
     seed: int = 0
     security: float = SECURITY
     general: bool = False  # the general four-bar (9 parameters) instead of the collinear
+    # The best few of each round are refined again on the L_p norm of the distances
+    # (``power`` p; 2 or less: not at all), for ``polish_iterations`` LM iterations.
+    power: float = 8.0
+    polish_iterations: int = 15
 
 
 @dataclass(frozen=True)
@@ -226,6 +230,7 @@ class _Match:
     normal_e: FloatArray
     normal_t: FloatArray
     task_angle: FloatArray
+    scale: FloatArray  # (S,) the largest distance at matching: the L_p residuals' unit
 
     def repeat(self, k: int) -> _Match:
         """Each four-bar's correspondences ``k`` times over (for the shifted copies)."""
@@ -237,13 +242,19 @@ class _Problem:
     for a task of targets only) and a task's hinge penalties: ``(S, R)``."""
 
     def __init__(
-        self, target: FloatArray | None, n_angles: int, security: float, task: Task | None = None
+        self,
+        target: FloatArray | None,
+        n_angles: int,
+        security: float,
+        task: Task | None = None,
+        power: float = 2.0,
     ) -> None:
         self.target = target
         self.target_normals = None if target is None else _normals(target)
         self.angles = np.linspace(0.0, 2.0 * np.pi, n_angles, endpoint=False)
         self.security = security
         self.task = task
+        self.power = power
         kept = [] if task is None else [t for _, t in task.active_targets()]
         self.task_points = np.array([t.point for t in kept]).reshape(-1, 2)
         tol = np.array([t.tolerance for t in kept])
@@ -263,13 +274,23 @@ class _Problem:
             task_angle = np.zeros((s, 0))
         if self.target is None:
             empty = np.zeros((s, 0), dtype=np.intp)
-            return _Match(empty, empty, np.zeros((s, 0, 2)), np.zeros((s, 0, 2)), task_angle)
+            return _Match(
+                empty, empty, np.zeros((s, 0, 2)), np.zeros((s, 0, 2)), task_angle, np.ones(s)
+            )
         assert self.target_normals is not None
         d2 = squared_distances(e, self.target)  # (S, A, M)
         nearest_e = np.argmin(d2, axis=1)
         nearest_t = np.argmin(d2, axis=2)
         normal_e = np.take_along_axis(_normals(e), nearest_e[..., None], axis=1)
-        return _Match(nearest_e, nearest_t, normal_e, self.target_normals[nearest_t], task_angle)
+        scale = np.sqrt(np.maximum(d2.min(axis=1).max(axis=1), d2.min(axis=2).max(axis=1)))
+        return _Match(
+            nearest_e,
+            nearest_t,
+            normal_e,
+            self.target_normals[nearest_t],
+            task_angle,
+            np.maximum(scale, 1e-9),
+        )
 
     def residuals(
         self, params: FloatArray, branch: NDArray[np.int64], e: FloatArray, m: _Match
@@ -290,10 +311,15 @@ class _Problem:
         for diff, normal, count in ((diff1, m.normal_e, n_t), (diff2, m.normal_t, n_a)):
             along_n = np.sum(diff * normal, axis=-1)
             tangent = diff - along_n[..., None] * normal
+            across = _TANGENTIAL * np.sum(tangent * normal[..., ::-1] * [-1, 1], -1)
+            if self.power > 2.0:
+                # The L_p norm of the distances (sum |d|^p as a sum of squares): as p grows
+                # it tends to the largest distance, the Hausdorff distance Q measures.
+                d = np.hypot(diff[..., 0], diff[..., 1])
+                grow = (d / m.scale[:, None]) ** (0.5 * self.power - 1.0)
+                along_n, across = along_n * grow, across * grow
             parts.append(along_n / np.sqrt(count))
-            parts.append(
-                _TANGENTIAL * np.sum(tangent * normal[..., ::-1] * [-1, 1], -1) / np.sqrt(count)
-            )
+            parts.append(across / np.sqrt(count))
         return np.concatenate([*parts, *task_parts, penalty], axis=1)
 
     def _task_residuals(
@@ -344,13 +370,14 @@ def refine(
     security: float = SECURITY,
     deadline: float = np.inf,
     task: Task | None = None,
+    power: float = 2.0,
 ) -> tuple[FloatArray, FloatArray]:
     """Levenberg-Marquardt on S four-bars at once; returns params ``(S, P)`` and costs ``(S,)``.
 
     P is 8 (collinear) or 9 (general). The Jacobian is by forward differences at fixed
     correspondences: one batched coupler evaluation of (P + 1) S four-bars per iteration.
     """
-    prob = _Problem(target, n_angles, security, task)
+    prob = _Problem(target, n_angles, security, task, power)
     p = clip_to_space(params, task)
     n, dim = p.shape
     cost = prob.cost(p, branch)
@@ -467,9 +494,19 @@ def local_search(
         rounds += 1
         feasible = np.all(grashof_margins(params, settings.security) >= -1e-9, axis=1)
         order = np.argsort(np.where(feasible, cost, np.inf))[:8]
-        for i in order:
-            if not feasible[i]:
-                continue
+        order = order[feasible[order]]
+        params, branch = params[order], branch[order]
+        if settings.power > 2.0 and traced and len(order):
+            # Q is the largest distance, least squares the mean: the best few again, on
+            # the L_p norm, which leans on the farthest points; both versions are scored.
+            minimax, _ = refine(
+                params, branch, target, settings.polish_iterations, settings.angles,
+                settings.security, deadline, task, settings.power,
+            )  # fmt: skip
+            ok = np.all(grashof_margins(minimax, settings.security) >= -1e-9, axis=1)
+            params = np.vstack([params, minimax[ok]])
+            branch = np.concatenate([branch, branch[ok]])
+        for i in range(len(params)):
             merit = scorer.merit(params[i], int(branch[i]))
             if best is None or merit < best.merit:
                 best = LocalResult(

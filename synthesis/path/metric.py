@@ -20,12 +20,15 @@ DENSE_POINTS = 1024
 
 def hausdorff(a: ArrayLike, b: ArrayLike) -> float:
     """The symmetric Hausdorff distance between point sets ``(P, 2)`` and ``(R, 2)``."""
+    from scipy.spatial import cKDTree
+
     a = np.asarray(a, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
-    # Exact differences, not the expansion of `squared_distances`: its rounding would
-    # make Q of identical curves 1e-6 % instead of 0. (P, R, 2) at 1024^2 is 16 MB.
-    d2 = np.sum((a[:, None, :] - b[None, :, :]) ** 2, axis=-1)
-    return float(np.sqrt(max(d2.min(axis=1).max(), d2.min(axis=0).max())))
+    # Exact nearest neighbours from k-d trees (not the expansion of `squared_distances`,
+    # whose rounding would make Q of identical curves 1e-6 % instead of 0).
+    ab = cKDTree(b).query(a, k=1)[0]
+    ba = cKDTree(a).query(b, k=1)[0]
+    return float(max(ab.max(), ba.max()))
 
 
 def q_percent(target: ArrayLike, candidate: ArrayLike, n: int = DENSE_POINTS) -> float:

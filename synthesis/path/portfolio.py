@@ -40,8 +40,12 @@ COUPLERS = ("collinear", "general", "auto")
 # The paper's best sample numbers with the area constraint (Table 4) and for the GA (Sec. 5.2).
 SCIP_SAMPLE_NUMBERS = (4, 5, 6)
 GA_SAMPLE_NUMBERS = (6, 7, 8)
-# In auto, the local stage may use this share of the time before the global stage starts.
+# In auto, the local stage may use this share of the time before the global stage starts;
+# for the general coupler more, since the global stage is collinear: on the 24 drawn curves
+# at 5 s (benchmarks/path.py --drawn) it gave none of the general runs' answers, and the
+# general median Q was 3.73 % with 0.9 of the time for the local stage against 3.94 % with 0.5.
 LOCAL_SHARE = 0.5
+LOCAL_SHARE_GENERAL = 0.9
 # In auto, for a task of targets alone, the local stage's time [s] before the global stage;
 # the time [s] each SCIP run should have (a run that solves the gripper takes 0.4-0.5 s),
 # and at most how many seeds each model is run with, as many as fit in the time left.
@@ -277,7 +281,8 @@ def synthesize(
         return scorer.met(best.merit, threshold)
 
     if settings.method in ("local", "auto"):
-        budget = settings.time_limit_s * (1.0 if settings.method == "local" else LOCAL_SHARE)
+        part = LOCAL_SHARE_GENERAL if settings.coupler == "general" else LOCAL_SHARE
+        budget = settings.time_limit_s * (1.0 if settings.method == "local" else part)
         if settings.method == "auto" and not traced:
             # Targets alone: the global model is small and exact (the paper's gripper took
             # 0.2 s), so the local stage only finds it a warm start.
