@@ -419,6 +419,47 @@ def test_path_mode_finds_a_four_bar_for_a_bundled_curve(page: Page, studio: Stud
     assert studio_value(page, "path.frame") == 10
 
 
+def test_a_curve_with_a_task_carries_it_and_shows_each_constraints_slack(
+    page: Page, studio: Studio
+) -> None:
+    """A curve.json with a task: the task goes with the curve to the server, whose
+    answer's slacks the page lists; the targets are drawn (no console error)."""
+    kidney = json.loads((ROOT / "examples" / "curves" / "kidney.json").read_text())
+    kidney["task"] = {
+        "targets": [{"name": "tip", "point": kidney["points"][40], "tolerance_mm": 3.0}],
+        "link_mm": [2.0, 400.0],
+    }
+    open_studio(page, studio)
+    page.click(tid("mode-path"))
+    page.set_input_files(
+        tid("path-open-curve"),
+        files=[{"name": "k.json", "mimeType": "application/json",
+                "buffer": json.dumps(kidney).encode()}],
+    )  # fmt: skip
+    page.wait_for_function("window.studio.path.task !== null")
+    assert studio_value(page, "path.curve")["task"]["targets"][0]["name"] == "tip"
+    page.fill(tid("path-time"), "3")
+    page.select_option(tid("path-method"), "local")
+    page.click(tid("path-run"))
+    page.wait_for_function(
+        "window.studio.job && window.studio.job.kind === 'path'"
+        " && window.studio.job.state !== 'running'",
+        timeout=JOB_TIMEOUT_MS,
+    )
+    result = studio_value(page, "path.result")
+    assert result["task"]["met"], result["task"]
+    text = page.inner_text(tid("path-task"))
+    assert "task met" in text and "targets[0] ('tip'" in text and "link_mm" in text
+    # A task of targets alone cannot be drawn as a curve: the page says where it runs.
+    del kidney["points"], kidney["closed"]
+    page.set_input_files(
+        tid("path-open-curve"),
+        files=[{"name": "t.json", "mimeType": "application/json",
+                "buffer": json.dumps(kidney).encode()}],
+    )  # fmt: skip
+    expect(page.locator("body")).to_contain_text("runs from the command line")
+
+
 # A bad file --------------------------------------------------------------------------------------
 
 

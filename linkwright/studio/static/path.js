@@ -117,6 +117,11 @@ export class PathEditor {
   allPoints() {
     const pts = [...this.points];
     if (this.reference) pts.push(...this.reference);
+    const task = this.app.path.task;
+    if (task) {
+      if (Array.isArray(task.anchor_region)) pts.push(...task.anchor_region.filter(finitePoint));
+      for (const t of task.targets || []) if (finitePoint(t.point)) pts.push(t.point);
+    }
     const r = this.app.path.result;
     if (r) {
       if (Array.isArray(r.coupler)) pts.push(...r.coupler.filter(finitePoint));
@@ -147,6 +152,7 @@ export class PathEditor {
       polygon(ctx, view, result.coupler.filter(finitePoint), { stroke: "#e8590c", width: 2, dash: [] });
     }
     if (result && result.frames) this.drawFourbar(ctx, view, result.frames, app.path.frame);
+    if (app.path.task) this.drawTask(ctx, view, app.path.task, result && result.task);
 
     this.points.forEach((p, i) => {
       const [sx, sy] = view.toScreen(p);
@@ -160,6 +166,23 @@ export class PathEditor {
       ctx.textBaseline = "middle";
       ctx.fillText("Click to place control points of a closed curve, or open an SVG / curve.json", view.width / 2, 28);
     }
+  }
+
+  drawTask(ctx, view, task, record) {
+    // The anchor region (grey) and each target with its tolerance circle; red once the
+    // answer misses it.
+    if (Array.isArray(task.anchor_region) && task.anchor_region.length >= 3) {
+      polygon(ctx, view, task.anchor_region, { fill: "rgba(134,142,150,0.15)", stroke: "#868e96", width: 1, dash: [4, 3] });
+    }
+    const missed = new Set(((record && record.constraints) || []).filter((r) => !r.met).map((r) => r.constraint));
+    (task.targets || []).forEach((t, i) => {
+      if (!finitePoint(t.point)) return;
+      const colour = missed.has(`targets[${i}]`) ? "#e03131" : "#0c8599";
+      const [sx, sy] = view.toScreen(t.point);
+      const [ex] = view.toScreen([t.point[0] + (Number(t.tolerance_mm) || 0), t.point[1]]);
+      circle(ctx, sx, sy, Math.max(3, Math.abs(ex - sx)), null, colour, 1.5);
+      tag(ctx, `${i}: ${t.name ?? "target"}`, sx + 8, sy - 10, colour);
+    });
   }
 
   drawFourbar(ctx, view, frames, step) {

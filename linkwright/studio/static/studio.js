@@ -153,7 +153,7 @@ const app = {
   outputs: new Map(), // candidate folder -> {verify, fabricate, report}
   job: null,
   params: { mechanism: "auto", weights: { ...PAPER_WEIGHTS }, samples: 2000, iterations: 5, seed: 0, candidates: 4 },
-  path: { result: null, frame: 0, phase: 0, playing: false },
+  path: { result: null, frame: 0, phase: 0, playing: false, task: null },
 
   // Used by the sketch --------------------------------------------------------------
   snapshot() {
@@ -1226,7 +1226,9 @@ function renderOutputs() {
 function pathCurve() {
   const name = $("path-name").value.trim() || "sketch";
   const points = pathEditor.points.length >= 3 ? pathEditor.samples().points.map((p) => [round(p[0], 3), round(p[1], 3)]) : [];
-  return { format: "linkwright/curve@1", name, units: "mm", closed: true, points };
+  const curve = { format: "linkwright/curve@1", name, units: "mm", closed: true, points };
+  if (app.path.task) curve.task = app.path.task;
+  return curve;
 }
 
 function renderPathPanel() {
@@ -1237,12 +1239,20 @@ function renderPathPanel() {
 
 function loadCurve(curve) {
   const pts = Array.isArray(curve.points) ? curve.points.filter((p) => Array.isArray(p) && p.length >= 2) : [];
+  const task = curve.task && typeof curve.task === "object" ? curve.task : null;
   if (pts.length < 3) {
-    showError({ message: "the curve has fewer than 3 points" }, "path");
+    const message = task
+      ? "a task of target points alone (no curve) runs from the command line: linkwright path CURVE.json -o OUT"
+      : "the curve has fewer than 3 points";
+    showError({ message }, "path");
     return;
   }
   if (typeof curve.name === "string") $("path-name").value = curve.name;
-  status(`curve ${curve.name ?? ""}: ${pts.length} points, fitted with 12 control points`, "path");
+  // A task (targets, anchor region, bounds) rides along with the curve to the server.
+  app.path.task = task;
+  const targets = task && Array.isArray(task.targets) ? task.targets.length : 0;
+  const tail = task ? `; with a task (${targets} target${targets === 1 ? "" : "s"})` : "";
+  status(`curve ${curve.name ?? ""}: ${pts.length} points, fitted with 12 control points${tail}`, "path");
   pathEditor.setPoints(resampleClosed(pts, 12), pts);
   app.path.result = null;
   $("path-result").hidden = true;
@@ -1307,6 +1317,7 @@ function showPathResult(result) {
   $("path-run-name").textContent = result.run || "";
   $("path-q").textContent = fmt(result.Q, 3);
   $("path-bound").textContent = result.bound_text || "";
+  renderPathTask(result.task);
   const n = result.frames && Array.isArray(result.frames.C) ? result.frames.C.length : 1;
   $("path-scrub").max = String(Math.max(0, n - 1));
   const tbody = $("path-fourbar").querySelector("tbody");
@@ -1332,6 +1343,20 @@ function showPathResult(result) {
   }
   renderPathFrame();
   fit();
+}
+
+function renderPathTask(task) {
+  // Each constraint of the task, met or missed, with its slack (mm).
+  const box = $("path-task");
+  box.replaceChildren();
+  box.hidden = !task;
+  if (!task) return;
+  const ratio = Number.isFinite(task.worst_ratio) ? `, worst target at ${fmt(task.worst_ratio, 3)} of its tolerance` : "";
+  box.append(el("div", { class: task.met ? "ok" : "bad", text: `${task.met ? "task met" : "task NOT met"}${ratio}` }));
+  for (const row of task.constraints || []) {
+    const slack = Number.isFinite(row.slack_mm) ? `: slack ${row.slack_mm >= 0 ? "+" : ""}${fmt(row.slack_mm, 3)} mm` : "";
+    box.append(el("div", { class: row.met ? "ok" : "bad", text: `${row.met ? "ok" : "MISS"} ${row.what}${slack}` }));
+  }
 }
 
 function renderPathFrame() {
@@ -1504,6 +1529,7 @@ function wire() {
   $("path-clear").addEventListener("click", () => {
     pathEditor.setPoints([]);
     app.path.result = null;
+    app.path.task = null;
     $("path-result").hidden = true;
     app.pathChanged(true);
   });
@@ -1656,7 +1682,7 @@ window.studio = Object.freeze({
     return structuredClone(app.params);
   },
   get path() {
-    return { points: pathEditor.points.map((p) => p.slice()), curve: pathCurve(), result: app.path.result, frame: app.path.frame, playing: app.path.playing };
+    return { points: pathEditor.points.map((p) => p.slice()), curve: pathCurve(), result: app.path.result, frame: app.path.frame, playing: app.path.playing, task: app.path.task };
   },
   get scale() {
     return sketch.view.scale;
