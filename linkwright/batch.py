@@ -378,7 +378,7 @@ def run_batch(
 
 
 _COLUMNS = {
-    "path": ("Q", "met", "stage", "coupler", "within_10pct_s", "seconds"),
+    "path": ("Q", "met", "task", "stage", "coupler", "within_10pct_s", "seconds"),
     "synth": (
         "seed",
         "weights",
@@ -418,7 +418,7 @@ def _cell(value: Any) -> str:
     if isinstance(value, float):
         return f"{value:.4g}"
     if isinstance(value, dict):
-        return " ".join(f"{k}={v:g}" for k, v in value.items())
+        return " ".join(f"{k}={_cell(v)}" for k, v in value.items())
     return str(value)
 
 
@@ -535,7 +535,11 @@ def _run(args: argparse.Namespace, jobs: list[Job]) -> int:
 
 def _brief(row: dict[str, Any]) -> str:
     if row["kind"] == "path":
-        return f"Q {row['Q']:.2f} % by {row['stage']} in {row['seconds']:.1f} s"
+        task = row.get("task")
+        what = [] if row.get("Q") is None else [f"Q {row['Q']:.2f} %"]
+        if task:
+            what.append("task met" if task.get("met") else "task NOT met")
+        return f"{', '.join(what)} by {row['stage']} in {row['seconds']:.1f} s"
     return (
         f"{row['topology']}, cost {row['cost']:.4g}, worst pose {row['worst_pose_mm']:.2f} mm "
         f"in {row['seconds']:.1f} s"

@@ -21,7 +21,13 @@ from synthesis.errors import MAX_JOBS, CurveError, InputError, NoSolutionError, 
 from synthesis.fileio import check_output_folder
 from synthesis.path.curve import Curve, load_curve
 from synthesis.path.fourbar import FourBar
-from synthesis.path.portfolio import COUPLERS, METHODS, PathSettings, synthesize
+from synthesis.path.portfolio import (
+    COUPLERS,
+    METHODS,
+    PathSettings,
+    infeasibility_text,
+    synthesize,
+)
 from synthesis.path.stage import write_path
 from synthesis.path.task import parse_task
 
@@ -132,16 +138,7 @@ def failure(curve: Curve, fourbar: FourBar, threshold: float, time_limit: float)
         + (f" by {-r['slack_mm']:.3g} mm" if r["slack_mm"] is not None else " (out of order)")
         for r in missed
     )
-    proof = task.get("infeasible") or {}
-    if proof.get("proven"):
-        groups = proof["groups"]
-        told = (
-            f"SCIP proved that no crank-rocker of the model (its Grashof margin and parameter box "
-            f"included) meets {' together with '.join(proof['what'])}; relax "
-            + ("it" if len(groups) == 1 else "one of them")
-        )
-    else:
-        told = "SCIP proved no infeasibility in its time: a four-bar may exist that was missed"
+    told = infeasibility_text(task.get("infeasible") or {})
     return f"the task is not met: the best four-bar misses {what}. {told} (files written)"
 
 

@@ -19,6 +19,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from synthesis.errors import NoSolutionError
 from synthesis.geometry import FloatArray
 from synthesis.path.constraints import (
     Scorer,
@@ -447,6 +448,7 @@ def local_search(
     angles = np.linspace(0.0, 2.0 * np.pi, settings.angles, endpoint=False)
     rng = np.random.default_rng(settings.seed)
     best: LocalResult | None = None
+    fallback: tuple[FloatArray, int] | None = None
     rounds = evaluated = 0
     while True:
         params, branch = random_fourbars(rng, settings.starts, settings.security, settings.general)
@@ -469,6 +471,12 @@ def local_search(
         )  # fmt: skip
         keep = np.argsort(proxy)[: settings.refine]
         params, branch = clip_to_space(params[keep], task), branch[keep]
+        if best is None and fallback is None:
+            # The best start that turns its crank, in case a task's penalties pull every
+            # refined four-bar out of Grashof: an answer to report the misses of.
+            turns = np.flatnonzero(np.all(grashof_margins(params, 0.0) > 0, axis=1))
+            if turns.size:
+                fallback = (params[turns[0]].copy(), int(branch[turns[0]]))
         if best is not None:
             # Later rounds also restart from jittered copies of the best so far.
             jitter = best.params + rng.normal(0.0, 0.05, (16, dim))
@@ -520,8 +528,15 @@ def local_search(
             best is not None and scorer.met(best.merit, threshold_q)
         ):
             break
+    if best is None and fallback is not None:
+        merit, b = scorer.best_branch(fallback[0])
+        if merit[0] < np.inf:
+            best = LocalResult(fallback[0], b, merit[1], rounds, evaluated, merit[0])
     if best is None:
-        raise RuntimeError("no Grashof four-bar survived the local stage")
+        raise NoSolutionError(
+            "path: no four-bar that turns its crank (Grashof, with the security margin) "
+            "was found" + (": the task's bounds may leave none; relax them" if task else "")
+        )
     return best
 
 

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from synthesis.errors import NoSolutionError
 from synthesis.geometry import FloatArray
 from synthesis.path.constraints import Merit, Scorer, report
 from synthesis.path.curve import Curve, Frame, resample_closed
@@ -296,14 +297,19 @@ def synthesize(
             def round_better(params: FloatArray, branch: int, q: float, stage: str = stage) -> None:
                 best.offer(params, branch, scorer.best_branch(params)[0], stage)
 
-            res = local_search(
-                norm,
-                replace(local_settings, general=kind),
-                share,
-                threshold,
-                on_better=round_better,
-                task=task,
-            )
+            try:
+                res = local_search(
+                    norm,
+                    replace(local_settings, general=kind),
+                    share,
+                    threshold,
+                    on_better=round_better,
+                    task=task,
+                )
+            except NoSolutionError:
+                if task is None:
+                    raise
+                continue  # a task's bounds left no crank-rocker: the global stage may tell
             best.offer(res.params, res.branch, res.merit, stage)
             if not kind:
                 collinear = (res.params, res.branch)
@@ -447,7 +453,15 @@ def synthesize(
     if best.params is None:
         # Nothing returned a four-bar at all (every model timed out empty): fall back
         # to a quick local answer so there is always a mechanism to show.
-        res = local_search(norm, replace(local_settings, starts=500, refine=32), 1.0, task=task)
+        try:
+            res = local_search(norm, replace(local_settings, starts=500, refine=32), 1.0, task=task)
+        except NoSolutionError as exc:
+            if task is None or curve.task is None:
+                raise
+            proof = explain_infeasible(
+                samples[min(sample_numbers)], area, task, curve.task, settings
+            )
+            raise NoSolutionError(f"{exc}. {infeasibility_text(proof)}") from None
         best.offer(res.params, res.branch, res.merit, "local (fallback)")
     assert best.params is not None
     world = transform_params(best.params[None], frame.offset, frame.scale)[0]
@@ -475,6 +489,18 @@ def synthesize(
         (task_record is None or task_record["met"]) and (not traced or best.q < threshold),
         {n: frame.to_world(s) for n, s in samples.items()},
     )
+
+
+def infeasibility_text(proof: dict[str, Any]) -> str:
+    """What `explain_infeasible` found, in words."""
+    if proof.get("proven"):
+        groups = proof["groups"]
+        return (
+            "SCIP proved that no crank-rocker of the model (its Grashof margin and parameter "
+            f"box included) meets {' together with '.join(proof['what'])}; relax "
+            + ("it" if len(groups) == 1 else "one of them")
+        )
+    return "SCIP proved no infeasibility in its time: a four-bar may exist that was missed"
 
 
 def _directions(task: Task | None) -> tuple[int, ...]:

@@ -117,3 +117,22 @@ def test_bad_batch_options_are_exit_2(
     assert cli.main(["batch", *argv, "-o", str(tmp_path / "out")]) == 2
     assert says in capsys.readouterr().err
     assert not (tmp_path / "out" / RESULTS).exists()
+
+
+def test_a_path_batch_runs_tasks_and_a_task_that_cannot_be_met_is_its_row(
+    tmp_path: Path,
+) -> None:
+    """The gripper task is met (its row says so, with no Q: there is no curve); the same
+    task with 5-15 mm links is a "no answer" row whose reason is what SCIP proved."""
+    tasks = tmp_path / "tasks"
+    tasks.mkdir()
+    gripper = json.loads((EXAMPLES / "gripper" / "curve.json").read_text())
+    (tasks / "gripper.json").write_text(json.dumps(gripper))
+    gripper["task"]["link_mm"] = [5.0, 15.0]
+    (tasks / "short.json").write_text(json.dumps(gripper))
+    options = {**PATH_OPTIONS, "method": "auto", "time_limit_s": 10.0, "jobs": 2}
+    rows = {r["job"]: r for r in run_batch(path_jobs(tasks, options), tmp_path / "out").rows}
+    assert rows["gripper"]["status"] == "ok" and rows["gripper"]["task"]["met"]
+    assert rows["gripper"]["Q"] is None
+    assert rows["short"]["status"] == "no answer"
+    assert "SCIP proved" in rows["short"]["reason"] and "link_mm" in rows["short"]["reason"]
