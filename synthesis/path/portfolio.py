@@ -352,7 +352,8 @@ def synthesize(
                         "security": settings.security,
                         "task": task,
                         "direction": direction,
-                        "seed": seed,
+                        # --seed shifts SCIP's seeds too: another run, another luck.
+                        "seed": seed + settings.seed * TARGETS_RESTARTS,
                     }
                     if seed % 2:  # restarts alternate the error bound: the task's own, 0.1
                         kwargs["e_upper"] = 1.0
