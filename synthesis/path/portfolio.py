@@ -509,8 +509,10 @@ def _directions(task: Task | None) -> tuple[int, ...]:
     return (1, -1) if task is not None and task.ordered else (1,)
 
 
-# Time each SCIP model of the infeasibility search may take [s], and the search in all.
+# Time each SCIP model of the infeasibility search may take [s], and the search in all: as
+# long again as the run's time limit, within these bounds.
 EXPLAIN_MODEL_S = 5.0
+EXPLAIN_MIN_S = 2.0
 EXPLAIN_TOTAL_S = 60.0
 
 
@@ -529,10 +531,12 @@ def explain_infeasible(
     the model meets together (the curve, with a curve, is one of the groups: its sample
     points within the model's error bound). Unproven checks (time) keep their group, so
     the answer may name more than needed, never fewer. ``proven`` false: SCIP proved
-    nothing (a four-bar may exist that the search missed).
+    nothing (a four-bar may exist that the search missed). The search takes at most as
+    long again as the run's time limit (2-60 s).
     """
     assert task is not None
     started = time.monotonic()
+    total = min(EXPLAIN_TOTAL_S, max(EXPLAIN_MIN_S, settings.time_limit_s))
     groups = task.groups() + (["curve"] if len(samples) else [])
 
     def proven(relaxed: set[str]) -> bool | None:
@@ -543,7 +547,7 @@ def explain_infeasible(
         answer: bool | None = True
         for configuration in CONFIGURATIONS:
             for direction in _directions(kept):
-                left = EXPLAIN_TOTAL_S - (time.monotonic() - started)
+                left = total - (time.monotonic() - started)
                 if left <= 0.1:
                     return None
                 result = solve_global(

@@ -192,6 +192,17 @@ def test_path(data: st.DataObject) -> None:
         run(where, [*argv, "--time-limit", "0.5", "--method", "local", "--jobs", "1"])
 
 
+@settings(max_examples=budget(5))
+@given(st.data())
+def test_path_with_a_task(data: st.DataObject) -> None:
+    task = json.loads((EXAMPLES / "gripper" / "curve.json").read_text())
+    content = data.draw(json_file(task, plausible=PLAUSIBLE))
+    with place() as where:
+        (where.work / "curve.json").write_bytes(content)
+        argv = ["path", str(where.work / "curve.json"), "-o", str(where.out)]
+        run(where, [*argv, "--time-limit", "0.5", "--jobs", "1"])
+
+
 @settings(max_examples=budget(40))
 @given(st.data())
 def test_import(data: st.DataObject) -> None:

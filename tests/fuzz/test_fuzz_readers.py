@@ -30,7 +30,11 @@ from tests.synthesis.test_design_xml import BED
 DESIGNS = [json.loads(p.read_text()) for p in sorted(EXAMPLES.glob("*/design.json"))]
 LINKAGES = [json.loads(p.read_text()) for p in sorted(EXAMPLES.glob("*/linkage.json"))]
 STACKS = [json.loads(p.read_text()) for p in sorted(EXAMPLES.glob("*/stack.json"))]
-CURVE = json.loads((EXAMPLES / "curves" / "kidney.json").read_text())
+# A curve, and a task of targets alone (the gripper: targets, order, region, bounds).
+CURVES = [
+    json.loads((EXAMPLES / "curves" / "kidney.json").read_text()),
+    json.loads((EXAMPLES / "gripper" / "curve.json").read_text()),
+]
 
 
 def _read(reader: Callable[[Path], Any], name: str, content: bytes) -> None:
@@ -69,7 +73,7 @@ def test_stack_json(data: st.DataObject) -> None:
 @settings(max_examples=budget(100))
 @given(st.data())
 def test_curve_json(data: st.DataObject) -> None:
-    _read(load_curve, "curve.json", data.draw(json_file(CURVE)))
+    _read(load_curve, "curve.json", data.draw(json_file(data.draw(st.sampled_from(CURVES)))))
 
 
 @settings(max_examples=budget(100))
