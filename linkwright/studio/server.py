@@ -338,10 +338,6 @@ def _check_path(data: dict[str, Any], workspace: Path) -> dict[str, Any]:
             "curve",
             "points",
         )
-    if curve.task is not None and (data.get("method") or "auto") == "ga":
-        raise RequestError(
-            422, "request: method: the GA takes no task constraints", "request", "method"
-        )
     method = data.get("method") or "auto"
     if method not in METHODS:
         raise RequestError(
@@ -349,6 +345,10 @@ def _check_path(data: dict[str, Any], workspace: Path) -> dict[str, Any]:
             f"request: method: must be one of {', '.join(METHODS)}, got {method!r}",
             "request",
             "method",
+        )
+    if curve.task is not None and method == "ga":
+        raise RequestError(
+            422, "request: method: the GA takes no task constraints", "request", "method"
         )
     coupler = data.get("coupler") or "collinear"
     if coupler not in COUPLERS:

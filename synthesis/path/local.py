@@ -283,14 +283,13 @@ class _Problem:
         nearest_e = np.argmin(d2, axis=1)
         nearest_t = np.argmin(d2, axis=2)
         normal_e = np.take_along_axis(_normals(e), nearest_e[..., None], axis=1)
-        scale = np.sqrt(np.maximum(d2.min(axis=1).max(axis=1), d2.min(axis=2).max(axis=1)))
+        scale = np.ones(s)
+        if self.power > 2.0:  # the largest distance either way, at the nearest samples
+            d2_e = np.take_along_axis(d2, nearest_e[:, None, :], axis=1)[:, 0]
+            d2_t = np.take_along_axis(d2, nearest_t[:, :, None], axis=2)[..., 0]
+            scale = np.maximum(np.sqrt(np.maximum(d2_e.max(axis=1), d2_t.max(axis=1))), 1e-9)
         return _Match(
-            nearest_e,
-            nearest_t,
-            normal_e,
-            self.target_normals[nearest_t],
-            task_angle,
-            np.maximum(scale, 1e-9),
+            nearest_e, nearest_t, normal_e, self.target_normals[nearest_t], task_angle, scale
         )
 
     def residuals(
@@ -417,7 +416,7 @@ def local_search(
     threshold_q: float = 0.0,
     seed_params: ArrayLike | None = None,
     seed_branch: ArrayLike | None = None,
-    on_better: Callable[[FloatArray, int, float], None] | None = None,
+    on_better: Callable[[LocalResult], None] | None = None,
     task: Task | None = None,
 ) -> LocalResult:
     """Multistart rounds until ``time_limit_s`` or Q < ``threshold_q``; the best four-bar.
@@ -425,7 +424,7 @@ def local_search(
     target_points: ``(P, 2)`` the closed curve, normalised frame (``(0, 2)`` for a task
     of targets only). ``seed_params`` ``(K, 8)`` / ``seed_branch`` ``(K,)``: extra starts
     (a global answer to polish); for the general four-bar, collinear seeds start with E on
-    the line C-D. ``on_better(params, branch, q)`` is called each round the best four-bar
+    the line C-D. ``on_better(result)`` is called each round the best four-bar
     improves. ``task`` (normalised frame): its constraints are penalties, and four-bars
     rank by (violation, Q) (`constraints.Scorer`); the search stops early only once every
     constraint is met (and, on a curve, Q is below the threshold).
@@ -521,7 +520,7 @@ def local_search(
                     params[i].copy(), int(branch[i]), merit[1], rounds, evaluated, merit[0]
                 )
                 if on_better is not None:
-                    on_better(best.params, best.branch, best.q)
+                    on_better(best)
         if best is not None:
             best = LocalResult(best.params, best.branch, best.q, rounds, evaluated, best.violation)
         if time.monotonic() > deadline or (

@@ -36,27 +36,13 @@ def _draw_linkage(ax: Any, fourbar: FourBar, crank_rad: float, mirror: float | N
 
         lab = labels and k == 0
         al = alpha * fade
-        ax.plot(
-            *put(np.array([a, c])).T,
-            color="tab:blue",
-            lw=3,
-            alpha=al,
-            label="crank AC" if lab else None,
+        links = (
+            (np.array([a, c]), "tab:blue", "crank AC"),
+            (np.array([b, d]), "tab:green", "rocker BD"),
+            (coupler, "tab:purple", "coupler CDE"),
         )
-        ax.plot(
-            *put(np.array([b, d])).T,
-            color="tab:green",
-            lw=3,
-            alpha=al,
-            label="rocker BD" if lab else None,
-        )
-        ax.plot(
-            *put(coupler).T,
-            color="tab:purple",
-            lw=3,
-            alpha=al,
-            label="coupler CDE" if lab else None,
-        )
+        for points, colour, name in links:
+            ax.plot(*put(points).T, color=colour, lw=3, alpha=al, label=name if lab else None)
         ax.plot(
             *put(np.array([a, b])).T,
             "^",

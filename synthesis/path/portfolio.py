@@ -28,7 +28,7 @@ from synthesis.path.constraints import Merit, Scorer, report
 from synthesis.path.curve import Curve, Frame, resample_closed
 from synthesis.path.fourbar import SECURITY, FourBar, transform_params
 from synthesis.path.ga import GASettings, run_ga
-from synthesis.path.local import LocalSettings, local_search
+from synthesis.path.local import LocalResult, LocalSettings, local_search
 from synthesis.path.metric import DENSE_POINTS
 from synthesis.path.sampling import feature_samples
 from synthesis.path.scip_model import CONFIGURATIONS, E_UPPER, solve_global
@@ -294,8 +294,8 @@ def synthesize(
             share = budget / len(kinds) if i < len(kinds) - 1 else start + budget - t0
             stage = "local (general)" if kind else "local"
 
-            def round_better(params: FloatArray, branch: int, q: float, stage: str = stage) -> None:
-                best.offer(params, branch, scorer.best_branch(params)[0], stage)
+            def round_better(found: LocalResult, stage: str = stage) -> None:
+                best.offer(found.params, found.branch, found.merit, stage)
 
             try:
                 res = local_search(
