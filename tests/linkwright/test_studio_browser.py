@@ -385,9 +385,10 @@ def test_path_mode_finds_a_four_bar_for_a_bundled_curve(page: Page, studio: Stud
     page.wait_for_function("window.studio.path.points.length === 12")
     drop = studio_value(page, "path.points")
     page.select_option(tid("path-example"), "kidney")
-    page.wait_for_function(
-        "(drop) => JSON.stringify(window.studio.path.points) !== drop", arg=json.dumps(drop)
-    )
+    # loadCurve sets the name and the points in one go. (Comparing JSON.stringify of the
+    # points with Python's json.dumps, as this wait did, always differs: the spacing.)
+    page.wait_for_function("window.studio.path.curve.name === 'kidney'")
+    assert studio_value(page, "path.points") != drop
     page.wait_for_function("window.studio.path.points.length === 12")
     curve = studio_value(page, "path.curve")
     assert curve["format"] == "linkwright/curve@1" and curve["closed"] is True
