@@ -54,6 +54,8 @@ from synthesis.path.portfolio import (
     LOCAL_SHARE,
     LOCAL_SHARE_GENERAL,
     METHODS,
+    POLISH_MAX_S,
+    POLISH_SHARE,
     PathSettings,
     synthesize,
 )
@@ -323,13 +325,17 @@ def anytime_plot(
     )
     ax.axhline(5.0, color="grey", lw=0.8, ls="--")
     ax.text(0.01 * t_end, 5.0, " Q = 5 %", va="bottom", color="grey", fontsize=8)
-    top = ax.get_ylim()[1]
-    marks = [(time_limit * LOCAL_SHARE, "local stage's share (collinear) ")]
+    search = time_limit - min(POLISH_MAX_S, POLISH_SHARE * time_limit)  # then the polish
+    marks = [(search * LOCAL_SHARE, "local stage's share (collinear) ")]
     if "general" in couplers:
-        marks.append((time_limit * LOCAL_SHARE_GENERAL, "(general) "))
-    for x, label in (*marks, (time_limit, "limit ")):
+        marks.append((search * LOCAL_SHARE_GENERAL, "(general) "))
+    marks.append((search, "minimax polish "))
+    for k, (x, label) in enumerate((*marks, (time_limit, "limit "))):
         ax.axvline(x, color="grey", lw=0.8, ls=":")
-        ax.text(x, top, label, ha="right", va="top", color="grey", fontsize=8)
+        # Alternate the labels' heights, so that lines close together keep theirs apart.
+        y = 0.995 if k % 2 == 0 else 0.965
+        ax.text(x, y, label, ha="right", va="top", color="grey", fontsize=8,
+                transform=ax.get_xaxis_transform())  # fmt: skip
     ax.grid(True, which="both", alpha=0.25)
     ax.legend(handles=handles, loc="lower left", fontsize=9)
     fig.tight_layout()
@@ -517,7 +523,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         limits = args.time_limit or [20.0]
         methods = [m for m in args.methods if m != "ga"]
         table = run_gripper(args.rounds, limits[0], methods, args.jobs)
-    elif args.drawn and args.replot is not None:
+    elif args.replot is not None:  # only --drawn runs write the file it reads
         limit, runs = load_runs(args.replot)
         couplers = [c for c in args.couplers if any(r.coupler == c for r in runs)]
         anytime_plot(runs, couplers, limit, args.plot)

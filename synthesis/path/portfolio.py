@@ -6,7 +6,8 @@ configurations in parallel processes), ``ga`` (the same portfolio with Cabrera
 et al.'s GA as the solver) or ``auto`` (local first; if it misses the threshold,
 the SCIP portfolio warm-started from it, its answers polished by the local
 stage). Every answer is scored by Q on the dense curve; the first under the
-threshold stops the rest.
+threshold stops the rest. In ``auto`` and ``local``, on a curve, the last tenth of the
+time goes to the minimax polish (`synthesis.path.minimax`) of the best few answers.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from synthesis.path.fourbar import SECURITY, FourBar, transform_params
 from synthesis.path.ga import GASettings, run_ga
 from synthesis.path.local import LocalResult, LocalSettings, local_search
 from synthesis.path.metric import DENSE_POINTS
+from synthesis.path.minimax import minimax_polish
 from synthesis.path.sampling import feature_samples
 from synthesis.path.scip_model import CONFIGURATIONS, E_UPPER, solve_global
 from synthesis.path.task import Task
@@ -53,6 +55,12 @@ LOCAL_SHARE_GENERAL = 0.9
 TARGETS_LOCAL_S = 1.0
 TARGETS_MODEL_S = 0.8
 TARGETS_RESTARTS = 64
+# In auto and local, on a curve, the end of the run is kept for the minimax polish
+# (`synthesis.path.minimax`) of the best four-bars found: this share of the time, at most
+# POLISH_MAX_S [s]; POOL of the best distinct four-bars offered are kept for it.
+POLISH_SHARE = 0.1
+POLISH_MAX_S = 2.0
+POOL = 4
 # A worker past its deadline by this much is stopped (SCIP overshoots its limit a little).
 _GRACE_S = 2.0
 
@@ -110,12 +118,21 @@ class _Best:
     scip: dict[str, Any] | None = None
     bound: dict[str, Any] | None = None
     on_better: Callable[[float, str], None] | None = None
+    # The best POOL distinct four-bars offered, best first: (merit, stage, params, branch).
+    pool: list[tuple[Merit, str, FloatArray, int]] = field(default_factory=list)
 
     @property
     def q(self) -> float:
         return self.merit[1]
 
     def offer(self, params: FloatArray, branch: int, merit: Merit, stage: str) -> None:
+        if not math.isinf(merit[0]) and not any(
+            b == branch and p.shape == params.shape and np.allclose(p, params, rtol=0.0, atol=1e-9)
+            for _, _, p, b in self.pool
+        ):
+            self.pool.append((merit, stage, params.copy(), branch))
+            self.pool.sort(key=lambda entry: entry[0])
+            del self.pool[POOL:]
         if merit < self.merit:
             self.params, self.branch, self.merit, self.stage = params.copy(), branch, merit, stage
             if self.on_better is not None:
@@ -255,7 +272,11 @@ def synthesize(
     if curve.task is not None and settings.method == "ga":
         raise ValueError("the GA takes no task constraints: use method auto, local or global")
     start = time.monotonic()
-    deadline = start + settings.time_limit_s
+    polish_s = 0.0
+    if curve.traced and settings.method in ("auto", "local"):
+        polish_s = min(POLISH_MAX_S, POLISH_SHARE * settings.time_limit_s)
+    # The search stages' end; the polish has the time after it.
+    deadline = start + settings.time_limit_s - polish_s
     frame = Frame.for_curve(curve)
     norm = frame.to_normalised(curve.points).reshape(-1, 2)
     task = None if curve.task is None else curve.task.scaled(frame.offset, frame.scale)
@@ -283,7 +304,7 @@ def synthesize(
 
     if settings.method in ("local", "auto"):
         part = LOCAL_SHARE_GENERAL if settings.coupler == "general" else LOCAL_SHARE
-        budget = settings.time_limit_s * (1.0 if settings.method == "local" else part)
+        budget = (deadline - start) * (1.0 if settings.method == "local" else part)
         if settings.method == "auto" and not traced:
             # Targets alone: the global model is small and exact (the paper's gripper took
             # 0.2 s), so the local stage only finds it a warm start.
@@ -404,11 +425,12 @@ def synthesize(
             best.bound = proven_bound(scip_records) if traced else None
         left = deadline - time.monotonic()
         if settings.method == "auto" and best.params is not None and best.stage == "global":
-            # Polish the global answer with the local stage's LM (seeded, short).
+            # Polish the global answer with the local stage's LM (seeded, short), leaving
+            # the minimax polish at least half its time.
             polish = local_search(
                 norm,
                 replace(local_settings, starts=256, refine=16),
-                max(0.5, min(left, 2.0)),
+                min(max(left, 0.5 * polish_s if polish_s else 0.5), 2.0),
                 threshold,
                 best.params[None],
                 [best.branch],
@@ -465,6 +487,24 @@ def synthesize(
             raise NoSolutionError(f"{exc}. {infeasibility_text(proof)}") from None
         best.offer(res.params, res.branch, res.merit, "local (fallback)")
     assert best.params is not None
+    if polish_s and dense is not None and not done():
+        t0 = time.monotonic()
+        before = best.merit
+        for merit, stage, params, branch in list(best.pool):
+            if time.monotonic() >= start + settings.time_limit_s:
+                break
+            polished = minimax_polish(
+                params, branch, dense, scorer, start + settings.time_limit_s,
+                security=settings.security, task=task,
+            )  # fmt: skip
+            if polished.merit < merit:
+                best.offer(polished.params, branch, polished.merit, f"{stage}+minimax")
+        attempts.append(
+            Attempt(
+                "minimax", 0, "both", best.q, time.monotonic() - t0,
+                {"Q_before": before[1], "pool": len(best.pool)},
+            )
+        )  # fmt: skip
     world = transform_params(best.params[None], frame.offset, frame.scale)[0]
     task_record = None
     if curve.task is not None:
