@@ -170,7 +170,7 @@ def build_assembly(design: Design, linkage: Linkage, stack: Stack) -> Assembly:
         return geo.union([solid, *fused[c.name]]) if fused[c.name] else solid
 
     instances: list[PartInstance] = []
-    crank = _crank(linkage)
+    crank = linkage.crank_link.name
     for c in stack.components:
         if c.kind == "link":
             solid = plate(c)
@@ -248,11 +248,6 @@ def build_assembly(design: Design, linkage: Linkage, stack: Stack) -> Assembly:
         instances.append(_carriage(linkage, guide, z[guide.name], params))
     instances.extend(spacers)
     return Assembly(tuple(instances), tuple(pins), stack, linkage, stack.warnings)
-
-
-def _crank(linkage: Linkage) -> str:
-    ends = {linkage.crank.ground, linkage.crank.tip}
-    return next(lk.name for lk in linkage.links if lk.body is None and ends <= set(lk.joints))
 
 
 def _carriage(linkage: Linkage, guide: Component, level: int, params: FabParams) -> PartInstance:

@@ -393,7 +393,7 @@ class _Builder:
         for fused in by_body.values():  # one printed part: the body and its connectors
             for a, b in itertools.combinations(fused, 2):
                 self._exclude(a, b)
-        crank = _crank_link(self.linkage)
+        crank = self.linkage.crank_link.name
         for c in stack.components:
             part = holder[c.name]
             z = stack.z_mm(c.name)
@@ -655,7 +655,7 @@ class _Builder:
             )
 
     def _add_servo(self, tree: list[TreeJoint]) -> str:
-        crank = _crank_link(self.linkage)
+        crank = self.linkage.crank_link.name
         joint = next(tj for tj in tree if tj.child == crank and tj.parent == WORLD)
         if joint.pin != self.linkage.crank.ground:
             raise InputError("linkage", "crank", "the crank link must turn about crank.ground")
@@ -716,11 +716,6 @@ def _rectangle(centre: FloatArray, u: FloatArray, length: float, width: float) -
             for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))
         ]
     )
-
-
-def _crank_link(linkage: Linkage) -> str:
-    ends = {linkage.crank.ground, linkage.crank.tip}
-    return next(link.name for link in linkage.links if ends <= set(link.joints))
 
 
 def _find(group: dict[str, str], part: str) -> str:

@@ -364,6 +364,7 @@ def _components(
     members: dict[str, list[str]] = {name: [] for name, _, _ in pin_groups}
     components: list[Component] = []
     body_link = linkage.body_links()
+    crank = linkage.crank_link
 
     def add(component: Component) -> None:
         components.append(component)
@@ -375,8 +376,7 @@ def _components(
             continue
         link_pins = tuple(dict.fromkeys(pin_of[j] for j in link.joints))
         segments = _capsules([xy[j] for j in link.joints], half)
-        is_crank = {linkage.crank.ground, linkage.crank.tip} <= set(link.joints)
-        if is_crank and settings.hub_radius_mm > 0:  # the servo hub widens the crank's root
+        if link is crank and settings.hub_radius_mm > 0:  # the servo hub widens the crank's root
             hub = xy[linkage.crank.ground]
             segments = (*segments, Segment(hub, hub, settings.hub_radius_mm))
         add(Component(f"link:{link.name}", "link", link.name, None, link_pins, segments))
@@ -713,7 +713,7 @@ def _constraints(
 
     # The servo hub stands on the crank over its ground pin: whatever passes under it is lower.
     if settings.hub_radius_mm > 0:
-        crank = _crank_component(linkage, components)
+        crank = f"link:{linkage.crank_link.name}"
         hub = world.pins[next(p.name for p in pins if linkage.crank.ground in p.joints)][:1]
         hub_fp = _disc(np.repeat(hub, len(crank_deg), axis=0), settings.hub_radius_mm)
         for other in components:
@@ -742,14 +742,6 @@ def _carriage_footprint(
     along = 0.5 * settings.carriage_length_mm * slider.direction
     ends = np.stack([centre - along, centre + along], axis=1)[:, None]
     return ends, np.array([0.5 * settings.carriage_width_mm])
-
-
-def _crank_component(linkage: Linkage, components: Iterable[Component]) -> str:
-    ends = {linkage.crank.ground, linkage.crank.tip}
-    for link in linkage.links:
-        if link.body is None and ends <= set(link.joints):
-            return f"link:{link.name}"
-    raise LinkageError("linkage", "crank", "the crank is not a link of its own")
 
 
 # Solving ---------------------------------------------------------------------------------

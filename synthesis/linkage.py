@@ -148,6 +148,16 @@ class Linkage:
     def ground_joints(self) -> tuple[str, ...]:
         return tuple(j.name for j in self.joints if j.ground)
 
+    @property
+    def crank_link(self) -> Link:
+        """The link the servo turns: the one, carrying no body, that joins the crank's
+        ground and tip joints."""
+        ends = {self.crank.ground, self.crank.tip}
+        for link in self.links:
+            if link.body is None and ends <= set(link.joints):
+                return link
+        raise LinkageError("linkage", "crank", "the crank is not a link of its own")
+
     def body_links(self) -> dict[str, Link]:
         """The link that carries each body, by body name."""
         return {link.body: link for link in self.links if link.body is not None}

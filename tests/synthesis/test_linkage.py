@@ -364,10 +364,24 @@ def test_chain_linkage_shape(k_bodies: int) -> None:
         )
         assert links[f"rocker{k}"].body is None
     assert set(lk.body_links()) == set(bodies)
+    assert lk.crank_link is links["crank"]
     # The same chain from a mapping of names.
     named = chain_linkage(dict(zip(lk.joint_names, xy, strict=True)), bodies)
     assert named.to_json() == lk.to_json()
     compile_plan(lk)  # and kinematics can order it
+
+
+def test_the_crank_link_is_the_bodyless_link_on_both_crank_joints() -> None:
+    """The servo turns a link of its own; a crank that exists only as part of a body (the
+    body's plate on both crank joints) is no link the servo hub can go on."""
+    lk = chain_linkage(np.random.default_rng(5).uniform(0, 100, (4, 2)), ["plate"])
+    as_body = [
+        Link(link.name, ("q0", "p1", "q1"), "plate") if link.body else link
+        for link in lk.links
+        if link.name != "crank"
+    ]
+    with pytest.raises(LinkageError, match="not a link of its own"):
+        _ = Linkage(lk.mechanism, lk.joints, tuple(as_body), lk.crank).crank_link
 
 
 def test_chain_linkage_rejects_bad_input() -> None:
