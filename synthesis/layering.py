@@ -196,6 +196,7 @@ class LayeringProblem:
     constraints: tuple[Constraint, ...]
     crank_deg: FloatArray = field(default_factory=lambda: np.zeros(0))
     sweep_time_s: float = 0.0
+    settings: LayeringSettings | None = None  # the footprints it was swept with
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -294,7 +295,9 @@ def layering_problem(
     components, pins = _components(design, linkage, joints, settings)
     world = _world(linkage, components, pins, joints)
     constraints = _constraints(linkage, components, pins, crank_deg, world, settings)
-    return LayeringProblem(components, pins, constraints, crank_deg, time.perf_counter() - start)
+    return LayeringProblem(
+        components, pins, constraints, crank_deg, time.perf_counter() - start, settings
+    )
 
 
 def _pins(linkage: Linkage, tol_mm: float) -> list[tuple[str, tuple[str, ...], bool]]:
@@ -804,26 +807,38 @@ def _feasible(names: Sequence[str], constraints: Sequence[Constraint], time_limi
 
 
 def minimal_conflict(
-    names: Sequence[str], constraints: Sequence[Constraint], time_limit_s: float = 10.0
+    names: Sequence[str],
+    constraints: Sequence[Constraint],
+    time_limit_s: float = 10.0,
+    fixed: Sequence[Constraint] = (),
 ) -> tuple[Constraint, ...]:
-    """A minimal infeasible subset of ``constraints`` (a deletion filter; empty if feasible)."""
-    if _feasible(names, constraints, time_limit_s):
+    """A minimal subset of ``constraints`` infeasible together with all of ``fixed`` (a
+    deletion filter over ``constraints`` only; empty if feasible)."""
+    if _feasible(names, [*fixed, *constraints], time_limit_s):
         return ()
     kept = list(constraints)
     i = 0
     while i < len(kept):
         trial = kept[:i] + kept[i + 1 :]
-        if _feasible(names, trial, time_limit_s):
+        if _feasible(names, [*fixed, *trial], time_limit_s):
             i += 1  # needed for the conflict
         else:
             kept = trial
     return tuple(kept)
 
 
-def solve_layering(problem: LayeringProblem, time_limit_s: float = 10.0) -> Layering:
+def has_ordering(problem: LayeringProblem, time_limit_s: float = 2.0) -> bool:
+    """Whether ``problem`` has any depth ordering (SCIP's first solution, no optimum)."""
+    return _feasible(problem.names, problem.constraints, time_limit_s)
+
+
+def solve_layering(
+    problem: LayeringProblem, time_limit_s: float = 10.0, explain: bool = True
+) -> Layering:
     """The ordering with the fewest layers, then the least total pin span (levels 1..n).
 
-    Raises `NoLayeringError` naming a minimal set of conflicting constraints and parts.
+    Raises `NoLayeringError` naming a minimal set of conflicting constraints and parts
+    (none with ``explain`` False: the deletion filter is a dozen more solves).
     """
     start = time.perf_counter()
     names = problem.names
@@ -833,6 +848,8 @@ def solve_layering(problem: LayeringProblem, time_limit_s: float = 10.0) -> Laye
     m.optimize()
     if m.getNSols() == 0:
         if m.getStatus() == "infeasible":
+            if not explain:
+                raise NoLayeringError(())
             raise NoLayeringError(minimal_conflict(names, problem.constraints, time_limit_s))
         raise NoSolutionError(
             f"depth ordering: SCIP found no ordering within {time_limit_s:g} s "
@@ -865,8 +882,16 @@ def is_layerable(
     A linkage that does not assemble over its sweep is not layerable either, nor one that
     cannot be built at all (a slider guide with no fixed body to carry it).
     """
+    problem = swept_or_none(design, linkage, settings)
+    return problem is not None and has_ordering(problem, time_limit_s)
+
+
+def swept_or_none(
+    design: Design, linkage: Linkage, settings: LayeringSettings | None = None
+) -> LayeringProblem | None:
+    """`layering_problem`, or None for a linkage that cannot be layered at all: one that
+    does not assemble over its sweep, or a slider guide with no fixed body to carry it."""
     try:
-        problem = layering_problem(design, linkage, settings)
+        return layering_problem(design, linkage, settings)
     except (AssemblyError, LinkageError):
-        return False
-    return _feasible(problem.names, problem.constraints, time_limit_s)
+        return None

@@ -30,6 +30,7 @@ from synthesis.errors import InputError
 from synthesis.fileio import read_json, write_json_atomic
 from synthesis.layering import (
     Component,
+    LayeringProblem,
     LayeringSettings,
     NoLayeringError,
     Pin,
@@ -37,6 +38,7 @@ from synthesis.layering import (
     close_pins,
     layering_problem,
     merged_joint_warnings,
+    minimal_conflict,
     solve_layering,
 )
 from synthesis.linkage import Linkage
@@ -436,25 +438,42 @@ def column_outlines(design: Design, component: Component, radius_mm: float) -> l
     return rings
 
 
-def plan_stack(design: Design, linkage: Linkage, params: FabParams | None = None) -> Stack:
+def hubless_settings(params: FabParams | None = None) -> LayeringSettings:
+    """The footprints `plan_stack` sweeps ``params`` (default: the default print settings)
+    with when the servo hub is left out."""
+    return replace((params or FabParams()).snapped().layering_settings(), hub_radius_mm=0.0)
+
+
+def plan_stack(
+    design: Design,
+    linkage: Linkage,
+    params: FabParams | None = None,
+    hubless: LayeringProblem | None = None,
+) -> Stack:
     """Solve the depth ordering of ``linkage`` with ``params`` (snapped to whole layers).
 
     The servo hub adds constraints (everything passing under it sits below the crank); if
-    they leave no ordering, the stack is planned without the hub and says so in warnings.
-    Raises `NoLayeringError` when no ordering exists even then.
+    they leave no ordering, the stack is planned without the hub and says so in warnings,
+    naming the hub's constraints that cannot all hold. Raises `NoLayeringError` when no
+    ordering exists even then. ``hubless``: this linkage's sweep with `hubless_settings`,
+    if the caller has it (synthesis does), so that it is not swept again.
     """
     params = (params or FabParams()).snapped()
     settings = params.layering_settings()
     warnings = list(merged_joint_warnings(linkage, settings.merge_tol_mm))
-    problem = layering_problem(design, linkage, settings)
     hub = params.servo_hub
+    if hubless is not None and hubless.settings != replace(settings, hub_radius_mm=0.0):
+        hubless = None  # swept for other print settings
+    problem = (
+        hubless if not hub and hubless is not None else layering_problem(design, linkage, settings)
+    )
     sweep_s = problem.sweep_time_s
     try:
-        layering = solve_layering(problem)
-    except NoLayeringError as exc:
+        layering = solve_layering(problem, explain=not hub)
+    except NoLayeringError:
         if not hub:
             raise
-        bare = layering_problem(design, linkage, replace(settings, hub_radius_mm=0.0))
+        bare = hubless or layering_problem(design, linkage, replace(settings, hub_radius_mm=0.0))
         sweep_s += bare.sweep_time_s
         try:
             layering = solve_layering(bare)
@@ -462,10 +481,15 @@ def plan_stack(design: Design, linkage: Linkage, params: FabParams | None = None
             close = close_pins(linkage, params.link_width_mm)
             hint = f"{'; '.join(close)}, closer than a link width" if close else ""
             raise NoLayeringError(none.conflicts, hint) from None
+        # What the hub asks beyond the bare ordering and cannot have: a deletion filter over
+        # the hub problem's own constraints, the ones it shares with the bare one held.
+        shared = set(bare.constraints)
+        own = [c for c in problem.constraints if c not in shared]
+        conflict = minimal_conflict(problem.names, own, fixed=[*shared])
         problem, hub = bare, False
         warnings.append(
             "no room for the servo-horn hub on the crank ("
-            + "; ".join(str(c) for c in exc.conflicts)
+            + "; ".join(str(c) for c in conflict)
             + "): built without it; drive the crank's ground pin another way"
         )
     levels = dict(layering.levels)

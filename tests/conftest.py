@@ -31,42 +31,56 @@ def bundled_examples(raises: type[BaseException]) -> list[Any]:
     ]
 
 
+_FLOOR = [[-50, -40], [200, -40], [200, -20], [-50, -20]]
+_REGION = [[-20, -10], [150, -10], [150, 120], [-20, 120]]
+
+
+def plate_problem(
+    xy: dict[str, list[float]],
+    angles_deg: list[float],
+    floor: list[list[float]] | None = None,
+    region: list[list[float]] | None = None,
+) -> tuple[Design, Linkage]:
+    """A crank-rocker ``xy`` (q0, r0, p1, q1) carrying a 60 x 20 plate, and a design whose
+    poses are read off its motion: the first pose where the joints are, then one at each
+    crank angle of ``angles_deg`` (deg)."""
+    probe = chain_linkage(xy, ["plate"])
+    first = np.degrees(np.arctan2(xy["p1"][1] - xy["q0"][1], xy["p1"][0] - xy["q0"][0]))
+    angles = np.array([first, *angles_deg])
+    plan = compile_plan(probe)
+    conf = solve(plan, probe.xy, np.radians(angles))
+    poses = body_poses(plan, conf.joints, [[*xy["p1"], 0.3]], probe.xy)[0, :, 0]
+    design = parse_design(
+        {
+            "format": "linkwright/design@1",
+            "name": "plate",
+            "fixed_bodies": [{"name": "floor", "polygon": floor or _FLOOR}],
+            "moving_bodies": [
+                {
+                    "name": "plate",
+                    "polygon": [[0, 0], [60, 0], [60, 20], [0, 20]],
+                    "poses": [
+                        {"x": x, "y": y, "theta_deg": float(np.degrees(t))} for x, y, t in poses
+                    ],
+                    "linkage_region": region or _REGION,
+                }
+            ],
+        },
+        "test",
+    )
+    return design, chain_linkage(xy, ["plate"], angles)
+
+
 @pytest.fixture
 def four_bar_problem() -> Callable[[list[float]], tuple[Design, Linkage]]:
     """A Grashof crank-rocker, and a design whose poses are read off its motion.
 
     Called with the crank angles (deg) of the poses after the first one.
     """
+    xy = {"q0": [0.0, 0.0], "r0": [100.0, 0.0], "p1": [18.0, 24.0], "q1": [110.0, 90.0]}
 
     def make(angles_deg: list[float]) -> tuple[Design, Linkage]:
-        xy = {"q0": [0.0, 0.0], "r0": [100.0, 0.0], "p1": [18.0, 24.0], "q1": [110.0, 90.0]}
-        probe = chain_linkage(xy, ["plate"])
-        first = np.degrees(np.arctan2(24.0, 18.0))
-        angles = np.array([first, *angles_deg])
-        plan = compile_plan(probe)
-        conf = solve(plan, probe.xy, np.radians(angles))
-        poses = body_poses(plan, conf.joints, [[18.0, 24.0, 0.3]], probe.xy)[0, :, 0]
-        design = parse_design(
-            {
-                "format": "linkwright/design@1",
-                "name": "plate",
-                "fixed_bodies": [
-                    {"name": "floor", "polygon": [[-50, -40], [200, -40], [200, -20], [-50, -20]]}
-                ],
-                "moving_bodies": [
-                    {
-                        "name": "plate",
-                        "polygon": [[0, 0], [60, 0], [60, 20], [0, 20]],
-                        "poses": [
-                            {"x": x, "y": y, "theta_deg": float(np.degrees(t))} for x, y, t in poses
-                        ],
-                        "linkage_region": [[-20, -10], [150, -10], [150, 120], [-20, 120]],
-                    }
-                ],
-            },
-            "test",
-        )
-        return design, chain_linkage(xy, ["plate"], angles)
+        return plate_problem(xy, angles_deg)
 
     return make
 

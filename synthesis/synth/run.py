@@ -24,9 +24,9 @@ from synthesis.design import Design
 from synthesis.errors import DesignError, NoSolutionError
 from synthesis.geometry import FloatArray, Pose
 from synthesis.kinematics import body_poses, solve
-from synthesis.layering import NoLayeringError, is_layerable
+from synthesis.layering import LayeringProblem, NoLayeringError, has_ordering, swept_or_none
 from synthesis.linkage import Linkage, MechanismName
-from synthesis.stack import FabParams, Stack, plan_stack
+from synthesis.stack import FabParams, Stack, hubless_settings, plan_stack
 from synthesis.synth.evaluate import evaluate
 from synthesis.synth.mechanisms import MECHANISMS, Family
 from synthesis.synth.pfo import ELITE, Scored, particle_filter
@@ -301,9 +301,9 @@ def synthesize(
     winners = [r for r in runs if r.best is not None]
     if not winners:
         raise NoSolutionError(_no_solution_message(design, runs))
-    run, linkage, layerable = _pick_layerable(design, problem, families, runs, progress)
+    run, linkage, swept = _pick_layerable(design, problem, families, runs, progress)
     # The stack verify and fabricate read (stack.json): solved once, here.
-    stack = _planned_stack(design, linkage) if layerable else None
+    stack = _planned_stack(design, linkage, swept) if swept is not None else None
     layerable = stack is not None
     total = time.perf_counter() - start
     record = _record(design, problem, run, runs, jobs, total)
@@ -343,7 +343,8 @@ def _candidates(
         if any(_same_joints(linkage, other) for other in seen):
             continue
         seen.append(linkage)
-        stack = _planned_stack(design, linkage) if is_layerable(design, linkage) else None
+        swept = _layerable_sweep(design, linkage)
+        stack = _planned_stack(design, linkage, swept) if swept is not None else None
         record = _candidate_record(problem, run, pick, stack is not None)
         out.append(Candidate(linkage, record, stack))
     return out
@@ -369,11 +370,20 @@ def _family_of(families: list[Family], run: FamilyRun) -> Family:
     return families[[f.topology for f in families].index(run.topology)]
 
 
-def _planned_stack(design: Design, linkage: Linkage) -> Stack | None:
-    """The linkage's depth stack with the default print settings; None when the servo
-    hub's extra room leaves it none."""
+def _layerable_sweep(design: Design, linkage: Linkage) -> LayeringProblem | None:
+    """The linkage's layering sweep at the default print settings without the servo hub,
+    if it has a depth ordering (the hard constraint); else None."""
+    swept = swept_or_none(design, linkage, hubless_settings())
+    return swept if swept is not None and has_ordering(swept) else None
+
+
+def _planned_stack(
+    design: Design, linkage: Linkage, hubless: LayeringProblem | None = None
+) -> Stack | None:
+    """The linkage's depth stack with the default print settings (``hubless``: its sweep
+    from `_layerable_sweep`, not swept again); None when there is no ordering."""
     try:
-        return plan_stack(design, linkage)
+        return plan_stack(design, linkage, hubless=hubless)
     except NoLayeringError:
         return None
 
@@ -405,20 +415,20 @@ def _pick_layerable(
     families: list[Family],
     runs: tuple[FamilyRun, ...],
     progress: Progress | None,
-) -> tuple[FamilyRun, Linkage, bool]:
+) -> tuple[FamilyRun, Linkage, LayeringProblem | None]:
     """The cheapest elite linkage that meets every key pose and has a collision-free depth
-    ordering (Sec. 7.2).
+    ordering (Sec. 7.2), with its layering sweep (`_layerable_sweep`).
 
     The ordering is an integer program per linkage, too costly for every particle, so it
     is the last hard constraint: checked on the elites of every family in cost order. If
-    none passes, the cheapest linkage that meets the poses is returned with False
+    none passes, the cheapest linkage that meets the poses is returned with None
     (synthesis.json says so, and `fabricate` will name the conflicting parts). A linkage
     that leaves a body farther than `POSE_MISS_EXTENT` of its extent from a key pose is no
     answer at all:
     `NoSolutionError` if every elite does.
     """
     elites = _elites_by_cost(runs)
-    chosen: tuple[FamilyRun, Linkage, bool] | None = None
+    chosen: tuple[FamilyRun, Linkage, LayeringProblem | None] | None = None
     closest: tuple[float, str, str, int] | None = None
     for n, (run, pick) in enumerate(elites):
         linkage = build_linkage(problem, _family_of(families, run), pick)
@@ -431,9 +441,10 @@ def _pick_layerable(
                 closest = (float(miss[k, pose]), run.topology, problem.body_names[k], int(pose))
             continue
         if chosen is None:
-            chosen = (replace(run, best=pick), linkage, False)
-        if is_layerable(design, linkage):
-            return replace(run, best=pick), linkage, True
+            chosen = (replace(run, best=pick), linkage, None)
+        swept = _layerable_sweep(design, linkage)
+        if swept is not None:
+            return replace(run, best=pick), linkage, swept
     if chosen is None:
         assert closest is not None
         raise NoSolutionError(_missed_poses_message(design, problem, runs, closest))

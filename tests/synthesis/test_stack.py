@@ -7,22 +7,26 @@ import shutil
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from linkwright import cli
-from synthesis.design import load_design
+from synthesis.design import Design, load_design
 from synthesis.errors import InputError
-from synthesis.layering import layering_problem, violations
-from synthesis.linkage import load_linkage, save_linkage
+from synthesis.layering import NoLayeringError, layering_problem, solve_layering, violations
+from synthesis.linkage import Linkage, load_linkage, save_linkage
 from synthesis.stack import (
     STACK_FILE,
     FabParams,
+    Stack,
     StackError,
+    hubless_settings,
     load_stack,
     plan_stack,
     save_stack,
     stack_for,
 )
+from tests.conftest import plate_problem
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
@@ -137,3 +141,39 @@ def test_verify_and_fabricate_read_the_stack_synth_wrote_and_say_when_it_changes
         rewritten.digest()
     )
     assert json.loads((truck / "verify.json").read_text())["clearance"]["gap_mm"] == 0.6
+
+
+def _hub_blocked() -> tuple[Design, Linkage]:
+    """A crank-rocker whose rocker sweeps under the crank's ground pin, where the servo
+    horn's hub would stand: the rocker must lie below the crank there, and above the plate's
+    connector at the crank's tip, which the crank rises from."""
+    xy = {"q0": [0.0, 0.0], "r0": [-3.5, -29.5], "p1": [18.0, 24.0], "q1": [49.2, 83.4]}
+    floor = [[-80, -80], [200, -80], [200, -60], [-80, -60]]
+    region = [[-60, -50], [150, -50], [150, 120], [-60, 120]]
+    first = float(np.degrees(np.arctan2(24.0, 18.0)))
+    return plate_problem(xy, [first + 30.0, first + 60.0], floor, region)
+
+
+def test_a_crank_with_no_room_for_the_hub_is_stacked_without_it_naming_why() -> None:
+    design, linkage = _hub_blocked()
+    params = FabParams().snapped()
+    with pytest.raises(NoLayeringError):
+        solve_layering(layering_problem(design, linkage, params.layering_settings()))
+    stack = plan_stack(design, linkage)
+    assert not stack.servo_hub
+    (warning,) = [w for w in stack.warnings if "servo-horn hub" in w]
+    # It names the hub's own constraint that cannot hold, not the whole cycle around it.
+    assert "link:rocker1 below link:crank (passes under the servo hub" in warning
+    bare = layering_problem(design, linkage, hubless_settings())
+    assert violations(bare.constraints, stack.levels) == []
+    # Synthesis hands over the hub-less sweep it already made: the same stack, not swept
+    # again; a sweep made with other footprints is not taken for it.
+    again = plan_stack(design, linkage, hubless=bare)
+    assert again.levels == stack.levels and again.warnings == stack.warnings
+    other = layering_problem(design, linkage, replace(hubless_settings(), link_width_mm=14.0))
+
+    def radii(s: Stack) -> list[float]:
+        return [seg.radius_mm for c in s.components for seg in c.segments]
+
+    assert radii(plan_stack(design, linkage, hubless=other)) == radii(stack)
+    assert radii(stack) != [r for c in other.components for r in (s.radius_mm for s in c.segments)]
