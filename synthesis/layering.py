@@ -827,11 +827,6 @@ def minimal_conflict(
     return tuple(kept)
 
 
-def has_ordering(problem: LayeringProblem, time_limit_s: float = 2.0) -> bool:
-    """Whether ``problem`` has any depth ordering (SCIP's first solution, no optimum)."""
-    return _feasible(problem.names, problem.constraints, time_limit_s)
-
-
 def solve_layering(
     problem: LayeringProblem, time_limit_s: float = 10.0, explain: bool = True
 ) -> Layering:
@@ -877,21 +872,23 @@ def is_layerable(
     settings: LayeringSettings | None = None,
     time_limit_s: float = 2.0,
 ) -> bool:
-    """Whether ``linkage`` has a collision-free depth ordering: a hard constraint for synthesis.
-
-    A linkage that does not assemble over its sweep is not layerable either, nor one that
-    cannot be built at all (a slider guide with no fixed body to carry it).
-    """
-    problem = swept_or_none(design, linkage, settings)
-    return problem is not None and has_ordering(problem, time_limit_s)
+    """Whether ``linkage`` has a collision-free depth ordering: a hard constraint for synthesis
+    (`layerable_sweep`)."""
+    return layerable_sweep(design, linkage, settings, time_limit_s) is not None
 
 
-def swept_or_none(
-    design: Design, linkage: Linkage, settings: LayeringSettings | None = None
+def layerable_sweep(
+    design: Design,
+    linkage: Linkage,
+    settings: LayeringSettings | None = None,
+    time_limit_s: float = 2.0,
 ) -> LayeringProblem | None:
-    """`layering_problem`, or None for a linkage that cannot be layered at all: one that
-    does not assemble over its sweep, or a slider guide with no fixed body to carry it."""
+    """``linkage``'s `layering_problem` if it has a depth ordering (SCIP's first solution,
+    no optimum), else None, so that a caller that goes on to solve the ordering need not
+    sweep again. A linkage that does not assemble over its sweep has none, nor one that
+    cannot be built at all (a slider guide with no fixed body to carry it)."""
     try:
-        return layering_problem(design, linkage, settings)
+        problem = layering_problem(design, linkage, settings)
     except (AssemblyError, LinkageError):
         return None
+    return problem if _feasible(problem.names, problem.constraints, time_limit_s) else None

@@ -485,7 +485,7 @@ def plan_stack(
         # the hub problem's own constraints, the ones it shares with the bare one held.
         shared = set(bare.constraints)
         own = [c for c in problem.constraints if c not in shared]
-        conflict = minimal_conflict(problem.names, own, fixed=[*shared])
+        conflict = minimal_conflict(problem.names, own, fixed=bare.constraints)
         problem, hub = bare, False
         warnings.append(
             "no room for the servo-horn hub on the crank ("

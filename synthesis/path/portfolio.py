@@ -425,12 +425,13 @@ def synthesize(
             best.bound = proven_bound(scip_records) if traced else None
         left = deadline - time.monotonic()
         if settings.method == "auto" and best.params is not None and best.stage == "global":
-            # Polish the global answer with the local stage's LM (seeded, short), leaving
-            # the minimax polish at least half its time.
+            # Polish the global answer with the local stage's LM (seeded, short): at least
+            # 0.5 s, or, where the minimax polish follows, at least half its time.
+            shortest = 0.5 * polish_s if polish_s else 0.5
             polish = local_search(
                 norm,
                 replace(local_settings, starts=256, refine=16),
-                min(max(left, 0.5 * polish_s if polish_s else 0.5), 2.0),
+                min(max(left, shortest), 2.0),
                 threshold,
                 best.params[None],
                 [best.branch],

@@ -24,7 +24,7 @@ from synthesis.design import Design
 from synthesis.errors import DesignError, NoSolutionError
 from synthesis.geometry import FloatArray, Pose
 from synthesis.kinematics import body_poses, solve
-from synthesis.layering import LayeringProblem, NoLayeringError, has_ordering, swept_or_none
+from synthesis.layering import LayeringProblem, NoLayeringError, layerable_sweep
 from synthesis.linkage import Linkage, MechanismName
 from synthesis.stack import FabParams, Stack, hubless_settings, plan_stack
 from synthesis.synth.evaluate import evaluate
@@ -343,7 +343,7 @@ def _candidates(
         if any(_same_joints(linkage, other) for other in seen):
             continue
         seen.append(linkage)
-        swept = _layerable_sweep(design, linkage)
+        swept = layerable_sweep(design, linkage, hubless_settings())
         stack = _planned_stack(design, linkage, swept) if swept is not None else None
         record = _candidate_record(problem, run, pick, stack is not None)
         out.append(Candidate(linkage, record, stack))
@@ -370,18 +370,12 @@ def _family_of(families: list[Family], run: FamilyRun) -> Family:
     return families[[f.topology for f in families].index(run.topology)]
 
 
-def _layerable_sweep(design: Design, linkage: Linkage) -> LayeringProblem | None:
-    """The linkage's layering sweep at the default print settings without the servo hub,
-    if it has a depth ordering (the hard constraint); else None."""
-    swept = swept_or_none(design, linkage, hubless_settings())
-    return swept if swept is not None and has_ordering(swept) else None
-
-
 def _planned_stack(
     design: Design, linkage: Linkage, hubless: LayeringProblem | None = None
 ) -> Stack | None:
     """The linkage's depth stack with the default print settings (``hubless``: its sweep
-    from `_layerable_sweep`, not swept again); None when there is no ordering."""
+    without the servo hub, from `layerable_sweep`, not swept again); None when there is no
+    ordering."""
     try:
         return plan_stack(design, linkage, hubless=hubless)
     except NoLayeringError:
@@ -417,7 +411,7 @@ def _pick_layerable(
     progress: Progress | None,
 ) -> tuple[FamilyRun, Linkage, LayeringProblem | None]:
     """The cheapest elite linkage that meets every key pose and has a collision-free depth
-    ordering (Sec. 7.2), with its layering sweep (`_layerable_sweep`).
+    ordering (Sec. 7.2), with its layering sweep without the servo hub (`layerable_sweep`).
 
     The ordering is an integer program per linkage, too costly for every particle, so it
     is the last hard constraint: checked on the elites of every family in cost order. If
@@ -442,7 +436,7 @@ def _pick_layerable(
             continue
         if chosen is None:
             chosen = (replace(run, best=pick), linkage, None)
-        swept = _layerable_sweep(design, linkage)
+        swept = layerable_sweep(design, linkage, hubless_settings())
         if swept is not None:
             return replace(run, best=pick), linkage, swept
     if chosen is None:
