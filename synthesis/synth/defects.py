@@ -11,7 +11,7 @@ import math
 import numpy as np
 
 from synthesis.geometry import FloatArray
-from synthesis.synth.jit import jit, leaf
+from synthesis.synth.jit import leaf
 from synthesis.synth.mechanisms.base import DEFECT_CHAIN, FamilyArrays
 from synthesis.synth.mechanisms.chain import chain_defect
 from synthesis.synth.mechanisms.slider_crank import slider_crank_defect
@@ -61,7 +61,7 @@ def order_ok(angles: FloatArray, min_step: float) -> bool:
     return up or down
 
 
-@jit
+@leaf
 def loop_defect(
     carried: FloatArray, fam: FamilyArrays, loop_lo: int, loop_hi: int, ux: float, uy: float
 ) -> int:

@@ -32,7 +32,7 @@ from synthesis.synth.defects import NONE, carry, loop_defect, order_ok, pose_ang
 from synthesis.synth.geom import Polygons
 from synthesis.synth.jit import jit, leaf
 from synthesis.synth.mechanisms.base import FamilyArrays
-from synthesis.synth.stepper import place, prepare
+from synthesis.synth.stepper import N_CONSTS, place, prepare_into
 
 ITERATIONS = 40
 # A step that lowers E_rigid by less than this fraction has converged: what is left to gain
@@ -59,10 +59,22 @@ def _joint_xy(
 
 
 @leaf
+def _frames(targets: FloatArray, out: FloatArray) -> None:
+    """Each body's poses ``targets (K, N, 3)`` as ``out (K, N, 4)``: x, y, and the cos and
+    sin of the turn from the first pose (computed once per fit, not per residual)."""
+    for b in range(targets.shape[0]):
+        t1 = targets[b, 0, 2]
+        for i in range(targets.shape[1]):
+            out[b, i, 0], out[b, i, 1] = targets[b, i, 0], targets[b, i, 1]
+            out[b, i, 2] = math.cos(targets[b, i, 2] - t1)
+            out[b, i, 3] = math.sin(targets[b, i, 2] - t1)
+
+
+@leaf
 def _place_joints(
     x: FloatArray,
     xy: FloatArray,
-    targets: FloatArray,
+    frames: FloatArray,
     joint_body: np.ndarray,
     joints: np.ndarray,
     n_joints: int,
@@ -72,8 +84,8 @@ def _place_joints(
 ) -> None:
     """Each of the piece's joints at pose i (0-based, >= 1) and how it moves there.
 
-    out ``(3, 6)`` per joint: world x, y; rotation cos, sin (of pose i against pose 1);
-    (u, v) = joint - frame origin at pose 1.
+    frames: `_frames` of the poses. out ``(3, 6)`` per joint: world x, y; rotation cos,
+    sin (of pose i against pose 1); (u, v) = joint - frame origin at pose 1.
     """
     for lj in range(n_joints):
         jx, jy = _joint_xy(x, xy, joints, n_vars, lj)
@@ -82,9 +94,8 @@ def _place_joints(
             out[lj, 0], out[lj, 1], out[lj, 2], out[lj, 3] = jx, jy, 1.0, 0.0
             out[lj, 4], out[lj, 5] = 0.0, 0.0
             continue
-        x1, y1, t1 = targets[b, 0, 0], targets[b, 0, 1], targets[b, 0, 2]
-        xi, yi, ti = targets[b, i, 0], targets[b, i, 1], targets[b, i, 2]
-        c, s = math.cos(ti - t1), math.sin(ti - t1)
+        x1, y1 = frames[b, 0, 0], frames[b, 0, 1]
+        xi, yi, c, s = frames[b, i, 0], frames[b, i, 1], frames[b, i, 2], frames[b, i, 3]
         u, v = jx - x1, jy - y1
         out[lj, 0], out[lj, 1] = xi + c * u - s * v, yi + s * u + c * v
         out[lj, 2], out[lj, 3], out[lj, 4], out[lj, 5] = c, s, u, v
@@ -94,7 +105,7 @@ def _place_joints(
 def _residuals(
     x: FloatArray,
     xy: FloatArray,
-    targets: FloatArray,
+    frames: FloatArray,
     joint_body: np.ndarray,
     joints: np.ndarray,
     n_joints: int,
@@ -113,7 +124,7 @@ def _residuals(
     """Fill ``res (M,)`` and ``jac (M, V)`` at ``x (V,)``; return the sum of squares.
 
     x: the piece's fitted joints (2 each), then the guide angle if it has one; its held
-    joints are read from ``xy``. at: ``(3, 6)`` scratch.
+    joints are read from ``xy``; frames: `_frames` of the poses. at: ``(3, 6)`` scratch.
 
     After the rigidity rows, the keep-out rows: for each fitted joint and each of the
     ``keep[:n_keep]`` joints placed before (and each other fitted joint),
@@ -121,13 +132,13 @@ def _residuals(
     rocker's pin, seen from the body it rides on), putting the two together is an exact
     answer the degenerate test rejects, and the one least squares finds most often.
     """
-    n_poses = targets.shape[1]
+    n_poses = frames.shape[1]
     jac[:, :] = 0.0
     phi_var = 2 * n_vars
     row = 0
     total = 0.0
     for i in range(1, n_poses):
-        _place_joints(x, xy, targets, joint_body, joints, n_joints, n_vars, i, at)
+        _place_joints(x, xy, frames, joint_body, joints, n_joints, n_vars, i, at)
         for p in range(n_pairs):
             m, n = pairs[p, 0], pairs[p, 1]
             ex, ey = at[m, 0] - at[n, 0], at[m, 1] - at[n, 1]
@@ -215,11 +226,11 @@ def _solve_spd(
     return True
 
 
-@jit
+@leaf
 def _levenberg_marquardt(
     x: FloatArray,
     xy: FloatArray,
-    targets: FloatArray,
+    frames: FloatArray,
     joint_body: np.ndarray,
     joints: np.ndarray,
     n_joints: int,
@@ -233,6 +244,7 @@ def _levenberg_marquardt(
     spacing: float,
     n_res: int,
     iterations: int,
+    work: FloatArray,
 ) -> float:
     """Minimise the piece's sum of squares from ``x`` (updated in place); return it.
 
@@ -240,16 +252,32 @@ def _levenberg_marquardt(
     systems (a four-bar dyad through three poses) well posed: the step is the least-norm
     one, so a joint moves no further from its start than the equations
     require.
+
+    work: scratch of at least `_lm_work_size(n_res, x.size)` floats: the kernel allocates
+    nothing (a sampled candidate fits up to a few dozen pieces, each once per start).
     """
     n_vars = x.size
-    res, jac = np.empty(n_res), np.empty((n_res, n_vars))
-    res_new, jac_new = np.empty(n_res), np.empty((n_res, n_vars))
-    at = np.empty((3, 6))
-    low, y = np.empty((n_vars, n_vars)), np.empty(n_vars)
+    m, v2 = n_res * n_vars, n_vars * n_vars
+    res, res_new = work[:n_res], work[n_res : 2 * n_res]
+    o = 2 * n_res
+    jac, jac_new = (
+        work[o : o + m].reshape((n_res, n_vars)),
+        work[o + m : o + 2 * m].reshape((n_res, n_vars)),
+    )
+    o += 2 * m
+    low, hess = (
+        work[o : o + v2].reshape((n_vars, n_vars)),
+        work[o + v2 : o + 2 * v2].reshape((n_vars, n_vars)),
+    )
+    o += 2 * v2
+    y, grad = work[o : o + n_vars], work[o + n_vars : o + 2 * n_vars]
+    step, x_new = work[o + 2 * n_vars : o + 3 * n_vars], work[o + 3 * n_vars : o + 4 * n_vars]
+    o += 4 * n_vars
+    at = work[o : o + 18].reshape((3, 6))
     cost = _residuals(
         x,
         xy,
-        targets,
+        frames,
         joint_body,
         joints,
         n_joints,
@@ -273,8 +301,6 @@ def _levenberg_marquardt(
             hess_scale += jac[r, v] * jac[r, v]
     hess_scale /= n_vars
     lam = 1e-3 * hess_scale + 1e-12
-    hess, grad, step = np.empty((n_vars, n_vars)), np.empty(n_vars), np.empty(n_vars)
-    x_new = np.empty(n_vars)
     for _ in range(iterations):
         for a in range(n_vars):
             g = 0.0
@@ -296,7 +322,7 @@ def _levenberg_marquardt(
         cost_new = _residuals(
             x_new,
             xy,
-            targets,
+            frames,
             joint_body,
             joints,
             n_joints,
@@ -314,9 +340,12 @@ def _levenberg_marquardt(
         )
         if cost_new < cost:
             decrease = (cost - cost_new) / cost
-            x[:] = x_new
-            res[:] = res_new
-            jac[:, :] = jac_new
+            for v in range(n_vars):
+                x[v] = x_new[v]
+            for r in range(n_res):
+                res[r] = res_new[r]
+                for v in range(n_vars):
+                    jac[r, v] = jac_new[r, v]
             cost = cost_new
             # The floor keeps J^T J + lam I invertible when the system is under-determined.
             lam = max(lam / 3.0, 1e-9 * hess_scale + 1e-15)
@@ -438,7 +467,7 @@ def _attach(
     return cost
 
 
-@jit
+@leaf
 def _fit_piece(
     c: int,
     xy: FloatArray,
@@ -449,25 +478,34 @@ def _fit_piece(
     d: float,
     iterations: int,
     spacing: float,
+    work: FloatArray,
 ) -> tuple[float, float]:
     """Fit piece c of E_rigid in place (its joints of ``xy``; phi if it holds the guide;
     an attachment's body's intermediate poses of ``targets``), its joints kept ``spacing``
     mm from the joints placed before and from each other; return the new phi and the
-    piece's final cost."""
+    piece's final cost. work: scratch of at least `piece_work_size` floats."""
     if arrays.comp_free[c] >= 0:
         return phi, _attach(c, xy, targets, arrays, outline, d)
     n_joints, n_pairs = _piece_shape(c, arrays)
     n_vars = arrays.comp_vars[c]
     joints = arrays.comp_joints[c]
     line = arrays.comp_line[c]
-    x = np.empty(2 * n_vars + (1 if line >= 0 else 0))
+    n_x = 2 * n_vars + (1 if line >= 0 else 0)
+    x = work[:n_x]
     _piece_vector(c, xy, phi, arrays, x)
-    keep = np.empty((xy.shape[0], 2))
+    o = n_x
+    keep = work[o : o + 2 * xy.shape[0]].reshape((xy.shape[0], 2))
+    o += 2 * xy.shape[0]
+    frames = work[o : o + targets.shape[0] * targets.shape[1] * 4].reshape(
+        (targets.shape[0], targets.shape[1], 4)
+    )
+    o += frames.size
+    _frames(targets, frames)
     n_keep = 0
     if spacing > 0.0:
-        for o in range(xy.shape[0]):
-            if arrays.comp_of[o] < c:  # placed before (or, at -1, known from the start)
-                keep[n_keep, 0], keep[n_keep, 1] = xy[o, 0], xy[o, 1]
+        for j in range(xy.shape[0]):
+            if arrays.comp_of[j] < c:  # placed before (or, at -1, known from the start)
+                keep[n_keep, 0], keep[n_keep, 1] = xy[j, 0], xy[j, 1]
                 n_keep += 1
     n_res = _n_residuals(n_pairs, line, targets.shape[1], n_vars, n_keep)
     cost = 0.0
@@ -475,7 +513,7 @@ def _fit_piece(
         cost = _levenberg_marquardt(
             x,
             xy,
-            targets,
+            frames,
             arrays.joint_body,
             joints,
             n_joints,
@@ -489,10 +527,37 @@ def _fit_piece(
             spacing,
             n_res,
             iterations,
+            work[o:],
         )
     for lj in range(n_vars):
         xy[joints[lj], 0], xy[joints[lj], 1] = x[2 * lj], x[2 * lj + 1]
     return (x[2 * n_vars] if line >= 0 else phi), cost
+
+
+@leaf
+def _lm_work_size(n_res: int, n_x: int) -> int:
+    """Floats of scratch `_levenberg_marquardt` needs for n_res residuals of n_x variables."""
+    return 2 * n_res * (1 + n_x) + 2 * n_x * n_x + 4 * n_x + 18
+
+
+@leaf
+def piece_work_size(n_bodies: int, n_poses: int, n_joints: int) -> int:
+    """Floats of scratch `_fit_piece` needs for any piece: at most 3 joints (7 variables
+    with a guide angle), 3 rigid pairs and a guide row per pose, keep-out rows against
+    every joint; and the poses' frames."""
+    n_x = 7
+    n_res = (n_poses - 1) * 4 + 3 * n_joints + 3
+    return n_x + 2 * n_joints + n_bodies * n_poses * 4 + _lm_work_size(n_res, n_x)
+
+
+@leaf
+def candidate_work_size(n_bodies: int, n_poses: int, n_joints: int, n_steps: int) -> int:
+    """Floats of scratch `fit_candidate` needs: the carried joints, the pose angles, a copy
+    of the poses, each piece's cost (at most one per joint), the joints of a sweep and the
+    constants of its n_steps steps, and a piece's scratch."""
+    own = n_poses * n_joints * 2 + n_poses + n_bodies * n_poses * 3 + 3 * n_joints
+    own += n_steps * N_CONSTS
+    return own + piece_work_size(n_bodies, n_poses, n_joints)
 
 
 @leaf
@@ -513,7 +578,7 @@ def _checks_at(c: int, arrays: FamilyArrays) -> bool:
     return False
 
 
-@jit
+@leaf
 def _unit_passes(
     first: int,
     last_piece: int,
@@ -525,6 +590,8 @@ def _unit_passes(
     d_body: FloatArray,
     carried: FloatArray,
     angles: FloatArray,
+    joints: FloatArray,
+    consts: FloatArray,
 ) -> bool:
     """Whether the checks that the unit of pieces ``first..last_piece`` completes hold.
 
@@ -536,7 +603,8 @@ def _unit_passes(
     ``tests[4]`` times their body's d (``d_body (K,)``).
 
     tests: ``(5,)`` (least step between pose angles, sweep step, transmission bound, least
-    joint spacing, reach).
+    joint spacing, reach); carried ``(N, J, 2)``, angles ``(N,)``, joints ``(J, 2)``,
+    consts ``(S, N_CONSTS)`` for the plan's S steps: scratch.
     """
     for j in range(xy.shape[0]):
         if arrays.comp_of[j] < first or arrays.comp_of[j] > last_piece:
@@ -560,8 +628,9 @@ def _unit_passes(
     if last < 0:
         return True
     steps = arrays.steps[: last + 1]
-    consts = prepare(steps, xy, ux, uy)
-    joints = xy.copy()
+    prepare_into(steps, xy, ux, uy, consts)
+    for j in range(xy.shape[0]):
+        joints[j, 0], joints[j, 1] = xy[j, 0], xy[j, 1]
     for i in range(angles.size - 1):
         span = angles[i + 1] - angles[i]
         n = max(1, int(math.ceil(abs(span) / tests[1])))
@@ -593,6 +662,7 @@ def fit_candidate(
     redraw_phi: FloatArray,
     tests: FloatArray,
     d_body: FloatArray,
+    work: FloatArray,
 ) -> tuple[float, float]:
     """Fit one candidate's joints ``xy (J, 2)`` (in place), guide angle ``phi`` and free
     poses (in ``targets (K, N, 3)``, in place) to its poses, piece by piece; return the new
@@ -604,14 +674,28 @@ def fit_candidate(
     checks (`_unit_passes`, with ``tests``) starts again, every piece of it from the next
     of those starts (and its free poses from where they were), up to ``comp_tries`` of its
     pieces times in all; the last try stays, for the checks to reject.
+
+    work: scratch of at least `candidate_work_size` floats.
     """
-    n_poses = targets.shape[1]
+    n_poses, n_joints = targets.shape[1], xy.shape[0]
     n_pieces = arrays.comp_joints.shape[0]
     spacing = _KEEP_OUT * tests[3]
-    carried = np.empty((n_poses, xy.shape[0], 2))
-    angles = np.empty(n_poses)
-    start = targets.copy()
-    costs = np.zeros(n_pieces)
+    o = n_poses * n_joints * 2
+    carried = work[:o].reshape((n_poses, n_joints, 2))
+    angles = work[o : o + n_poses]
+    o += n_poses
+    start = work[o : o + targets.size].reshape(targets.shape)
+    start[:] = targets
+    o += targets.size
+    costs = work[o : o + n_pieces]
+    costs[:] = 0.0
+    o += n_pieces
+    joints = work[o : o + 2 * n_joints].reshape((n_joints, 2))
+    o += 2 * n_joints
+    n_steps = arrays.steps.shape[0]
+    consts = work[o : o + n_steps * N_CONSTS].reshape((n_steps, N_CONSTS))
+    o += n_steps * N_CONSTS
+    piece_work = work[o:]
     first = 0
     checked = False
     for c in range(n_pieces):
@@ -635,10 +719,10 @@ def fit_candidate(
                     if arrays.comp_free[u] >= 0:
                         targets[arrays.comp_free[u]] = start[arrays.comp_free[u]]
                 phi, costs[u] = _fit_piece(
-                    u, xy, phi, targets, arrays, outline, d, iterations, spacing
+                    u, xy, phi, targets, arrays, outline, d, iterations, spacing, piece_work
                 )
             if tries == 1 or _unit_passes(
-                first, c, xy, phi, targets, arrays, tests, d_body, carried, angles
+                first, c, xy, phi, targets, arrays, tests, d_body, carried, angles, joints, consts
             ):
                 break
         first = c + 1
@@ -664,6 +748,8 @@ def fit_batch(
     """`fit_candidate` for every candidate: ``xy (S, J, 2)``, ``phi (S,)`` and ``targets
     (S, K, N, 3)`` in place, each with its own redraws ``(S, R, J, 2)``, ``(S, R)``; the
     final costs into ``cost (S,)``."""
+    n_bodies, n_poses = targets.shape[1], targets.shape[2]
+    work = np.empty(candidate_work_size(n_bodies, n_poses, xy.shape[1], arrays.steps.shape[0]))
     for s in range(xy.shape[0]):
         phi[s], cost[s] = fit_candidate(
             xy[s],
@@ -677,6 +763,7 @@ def fit_batch(
             redraw_phi[s],
             tests,
             d_body,
+            work,
         )
 
 
@@ -723,10 +810,12 @@ def piece_residuals(
     n_vars = int(arrays.comp_vars[c])
     n_res = _n_residuals(n_pairs, line, targets.shape[1], n_vars, len(keep))
     res, jac = np.empty(n_res), np.empty((n_res, x.size))
+    frames = np.empty((*targets.shape[:2], 4))
+    _frames(targets, frames)
     _residuals(
         np.asarray(x, dtype=np.float64),
         xy,
-        targets,
+        frames,
         arrays.joint_body,
         arrays.comp_joints[c],
         n_joints,

@@ -1,6 +1,6 @@
-"""Points in a polygon for synthesis's sampling, batched with numpy: the crossing-number
-test, uniform samples by rejection, and an interior point (the compiled tests of the sweep
-are in `synthesis.synth.geom`).
+"""Points in a polygon for synthesis's sampling: the crossing-number test over a batch
+(compiled, on `synthesis.synth.geom`'s test), uniform samples by rejection, and an interior
+point.
 """
 
 from __future__ import annotations
@@ -10,25 +10,22 @@ import shapely
 from numpy.typing import ArrayLike, NDArray
 
 from synthesis.geometry import FloatArray
+from synthesis.synth.geom import point_in_polygon
+from synthesis.synth.jit import jit
 
 BoolArray = NDArray[np.bool_]
 
 
-def points_in_polygon(points: ArrayLike, polygon: ArrayLike) -> BoolArray:
-    """Crossing-number test: ``points (..., 2)`` inside ``polygon (..., P, 2)`` -> ``(...)``.
+@jit
+def points_in_polygon(points: FloatArray, polygon: FloatArray) -> BoolArray:
+    """Crossing-number test: ``points (S, 2)`` inside ``polygon (P, 2)`` -> ``(S,)``.
 
     Points exactly on the boundary may go either way; callers test interior points only.
     """
-    pts = np.asarray(points, dtype=np.float64)
-    poly = np.asarray(polygon, dtype=np.float64)
-    px, py = pts[..., 0, None], pts[..., 1, None]
-    x0, y0 = poly[..., 0], poly[..., 1]
-    x1, y1 = np.roll(x0, -1, axis=-1), np.roll(y0, -1, axis=-1)
-    straddles = (y0 > py) != (y1 > py)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        x_cross = x0 + (py - y0) * (x1 - x0) / (y1 - y0)
-    crossings = straddles & (px < x_cross)
-    return np.asarray(np.logical_xor.reduce(crossings, axis=-1), dtype=bool)
+    out = np.empty(points.shape[0], dtype=np.bool_)
+    for s in range(points.shape[0]):
+        out[s] = point_in_polygon(points[s, 0], points[s, 1], polygon, 0, polygon.shape[0])
+    return out
 
 
 def sample_in_polygon(rng: np.random.Generator, polygon: ArrayLike, n: int) -> FloatArray:

@@ -21,8 +21,17 @@ N_CONSTS = 6  # per-step constants from the first pose
 def prepare(steps: np.ndarray, xy0: FloatArray, ux: float, uy: float) -> FloatArray:
     """``(S, N_CONSTS)`` per-step constants of one candidate: link lengths and branch signs
     at the first pose ``xy0 (J, 2)``; (ux, uy) the slider guide's direction."""
-    out = np.zeros((steps.shape[0], N_CONSTS))
+    out = np.empty((steps.shape[0], N_CONSTS))
+    prepare_into(steps, xy0, ux, uy, out)
+    return out
+
+
+@leaf
+def prepare_into(steps: np.ndarray, xy0: FloatArray, ux: float, uy: float, out: FloatArray) -> None:
+    """`prepare` into ``out (>= S, N_CONSTS)``, for a kernel that allocates nothing."""
     for k in range(steps.shape[0]):
+        for c in range(N_CONSTS):
+            out[k, c] = 0.0
         kind, j, a, b = steps[k, 0], steps[k, 1], steps[k, 2], steps[k, 3]
         jx, jy = xy0[j, 0] - xy0[a, 0], xy0[j, 1] - xy0[a, 1]
         if kind == CRANK:
@@ -43,7 +52,6 @@ def prepare(steps: np.ndarray, xy0: FloatArray, ux: float, uy: float) -> FloatAr
             t_a0 = -jx * ux - jy * uy  # a's foot on the line, from j
             out[k, 3] = 1.0 if t_a0 <= 0.0 else -1.0
             out[k, 4], out[k, 5] = ux, uy
-    return out
 
 
 @leaf

@@ -4,13 +4,14 @@ Watt-I six-bar): its topology, and its order-independent defect test (Sec. 5.2-5
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 
 import numpy as np
 
 from synthesis.geometry import FloatArray, Pose
 from synthesis.linkage import Linkage, chain_joint_names, chain_linkage
-from synthesis.synth.jit import jit
+from synthesis.synth.jit import leaf
 from synthesis.synth.mechanisms.base import DEFECT_CHAIN, Builder, Family, Mechanism
 
 
@@ -76,27 +77,52 @@ CHAIN = Mechanism(
 )
 
 
-@jit
-def _cross_at(q: FloatArray, v: int, n: int) -> float:
-    """Signed angle sense at vertex v of quad ``q (N, 4, 2)`` at pose n: cross(prev, next)."""
-    p, x = (v + 3) % 4, (v + 1) % 4
-    ax, ay = q[n, p, 0] - q[n, v, 0], q[n, p, 1] - q[n, v, 1]
-    bx, by = q[n, x, 0] - q[n, v, 0], q[n, x, 1] - q[n, v, 1]
+@leaf
+def _cross_at(carried: FloatArray, loop: np.ndarray, v: int, n: int) -> float:
+    """Signed angle sense at vertex v of the loop's quad (joints ``loop (4,)`` of ``carried
+    (N, J, 2)``) at pose n: cross(prev, next)."""
+    p, x, c = loop[(v + 3) % 4], loop[(v + 1) % 4], loop[v]
+    ax, ay = carried[n, p, 0] - carried[n, c, 0], carried[n, p, 1] - carried[n, c, 1]
+    bx, by = carried[n, x, 0] - carried[n, c, 0], carried[n, x, 1] - carried[n, c, 1]
     return ax * by - ay * bx
 
 
-@jit
-def _same_sign(q: FloatArray, v: int) -> bool:
-    first = _cross_at(q, v, 0)
+@leaf
+def _same_sign(carried: FloatArray, loop: np.ndarray, v: int) -> bool:
+    first = _cross_at(carried, loop, v, 0)
     if first == 0.0:
         return False
-    for n in range(1, q.shape[0]):
-        if _cross_at(q, v, n) * first <= 0.0:
+    for n in range(1, carried.shape[0]):
+        if _cross_at(carried, loop, v, n) * first <= 0.0:
             return False
     return True
 
 
-@jit
+@leaf
+def _edge(carried: FloatArray, loop: np.ndarray, e: int) -> float:
+    """Length of edge e (vertex e to e + 1) of the loop's quad at the first pose."""
+    a, b = loop[e], loop[(e + 1) % 4]
+    dx, dy = carried[0, b, 0] - carried[0, a, 0], carried[0, b, 1] - carried[0, a, 1]
+    return math.sqrt(dx * dx + dy * dy)
+
+
+@leaf
+def _sort4(a: float, b: float, c: float, d: float) -> tuple[float, float, float, float]:
+    """Four numbers in ascending order (a sorting network: five compare-exchanges)."""
+    if b < a:
+        a, b = b, a
+    if d < c:
+        c, d = d, c
+    if c < a:
+        a, c = c, a
+    if d < b:
+        b, d = d, b
+    if c < b:
+        b, c = c, b
+    return a, b, c, d
+
+
+@leaf
 def chain_defect(carried: FloatArray, loops: np.ndarray) -> int:
     """0, or 1 for a circuit defect, 2 for a branch defect; carried: ``(N, J, 2)`` joints at
     the poses, loops: ``(K, 4)`` (A, B, C, D) = (q_{k-1}, p_k, q_k, r_{k-1}).
@@ -107,25 +133,24 @@ def chain_defect(carried: FloatArray, loops: np.ndarray) -> int:
     passes a stationary configuration between poses. A circuit defect in any loop is
     reported before a branch defect in another.
     """
-    n_poses = carried.shape[0]
-    quad = np.empty((n_poses, 4, 2))
-    lengths = np.empty(4)
     branch = False
     for k in range(loops.shape[0]):
-        for n in range(n_poses):
-            for v in range(4):
-                quad[n, v, 0] = carried[n, loops[k, v], 0]
-                quad[n, v, 1] = carried[n, loops[k, v], 1]
-        for e in range(4):
-            dx = quad[0, (e + 1) % 4, 0] - quad[0, e, 0]
-            dy = quad[0, (e + 1) % 4, 1] - quad[0, e, 1]
-            lengths[e] = np.sqrt(dx * dx + dy * dy)
-        ordered = np.sort(lengths)
-        grashof = ordered[0] + ordered[3] <= ordered[1] + ordered[2]
-        if grashof:
-            opposite = (int(np.argmin(lengths)) + 2) % 4
-            if not (_same_sign(quad, opposite) and _same_sign(quad, (opposite + 1) % 4)):
+        loop = loops[k]
+        e0, e1 = _edge(carried, loop, 0), _edge(carried, loop, 1)
+        e2, e3 = _edge(carried, loop, 2), _edge(carried, loop, 3)
+        # The first shortest edge, as np.argmin would pick it.
+        shortest, least = 0, e0
+        for e, length in ((1, e1), (2, e2), (3, e3)):
+            if length < least:
+                shortest, least = e, length
+        s0, s1, s2, s3 = _sort4(e0, e1, e2, e3)
+        if s0 + s3 <= s1 + s2:  # Grashof
+            opposite = (shortest + 2) % 4
+            if not (
+                _same_sign(carried, loop, opposite)
+                and _same_sign(carried, loop, (opposite + 1) % 4)
+            ):
                 return 1
-        elif not _same_sign(quad, 2):
+        elif not _same_sign(carried, loop, 2):
             branch = True
     return 2 if branch else 0

@@ -10,7 +10,7 @@ import numpy as np
 
 from synthesis.geometry import FloatArray, Pose
 from synthesis.linkage import Linkage, slider_crank_linkage
-from synthesis.synth.jit import jit
+from synthesis.synth.jit import leaf
 from synthesis.synth.mechanisms.base import DEFECT_SLIDER_CRANK, Family, Mechanism
 
 
@@ -65,7 +65,7 @@ SLIDER_CRANK = Mechanism(
 )
 
 
-@jit
+@leaf
 def slider_crank_defect(carried: FloatArray, loops: np.ndarray, ux: float, uy: float) -> int:
     """0, or 1 for a circuit defect, 2 for a branch defect; carried ``(N, J, 2)``, the guide
     direction (ux, uy).
