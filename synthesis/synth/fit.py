@@ -19,6 +19,10 @@ displacement against the rocker from the first pose to the last, and the top bod
 intermediate poses (`FamilyArrays.comp_free`) are moved to the nearest, over the body's
 outline, that carry the joint with the rocker (`_attach`). The fit is then exact, and
 E_acc scores how far those poses are from the input.
+
+A K-body chain fits a few dozen pieces per candidate (each unit up to `comp_tries`
+starts), so the kernels below `fit_batch` allocate nothing: it allocates one scratch
+buffer (`candidate_work_size` floats) and each level carves its arrays from it.
 """
 
 from __future__ import annotations

@@ -70,8 +70,9 @@ if "NUMBA_CACHE_DIR" not in os.environ:
 
 # nogil: the batches are split over threads (`synthesis.synth.threads`), one per core.
 jit = numba.njit(cache=True, nogil=True)
-# The functions of the innermost loops (a field lookup, a polygon test, a kinematic step)
-# allocate nothing and are compiled without numba's reference counting: with it, every call
-# that passes arrays (or a tuple of them, like `Scene`) pays two atomic operations per array,
-# ten times the cost of a field lookup. They take their scratch arrays from the caller.
+# The functions of the inner loops (a field lookup, a polygon test, a kinematic step, the
+# fit of one piece of E_rigid and its checks) allocate nothing and are compiled without
+# numba's reference counting: with it, every call that passes arrays (or a tuple of them,
+# like `Scene`) pays two atomic operations per array, ten times the cost of a field lookup.
+# They take their scratch arrays from the caller.
 leaf = numba.njit(cache=True, nogil=True, _nrt=False)  # type: ignore[call-overload]
