@@ -18,7 +18,7 @@ from synthesis.synth.jit import jit
 from synthesis.synth.mechanisms import Family
 from synthesis.synth.polygons import sample_in_polygon
 from synthesis.synth.problem import MIN_POSE_STEP_RAD, Checks, Problem, Scene
-from synthesis.synth.sweep import poses_collide_into
+from synthesis.synth.sweep import poses_collide
 from synthesis.synth.threads import run_chunks
 
 # Rounds of redrawing a perturbation that makes bodies collide before the candidate falls
@@ -165,12 +165,8 @@ def _perturb_batch(
     collide with nothing (or, when none is free, the input poses); counts the redraws."""
     n, rounds = shift.shape[0], shift.shape[1]
     k_bodies, n_poses = poses.shape[0], poses.shape[1]
-    trial = np.empty_like(poses)
-    frame = np.empty((k_bodies, 4))
-    work = np.empty((2, scene.bodies.xy.shape[0], 2))
-    halving = np.empty((64, 2), dtype=np.int64)
     for s in range(n):
-        trial[:] = poses
+        trial = poses.copy()
         chosen = False
         for r in range(rounds):
             for k in range(k_bodies):
@@ -186,7 +182,7 @@ def _perturb_batch(
                     trial[k, i + 1, 0] = wx - (c1 * cx - s1 * cy)
                     trial[k, i + 1, 1] = wy - (s1 * cx + c1 * cy)
                     trial[k, i + 1, 2] = t1
-            if not poses_collide_into(trial[:, 1 : n_poses - 1], scene, frame, work, halving):
+            if not poses_collide(trial[:, 1 : n_poses - 1], scene):
                 chosen = True
                 break
             redrawn[s] += 1

@@ -914,19 +914,10 @@ def collision_batch(
 def poses_collide(poses: FloatArray, scene: Scene) -> bool:
     """Whether the bodies at ``poses (K, A, 3)`` overlap a fixed body or each other at some
     step (the perturbed poses of sampling; no linkage yet)."""
-    frame = np.empty((poses.shape[0], 4))
+    n_bodies, n_steps = poses.shape[0], poses.shape[1]
+    frame = np.empty((n_bodies, 4))
     work = np.empty((2, scene.bodies.xy.shape[0], 2))
     halving = np.empty((64, 2), dtype=np.int64)
-    return poses_collide_into(poses, scene, frame, work, halving)
-
-
-@leaf
-def poses_collide_into(
-    poses: FloatArray, scene: Scene, frame: FloatArray, work: FloatArray, halving: np.ndarray
-) -> bool:
-    """`poses_collide` with its scratch from the caller: ``frame (K, 4)``, ``work (2, V, 2)``
-    for V outline vertices, ``halving (64, 2) int64``."""
-    n_bodies, n_steps = poses.shape[0], poses.shape[1]
     for a in range(n_steps):
         for k in range(n_bodies):
             frame[k, 0], frame[k, 1] = poses[k, a, 0], poses[k, a, 1]
