@@ -7,18 +7,23 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint types unit fuzz bench clean
+.PHONY: demo test lint types unit fuzz bench clean kernels
 
 # MuJoCo renders on the CPU through EGL; no display is needed.
 export MUJOCO_GL := egl
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml setup.py
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
-demo: $(STAMP)
+# The set-up compiles the synthesis kernels, as a wheel's build does (linkwright.kernels):
+# once per version of their sources, into ~/.cache/linkwright/; a no-op when they are.
+kernels: $(STAMP)
+	$(BIN)/python -m linkwright.kernels
+
+demo: kernels
 	.ci/system-deps egl
 	$(BIN)/linkwright demo
 
@@ -31,12 +36,12 @@ lint: $(STAMP)
 types: $(STAMP)
 	$(BIN)/mypy
 
-unit: $(STAMP)
+unit: kernels
 	.ci/system-deps egl chromium slicer
 	$(BIN)/pytest -q
 
 # The fuzzing suite's long profile (tests/fuzz/conftest.py); `unit` runs its short one.
-fuzz: $(STAMP)
+fuzz: kernels
 	.ci/system-deps egl
 	LINKWRIGHT_FUZZ=long $(BIN)/pytest -q tests/fuzz
 

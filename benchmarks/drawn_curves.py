@@ -27,8 +27,8 @@ from numpy.typing import ArrayLike
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from synthesis.geometry import FloatArray
-from synthesis.path.curve import Curve, resample_closed, save_curve
+from linkwright.synthesis.geometry import FloatArray
+from linkwright.synthesis.path.curve import Curve, resample_closed, save_curve
 
 # max(dx, dy) of a curve [mm]: a desk prototype's coupler curve.
 SIZE_MM = (45.0, 140.0)

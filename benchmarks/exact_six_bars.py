@@ -28,15 +28,15 @@ from pathlib import Path
 import numpy as np
 import shapely
 
-from synthesis.design import Design, load_design
-from synthesis.design_xml import load_xml_design
-from synthesis.geometry import FloatArray, relative_transform, transform_points
-from synthesis.synth.evaluate import evaluate
-from synthesis.synth.polygons import sample_in_polygon
-from synthesis.synth.problem import make_problem
-from synthesis.synth.run import families_for
-from synthesis.synth.sampling import Candidates
-from synthesis.synth.sweep import CONSTRAINTS
+from linkwright.synthesis.design import Design, load_design
+from linkwright.synthesis.design_xml import load_xml_design
+from linkwright.synthesis.geometry import FloatArray, relative_transform, transform_points
+from linkwright.synthesis.synth.evaluate import evaluate
+from linkwright.synthesis.synth.polygons import sample_in_polygon
+from linkwright.synthesis.synth.problem import make_problem
+from linkwright.synthesis.synth.run import families_for
+from linkwright.synthesis.synth.sampling import Candidates
+from linkwright.synthesis.synth.sweep import CONSTRAINTS
 
 ROOT = Path(__file__).resolve().parents[1]
 DESIGNS = {

@@ -15,13 +15,13 @@ import tempfile
 import time
 from pathlib import Path
 
-from fabrication.pipeline import fabricate
-from synthesis.design import save_design
-from synthesis.errors import LinkwrightError
-from synthesis.layering import NoLayeringError, layering_problem, solve_layering
-from synthesis.linkage import save_linkage
-from synthesis.stack import FabParams
-from synthesis.stage import read_stage
+from linkwright.fabrication.pipeline import fabricate
+from linkwright.synthesis.design import save_design
+from linkwright.synthesis.errors import LinkwrightError
+from linkwright.synthesis.layering import NoLayeringError, layering_problem, solve_layering
+from linkwright.synthesis.linkage import save_linkage
+from linkwright.synthesis.stack import FabParams
+from linkwright.synthesis.stage import read_stage
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"

@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from synthesis.kinematics import Configuration, compile_plan, map_chunks
-from synthesis.linkage import chain_joint_names, chain_linkage
+from linkwright.synthesis.kinematics import Configuration, compile_plan, map_chunks
+from linkwright.synthesis.linkage import chain_joint_names, chain_linkage
 
 CASES = {"four-bar": (1, 100_000), "K=3 chain": (3, 10_000)}
 N_ANGLES = 360

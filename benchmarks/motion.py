@@ -36,9 +36,9 @@ PAPER = {
 
 def run_one(name: str, jobs: int, samples: int | None) -> dict[str, object]:
     """Synthesize one example in this process and return its record and peak memory."""
-    from synthesis.design import load_design
-    from synthesis.errors import NoSolutionError
-    from synthesis.synth.run import synthesize
+    from linkwright.synthesis.design import load_design
+    from linkwright.synthesis.errors import NoSolutionError
+    from linkwright.synthesis.synth.run import synthesize
 
     design = load_design(EXAMPLES / name / "design.json")
     try:

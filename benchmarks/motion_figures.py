@@ -22,9 +22,9 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
-from synthesis.design import Design, load_design
-from synthesis.errors import NoSolutionError
-from synthesis.synth.run import synthesize
+from linkwright.synthesis.design import Design, load_design
+from linkwright.synthesis.errors import NoSolutionError
+from linkwright.synthesis.synth.run import synthesize
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 SIGMAS = (0.0, 0.25, 0.5, 0.75, 1.0)

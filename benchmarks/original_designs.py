@@ -33,12 +33,12 @@ from pathlib import Path
 
 import numpy as np
 
-from synthesis.design import Design
-from synthesis.design_xml import load_xml_design
-from synthesis.errors import NoSolutionError
-from synthesis.kinematics import body_poses, compile_plan, slider_direction, solve
-from synthesis.linkage import Linkage
-from synthesis.synth.run import synthesize
+from linkwright.synthesis.design import Design
+from linkwright.synthesis.design_xml import load_xml_design
+from linkwright.synthesis.errors import NoSolutionError
+from linkwright.synthesis.kinematics import body_poses, compile_plan, slider_direction, solve
+from linkwright.synthesis.linkage import Linkage
+from linkwright.synthesis.synth.run import synthesize
 
 DESIGNS = Path(__file__).resolve().parents[2] / "shared" / "original-designs"
 ORDER = (

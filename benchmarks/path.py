@@ -48,9 +48,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.drawn_curves import drawn_curves, write_drawn_set
-from synthesis.path.curve import Curve
-from synthesis.path.fourbar import SECURITY, FourBar, coupler_points, grashof_margins
-from synthesis.path.portfolio import (
+from linkwright.synthesis.path.curve import Curve
+from linkwright.synthesis.path.fourbar import SECURITY, FourBar, coupler_points, grashof_margins
+from linkwright.synthesis.path.portfolio import (
     LOCAL_SHARE,
     LOCAL_SHARE_GENERAL,
     METHODS,
@@ -440,7 +440,7 @@ def known_tasks(n: int, seed: int = 14) -> list[Curve]:
     targets on the coupler curve over 0.8-1.6 half turns of the crank, in order, 2 mm
     tolerance on the first three and 0.2 mm on the last; the pivots' box 2-15 mm larger
     than theirs. The four-bar is 20 mm per unit, so its links are 20-160 mm."""
-    from synthesis.path.task import Target, Task
+    from linkwright.synthesis.path.task import Target, Task
 
     rng = np.random.default_rng(seed)
     out: list[Curve] = []
@@ -457,7 +457,7 @@ def known_tasks(n: int, seed: int = 14) -> list[Curve]:
 
 
 def run_gripper(rounds: int, time_limit: float, methods: Sequence[str], jobs: int) -> str:
-    from synthesis.path.curve import load_curve
+    from linkwright.synthesis.path.curve import load_curve
 
     gripper = load_curve(GRIPPER)
     sets = {

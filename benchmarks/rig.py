@@ -16,8 +16,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rig.driver import ServoBus
-from rig.errors import CommunicationError
+from linkwright.rig.driver import ServoBus
+from linkwright.rig.errors import CommunicationError
 
 BAUD_RATES_BPS = (57600, 1_000_000)
 DURATION_S = 3.0
@@ -25,7 +25,7 @@ DURATION_S = 3.0
 
 def measure(baud_bps: int) -> tuple[float, float, float, int]:
     """Loop rate (Hz), median and p99 cycle time (ms), missed replies at ``baud_bps``."""
-    command = [sys.executable, "-m", "rig.virtual_servo", "--baud", str(baud_bps)]
+    command = [sys.executable, "-m", "linkwright.rig.virtual_servo", "--baud", str(baud_bps)]
     root = Path(__file__).resolve().parents[1]
     server = subprocess.Popen(command, cwd=root, stdout=subprocess.PIPE, text=True)
     try:

@@ -21,7 +21,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from sim.verify import (
+from linkwright.sim.verify import (
     DEFAULT_SPEED_RPM,
     Verification,
     VerificationError,

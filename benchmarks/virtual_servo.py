@@ -24,17 +24,17 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rig.driver import ServoBus
-from rig.errors import RunStoppedError
-from rig.session import DriveOptions, drive, new_log_paths, prepare_servo
-from rig.torque import load_predicted_torque
-from rig.trajectory import CrankPlan
-from rig.virtual_servo import CrankLoad, VirtualServo
-from sim.plant import MechanismPlant
-from sim.stage import write_verification
-from sim.verify import VerificationError, VerifySettings, verify_folder
-from synthesis.design import load_design
-from synthesis.linkage import load_linkage
+from linkwright.rig.driver import ServoBus
+from linkwright.rig.errors import RunStoppedError
+from linkwright.rig.session import DriveOptions, drive, new_log_paths, prepare_servo
+from linkwright.rig.torque import load_predicted_torque
+from linkwright.rig.trajectory import CrankPlan
+from linkwright.rig.virtual_servo import CrankLoad, VirtualServo
+from linkwright.sim.plant import MechanismPlant
+from linkwright.sim.stage import write_verification
+from linkwright.sim.verify import VerificationError, VerifySettings, verify_folder
+from linkwright.synthesis.design import load_design
+from linkwright.synthesis.linkage import load_linkage
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 BAUD_BPS = 1_000_000

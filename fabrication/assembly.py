@@ -15,12 +15,12 @@ import numpy as np
 from manifold3d import CrossSection, Manifold
 from numpy.typing import ArrayLike
 
-from fabrication import parts as geo
-from synthesis.design import Design
-from synthesis.geometry import FloatArray
-from synthesis.layering import Component, frame_motions, solve_joints
-from synthesis.linkage import Linkage
-from synthesis.stack import FabParams, Stack, column_outlines
+from linkwright.fabrication import parts as geo
+from linkwright.synthesis.design import Design
+from linkwright.synthesis.geometry import FloatArray
+from linkwright.synthesis.layering import Component, frame_motions, solve_joints
+from linkwright.synthesis.linkage import Linkage
+from linkwright.synthesis.stack import FabParams, Stack, column_outlines
 
 PartKind = Literal["body", "link", "carriage", "spacer"]
 

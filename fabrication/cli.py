@@ -7,9 +7,9 @@ import json
 import sys
 from typing import Any
 
-from synthesis.errors import InputError
-from synthesis.fileio import folder_lock
-from synthesis.stack import FabParams, ParamError
+from linkwright.synthesis.errors import InputError
+from linkwright.synthesis.fileio import folder_lock
+from linkwright.synthesis.stack import FabParams, ParamError
 
 # Crank angles the fabrication check may step through: a tenth of a degree over a turn.
 MAX_CHECK_ANGLES = 3600
@@ -85,8 +85,8 @@ def params_from_args(args: argparse.Namespace) -> FabParams:
 
 
 def run(args: argparse.Namespace) -> int:
-    from fabrication.coupon import write_coupon
-    from fabrication.pipeline import fabricate
+    from linkwright.fabrication.coupon import write_coupon
+    from linkwright.fabrication.pipeline import fabricate
 
     params = params_from_args(args)
     if not 1 <= args.check_angles <= MAX_CHECK_ANGLES:

@@ -17,8 +17,8 @@ from typing import Any
 import numpy as np
 from manifold3d import Manifold
 
-from fabrication import parts as geo
-from synthesis.stack import FabParams
+from linkwright.fabrication import parts as geo
+from linkwright.synthesis.stack import FabParams
 
 COUPON_CLEARANCES_MM = (0.1, 0.2, 0.3, 0.4, 0.5)
 _PITCH_MM = 16.0  # between pins on the base
@@ -80,7 +80,7 @@ def _tab(params: FabParams, notches: int, n: int) -> Manifold:
 
 def write_coupon(out: str | os.PathLike[str], params: FabParams | None = None) -> dict[str, Any]:
     """STL per coupon part, a plate 3MF and ``coupon.json`` into ``out`` (whole or not at all)."""
-    from fabrication.export import to_trimesh, write_3mf, write_outputs
+    from linkwright.fabrication.export import to_trimesh, write_3mf, write_outputs
 
     params = (params or FabParams()).snapped()
     solids = coupon_parts(params)

@@ -22,9 +22,9 @@ import numpy as np
 import trimesh
 from manifold3d import Manifold
 
-from fabrication.assembly import Assembly, PartInstance
-from fabrication.parts import as_trimesh_arrays
-from synthesis.fileio import write_stage
+from linkwright.fabrication.assembly import Assembly, PartInstance
+from linkwright.fabrication.parts import as_trimesh_arrays
+from linkwright.synthesis.fileio import write_stage
 
 FABRICATION_FORMAT = "linkwright/fabrication@1"
 PLATE_SPACING_MM = 5.0  # between parts on a plate

@@ -14,8 +14,8 @@ import numpy as np
 from manifold3d import CrossSection, Manifold, OpType
 from numpy.typing import ArrayLike
 
-from synthesis.geometry import FloatArray
-from synthesis.stack import (
+from linkwright.synthesis.geometry import FloatArray
+from linkwright.synthesis.stack import (
     HORN_BOLT_CLEARANCE_MM,
     HORN_BOLTS,
     HORN_BOSS_CLEARANCE_MM,

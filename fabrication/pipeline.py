@@ -14,13 +14,13 @@ import numpy as np
 from manifold3d import Manifold
 from numpy.typing import ArrayLike
 
-from fabrication.assembly import Assembly, build_assembly, posed
-from synthesis.design import Design
-from synthesis.errors import InputError, NoSolutionError
-from synthesis.fileio import read_json
-from synthesis.linkage import Linkage
-from synthesis.stack import STACK_FILE, FabParams, plan_stack, save_stack, stack_for
-from synthesis.stage import read_stage
+from linkwright.fabrication.assembly import Assembly, build_assembly, posed
+from linkwright.synthesis.design import Design
+from linkwright.synthesis.errors import InputError, NoSolutionError
+from linkwright.synthesis.fileio import read_json
+from linkwright.synthesis.linkage import Linkage
+from linkwright.synthesis.stack import STACK_FILE, FabParams, plan_stack, save_stack, stack_for
+from linkwright.synthesis.stage import read_stage
 
 # Overlap below this volume is the boolean kernel's rounding, not a collision.
 COLLISION_VOLUME_MM3 = 1e-3
@@ -70,7 +70,7 @@ def closed_volume_failures(assembly: Assembly) -> list[str]:
     """Parts that are not one closed, consistently oriented volume (trimesh ``is_volume``)."""
     import trimesh
 
-    from fabrication.parts import as_trimesh_arrays
+    from linkwright.fabrication.parts import as_trimesh_arrays
 
     bad = []
     for part in assembly.parts:
@@ -111,7 +111,7 @@ def fabricate(
     not to intersect at ``check_angles`` crank angles; bodies that run into each other are
     the linkage's doing and are reported as warnings, any other collision is an error.
     """
-    from fabrication import export, render
+    from linkwright.fabrication import export, render
 
     design, linkage = read_stage(folder)
     target = Path(out) if out is not None else Path(folder)

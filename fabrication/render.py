@@ -19,7 +19,7 @@ from manifold3d import Manifold
 from matplotlib.patches import PathPatch, Rectangle
 from matplotlib.path import Path
 
-from fabrication.assembly import Assembly
+from linkwright.fabrication.assembly import Assembly
 
 _COLOURS = ["#8c8c8c", "#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2"]
 

@@ -25,9 +25,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from synthesis.design import MAX_SEED
-from synthesis.errors import MAX_JOBS, InputError, LinkwrightError, check_option
-from synthesis.fileio import finite_json, write_text_atomic
+from linkwright.synthesis.design import MAX_SEED
+from linkwright.synthesis.errors import MAX_JOBS, InputError, LinkwrightError, check_option
+from linkwright.synthesis.fileio import finite_json, write_text_atomic
 
 RESULTS = "results.jsonl"
 SUMMARY = "summary.md"
@@ -187,10 +187,10 @@ def run_job(job: Job, out: str) -> dict[str, Any]:
 
 
 def _run_path(job: Job, folder: Path) -> dict[str, Any]:
-    from synthesis.path.cli import failure
-    from synthesis.path.curve import load_curve
-    from synthesis.path.portfolio import PathSettings, synthesize
-    from synthesis.path.stage import write_path
+    from linkwright.synthesis.path.cli import failure
+    from linkwright.synthesis.path.curve import load_curve
+    from linkwright.synthesis.path.portfolio import PathSettings, synthesize
+    from linkwright.synthesis.path.stage import write_path
 
     o = job.options
     curve = load_curve(job.source)
@@ -233,9 +233,9 @@ def _run_path(job: Job, folder: Path) -> dict[str, Any]:
 def _run_synth(job: Job, folder: Path) -> dict[str, Any]:
     from dataclasses import replace
 
-    from synthesis.design import read_design
-    from synthesis.stage import write_synth
-    from synthesis.synth.run import synthesize
+    from linkwright.synthesis.design import read_design
+    from linkwright.synthesis.stage import write_synth
+    from linkwright.synthesis.synth.run import synthesize
 
     o = job.options
     design = read_design(job.source)
@@ -468,7 +468,7 @@ def register(sub: Any) -> None:
 
 
 def _common(args: argparse.Namespace) -> None:
-    from synthesis.fileio import check_output_folder
+    from linkwright.synthesis.fileio import check_output_folder
 
     check_option("--workers", args.workers, 1, MAX_JOBS)
     check_option("--jobs", args.jobs, 1, MAX_JOBS)
@@ -476,8 +476,8 @@ def _common(args: argparse.Namespace) -> None:
 
 
 def _batch_path(args: argparse.Namespace) -> int:
-    from synthesis.path.cli import MAX_TIME_LIMIT_S
-    from synthesis.path.portfolio import COUPLERS, METHODS
+    from linkwright.synthesis.path.cli import MAX_TIME_LIMIT_S
+    from linkwright.synthesis.path.portfolio import COUPLERS, METHODS
 
     _common(args)
     check_option("--time-limit", args.time_limit, 0.1, MAX_TIME_LIMIT_S)
@@ -503,7 +503,7 @@ def _batch_path(args: argparse.Namespace) -> int:
 
 
 def _batch_synth(args: argparse.Namespace) -> int:
-    from synthesis.design import MAX_SAMPLES
+    from linkwright.synthesis.design import MAX_SAMPLES
 
     _common(args)
     check_option("--samples", args.samples, 1, MAX_SAMPLES)

@@ -16,14 +16,14 @@ import traceback
 from collections.abc import Sequence
 from types import FrameType
 
-from fabrication import cli as fabrication_cli
 from linkwright import __version__, batch, pipeline
+from linkwright.fabrication import cli as fabrication_cli
+from linkwright.rig import cli as rig_cli
+from linkwright.sim import cli as sim_cli
 from linkwright.studio import cli as studio_cli
-from rig import cli as rig_cli
-from sim import cli as sim_cli
-from synthesis import cli as synthesis_cli
-from synthesis.errors import LinkwrightError, Terminated
-from synthesis.path import cli as path_cli
+from linkwright.synthesis import cli as synthesis_cli
+from linkwright.synthesis.errors import LinkwrightError, Terminated
+from linkwright.synthesis.path import cli as path_cli
 
 # Each stage's command line, in the order of the pipeline; each adds its subcommands
 # with ``register(subparsers)``.

@@ -18,10 +18,10 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from linkwright.report import ReportInput, StageOutcome, build_report, part_pictures
-from synthesis.cli import check_synth_options
-from synthesis.design import read_design
-from synthesis.errors import InputError, LinkwrightError
-from synthesis.fileio import check_output_folder, folder_lock, write_text_atomic
+from linkwright.synthesis.cli import check_synth_options
+from linkwright.synthesis.design import read_design
+from linkwright.synthesis.errors import InputError, LinkwrightError
+from linkwright.synthesis.fileio import check_output_folder, folder_lock, write_text_atomic
 
 STAGES = ("synth", "verify", "fabricate")
 # Share of the whole run's progress bar per stage (synth dominates; see benchmarks).
@@ -135,12 +135,12 @@ def run_design(
     Raises `StageFailedError` (after writing a report that names the failed stage) when a
     stage's answer is no; a bad design file raises its `InputError` before anything runs.
     """
-    from sim.servo import get_servo
-    from sim.stage import write_verification
-    from sim.verify import VerifySettings, verify_folder
-    from synthesis.stack import FabParams
-    from synthesis.stage import write_synth
-    from synthesis.synth.run import check_pose_gaps, synthesize
+    from linkwright.sim.servo import get_servo
+    from linkwright.sim.stage import write_verification
+    from linkwright.sim.verify import VerifySettings, verify_folder
+    from linkwright.synthesis.stack import FabParams
+    from linkwright.synthesis.stage import write_synth
+    from linkwright.synthesis.synth.run import check_pose_gaps, synthesize
 
     options = options or DesignOptions()
     get_servo(options.servo)  # an unknown servo is bad input, before any work
@@ -221,12 +221,12 @@ def run_design(
             progress=progress.message if progress is not None else None,
         )
         if not result.passed:
-            from sim.verify import VerificationError
+            from linkwright.sim.verify import VerificationError
 
             raise VerificationError("; ".join(result.failures))
 
     def make() -> None:
-        from fabrication.pipeline import fabricate
+        from linkwright.fabrication.pipeline import fabricate
 
         if progress is not None:
             progress.message("fabricate: parts and checks")
@@ -253,7 +253,7 @@ def run_design(
 
 def register(subparsers: Any) -> None:
     """Add ``design`` and ``demo`` to the ``linkwright`` command line."""
-    from sim.servo import DEFAULT_SERVO, SERVOS
+    from linkwright.sim.servo import DEFAULT_SERVO, SERVOS
 
     p = subparsers.add_parser(
         "design",

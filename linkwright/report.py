@@ -20,8 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from synthesis.design import Design
-from synthesis.linkage import Linkage
+from linkwright.synthesis.design import Design
+from linkwright.synthesis.linkage import Linkage
 
 # The page's sections, in order: (id, heading). Tests check for every one.
 SECTIONS: tuple[tuple[str, str], ...] = (

@@ -3,12 +3,18 @@
 Control tables as data (`control_table`), a driver over the unmodified
 ``dynamixel_sdk`` (`driver`), bench runs with their safety stops and logs
 (`session`), and a byte-exact Protocol 2.0 virtual servo for tests
-(`rig.virtual_servo`, imported on its own so ``python -m rig.virtual_servo`` runs clean).
+(`rig.virtual_servo`, imported on its own so ``python -m linkwright.rig.virtual_servo`` runs clean).
 """
 
-from rig.control_table import MODELS_BY_NAME, MODELS_BY_NUMBER, XL430_W250, XM430_W350, ServoModel
-from rig.driver import ServoBus, ServoReading, latency_timer_warning, scan
-from rig.errors import (
+from linkwright.rig.control_table import (
+    MODELS_BY_NAME,
+    MODELS_BY_NUMBER,
+    XL430_W250,
+    XM430_W350,
+    ServoModel,
+)
+from linkwright.rig.driver import ServoBus, ServoReading, latency_timer_warning, scan
+from linkwright.rig.errors import (
     CommunicationError,
     HardwareFaultError,
     ModelMismatchError,
@@ -17,8 +23,8 @@ from rig.errors import (
     RunStoppedError,
     ServoError,
 )
-from rig.session import DriveOptions, RunResult, drive, dry_run, prepare_servo
-from rig.trajectory import CrankPlan, Profile
+from linkwright.rig.session import DriveOptions, RunResult, drive, dry_run, prepare_servo
+from linkwright.rig.trajectory import CrankPlan, Profile
 
 __all__ = [
     "MODELS_BY_NAME",

@@ -21,15 +21,15 @@ from typing import Any
 
 import numpy as np
 
-from rig.control_table import (
+from linkwright.rig.control_table import (
     ACCEL_REV_PER_MIN2_PER_UNIT,
     BAUD_RATES_BPS,
     MODELS_BY_NAME,
     VELOCITY_RPM_PER_UNIT,
 )
-from rig.driver import ServoBus, candidate_ports, latency_timer_warning, scan
-from rig.errors import RunStoppedError, ServoError
-from rig.session import (
+from linkwright.rig.driver import ServoBus, candidate_ports, latency_timer_warning, scan
+from linkwright.rig.errors import RunStoppedError, ServoError
+from linkwright.rig.session import (
     DRY_RUN_RATE_HZ,
     DriveOptions,
     RunResult,
@@ -38,17 +38,17 @@ from rig.session import (
     new_log_paths,
     prepare_servo,
 )
-from rig.torque import PredictedTorque, load_predicted_torque
-from rig.trajectory import CrankPlan
-from rig.virtual_servo import (
+from linkwright.rig.torque import PredictedTorque, load_predicted_torque
+from linkwright.rig.trajectory import CrankPlan
+from linkwright.rig.virtual_servo import (
     VirtualServo,
     add_arguments,
     mechanism_load,
     parse_fault,
     serve_forever,
 )
-from synthesis.errors import InputError, Terminated, check_option
-from synthesis.linkage import load_linkage
+from linkwright.synthesis.errors import InputError, Terminated, check_option
+from linkwright.synthesis.linkage import load_linkage
 
 
 def register(subparsers: Any) -> None:

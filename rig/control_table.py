@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 from itertools import pairwise
 from typing import Literal
 
-from sim.servo import SERVOS, ServoRating
+from linkwright.sim.servo import SERVOS, ServoRating
 
 Access = Literal["R", "RW"]
 Area = Literal["EEPROM", "RAM"]

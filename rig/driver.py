@@ -26,7 +26,7 @@ from dynamixel_sdk import (
     PortHandler,
 )
 
-from rig.control_table import (
+from linkwright.rig.control_table import (
     BUS_WATCHDOG_MS_PER_UNIT,
     MODELS_BY_NUMBER,
     PULSES_PER_REV,
@@ -36,7 +36,7 @@ from rig.control_table import (
     ServoModel,
     describe_hardware_error,
 )
-from rig.errors import (
+from linkwright.rig.errors import (
     CommunicationError,
     ModelMismatchError,
     PacketError,

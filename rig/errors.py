@@ -6,7 +6,7 @@
 
 from __future__ import annotations
 
-from synthesis.errors import LinkwrightError
+from linkwright.synthesis.errors import LinkwrightError
 
 
 class ServoError(LinkwrightError):

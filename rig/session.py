@@ -21,7 +21,7 @@ from typing import TextIO
 
 import numpy as np
 
-from rig.control_table import (
+from linkwright.rig.control_table import (
     HW_INPUT_VOLTAGE,
     MODE_EXTENDED_POSITION,
     PWM_UNITS_FULL_SCALE,
@@ -30,23 +30,23 @@ from rig.control_table import (
     ServoModel,
     describe_hardware_error,
 )
-from rig.driver import ServoBus, ServoReading
-from rig.errors import CommunicationError, HardwareFaultError, PortLostError, ServoError
-from rig.torque import (
+from linkwright.rig.driver import ServoBus, ServoReading
+from linkwright.rig.errors import CommunicationError, HardwareFaultError, PortLostError, ServoError
+from linkwright.rig.torque import (
     BoolArray,
     PredictedTorque,
     TorqueComparison,
     compare,
     measured_torque_nm,
 )
-from rig.trajectory import (
+from linkwright.rig.trajectory import (
     CrankPlan,
     Move,
     Profile,
     profile_acceleration_units,
     profile_velocity_units,
 )
-from synthesis.errors import InputError, Terminated
+from linkwright.synthesis.errors import InputError, Terminated
 
 LOG_COLUMNS = (
     "time_s",

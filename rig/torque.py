@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from rig.control_table import ServoModel
-from synthesis.errors import InputError
-from synthesis.fileio import read_json
+from linkwright.rig.control_table import ServoModel
+from linkwright.synthesis.errors import InputError
+from linkwright.synthesis.fileio import read_json
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from rig.control_table import ACCEL_REV_PER_MIN2_PER_UNIT, VELOCITY_RPM_PER_UNIT
+from linkwright.rig.control_table import ACCEL_REV_PER_MIN2_PER_UNIT, VELOCITY_RPM_PER_UNIT
 
 FloatArray = NDArray[np.float64]
 

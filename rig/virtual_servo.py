@@ -23,8 +23,8 @@ from pathlib import Path
 from types import TracebackType
 from typing import Protocol
 
-from rig import protocol as p
-from rig.control_table import (
+from linkwright.rig import protocol as p
+from linkwright.rig.control_table import (
     BAUD_RATES_BPS,
     HW_INPUT_VOLTAGE,
     HW_OVERHEATING,
@@ -857,7 +857,7 @@ def mechanism_load(args: argparse.Namespace) -> CrankLoad | None:
     """The ``--mechanism`` option's load: MuJoCo on ``OUT/model.xml``, or None."""
     if not args.mechanism:
         return None
-    from sim.plant import MechanismPlant  # MuJoCo only when a mechanism is asked for
+    from linkwright.sim.plant import MechanismPlant  # MuJoCo only when a mechanism is asked for
 
     plant = MechanismPlant(Path(args.mechanism) / "model.xml", VirtualServo.step_s)
     return CrankLoad(plant=plant)
@@ -883,7 +883,9 @@ def serve_forever(servo: VirtualServo, faults: list[tuple[str, float]]) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m rig.virtual_servo", description=__doc__)
+    parser = argparse.ArgumentParser(
+        prog="python -m linkwright.rig.virtual_servo", description=__doc__
+    )
     add_arguments(parser)
     args = parser.parse_args(argv)
     try:

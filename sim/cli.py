@@ -14,10 +14,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from sim.model import GRAVITY_MODES
-from sim.servo import DEFAULT_SERVO, SERVOS
-from sim.stage import write_verification
-from sim.verify import (
+from linkwright.sim.model import GRAVITY_MODES
+from linkwright.sim.servo import DEFAULT_SERVO, SERVOS
+from linkwright.sim.stage import write_verification
+from linkwright.sim.verify import (
     DEFAULT_SAFETY_FACTOR,
     DEFAULT_SPEED_RPM,
     MAX_PAYLOAD_G,
@@ -25,8 +25,8 @@ from sim.verify import (
     VerifySettings,
     verify_folder,
 )
-from synthesis.errors import InputError
-from synthesis.fileio import folder_lock
+from linkwright.synthesis.errors import InputError
+from linkwright.synthesis.fileio import folder_lock
 
 
 def register(subparsers: Any) -> None:

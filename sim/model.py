@@ -25,15 +25,15 @@ import mujoco  # type: ignore[import-untyped]
 import numpy as np
 import trimesh
 
-from sim.servo import DEFAULT_SERVO, SERVOS, ServoRating
-from sim.shapes import capsule_outline, convex_pieces, prism
-from sim.units import mm_to_m
-from synthesis.design import Design
-from synthesis.errors import InputError
-from synthesis.geometry import FloatArray
-from synthesis.layering import Component
-from synthesis.linkage import Linkage
-from synthesis.stack import Stack, column_outlines, linkage_digest, plan_stack
+from linkwright.sim.servo import DEFAULT_SERVO, SERVOS, ServoRating
+from linkwright.sim.shapes import capsule_outline, convex_pieces, prism
+from linkwright.sim.units import mm_to_m
+from linkwright.synthesis.design import Design
+from linkwright.synthesis.errors import InputError
+from linkwright.synthesis.geometry import FloatArray
+from linkwright.synthesis.layering import Component
+from linkwright.synthesis.linkage import Linkage
+from linkwright.synthesis.stack import Stack, column_outlines, linkage_digest, plan_stack
 
 GRAVITY_MODES = ("plane", "down", "none")
 WORLD = "world"

@@ -12,7 +12,7 @@ from pathlib import Path
 import mujoco  # type: ignore[import-untyped]
 import numpy as np
 
-from synthesis.errors import InputError
+from linkwright.synthesis.errors import InputError
 
 
 class MechanismPlant:

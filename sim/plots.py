@@ -15,8 +15,8 @@ matplotlib.use("Agg")  # files only; never a window
 import matplotlib.pyplot as plt
 import numpy as np
 
-from sim.verify import Verification
-from synthesis.geometry import FloatArray
+from linkwright.sim.verify import Verification
+from linkwright.synthesis.geometry import FloatArray
 
 
 def _legs(v: Verification) -> list[tuple[str, np.ndarray]]:

@@ -13,7 +13,7 @@ import mujoco  # type: ignore[import-untyped]
 import numpy as np
 from PIL import Image
 
-from sim.verify import Verification
+from linkwright.sim.verify import Verification
 
 _FRAMES = 60
 _SIZE = (480, 360)  # width, height [px]

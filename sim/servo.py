@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from synthesis.errors import InputError
+from linkwright.synthesis.errors import InputError
 
 # The identified armature of an XM430-W350 at the output shaft: MuJoCo Menagerie's
 # ROBOTIS OP3 (robotis_op3/op3.xml, 20 x XM430-W350) fits armature 0.045 kg m^2 and

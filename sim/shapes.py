@@ -12,7 +12,7 @@ import shapely
 from numpy.typing import ArrayLike
 from shapely.geometry import MultiPoint, Polygon
 
-from synthesis.geometry import FloatArray, signed_area
+from linkwright.synthesis.geometry import FloatArray, signed_area
 
 # Relative area tolerance of the convexity test (|area(hull) - area| / area): floating
 # round-off of shapely's union is ~1e-15; a real notch is far larger.

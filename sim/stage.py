@@ -8,9 +8,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from sim.model import save_model
-from sim.verify import Verification
-from synthesis.fileio import write_json_atomic, write_stage
+from linkwright.sim.model import save_model
+from linkwright.sim.verify import Verification
+from linkwright.synthesis.fileio import write_json_atomic, write_stage
 
 # The files verify owns in its folder (`write_verification`).
 VERIFY_FILES = (
@@ -38,7 +38,7 @@ def write_verification(
     def write(folder: Path) -> None:
         save_model(result.built, folder)
         # Plots and the animation import matplotlib and OpenGL: only when they are wanted.
-        from sim.plots import plot_clearance, plot_torque
+        from linkwright.sim.plots import plot_clearance, plot_torque
 
         plot_torque(result, folder / "torque.png")
         plot_clearance(result, folder / "clearance.png")
@@ -49,7 +49,7 @@ def write_verification(
             "animation": None,
         }
         if render:
-            from sim.render import RenderError, render_animation
+            from linkwright.sim.render import RenderError, render_animation
 
             if progress is not None:
                 progress("verify: rendering")

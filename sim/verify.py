@@ -21,23 +21,29 @@ import mujoco  # type: ignore[import-untyped]
 import numpy as np
 from numpy.typing import NDArray
 
-from sim.model import WORLD, BuiltModel, ModelOptions, build_model
-from sim.servo import DEFAULT_SERVO, get_servo
-from sim.units import m_to_mm, mm_to_m
-from synthesis.design import Design
-from synthesis.errors import (
+from linkwright.sim.model import WORLD, BuiltModel, ModelOptions, build_model
+from linkwright.sim.servo import DEFAULT_SERVO, get_servo
+from linkwright.sim.units import m_to_mm, mm_to_m
+from linkwright.synthesis.design import Design
+from linkwright.synthesis.errors import (
     AssemblyError,
     InputError,
     LinkageError,
     NoSolutionError,
     check_option,
 )
-from synthesis.geometry import FloatArray, Pose, wrap_angle
-from synthesis.kinematics import KinematicPlan, body_poses, compile_plan, slider_direction, solve
-from synthesis.layering import NoLayeringError
-from synthesis.linkage import Linkage
-from synthesis.stack import STACK_FILE, Stack, linkage_digest, plan_stack, stack_for
-from synthesis.stage import read_stage
+from linkwright.synthesis.geometry import FloatArray, Pose, wrap_angle
+from linkwright.synthesis.kinematics import (
+    KinematicPlan,
+    body_poses,
+    compile_plan,
+    slider_direction,
+    solve,
+)
+from linkwright.synthesis.layering import NoLayeringError
+from linkwright.synthesis.linkage import Linkage
+from linkwright.synthesis.stack import STACK_FILE, Stack, linkage_digest, plan_stack, stack_for
+from linkwright.synthesis.stage import read_stage
 
 VERIFY_FORMAT = "linkwright/verify@1"
 
@@ -266,7 +272,7 @@ def _bodies_overlap(design: Design, linkage: Linkage) -> tuple[str, str, float] 
     motion, by polygons at 0.25 deg steps, and the crank angle; None when none do."""
     import shapely
 
-    from synthesis.motion import simulate_motion
+    from linkwright.synthesis.motion import simulate_motion
 
     try:
         motion = simulate_motion(design, linkage, 0.25)

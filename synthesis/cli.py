@@ -9,7 +9,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from synthesis.design import (
+from linkwright.synthesis.design import (
     MAX_SAMPLES,
     MAX_SEED,
     MAX_STEP_DEG,
@@ -17,12 +17,12 @@ from synthesis.design import (
     read_design,
     save_design,
 )
-from synthesis.design_xml import DEFAULT_MM_PER_UNIT, load_xml_design
-from synthesis.errors import MAX_JOBS, InputError, check_option
-from synthesis.fileio import check_output_folder, folder_lock
-from synthesis.linkage import load_linkage
-from synthesis.motion import simulate_motion
-from synthesis.stage import write_motion, write_synth
+from linkwright.synthesis.design_xml import DEFAULT_MM_PER_UNIT, load_xml_design
+from linkwright.synthesis.errors import MAX_JOBS, InputError, check_option
+from linkwright.synthesis.fileio import check_output_folder, folder_lock
+from linkwright.synthesis.linkage import load_linkage
+from linkwright.synthesis.motion import simulate_motion
+from linkwright.synthesis.stage import write_motion, write_synth
 
 
 def register(subparsers: Any) -> None:
@@ -118,7 +118,7 @@ def _simulate(args: argparse.Namespace) -> int:
 
 
 def _synth(args: argparse.Namespace) -> int:
-    from synthesis.synth.run import progress_bar, synthesize
+    from linkwright.synthesis.synth.run import progress_bar, synthesize
 
     check_synth_options(args.samples, args.seed, args.jobs)
     check_output_folder(args.out)

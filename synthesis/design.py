@@ -19,11 +19,11 @@ import shapely
 from numpy.typing import ArrayLike
 from shapely.geometry import LinearRing, MultiPoint, Polygon
 
-from synthesis.errors import DesignError
-from synthesis.fileio import read_json, write_json_atomic
-from synthesis.geometry import FloatArray, Pose, signed_area
-from synthesis.linkage import MECHANISMS as LINKAGE_MECHANISMS
-from synthesis.linkage import MechanismName
+from linkwright.synthesis.errors import DesignError
+from linkwright.synthesis.fileio import read_json, write_json_atomic
+from linkwright.synthesis.geometry import FloatArray, Pose, signed_area
+from linkwright.synthesis.linkage import MECHANISMS as LINKAGE_MECHANISMS
+from linkwright.synthesis.linkage import MechanismName
 
 DESIGN_FORMAT = "linkwright/design@1"
 # What a design may ask for: a mechanism type, or "auto" (every type that can carry it).
@@ -665,7 +665,7 @@ def read_design(path: str | os.PathLike[str]) -> Design:
     """
     if Path(path).suffix.lower() == ".xml":
         # Imported here: design_xml builds on parse_design, so it imports this module.
-        from synthesis.design_xml import load_xml_design
+        from linkwright.synthesis.design_xml import load_xml_design
 
         return load_xml_design(path)
     return load_design(path)

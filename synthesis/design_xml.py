@@ -20,9 +20,9 @@ from xml.parsers import expat
 
 import numpy as np
 
-from synthesis.design import _THETA_DEG_DECIMALS, DESIGN_FORMAT, Design, parse_design
-from synthesis.errors import DesignError
-from synthesis.geometry import FloatArray, Pose, wrap_angle
+from linkwright.synthesis.design import _THETA_DEG_DECIMALS, DESIGN_FORMAT, Design, parse_design
+from linkwright.synthesis.errors import DesignError
+from linkwright.synthesis.geometry import FloatArray, Pose, wrap_angle
 
 SHAPE_TYPES = ("polygon", "rectangle", "circle")
 # The tool's scene units are unitless; at 10 mm a unit its objects are desk-prototype size.

@@ -22,7 +22,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from synthesis.errors import InputError
+from linkwright.synthesis.errors import InputError
 
 
 def write_bytes_atomic(data: bytes, path: str | os.PathLike[str]) -> None:

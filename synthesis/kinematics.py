@@ -17,9 +17,9 @@ from typing import Literal, TypeVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from synthesis.errors import LinkageError
-from synthesis.geometry import FloatArray
-from synthesis.linkage import Linkage
+from linkwright.synthesis.errors import LinkageError
+from linkwright.synthesis.geometry import FloatArray
+from linkwright.synthesis.linkage import Linkage
 
 StepKind = Literal["crank", "dyad", "slider", "rigid"]
 T = TypeVar("T")

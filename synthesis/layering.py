@@ -20,11 +20,11 @@ from pyscipopt import Model, quicksum
 from shapely.geometry import LineString, Point, Polygon
 from shapely.ops import nearest_points
 
-from synthesis.design import Design
-from synthesis.errors import AssemblyError, LinkageError, NoSolutionError
-from synthesis.geometry import FloatArray, transform_points
-from synthesis.kinematics import compile_plan, slider_direction, solve
-from synthesis.linkage import Linkage
+from linkwright.synthesis.design import Design
+from linkwright.synthesis.errors import AssemblyError, LinkageError, NoSolutionError
+from linkwright.synthesis.geometry import FloatArray, transform_points
+from linkwright.synthesis.kinematics import compile_plan, slider_direction, solve
+from linkwright.synthesis.linkage import Linkage
 
 ComponentKind = Literal["link", "connector", "guide", "ground"]
 

@@ -18,9 +18,9 @@ from typing import Any, Literal, cast, get_args
 import numpy as np
 from numpy.typing import ArrayLike
 
-from synthesis.errors import LinkageError
-from synthesis.fileio import read_json, write_json_atomic
-from synthesis.geometry import FloatArray, Pose
+from linkwright.synthesis.errors import LinkageError
+from linkwright.synthesis.fileio import read_json, write_json_atomic
+from linkwright.synthesis.geometry import FloatArray, Pose
 
 LINKAGE_FORMAT = "linkwright/linkage@1"
 # The mechanism types of linkage.json: the K-body chain (4R four-bar, Watt-I, ...) and the

@@ -12,11 +12,11 @@ from typing import Any
 
 import numpy as np
 
-from synthesis.design import Design
-from synthesis.errors import AssemblyError, LinkageError
-from synthesis.geometry import FloatArray
-from synthesis.kinematics import body_poses, compile_plan, slider_direction, solve
-from synthesis.linkage import Linkage
+from linkwright.synthesis.design import Design
+from linkwright.synthesis.errors import AssemblyError, LinkageError
+from linkwright.synthesis.geometry import FloatArray
+from linkwright.synthesis.kinematics import body_poses, compile_plan, slider_direction, solve
+from linkwright.synthesis.linkage import Linkage
 
 
 @dataclass(frozen=True)

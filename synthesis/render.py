@@ -15,10 +15,10 @@ from xml.sax.saxutils import escape
 
 import numpy as np
 
-from synthesis.design import Design
-from synthesis.geometry import FloatArray, transform_points
-from synthesis.linkage import Linkage
-from synthesis.motion import Motion
+from linkwright.synthesis.design import Design
+from linkwright.synthesis.geometry import FloatArray, transform_points
+from linkwright.synthesis.linkage import Linkage
+from linkwright.synthesis.motion import Motion
 
 # One colour per moving body, repeating (Okabe-Ito: distinguishable with colour blindness).
 BODY_COLOURS = ("#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9")

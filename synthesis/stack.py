@@ -25,10 +25,10 @@ from typing import Any
 
 import numpy as np
 
-from synthesis.design import Design
-from synthesis.errors import InputError
-from synthesis.fileio import read_json, write_json_atomic
-from synthesis.layering import (
+from linkwright.synthesis.design import Design
+from linkwright.synthesis.errors import InputError
+from linkwright.synthesis.fileio import read_json, write_json_atomic
+from linkwright.synthesis.layering import (
     Component,
     LayeringProblem,
     LayeringSettings,
@@ -41,7 +41,7 @@ from synthesis.layering import (
     minimal_conflict,
     solve_layering,
 )
-from synthesis.linkage import Linkage
+from linkwright.synthesis.linkage import Linkage
 
 # Dynamixel X-series horn HN12-N101 (XL/XM/XH430): 8 x M2 x 0.4 tapped through holes on a
 # 16 mm pitch circle, 19.5 mm outside diameter, an 8.2 mm boss/centre-screw clearance

@@ -15,16 +15,16 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from synthesis.design import Design, load_design, save_design
-from synthesis.errors import InputError
-from synthesis.fileio import write_json_atomic, write_stage, write_text_atomic
-from synthesis.linkage import Linkage, load_linkage, save_linkage
-from synthesis.motion import Motion, simulate_motion
-from synthesis.render import motion_svg
-from synthesis.stack import save_stack
+from linkwright.synthesis.design import Design, load_design, save_design
+from linkwright.synthesis.errors import InputError
+from linkwright.synthesis.fileio import write_json_atomic, write_stage, write_text_atomic
+from linkwright.synthesis.linkage import Linkage, load_linkage, save_linkage
+from linkwright.synthesis.motion import Motion, simulate_motion
+from linkwright.synthesis.render import motion_svg
+from linkwright.synthesis.stack import save_stack
 
 if TYPE_CHECKING:  # the synthesis itself (numba kernels) only when it is run
-    from synthesis.synth.run import SynthesisResult
+    from linkwright.synthesis.synth.run import SynthesisResult
 
 # The files synth owns in its output folder (`write_synth`).
 SYNTH_FILES = (
@@ -59,7 +59,7 @@ def write_synth(design: Design, result: SynthesisResult, out: Path, step_deg: fl
     """Write synth's files into ``out``, all or none: the design as used, the linkage, the
     record, the motion and the pictures. The folder's other files (the user's, a later
     stage's, the bench's logs) stay."""
-    from synthesis.synth.preview import preview_svg
+    from linkwright.synthesis.synth.preview import preview_svg
 
     motion = simulate_motion(design, result.linkage, step_deg)
     writers: dict[str, Callable[[Path], None]] = {

@@ -9,9 +9,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from synthesis.design import Design, parse_design
-from synthesis.kinematics import body_poses, compile_plan, solve
-from synthesis.linkage import Linkage, chain_linkage
+from linkwright.synthesis.design import Design, parse_design
+from linkwright.synthesis.kinematics import body_poses, compile_plan, solve
+from linkwright.synthesis.linkage import Linkage, chain_linkage
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 # car-roof-3's linkage.json is hand-made and has no depth ordering, and synth finds no

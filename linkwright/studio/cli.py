@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from synthesis.errors import InputError, check_option
+from linkwright.synthesis.errors import InputError, check_option
 
 DEFAULT_WORKSPACE = Path("linkwright-studio")
 HOST = "127.0.0.1"  # loopback only: the studio runs jobs and writes files for whoever asks
@@ -44,7 +44,7 @@ def _studio(args: argparse.Namespace) -> int:
     import uvicorn
 
     from linkwright.studio.server import create_app
-    from synthesis.design import read_design
+    from linkwright.synthesis.design import read_design
 
     check_option("--port", args.port, 0, 65535)
     target: Path | None = args.target

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from linkwright.studio.worker import Message, Worker, log
-from synthesis.fileio import finite_json
+from linkwright.synthesis.fileio import finite_json
 
 FINAL = ("done", "failed", "cancelled")
 _KEEPALIVE_S = 15.0

@@ -29,8 +29,8 @@ from starlette.staticfiles import StaticFiles
 from linkwright import __version__
 from linkwright.studio import work
 from linkwright.studio.jobs import Board, BusyError, Job
-from synthesis.design import MAX_SEED, SearchSettings, Weights, parse_design, read_design
-from synthesis.errors import InputError
+from linkwright.synthesis.design import MAX_SEED, SearchSettings, Weights, parse_design, read_design
+from linkwright.synthesis.errors import InputError
 
 STATIC = Path(__file__).resolve().parent / "static"
 MAX_BODY_BYTES = 8 * 1024 * 1024
@@ -178,7 +178,7 @@ def create_app(workspace: Path, opened: Path | None = None) -> Starlette:
         return JSONResponse({"design": read_design(EXAMPLES / name / "design.json").to_json()})
 
     async def curve(request: Request) -> Response:
-        from synthesis.path.curve import load_curve
+        from linkwright.synthesis.path.curve import load_curve
 
         name = request.path_params["name"]
         found = [p for p in _curves_folder().glob(f"{name}.*") if p.suffix in (".json", ".svg")]
@@ -187,14 +187,14 @@ def create_app(workspace: Path, opened: Path | None = None) -> Starlette:
         return JSONResponse({"curve": load_curve(found[0]).to_json()})
 
     async def check_design(request: Request) -> Response:
-        from synthesis.design import Design
+        from linkwright.synthesis.design import Design
 
         data = await _body(request)
         design: Design = parse_design(_field(data, "design", dict), "design")
         return JSONResponse({"design": design.to_json(), "summary": design.summary()})
 
     async def import_xml(request: Request) -> Response:
-        from synthesis.design_xml import DEFAULT_MM_PER_UNIT, load_xml_design
+        from linkwright.synthesis.design_xml import DEFAULT_MM_PER_UNIT, load_xml_design
 
         data = await _body(request)
         text = _field(data, "xml", str)
@@ -204,13 +204,13 @@ def create_app(workspace: Path, opened: Path | None = None) -> Starlette:
         return JSONResponse({"design": design.to_json()})
 
     async def check_curve(request: Request) -> Response:
-        from synthesis.path.curve import parse_curve
+        from linkwright.synthesis.path.curve import parse_curve
 
         data = await _body(request)
         return JSONResponse({"curve": parse_curve(_field(data, "curve", dict), "curve").to_json()})
 
     async def import_svg(request: Request) -> Response:
-        from synthesis.path.curve import read_svg
+        from linkwright.synthesis.path.curve import read_svg
 
         data = await _body(request)
         text = _field(data, "svg", str)
@@ -299,7 +299,7 @@ def create_app(workspace: Path, opened: Path | None = None) -> Starlette:
 
 
 def _check_synth(data: dict[str, Any], workspace: Path) -> dict[str, Any]:
-    from synthesis.design import MAX_ITERATIONS, MAX_SAMPLES
+    from linkwright.synthesis.design import MAX_ITERATIONS, MAX_SAMPLES
 
     design = parse_design(_field(data, "design", dict), "design")
     return {
@@ -326,8 +326,8 @@ def _check_candidate(data: dict[str, Any], workspace: Path) -> dict[str, Any]:
 
 
 def _check_path(data: dict[str, Any], workspace: Path) -> dict[str, Any]:
-    from synthesis.path.curve import parse_curve
-    from synthesis.path.portfolio import COUPLERS, METHODS
+    from linkwright.synthesis.path.curve import parse_curve
+    from linkwright.synthesis.path.portfolio import COUPLERS, METHODS
 
     curve = parse_curve(_field(data, "curve", dict), "curve")
     if not curve.traced:

@@ -22,10 +22,10 @@ from typing import Any
 
 import numpy as np
 
-from synthesis.design import Design, parse_design
-from synthesis.errors import LinkwrightError
-from synthesis.geometry import wrap_angle
-from synthesis.linkage import Linkage, load_linkage
+from linkwright.synthesis.design import Design, parse_design
+from linkwright.synthesis.errors import LinkwrightError
+from linkwright.synthesis.geometry import wrap_angle
+from linkwright.synthesis.linkage import Linkage, load_linkage
 
 Emit = Callable[[str, dict[str, Any]], None]
 
@@ -65,8 +65,8 @@ def new_run(workspace: Path, prefix: str) -> Path:
 def synth(request: dict[str, Any], workspace: Path, emit: Emit) -> dict[str, Any]:
     """``synth`` with its best ``candidates``, each in a folder ``run-N/cI`` of its own
     (``c0`` the winner), as ``linkwright synth`` would write it."""
-    from synthesis.stage import write_synth
-    from synthesis.synth.run import synthesize
+    from linkwright.synthesis.stage import write_synth
+    from linkwright.synthesis.synth.run import synthesize
 
     design = _searched(parse_design(request["design"], "design"), request)
     start = time.perf_counter()
@@ -118,7 +118,7 @@ def summary(design: Design, record: dict[str, Any]) -> str:
 def candidate_view(workspace: Path, folder: Path, design: Design, index: int) -> dict[str, Any]:
     """What the page shows of one candidate folder: synth's files in it, or a folder with
     only a design and a linkage (its motion and pose errors computed, no costs)."""
-    from synthesis.motion import simulate_motion
+    from linkwright.synthesis.motion import simulate_motion
 
     record_file = folder / "synthesis.json"
     record = json.loads(record_file.read_text()) if record_file.is_file() else {}
@@ -238,8 +238,8 @@ def candidate_folder(workspace: Path, request: dict[str, Any]) -> Path:
 def verify(request: dict[str, Any], workspace: Path, emit: Emit) -> dict[str, Any]:
     """``linkwright verify`` of a candidate folder; a failed verdict is a result, not an
     error (the page shows why)."""
-    from sim.stage import write_verification
-    from sim.verify import VerifySettings, verify_folder
+    from linkwright.sim.stage import write_verification
+    from linkwright.sim.verify import VerifySettings, verify_folder
 
     folder = candidate_folder(workspace, request)
     emit("progress", {"stage": "verify: simulating", "fraction": 0.1})
@@ -269,7 +269,7 @@ def verify_view(workspace: Path, folder: Path) -> dict[str, Any]:
 
 def fabricate(request: dict[str, Any], workspace: Path, emit: Emit) -> dict[str, Any]:
     """``linkwright fabricate`` of a candidate folder, with a picture of each part."""
-    from fabrication.pipeline import fabricate as make
+    from linkwright.fabrication.pipeline import fabricate as make
     from linkwright.report import part_pictures
 
     folder = candidate_folder(workspace, request)
@@ -310,8 +310,8 @@ def fabricate_view(workspace: Path, folder: Path) -> dict[str, Any]:
 def report(request: dict[str, Any], workspace: Path, emit: Emit) -> dict[str, Any]:
     """The ``design`` command's report.html, from what the candidate folder holds."""
     from linkwright.report import ReportInput, StageOutcome, build_report, part_pictures
-    from synthesis.fileio import write_text_atomic
-    from synthesis.stage import read_stage
+    from linkwright.synthesis.fileio import write_text_atomic
+    from linkwright.synthesis.stage import read_stage
 
     folder = candidate_folder(workspace, request)
     design, linkage = read_stage(folder)
@@ -360,9 +360,9 @@ def report(request: dict[str, Any], workspace: Path, emit: Emit) -> dict[str, An
 def path(request: dict[str, Any], workspace: Path, emit: Emit) -> dict[str, Any]:
     """``linkwright path`` of the request's curve, its progress the best Q so far and the
     time spent against the time limit."""
-    from synthesis.path.curve import parse_curve
-    from synthesis.path.portfolio import PathSettings, synthesize
-    from synthesis.path.stage import write_path
+    from linkwright.synthesis.path.curve import parse_curve
+    from linkwright.synthesis.path.portfolio import PathSettings, synthesize
+    from linkwright.synthesis.path.stage import write_path
 
     curve = parse_curve(request["curve"], "curve")
     limit = float(request.get("time_limit_s") or 5.0)
@@ -440,8 +440,8 @@ def warm_up() -> None:
     """Run a tiny synthesis of each mechanism family on bundled designs, so that the
     first job does not pay for loading (or, on a fresh install, compiling) the kernels."""
     from linkwright.pipeline import EXAMPLES
-    from synthesis.design import load_design
-    from synthesis.synth.run import synthesize
+    from linkwright.synthesis.design import load_design
+    from linkwright.synthesis.synth.run import synthesize
 
     for name in ("garbage-truck", "bulldozer"):
         design = load_design(EXAMPLES / name / "design.json")

@@ -31,7 +31,7 @@ def _serve(requests: Connection, events: Connection, parent: int) -> None:
     or the server is gone."""
     os.setsid()  # a process group of its own: Ctrl-C in the terminal reaches the server only
     from linkwright.studio import work
-    from synthesis.errors import LinkwrightError
+    from linkwright.synthesis.errors import LinkwrightError
 
     lock = threading.Lock()  # path's progress comes from a clock thread too
 

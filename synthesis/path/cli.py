@@ -16,20 +16,26 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from synthesis.design import MAX_SEED
-from synthesis.errors import MAX_JOBS, CurveError, InputError, NoSolutionError, check_option
-from synthesis.fileio import check_output_folder
-from synthesis.path.curve import Curve, load_curve
-from synthesis.path.fourbar import FourBar
-from synthesis.path.portfolio import (
+from linkwright.synthesis.design import MAX_SEED
+from linkwright.synthesis.errors import (
+    MAX_JOBS,
+    CurveError,
+    InputError,
+    NoSolutionError,
+    check_option,
+)
+from linkwright.synthesis.fileio import check_output_folder
+from linkwright.synthesis.path.curve import Curve, load_curve
+from linkwright.synthesis.path.fourbar import FourBar
+from linkwright.synthesis.path.portfolio import (
     COUPLERS,
     METHODS,
     PathSettings,
     infeasibility_text,
     synthesize,
 )
-from synthesis.path.stage import write_path
-from synthesis.path.task import parse_task
+from linkwright.synthesis.path.stage import write_path
+from linkwright.synthesis.path.task import parse_task
 
 
 def register(sub: Any) -> None:

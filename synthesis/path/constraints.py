@@ -18,10 +18,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from synthesis.geometry import FloatArray
-from synthesis.path.fourbar import coupler_points
-from synthesis.path.metric import q_percent
-from synthesis.path.task import Task
+from linkwright.synthesis.geometry import FloatArray
+from linkwright.synthesis.path.fourbar import coupler_points
+from linkwright.synthesis.path.metric import q_percent
+from linkwright.synthesis.path.task import Task
 
 # Crank angles over a turn for a target's nearest approach (then refined by a parabola).
 NEAREST_ANGLES = 720

@@ -16,10 +16,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from synthesis.errors import CurveError
-from synthesis.fileio import MAX_FILE_BYTES, read_json, write_json_atomic
-from synthesis.geometry import FloatArray
-from synthesis.path.task import Task, parse_task
+from linkwright.synthesis.errors import CurveError
+from linkwright.synthesis.fileio import MAX_FILE_BYTES, read_json, write_json_atomic
+from linkwright.synthesis.geometry import FloatArray
+from linkwright.synthesis.path.task import Task, parse_task
 
 CURVE_FORMAT = "linkwright/curve@1"
 _KEYS = {"format", "points", "closed", "units", "name", "task"}

@@ -19,11 +19,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from synthesis.errors import CurveError
-from synthesis.fileio import read_json, write_json_atomic
-from synthesis.geometry import FloatArray, Pose
-from synthesis.linkage import Linkage, chain_linkage
-from synthesis.path.curve import MAX_COORD_MM as MAX_MM
+from linkwright.synthesis.errors import CurveError
+from linkwright.synthesis.fileio import read_json, write_json_atomic
+from linkwright.synthesis.geometry import FloatArray, Pose
+from linkwright.synthesis.linkage import Linkage, chain_linkage
+from linkwright.synthesis.path.curve import MAX_COORD_MM as MAX_MM
 
 FOURBAR_FORMAT = "linkwright/fourbar@1"
 N_PARAMS = 8  # the collinear four-bar's parameters

@@ -17,10 +17,16 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from synthesis.geometry import FloatArray
-from synthesis.path.fourbar import N_GENERAL, N_PARAMS, SECURITY, coupler_points, grashof_margins
-from synthesis.path.local import clip_to_space
-from synthesis.path.metric import q_percent
+from linkwright.synthesis.geometry import FloatArray
+from linkwright.synthesis.path.fourbar import (
+    N_GENERAL,
+    N_PARAMS,
+    SECURITY,
+    coupler_points,
+    grashof_margins,
+)
+from linkwright.synthesis.path.local import clip_to_space
+from linkwright.synthesis.path.metric import q_percent
 
 # Penalty weights M1 (Grashof) and M2 (order of the crank angles) of Cabrera et al.
 _M_GRASHOF = 100.0

@@ -19,19 +19,25 @@ from dataclasses import dataclass, fields
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from synthesis.errors import NoSolutionError
-from synthesis.geometry import FloatArray
-from synthesis.path.constraints import (
+from linkwright.synthesis.errors import NoSolutionError
+from linkwright.synthesis.geometry import FloatArray
+from linkwright.synthesis.path.constraints import (
     Scorer,
     link_lengths,
     nearest_approach,
     span_violation,
     violations,
 )
-from synthesis.path.curve import resample_closed
-from synthesis.path.fourbar import N_GENERAL, N_PARAMS, SECURITY, coupler_points, grashof_margins
-from synthesis.path.metric import q_batch, squared_distances
-from synthesis.path.task import Task
+from linkwright.synthesis.path.curve import resample_closed
+from linkwright.synthesis.path.fourbar import (
+    N_GENERAL,
+    N_PARAMS,
+    SECURITY,
+    coupler_points,
+    grashof_margins,
+)
+from linkwright.synthesis.path.metric import q_batch, squared_distances
+from linkwright.synthesis.path.task import Task
 
 # Bounds of the model's search space (Table 1): coordinates, lengths, w = CE/CD.
 COORD_BOUND = 10.0

@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from synthesis.geometry import FloatArray
-from synthesis.path.curve import resample_closed
+from linkwright.synthesis.geometry import FloatArray
+from linkwright.synthesis.path.curve import resample_closed
 
 # Points per curve: with 1024 the discretisation error of d is below 0.1 % of the
 # perimeter, far below the 1 % and 5 % levels that matter.

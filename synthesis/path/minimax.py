@@ -30,11 +30,11 @@ import numpy as np
 from scipy.optimize import linprog
 from scipy.spatial import cKDTree
 
-from synthesis.geometry import FloatArray
-from synthesis.path.constraints import Merit, Scorer
-from synthesis.path.fourbar import SECURITY, coupler_points, grashof_margins
-from synthesis.path.local import clip_to_space
-from synthesis.path.task import Task
+from linkwright.synthesis.geometry import FloatArray
+from linkwright.synthesis.path.constraints import Merit, Scorer
+from linkwright.synthesis.path.fourbar import SECURITY, coupler_points, grashof_margins
+from linkwright.synthesis.path.local import clip_to_space
+from linkwright.synthesis.path.task import Task
 
 # Crank angles of the coupler curve in the linearisation (the Scorer measures Q on 720).
 ANGLES = 720

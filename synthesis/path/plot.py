@@ -7,9 +7,9 @@ from typing import Any
 
 import numpy as np
 
-from synthesis.geometry import FloatArray
-from synthesis.path.fourbar import FourBar
-from synthesis.path.task import Task
+from linkwright.synthesis.geometry import FloatArray
+from linkwright.synthesis.path.fourbar import FourBar
+from linkwright.synthesis.path.task import Task
 
 
 def _reflect(points: FloatArray, x0: float) -> FloatArray:

@@ -23,18 +23,18 @@ from typing import Any
 
 import numpy as np
 
-from synthesis.errors import NoSolutionError
-from synthesis.geometry import FloatArray
-from synthesis.path.constraints import Merit, Scorer, report
-from synthesis.path.curve import Curve, Frame, resample_closed
-from synthesis.path.fourbar import SECURITY, FourBar, transform_params
-from synthesis.path.ga import GASettings, run_ga
-from synthesis.path.local import LocalResult, LocalSettings, local_search
-from synthesis.path.metric import DENSE_POINTS
-from synthesis.path.minimax import minimax_polish
-from synthesis.path.sampling import feature_samples
-from synthesis.path.scip_model import CONFIGURATIONS, E_UPPER, solve_global
-from synthesis.path.task import Task
+from linkwright.synthesis.errors import NoSolutionError
+from linkwright.synthesis.geometry import FloatArray
+from linkwright.synthesis.path.constraints import Merit, Scorer, report
+from linkwright.synthesis.path.curve import Curve, Frame, resample_closed
+from linkwright.synthesis.path.fourbar import SECURITY, FourBar, transform_params
+from linkwright.synthesis.path.ga import GASettings, run_ga
+from linkwright.synthesis.path.local import LocalResult, LocalSettings, local_search
+from linkwright.synthesis.path.metric import DENSE_POINTS
+from linkwright.synthesis.path.minimax import minimax_polish
+from linkwright.synthesis.path.sampling import feature_samples
+from linkwright.synthesis.path.scip_model import CONFIGURATIONS, E_UPPER, solve_global
+from linkwright.synthesis.path.task import Task
 
 METHODS = ("auto", "global", "local", "ga")
 # Where the coupler point may be: on the line C-D (the paper's model), anywhere on the

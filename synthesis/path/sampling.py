@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from synthesis.geometry import FloatArray
-from synthesis.path.curve import resample_closed
+from linkwright.synthesis.geometry import FloatArray
+from linkwright.synthesis.path.curve import resample_closed
 
 # The "high resolution array" of Sec. 4.2.
 FINE_POINTS = 1000

@@ -18,9 +18,9 @@ import numpy as np
 from numpy.typing import ArrayLike
 from pyscipopt import Model
 
-from synthesis.geometry import FloatArray
-from synthesis.path.fourbar import N_GENERAL, N_PARAMS, SECURITY, coupler_points
-from synthesis.path.task import Task
+from linkwright.synthesis.geometry import FloatArray
+from linkwright.synthesis.path.fourbar import N_GENERAL, N_PARAMS, SECURITY, coupler_points
+from linkwright.synthesis.path.task import Task
 
 Configuration = Literal["left", "right"]
 CONFIGURATIONS: tuple[Configuration, Configuration] = ("left", "right")

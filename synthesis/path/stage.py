@@ -5,13 +5,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from synthesis.errors import LinkwrightError
-from synthesis.fileio import write_bytes_atomic, write_json_atomic, write_stage
-from synthesis.linkage import save_linkage
-from synthesis.path.curve import Curve
-from synthesis.path.fourbar import save_fourbar
-from synthesis.path.plot import fourbar_png
-from synthesis.path.portfolio import PathResult
+from linkwright.synthesis.errors import LinkwrightError
+from linkwright.synthesis.fileio import write_bytes_atomic, write_json_atomic, write_stage
+from linkwright.synthesis.linkage import save_linkage
+from linkwright.synthesis.path.curve import Curve
+from linkwright.synthesis.path.fourbar import save_fourbar
+from linkwright.synthesis.path.plot import fourbar_png
+from linkwright.synthesis.path.portfolio import PathResult
 
 # The files path owns in its folder.
 PATH_FILES = ("fourbar.json", "fourbar.png", "linkage.json", "design.json")

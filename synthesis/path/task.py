@@ -27,8 +27,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from synthesis.errors import CurveError
-from synthesis.geometry import FloatArray
+from linkwright.synthesis.errors import CurveError
+from linkwright.synthesis.geometry import FloatArray
 
 _KEYS = {"targets", "in_order", "anchor_region", "link_mm", "frame_mm", "mirror_x"}
 _TARGET_KEYS = {"point", "tolerance_mm", "name"}

@@ -10,11 +10,11 @@ import math
 
 import numpy as np
 
-from synthesis.geometry import FloatArray
-from synthesis.synth.jit import leaf
-from synthesis.synth.mechanisms.base import DEFECT_CHAIN, FamilyArrays
-from synthesis.synth.mechanisms.chain import chain_defect
-from synthesis.synth.mechanisms.slider_crank import slider_crank_defect
+from linkwright.synthesis.geometry import FloatArray
+from linkwright.synthesis.synth.jit import leaf
+from linkwright.synthesis.synth.mechanisms.base import DEFECT_CHAIN, FamilyArrays
+from linkwright.synthesis.synth.mechanisms.chain import chain_defect
+from linkwright.synthesis.synth.mechanisms.slider_crank import slider_crank_defect
 
 NONE, CIRCUIT, BRANCH = 0, 1, 2
 

@@ -10,12 +10,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from synthesis.geometry import FloatArray
-from synthesis.synth.mechanisms import Family
-from synthesis.synth.problem import Checks, Problem
-from synthesis.synth.sampling import Candidates
-from synthesis.synth.sweep import CONSTRAINTS, collision_batch, kinematic_batch
-from synthesis.synth.threads import run_chunks
+from linkwright.synthesis.geometry import FloatArray
+from linkwright.synthesis.synth.mechanisms import Family
+from linkwright.synthesis.synth.problem import Checks, Problem
+from linkwright.synthesis.synth.sampling import Candidates
+from linkwright.synthesis.synth.sweep import CONSTRAINTS, collision_batch, kinematic_batch
+from linkwright.synthesis.synth.threads import run_chunks
 
 
 @dataclass(frozen=True, eq=False)

@@ -31,12 +31,12 @@ import math
 
 import numpy as np
 
-from synthesis.geometry import FloatArray
-from synthesis.synth.defects import NONE, carry, loop_defect, order_ok, pose_angles
-from synthesis.synth.geom import Polygons
-from synthesis.synth.jit import jit, leaf
-from synthesis.synth.mechanisms.base import FamilyArrays
-from synthesis.synth.stepper import N_CONSTS, place, prepare_into
+from linkwright.synthesis.geometry import FloatArray
+from linkwright.synthesis.synth.defects import NONE, carry, loop_defect, order_ok, pose_angles
+from linkwright.synthesis.synth.geom import Polygons
+from linkwright.synthesis.synth.jit import jit, leaf
+from linkwright.synthesis.synth.mechanisms.base import FamilyArrays
+from linkwright.synthesis.synth.stepper import N_CONSTS, place, prepare_into
 
 ITERATIONS = 40
 # A step that lowers E_rigid by less than this fraction has converged: what is left to gain

@@ -14,8 +14,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from synthesis.geometry import FloatArray
-from synthesis.synth.jit import jit, leaf
+from linkwright.synthesis.geometry import FloatArray
+from linkwright.synthesis.synth.jit import jit, leaf
 
 # A field cell of h mm: a point is within h / sqrt(2) of a node, whose exact value, less
 # (or plus) that distance, bounds the point's distance (`field_lower_bound`).

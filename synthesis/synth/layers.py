@@ -19,16 +19,16 @@ import math
 
 import numpy as np
 
-from synthesis.geometry import FloatArray
-from synthesis.synth.geom import (
+from linkwright.synthesis.geometry import FloatArray
+from linkwright.synthesis.synth.geom import (
     point_in_polygon,
     point_segment_dist2,
     segment_segment_dist2,
     segments_cross,
 )
-from synthesis.synth.jit import jit, leaf
-from synthesis.synth.mechanisms.base import FamilyArrays
-from synthesis.synth.problem import Scene
+from linkwright.synthesis.synth.jit import jit, leaf
+from linkwright.synthesis.synth.mechanisms.base import FamilyArrays
+from linkwright.synthesis.synth.problem import Scene
 
 LINK, CONNECTOR, GUIDE = 0, 1, 2
 

@@ -13,12 +13,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from synthesis.design import SearchSettings
-from synthesis.geometry import FloatArray
-from synthesis.synth.evaluate import Evaluation, evaluate
-from synthesis.synth.mechanisms import Family
-from synthesis.synth.problem import Checks, Problem
-from synthesis.synth.sampling import Candidates, fit
+from linkwright.synthesis.design import SearchSettings
+from linkwright.synthesis.geometry import FloatArray
+from linkwright.synthesis.synth.evaluate import Evaluation, evaluate
+from linkwright.synthesis.synth.mechanisms import Family
+from linkwright.synthesis.synth.problem import Checks, Problem
+from linkwright.synthesis.synth.sampling import Candidates, fit
 
 LAMBDA = 20.0  # Eq. 15's decay constant, the paper's value
 FINAL_SCALE = 0.1  # the last round's proposal, as a fraction of the first's (sigma * d)

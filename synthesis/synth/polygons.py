@@ -9,9 +9,9 @@ import numpy as np
 import shapely
 from numpy.typing import ArrayLike, NDArray
 
-from synthesis.geometry import FloatArray
-from synthesis.synth.geom import point_in_polygon
-from synthesis.synth.jit import jit
+from linkwright.synthesis.geometry import FloatArray
+from linkwright.synthesis.synth.geom import point_in_polygon
+from linkwright.synthesis.synth.jit import jit
 
 BoolArray = NDArray[np.bool_]
 

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from synthesis.design import Design
-from synthesis.linkage import Linkage
-from synthesis.motion import Motion
-from synthesis.render import poses_svg
+from linkwright.synthesis.design import Design
+from linkwright.synthesis.linkage import Linkage
+from linkwright.synthesis.motion import Motion
+from linkwright.synthesis.render import poses_svg
 
 
 def preview_svg(design: Design, linkage: Linkage, motion: Motion) -> str:

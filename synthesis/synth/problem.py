@@ -11,12 +11,12 @@ from typing import Any, NamedTuple
 import numpy as np
 import shapely
 
-from synthesis.design import Design, SearchSettings, Weights
-from synthesis.geometry import FloatArray, transform_points
-from synthesis.layering import LayeringSettings
-from synthesis.linkage import MIN_JOINT_SPACING_MM
-from synthesis.synth.geom import Field, Polygons, distance_field, pack_polygons
-from synthesis.synth.polygons import inner_point
+from linkwright.synthesis.design import Design, SearchSettings, Weights
+from linkwright.synthesis.geometry import FloatArray, transform_points
+from linkwright.synthesis.layering import LayeringSettings
+from linkwright.synthesis.linkage import MIN_JOINT_SPACING_MM
+from linkwright.synthesis.synth.geom import Field, Polygons, distance_field, pack_polygons
+from linkwright.synthesis.synth.polygons import inner_point
 
 # The paper's weights (1, 1, 10, 1) were tuned in its authors' scene units, where a moving
 # body's d is about 4 to 8 units (their published designs: the garbage truck's container has

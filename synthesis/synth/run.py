@@ -20,25 +20,25 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from synthesis.design import Design
-from synthesis.errors import DesignError, NoSolutionError
-from synthesis.geometry import FloatArray, Pose
-from synthesis.kinematics import body_poses, solve
-from synthesis.layering import LayeringProblem, NoLayeringError, layerable_sweep
-from synthesis.linkage import Linkage, MechanismName
-from synthesis.stack import FabParams, Stack, hubless_settings, plan_stack
-from synthesis.synth.evaluate import evaluate
-from synthesis.synth.mechanisms import MECHANISMS, Family
-from synthesis.synth.pfo import ELITE, Scored, particle_filter
-from synthesis.synth.problem import (
+from linkwright.synthesis.design import Design
+from linkwright.synthesis.errors import DesignError, NoSolutionError
+from linkwright.synthesis.geometry import FloatArray, Pose
+from linkwright.synthesis.kinematics import body_poses, solve
+from linkwright.synthesis.layering import LayeringProblem, NoLayeringError, layerable_sweep
+from linkwright.synthesis.linkage import Linkage, MechanismName
+from linkwright.synthesis.stack import FabParams, Stack, hubless_settings, plan_stack
+from linkwright.synthesis.synth.evaluate import evaluate
+from linkwright.synthesis.synth.mechanisms import MECHANISMS, Family
+from linkwright.synthesis.synth.pfo import ELITE, Scored, particle_filter
+from linkwright.synthesis.synth.problem import (
     ACCURACY_UNITS_PER_D,
     POSE_MISS_EXTENT,
     SCENE_UNITS_PER_D,
     Problem,
     make_problem,
 )
-from synthesis.synth.sampling import Candidates, fit, sample_candidates
-from synthesis.synth.sweep import CONSTRAINTS, COSTS
+from linkwright.synthesis.synth.sampling import Candidates, fit, sample_candidates
+from linkwright.synthesis.synth.sweep import CONSTRAINTS, COSTS
 
 BLOCK = 2048  # samples per seeded block
 SYNTHESIS_FORMAT = "linkwright/synthesis@1"

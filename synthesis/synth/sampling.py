@@ -12,14 +12,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from synthesis.geometry import FloatArray
-from synthesis.synth.fit import ITERATIONS, fit_batch
-from synthesis.synth.jit import jit
-from synthesis.synth.mechanisms import Family
-from synthesis.synth.polygons import sample_in_polygon
-from synthesis.synth.problem import MIN_POSE_STEP_RAD, Checks, Problem, Scene
-from synthesis.synth.sweep import poses_collide
-from synthesis.synth.threads import run_chunks
+from linkwright.synthesis.geometry import FloatArray
+from linkwright.synthesis.synth.fit import ITERATIONS, fit_batch
+from linkwright.synthesis.synth.jit import jit
+from linkwright.synthesis.synth.mechanisms import Family
+from linkwright.synthesis.synth.polygons import sample_in_polygon
+from linkwright.synthesis.synth.problem import MIN_POSE_STEP_RAD, Checks, Problem, Scene
+from linkwright.synthesis.synth.sweep import poses_collide
+from linkwright.synthesis.synth.threads import run_chunks
 
 # Rounds of redrawing a perturbation that makes bodies collide before the candidate falls
 # back to the input poses (which the user drew, so collisions there are the user's intent).

@@ -10,8 +10,8 @@ import math
 
 import numpy as np
 
-from synthesis.geometry import FloatArray
-from synthesis.synth.jit import jit, leaf
+from linkwright.synthesis.geometry import FloatArray
+from linkwright.synthesis.synth.jit import jit, leaf
 
 CRANK, RIGID, DYAD, SLIDER = 0, 1, 2, 3
 N_CONSTS = 6  # per-step constants from the first pose

@@ -16,10 +16,10 @@ import math
 
 import numpy as np
 
-from synthesis.geometry import FloatArray
-from synthesis.synth import defects
-from synthesis.synth.defects import carry, loop_defect, order_ok, pose_angles
-from synthesis.synth.geom import (
+from linkwright.synthesis.geometry import FloatArray
+from linkwright.synthesis.synth import defects
+from linkwright.synthesis.synth.defects import carry, loop_defect, order_ok, pose_angles
+from linkwright.synthesis.synth.geom import (
     field_lower_bound,
     field_upper_bound,
     point_in_polygon,
@@ -28,11 +28,11 @@ from synthesis.synth.geom import (
     segment_segment_dist2,
     segments_cross,
 )
-from synthesis.synth.jit import jit, leaf
-from synthesis.synth.layers import layering_conflict
-from synthesis.synth.mechanisms.base import FamilyArrays
-from synthesis.synth.problem import Checks, Scene
-from synthesis.synth.stepper import body_poses, place, prepare
+from linkwright.synthesis.synth.jit import jit, leaf
+from linkwright.synthesis.synth.layers import layering_conflict
+from linkwright.synthesis.synth.mechanisms.base import FamilyArrays
+from linkwright.synthesis.synth.problem import Checks, Scene
+from linkwright.synthesis.synth.stepper import body_poses, place, prepare
 
 # Cheapest first; a candidate's `failed` code indexes this tuple (-1: it passed them all).
 CONSTRAINTS = (

@@ -10,10 +10,10 @@ import math
 
 import numpy as np
 
-from synthesis.design import Design, FixedBody, MovingBody, SearchSettings, Weights
-from synthesis.geometry import Pose
-from synthesis.kinematics import body_poses, compile_plan, slider_direction, solve
-from synthesis.linkage import Linkage, chain_linkage, slider_crank_linkage
+from linkwright.synthesis.design import Design, FixedBody, MovingBody, SearchSettings, Weights
+from linkwright.synthesis.geometry import Pose
+from linkwright.synthesis.kinematics import body_poses, compile_plan, slider_direction, solve
+from linkwright.synthesis.linkage import Linkage, chain_linkage, slider_crank_linkage
 
 
 def _circle_intersection(

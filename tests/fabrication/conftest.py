@@ -11,11 +11,11 @@ sys.path.insert(0, str(Path(__file__).parent))
 
 import cases
 
-from fabrication.assembly import Assembly
-from fabrication.pipeline import plan_assembly
-from synthesis.design import save_design
-from synthesis.linkage import save_linkage
-from synthesis.stack import FabParams
+from linkwright.fabrication.assembly import Assembly
+from linkwright.fabrication.pipeline import plan_assembly
+from linkwright.synthesis.design import save_design
+from linkwright.synthesis.linkage import save_linkage
+from linkwright.synthesis.stack import FabParams
 
 CASES = ("four_bar", "slider_crank")
 

@@ -12,14 +12,14 @@ import numpy as np
 import pytest
 import trimesh
 
-from fabrication import pipeline
-from fabrication.assembly import Assembly
-from fabrication.cli import register
-from fabrication.coupon import COUPON_CLEARANCES_MM, coupon_assembly, coupon_parts
-from fabrication.export import print_parts
-from fabrication.parts import as_trimesh_arrays
-from synthesis.errors import InputError
-from synthesis.stack import FabParams
+from linkwright.fabrication import pipeline
+from linkwright.fabrication.assembly import Assembly
+from linkwright.fabrication.cli import register
+from linkwright.fabrication.coupon import COUPON_CLEARANCES_MM, coupon_assembly, coupon_parts
+from linkwright.fabrication.export import print_parts
+from linkwright.fabrication.parts import as_trimesh_arrays
+from linkwright.synthesis.errors import InputError
+from linkwright.synthesis.stack import FabParams
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -142,7 +142,7 @@ def test_failed_run_keeps_the_previous_output(
     def broken(*_: object) -> str:
         raise RuntimeError("disk full")
 
-    monkeypatch.setattr("fabrication.render.assembly_sheet_svg", broken)
+    monkeypatch.setattr("linkwright.fabrication.render.assembly_sheet_svg", broken)
     with pytest.raises(RuntimeError):
         _run(["fabricate", str(stage_folder), "--clearance", "0.3", "--no-pictures"])
     assert (stage_folder / "fabrication.json").read_text() == before

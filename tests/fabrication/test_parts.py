@@ -9,9 +9,9 @@ import pytest
 import trimesh
 from manifold3d import Manifold
 
-from fabrication.assembly import Assembly, PinGeometry, posed
-from fabrication.parts import as_trimesh_arrays, hole_radius, pin
-from fabrication.pipeline import check_angles_deg, closed_volume_failures, collisions
+from linkwright.fabrication.assembly import Assembly, PinGeometry, posed
+from linkwright.fabrication.parts import as_trimesh_arrays, hole_radius, pin
+from linkwright.fabrication.pipeline import check_angles_deg, closed_volume_failures, collisions
 
 
 def test_every_part_is_a_closed_volume(assembly: Assembly) -> None:
@@ -122,7 +122,7 @@ def test_a_pin_without_clearance_is_caught() -> None:
     # Cross-check of the clearance test itself: a pin as wide as its hole leaves no gap.
     from dataclasses import replace
 
-    from synthesis.stack import FabParams
+    from linkwright.synthesis.stack import FabParams
 
     params = FabParams()
     fat = replace(params, pin_diameter_mm=params.pin_diameter_mm + 2 * params.clearance_mm)

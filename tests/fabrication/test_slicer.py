@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from fabrication.pipeline import NoSolutionError, fabricate
-from synthesis.stack import FabParams
+from linkwright.fabrication.pipeline import NoSolutionError, fabricate
+from linkwright.synthesis.stack import FabParams
 from tests.conftest import bundled_examples, debian_tool
 
 SLICER = "/usr/bin/prusa-slicer"
@@ -43,7 +43,7 @@ def _within_bed(plate: Path, bed_mm: float) -> list[str]:
     the margin kept clear round its edge."""
     import trimesh
 
-    from fabrication.export import BED_MARGIN_MM
+    from linkwright.fabrication.export import BED_MARGIN_MM
 
     scene = trimesh.load(plate)
     out = []

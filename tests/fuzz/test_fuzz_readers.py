@@ -15,14 +15,14 @@ from typing import Any
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rig.torque import load_predicted_torque
-from synthesis.design import load_design
-from synthesis.design_xml import load_xml_design
-from synthesis.errors import InputError
-from synthesis.linkage import load_linkage
-from synthesis.path.curve import load_curve
-from synthesis.path.fourbar import load_fourbar
-from synthesis.stack import load_stack
+from linkwright.rig.torque import load_predicted_torque
+from linkwright.synthesis.design import load_design
+from linkwright.synthesis.design_xml import load_xml_design
+from linkwright.synthesis.errors import InputError
+from linkwright.synthesis.linkage import load_linkage
+from linkwright.synthesis.path.curve import load_curve
+from linkwright.synthesis.path.fourbar import load_fourbar
+from linkwright.synthesis.stack import load_stack
 from tests.fuzz.conftest import EXAMPLES, budget
 from tests.fuzz.mutate import json_file, xml_file
 from tests.synthesis.test_design_xml import BED

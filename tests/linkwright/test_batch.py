@@ -13,8 +13,8 @@ import pytest
 
 from linkwright import cli
 from linkwright.batch import RESULTS, SUMMARY, finished_rows, path_jobs, run_batch, synth_jobs
-from synthesis.design import Design, save_design
-from synthesis.linkage import Linkage
+from linkwright.synthesis.design import Design, save_design
+from linkwright.synthesis.linkage import Linkage
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 PATH_OPTIONS = {"method": "local", "time_limit_s": 1.5, "threshold_q": 5.0, "jobs": 1, "seed": 0}

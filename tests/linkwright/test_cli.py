@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from linkwright import cli
-from synthesis.design import Design, load_design, save_design
-from synthesis.linkage import Linkage, chain_linkage, save_linkage
+from linkwright.synthesis.design import Design, load_design, save_design
+from linkwright.synthesis.linkage import Linkage, chain_linkage, save_linkage
 
 Problem = Callable[[list[float]], tuple[Design, Linkage]]
 
@@ -135,7 +135,7 @@ def test_an_internal_error_is_exit_3_in_one_line(
 ) -> None:
     """A bug (not bad input, not a "no") is exit 3 with one line and how to report it; the
     traceback only on request."""
-    from synthesis import cli as synthesis_cli
+    from linkwright.synthesis import cli as synthesis_cli
 
     def boom(args: object) -> int:
         raise ZeroDivisionError("a bug")

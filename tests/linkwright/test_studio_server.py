@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from linkwright import cli
-from synthesis.design import parse_design
-from synthesis.errors import InputError
-from synthesis.path.fourbar import parse_fourbar
+from linkwright.synthesis.design import parse_design
+from linkwright.synthesis.errors import InputError
+from linkwright.synthesis.path.fourbar import parse_fourbar
 from tests.linkwright.studio import EXAMPLES, Studio, start_studio, stop_studio
 from tests.synthesis.test_design_xml import BED
 
@@ -285,7 +285,7 @@ def test_a_folder_named_on_the_command_line_is_shown(tmp_path: Path) -> None:
 
 
 def test_an_original_xml_named_on_the_command_line_opens(tmp_path: Path) -> None:
-    from synthesis.design_xml import load_xml_design
+    from linkwright.synthesis.design_xml import load_xml_design
 
     xml = tmp_path / "bed.xml"
     xml.write_text(BED)

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 from dynamixel_sdk import PacketHandler, PortHandler
 
-from rig.virtual_servo import VirtualServo
+from linkwright.rig.virtual_servo import VirtualServo
 
 FAST_BPS = 1_000_000
 

@@ -7,7 +7,7 @@ import random
 import pytest
 from dynamixel_sdk import PacketHandler
 
-from rig import protocol as p
+from linkwright.rig import protocol as p
 
 # Instruction and status packets printed in the e-manual (Protocol 2.0 page).
 MANUAL_EXAMPLES = {

@@ -18,11 +18,11 @@ from pathlib import Path
 
 import pytest
 
-from rig import cli
-from rig.errors import RunStoppedError
-from rig.session import LOG_COLUMNS
-from rig.virtual_servo import VirtualServo
-from synthesis.errors import InputError
+from linkwright.rig import cli
+from linkwright.rig.errors import RunStoppedError
+from linkwright.rig.session import LOG_COLUMNS
+from linkwright.rig.virtual_servo import VirtualServo
+from linkwright.synthesis.errors import InputError
 
 FAST_BPS = 1_000_000
 POSE_ANGLES_DEG = (53.13010235415598, 75.0, 100.0)  # tests/rig/conftest.py LINKAGE

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from rig.driver import ServoBus, latency_timer_warning, scan
-from rig.errors import CommunicationError, ModelMismatchError, PacketError, ServoError
-from rig.virtual_servo import VirtualServo
+from linkwright.rig.driver import ServoBus, latency_timer_warning, scan
+from linkwright.rig.errors import CommunicationError, ModelMismatchError, PacketError, ServoError
+from linkwright.rig.virtual_servo import VirtualServo
 
 FAST_BPS = 1_000_000
 

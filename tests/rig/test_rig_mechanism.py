@@ -10,17 +10,17 @@ import numpy as np
 import pytest
 from shapely.geometry import Polygon
 
-from rig import cli
-from rig.errors import RunStoppedError
-from rig.virtual_servo import CrankLoad, VirtualServo
-from sim.plant import MechanismPlant
-from sim.stage import write_verification
-from sim.verify import VerifySettings, verify
-from synthesis.design import save_design
-from synthesis.errors import InputError
-from synthesis.geometry import transform_points
-from synthesis.linkage import save_linkage
-from synthesis.motion import simulate_motion
+from linkwright.rig import cli
+from linkwright.rig.errors import RunStoppedError
+from linkwright.rig.virtual_servo import CrankLoad, VirtualServo
+from linkwright.sim.plant import MechanismPlant
+from linkwright.sim.stage import write_verification
+from linkwright.sim.verify import VerifySettings, verify
+from linkwright.synthesis.design import save_design
+from linkwright.synthesis.errors import InputError
+from linkwright.synthesis.geometry import transform_points
+from linkwright.synthesis.linkage import save_linkage
+from linkwright.synthesis.motion import simulate_motion
 from tests.rig.conftest import FAST_BPS
 from tests.rig.test_rig_drive import _stop_run, drive_args, read_log
 from tests.sim import simcases

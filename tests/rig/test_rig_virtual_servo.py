@@ -16,10 +16,10 @@ from dynamixel_sdk import (
     PortHandler,
 )
 
-from rig import protocol as p
-from rig.control_table import MODE_EXTENDED_POSITION, XL430_W250, XM430_W350, ServoModel
-from rig.trajectory import Profile
-from rig.virtual_servo import VirtualServo
+from linkwright.rig import protocol as p
+from linkwright.rig.control_table import MODE_EXTENDED_POSITION, XL430_W250, XM430_W350, ServoModel
+from linkwright.rig.trajectory import Profile
+from linkwright.rig.virtual_servo import VirtualServo
 
 SDK = tuple[PortHandler, PacketHandler]
 T = TypeVar("T")

@@ -7,10 +7,10 @@ from typing import Any
 
 import numpy as np
 
-from synthesis.design import Design, parse_design
-from synthesis.geometry import Pose
-from synthesis.kinematics import body_poses, compile_plan, slider_direction, solve
-from synthesis.linkage import Linkage, chain_linkage, slider_crank_linkage
+from linkwright.synthesis.design import Design, parse_design
+from linkwright.synthesis.geometry import Pose
+from linkwright.synthesis.kinematics import body_poses, compile_plan, slider_direction, solve
+from linkwright.synthesis.linkage import Linkage, chain_linkage, slider_crank_linkage
 
 # A Grashof crank-rocker (crank 30, coupler 76.2, rocker 60.8, ground 80 mm): the crank
 # turns all the way round, so any sweep is reachable.

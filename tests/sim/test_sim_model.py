@@ -13,17 +13,17 @@ import shapely
 import simcases
 from shapely.geometry import Polygon
 
-from fabrication.assembly import build_assembly
-from sim.model import PLA_DENSITY_KG_M3, ModelOptions, build_model, save_model
-from sim.servo import SERVOS
-from sim.shapes import convex_pieces, prism
-from sim.units import m_to_mm, mm_to_m
-from synthesis.design import Design, load_design, parse_design
-from synthesis.errors import InputError
-from synthesis.geometry import Pose
-from synthesis.layering import NoLayeringError
-from synthesis.linkage import Linkage, chain_linkage, load_linkage
-from synthesis.stack import FabParams, plan_stack
+from linkwright.fabrication.assembly import build_assembly
+from linkwright.sim.model import PLA_DENSITY_KG_M3, ModelOptions, build_model, save_model
+from linkwright.sim.servo import SERVOS
+from linkwright.sim.shapes import convex_pieces, prism
+from linkwright.sim.units import m_to_mm, mm_to_m
+from linkwright.synthesis.design import Design, load_design, parse_design
+from linkwright.synthesis.errors import InputError
+from linkwright.synthesis.geometry import Pose
+from linkwright.synthesis.layering import NoLayeringError
+from linkwright.synthesis.linkage import Linkage, chain_linkage, load_linkage
+from linkwright.synthesis.stack import FabParams, plan_stack
 from tests.conftest import bundled_examples
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"

@@ -14,14 +14,14 @@ import simcases
 from shapely.geometry import LineString, Polygon
 
 from linkwright.cli import main
-from sim.verify import VerificationError, VerifySettings, _tree_qpos, verify
-from synthesis.design import Design, save_design
-from synthesis.geometry import transform_points
-from synthesis.kinematics import compile_plan, solve
-from synthesis.layering import Below, frame_motions, layering_problem, solve_joints
-from synthesis.linkage import Linkage, chain_linkage, save_linkage
-from synthesis.motion import simulate_motion
-from synthesis.stack import FabParams, column_outlines, plan_stack
+from linkwright.sim.verify import VerificationError, VerifySettings, _tree_qpos, verify
+from linkwright.synthesis.design import Design, save_design
+from linkwright.synthesis.geometry import transform_points
+from linkwright.synthesis.kinematics import compile_plan, solve
+from linkwright.synthesis.layering import Below, frame_motions, layering_problem, solve_joints
+from linkwright.synthesis.linkage import Linkage, chain_linkage, save_linkage
+from linkwright.synthesis.motion import simulate_motion
+from linkwright.synthesis.stack import FabParams, column_outlines, plan_stack
 
 FAST = VerifySettings(speed_rpm=30.0)
 
@@ -401,7 +401,7 @@ def test_cli_rejects_bad_arguments(tmp_path: Path, capsys: pytest.CaptureFixture
 def test_render_writes_an_animated_gif(tmp_path: Path) -> None:
     from PIL import Image
 
-    from sim.render import RenderError, render_animation
+    from linkwright.sim.render import RenderError, render_animation
 
     linkage = simcases.fourbar()
     result = verify(simcases.fourbar_design(linkage), linkage, FAST)

@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from synthesis.linkage import Linkage, chain_linkage, slider_crank_linkage
+from linkwright.synthesis.linkage import Linkage, chain_linkage, slider_crank_linkage
 
 
 def link_pairs(linkage: Linkage) -> list[tuple[int, int, float]]:

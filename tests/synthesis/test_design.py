@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from synthesis.design import (
+from linkwright.synthesis.design import (
     DESIGN_FORMAT,
     MAX_POLYGON_POINTS,
     SearchSettings,
@@ -21,8 +21,8 @@ from synthesis.design import (
     parse_design,
     save_design,
 )
-from synthesis.errors import DesignError
-from synthesis.geometry import signed_area
+from linkwright.synthesis.errors import DesignError
+from linkwright.synthesis.geometry import signed_area
 
 SOURCE = "design.json"
 
@@ -360,7 +360,7 @@ def test_a_file_too_large_is_refused_before_it_is_read(
 ) -> None:
     path = tmp_path / "design.json"
     path.write_text(json.dumps(minimal()), encoding="utf-8")
-    monkeypatch.setattr("synthesis.fileio.MAX_FILE_BYTES", 100)
+    monkeypatch.setattr("linkwright.synthesis.fileio.MAX_FILE_BYTES", 100)
     with pytest.raises(DesignError, match=r"bytes is more than the 100 a file may have"):
         load_design(path)
 

@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 
 from linkwright import cli
-from synthesis.design import Design, load_design, parse_design, read_design, save_design
-from synthesis.design_xml import MAX_FILE_BYTES, load_xml_design
-from synthesis.errors import DesignError, InputError
-from synthesis.geometry import signed_area
-from synthesis.linkage import Linkage, chain_linkage, save_linkage
+from linkwright.synthesis.design import Design, load_design, parse_design, read_design, save_design
+from linkwright.synthesis.design_xml import MAX_FILE_BYTES, load_xml_design
+from linkwright.synthesis.errors import DesignError, InputError
+from linkwright.synthesis.geometry import signed_area
+from linkwright.synthesis.linkage import Linkage, chain_linkage, save_linkage
 
 Problem = Callable[[list[float]], tuple[Design, Linkage]]
 

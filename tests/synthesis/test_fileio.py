@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 
 from linkwright.cli import main
-from synthesis.errors import InputError
-from synthesis.fileio import finite_json, folder_lock, write_stage
+from linkwright.synthesis.errors import InputError
+from linkwright.synthesis.fileio import finite_json, folder_lock, write_stage
 
 
 def _text(value: str) -> Callable[[Path], None]:

@@ -20,10 +20,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from synthesis.design import load_design
-from synthesis.synth.problem import make_problem
-from synthesis.synth.run import families_for
-from synthesis.synth.sampling import sample_candidates
+from linkwright.synthesis.design import load_design
+from linkwright.synthesis.synth.problem import make_problem
+from linkwright.synthesis.synth.run import families_for
+from linkwright.synthesis.synth.sampling import sample_candidates
 
 EXAMPLES = Path(__file__).parents[2] / "examples"
 # One K = 1 chain with four poses and a slider-crank (sofa-bed: both types), K = 2 and K = 3
@@ -34,10 +34,10 @@ N = 6
 _CHILD = """
 import json, sys
 import numpy as np
-from synthesis.design import load_design
-from synthesis.synth.problem import make_problem
-from synthesis.synth.run import families_for
-from synthesis.synth.sampling import sample_candidates
+from linkwright.synthesis.design import load_design
+from linkwright.synthesis.synth.problem import make_problem
+from linkwright.synthesis.synth.run import families_for
+from linkwright.synthesis.synth.sampling import sample_candidates
 
 out = {}
 n = int(sys.argv[1])

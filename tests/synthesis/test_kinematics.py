@@ -18,11 +18,17 @@ from newton import (
     slider_crank,
 )
 
-import synthesis.kinematics as kinematics
-from synthesis.errors import LinkageError
-from synthesis.geometry import transform_points, wrap_angle
-from synthesis.kinematics import body_poses, compile_plan, map_chunks, slider_direction, solve
-from synthesis.linkage import Crank, Joint, Link, Linkage
+import linkwright.synthesis.kinematics as kinematics
+from linkwright.synthesis.errors import LinkageError
+from linkwright.synthesis.geometry import transform_points, wrap_angle
+from linkwright.synthesis.kinematics import (
+    body_poses,
+    compile_plan,
+    map_chunks,
+    slider_direction,
+    solve,
+)
+from linkwright.synthesis.linkage import Crank, Joint, Link, Linkage
 
 # Position agreement with closed forms and with the rigid-link invariant, mm
 # (joints are within ~150 mm of the origin, so this is ~1e4 ulp).

@@ -10,7 +10,7 @@ from types import ModuleType
 import numpy as np
 import pytest
 
-from synthesis.layering import (
+from linkwright.synthesis.layering import (
     Below,
     Component,
     Differ,
@@ -171,11 +171,11 @@ def test_the_carriage_keeps_the_guide_above_the_columns_it_passes_over() -> None
     the carriage slides in the guide (fused to the base) over that column. The guide must
     sit above the connector, and the printed parts then do not meet (fabrication's own 3D
     check)."""
-    from fabrication.pipeline import check_angles_deg, collisions, plan_assembly
-    from synthesis.design import FixedBody
-    from synthesis.geometry import Pose
-    from synthesis.linkage import slider_crank_linkage
-    from synthesis.stack import FabParams
+    from linkwright.fabrication.pipeline import check_angles_deg, collisions, plan_assembly
+    from linkwright.synthesis.design import FixedBody
+    from linkwright.synthesis.geometry import Pose
+    from linkwright.synthesis.linkage import slider_crank_linkage
+    from linkwright.synthesis.stack import FabParams
 
     # Crank 20 mm from 40 to 100 deg, coupler 28 mm, the guide 4 mm below the crank's pin,
     # the base's top edge 8 mm below it. (Without the rule, this ordering puts the guide

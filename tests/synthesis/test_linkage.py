@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 from newton import NewtonSolver, fourbar, link_pairs, random_chain, slider_crank
 
-from synthesis.errors import InputError, LinkageError
-from synthesis.geometry import Pose
-from synthesis.kinematics import compile_plan
-from synthesis.linkage import (
+from linkwright.synthesis.errors import InputError, LinkageError
+from linkwright.synthesis.geometry import Pose
+from linkwright.synthesis.kinematics import compile_plan
+from linkwright.synthesis.linkage import (
     LINKAGE_FORMAT,
     MIN_JOINT_SPACING_MM,
     Crank,

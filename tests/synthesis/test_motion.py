@@ -8,11 +8,11 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 
-from synthesis.design import Design
-from synthesis.errors import AssemblyError, LinkageError
-from synthesis.linkage import Linkage, chain_linkage
-from synthesis.motion import crank_sweep_deg, simulate_motion
-from synthesis.render import motion_svg
+from linkwright.synthesis.design import Design
+from linkwright.synthesis.errors import AssemblyError, LinkageError
+from linkwright.synthesis.linkage import Linkage, chain_linkage
+from linkwright.synthesis.motion import crank_sweep_deg, simulate_motion
+from linkwright.synthesis.render import motion_svg
 
 SVG = "{http://www.w3.org/2000/svg}"
 Problem = Callable[[list[float]], tuple[Design, Linkage]]

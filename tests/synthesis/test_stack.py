@@ -11,11 +11,16 @@ import numpy as np
 import pytest
 
 from linkwright import cli
-from synthesis.design import Design, load_design
-from synthesis.errors import InputError
-from synthesis.layering import NoLayeringError, layering_problem, solve_layering, violations
-from synthesis.linkage import Linkage, load_linkage, save_linkage
-from synthesis.stack import (
+from linkwright.synthesis.design import Design, load_design
+from linkwright.synthesis.errors import InputError
+from linkwright.synthesis.layering import (
+    NoLayeringError,
+    layering_problem,
+    solve_layering,
+    violations,
+)
+from linkwright.synthesis.linkage import Linkage, load_linkage, save_linkage
+from linkwright.synthesis.stack import (
     STACK_FILE,
     FabParams,
     Stack,

@@ -14,20 +14,20 @@ import pytest
 import shapely
 
 from linkwright.cli import main
-from synthesis.design import Design, load_design, parse_design
-from synthesis.errors import NoSolutionError
-from synthesis.kinematics import body_poses, compile_plan, slider_direction, solve
-from synthesis.layering import layering_problem, violations
-from synthesis.linkage import Linkage, chain_linkage, load_linkage, series_linkage
-from synthesis.stack import load_stack
-from synthesis.synth.defects import carry
-from synthesis.synth.evaluate import evaluate
-from synthesis.synth.fit import piece_residuals, rigidity_residuals
-from synthesis.synth.mechanisms import MECHANISMS
-from synthesis.synth.problem import make_problem
-from synthesis.synth.run import _pick_layerable, build_linkage, families_for, synthesize
-from synthesis.synth.sampling import Candidates, fit
-from synthesis.synth.sweep import CONSTRAINTS
+from linkwright.synthesis.design import Design, load_design, parse_design
+from linkwright.synthesis.errors import NoSolutionError
+from linkwright.synthesis.kinematics import body_poses, compile_plan, slider_direction, solve
+from linkwright.synthesis.layering import layering_problem, violations
+from linkwright.synthesis.linkage import Linkage, chain_linkage, load_linkage, series_linkage
+from linkwright.synthesis.stack import load_stack
+from linkwright.synthesis.synth.defects import carry
+from linkwright.synthesis.synth.evaluate import evaluate
+from linkwright.synthesis.synth.fit import piece_residuals, rigidity_residuals
+from linkwright.synthesis.synth.mechanisms import MECHANISMS
+from linkwright.synthesis.synth.problem import make_problem
+from linkwright.synthesis.synth.run import _pick_layerable, build_linkage, families_for, synthesize
+from linkwright.synthesis.synth.sampling import Candidates, fit
+from linkwright.synthesis.synth.sweep import CONSTRAINTS
 from tests.signals import STOPS, stop_after
 from tests.synthesis.newton import NewtonSolver, continuation, slider_crank
 
@@ -601,7 +601,7 @@ def test_a_design_edited_during_the_run_is_not_what_is_stored(
 ) -> None:
     """OUT/design.json is the design the linkage was made for, read once at the start,
     even when the user saves an edited design.json while synth runs."""
-    import synthesis.synth.run as run
+    import linkwright.synthesis.synth.run as run
 
     design, src = _three_pose_design_file(tmp_path)
     original = load_design(src)

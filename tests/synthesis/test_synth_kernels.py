@@ -13,25 +13,25 @@ import numpy as np
 import pytest
 import shapely
 
-from synthesis.design import load_design
-from synthesis.geometry import Pose
-from synthesis.kinematics import body_poses, compile_plan, slider_direction, solve
-from synthesis.layering import is_layerable
-from synthesis.linkage import Linkage, chain_linkage, series_linkage
-from synthesis.synth.evaluate import evaluate
-from synthesis.synth.geom import (
+from linkwright.synthesis.design import load_design
+from linkwright.synthesis.geometry import Pose
+from linkwright.synthesis.kinematics import body_poses, compile_plan, slider_direction, solve
+from linkwright.synthesis.layering import is_layerable
+from linkwright.synthesis.linkage import Linkage, chain_linkage, series_linkage
+from linkwright.synthesis.synth.evaluate import evaluate
+from linkwright.synthesis.synth.geom import (
     distance_field,
     field_lower_bound,
     field_upper_bound,
     pack_polygons,
 )
-from synthesis.synth.jit import STALE_CACHE_S, prune_stale_caches
-from synthesis.synth.mechanisms import MECHANISMS
-from synthesis.synth.polygons import inner_point
-from synthesis.synth.problem import END_MARGIN_DEG, make_problem
-from synthesis.synth.sampling import Candidates, sample_candidates
-from synthesis.synth.stepper import place, prepare
-from synthesis.synth.sweep import COLLISION, LAYERING, collision_pass, poses_collide
+from linkwright.synthesis.synth.jit import STALE_CACHE_S, prune_stale_caches
+from linkwright.synthesis.synth.mechanisms import MECHANISMS
+from linkwright.synthesis.synth.polygons import inner_point
+from linkwright.synthesis.synth.problem import END_MARGIN_DEG, make_problem
+from linkwright.synthesis.synth.sampling import Candidates, sample_candidates
+from linkwright.synthesis.synth.stepper import place, prepare
+from linkwright.synthesis.synth.sweep import COLLISION, LAYERING, collision_pass, poses_collide
 from tests.synthesis.newton import slider_crank
 from tests.synthesis.test_synth import _design_from, _random_chain, transform
 

@@ -4,10 +4,10 @@
 
 from __future__ import annotations
 
-from synthesis.synth.mechanisms.base import Family, FamilyArrays, Mechanism
-from synthesis.synth.mechanisms.chain import CHAIN
-from synthesis.synth.mechanisms.series import SERIES
-from synthesis.synth.mechanisms.slider_crank import SLIDER_CRANK
+from linkwright.synthesis.synth.mechanisms.base import Family, FamilyArrays, Mechanism
+from linkwright.synthesis.synth.mechanisms.chain import CHAIN
+from linkwright.synthesis.synth.mechanisms.series import SERIES
+from linkwright.synthesis.synth.mechanisms.slider_crank import SLIDER_CRANK
 
 # By topology; several topologies may share a design.json spelling (`Mechanism.name`).
 MECHANISMS: dict[str, Mechanism] = {m.topology: m for m in (CHAIN, SERIES, SLIDER_CRANK)}

@@ -13,9 +13,9 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from synthesis.geometry import FloatArray, Pose
-from synthesis.kinematics import KinematicPlan, compile_plan
-from synthesis.linkage import Linkage, MechanismName
+from linkwright.synthesis.geometry import FloatArray, Pose
+from linkwright.synthesis.kinematics import KinematicPlan, compile_plan
+from linkwright.synthesis.linkage import Linkage, MechanismName
 
 IntArray = np.ndarray
 

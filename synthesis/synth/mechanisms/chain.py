@@ -9,10 +9,10 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from synthesis.geometry import FloatArray, Pose
-from synthesis.linkage import Linkage, chain_joint_names, chain_linkage
-from synthesis.synth.jit import leaf
-from synthesis.synth.mechanisms.base import DEFECT_CHAIN, Builder, Family, Mechanism
+from linkwright.synthesis.geometry import FloatArray, Pose
+from linkwright.synthesis.linkage import Linkage, chain_joint_names, chain_linkage
+from linkwright.synthesis.synth.jit import leaf
+from linkwright.synthesis.synth.mechanisms.base import DEFECT_CHAIN, Builder, Family, Mechanism
 
 
 def template_of(make: Callable[..., Linkage]) -> Callable[[Sequence[str]], Linkage]:

@@ -14,9 +14,9 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from synthesis.linkage import series_linkage
-from synthesis.synth.mechanisms.base import DEFECT_CHAIN, Mechanism
-from synthesis.synth.mechanisms.chain import CHAIN_TRIES, builder_of, template_of
+from linkwright.synthesis.linkage import series_linkage
+from linkwright.synthesis.synth.mechanisms.base import DEFECT_CHAIN, Mechanism
+from linkwright.synthesis.synth.mechanisms.chain import CHAIN_TRIES, builder_of, template_of
 
 
 def _body_of(joint: str) -> int:

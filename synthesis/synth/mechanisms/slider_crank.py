@@ -8,10 +8,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from synthesis.geometry import FloatArray, Pose
-from synthesis.linkage import Linkage, slider_crank_linkage
-from synthesis.synth.jit import leaf
-from synthesis.synth.mechanisms.base import DEFECT_SLIDER_CRANK, Family, Mechanism
+from linkwright.synthesis.geometry import FloatArray, Pose
+from linkwright.synthesis.linkage import Linkage, slider_crank_linkage
+from linkwright.synthesis.synth.jit import leaf
+from linkwright.synthesis.synth.mechanisms.base import DEFECT_SLIDER_CRANK, Family, Mechanism
 
 
 def _template(body_names: Sequence[str]) -> Linkage:

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.drawn_curves import KINDS, SIZE_MM, drawn_curves, kind_of, write_drawn_set
-from synthesis.path.curve import parse_curve
+from linkwright.synthesis.path.curve import parse_curve
 
 
 def test_the_set_is_reproducible_from_its_seed() -> None:

@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 
 from benchmarks.drawn_curves import drawn_curves
-from synthesis.path.constraints import Scorer
-from synthesis.path.curve import Frame, resample_closed
-from synthesis.path.fourbar import FourBar, grashof_margins
-from synthesis.path.local import LocalSettings, local_search
-from synthesis.path.minimax import distances_and_gradients, minimax_polish
-from synthesis.path.portfolio import PathSettings, synthesize
-from synthesis.path.task import Task
+from linkwright.synthesis.path.constraints import Scorer
+from linkwright.synthesis.path.curve import Frame, resample_closed
+from linkwright.synthesis.path.fourbar import FourBar, grashof_margins
+from linkwright.synthesis.path.local import LocalSettings, local_search
+from linkwright.synthesis.path.minimax import distances_and_gradients, minimax_polish
+from linkwright.synthesis.path.portfolio import PathSettings, synthesize
+from linkwright.synthesis.path.task import Task
 
 KIDNEY = FourBar.from_params([0.0, 0.0, 3.0, 0.5, 1.0, 2.5, 3.0, 4.5], 1)
 TRIANGLE = FourBar.from_params([0.0, 0.0, 3.0, 0.5, 1.0, 2.5, 3.0, 1.5, 2.0], 1)

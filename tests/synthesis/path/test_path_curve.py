@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from linkwright.cli import main
-from synthesis.errors import CurveError
-from synthesis.path.curve import load_curve
+from linkwright.synthesis.errors import CurveError
+from linkwright.synthesis.path.curve import load_curve
 
 GOOD = [[0, 0], [10, 0], [10, 5], [0, 5]]
 

@@ -13,16 +13,25 @@ import numpy as np
 import pytest
 
 from linkwright.cli import main
-from synthesis.design import parse_design
-from synthesis.kinematics import compile_plan, solve
-from synthesis.linkage import load_linkage
-from synthesis.motion import simulate_motion
-from synthesis.path.curve import Curve, save_curve
-from synthesis.path.fourbar import FourBar, grashof_margins, parse_fourbar, transform_params
-from synthesis.path.metric import q_percent
-from synthesis.path.portfolio import PathSettings, proven_bound, synthesize
-from synthesis.path.sampling import feature_indices, feature_samples, squared_exterior_angles
-from synthesis.path.scip_model import (
+from linkwright.synthesis.design import parse_design
+from linkwright.synthesis.kinematics import compile_plan, solve
+from linkwright.synthesis.linkage import load_linkage
+from linkwright.synthesis.motion import simulate_motion
+from linkwright.synthesis.path.curve import Curve, save_curve
+from linkwright.synthesis.path.fourbar import (
+    FourBar,
+    grashof_margins,
+    parse_fourbar,
+    transform_params,
+)
+from linkwright.synthesis.path.metric import q_percent
+from linkwright.synthesis.path.portfolio import PathSettings, proven_bound, synthesize
+from linkwright.synthesis.path.sampling import (
+    feature_indices,
+    feature_samples,
+    squared_exterior_angles,
+)
+from linkwright.synthesis.path.scip_model import (
     AREA_TOLERANCE,
     CONFIGURATIONS,
     add_solution,

@@ -16,18 +16,18 @@ import numpy as np
 import pytest
 
 from linkwright.cli import main
-from synthesis.errors import CurveError
-from synthesis.path.constraints import (
+from linkwright.synthesis.errors import CurveError
+from linkwright.synthesis.path.constraints import (
     in_cyclic_order,
     nearest_approach,
     report,
     violations,
 )
-from synthesis.path.curve import Curve, Frame, load_curve, parse_curve, save_curve
-from synthesis.path.fourbar import FourBar, load_fourbar
-from synthesis.path.portfolio import PathSettings, synthesize
-from synthesis.path.scip_model import add_solution, build_model, solution_values
-from synthesis.path.task import Target, Task, parse_task
+from linkwright.synthesis.path.curve import Curve, Frame, load_curve, parse_curve, save_curve
+from linkwright.synthesis.path.fourbar import FourBar, load_fourbar
+from linkwright.synthesis.path.portfolio import PathSettings, synthesize
+from linkwright.synthesis.path.scip_model import add_solution, build_model, solution_values
+from linkwright.synthesis.path.task import Target, Task, parse_task
 
 GRIPPER = Path(__file__).resolve().parents[3] / "linkwright" / "examples" / "gripper" / "curve.json"
 # A crank-rocker in mm (the test suite's kidney, 20x): crank A at (10, 5), rocker B.
@@ -176,7 +176,7 @@ def test_violations_measure_how_far_each_bound_is_missed() -> None:
 def _normalised(task: Task) -> tuple[Task, Frame, np.ndarray]:
     curve = Curve(np.zeros((0, 2)), "t", task)
     frame = Frame.for_curve(curve)
-    from synthesis.path.fourbar import transform_params
+    from linkwright.synthesis.path.fourbar import transform_params
 
     params = transform_params(KNOWN.params[None], -frame.offset / frame.scale, 1 / frame.scale)[0]
     return task.scaled(frame.offset, frame.scale), frame, params
