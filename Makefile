@@ -36,9 +36,13 @@ lint: $(STAMP)
 types: $(STAMP)
 	$(BIN)/mypy
 
+# Both cores: the suite in two worker processes (pytest-xdist; a test file's tests stay in
+# one worker, so its module fixtures are made once), then the tests marked `alone`, which
+# need the machine to themselves, one at a time.
 unit: kernels
 	.ci/system-deps egl chromium slicer
-	$(BIN)/pytest -q
+	$(BIN)/pytest -q -n 2 --dist loadfile -m "not alone"
+	$(BIN)/pytest -q -m alone || [ $$? -eq 5 ]  # 5: no test is marked alone
 
 # The fuzzing suite's long profile (tests/fuzz/conftest.py); `unit` runs its short one.
 fuzz: kernels

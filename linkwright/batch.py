@@ -510,7 +510,13 @@ def _batch_synth(args: argparse.Namespace) -> int:
     seeds = parse_seeds(args.seeds) if args.seeds else None
     weights = [parse_weight(w) for w in args.weight]
     options = {"samples": args.samples, "jobs": args.jobs}
-    return _run(args, synth_jobs(args.folder, seeds, weights, options))
+    jobs = synth_jobs(args.folder, seeds, weights, options)
+    from linkwright.kernels import ensure_kernels
+
+    # Here, before the workers start: a local cluster's workers share this machine's cache,
+    # so they start warm, and the compile (where the install did not) is said once.
+    ensure_kernels()
+    return _run(args, jobs)
 
 
 def _run(args: argparse.Namespace, jobs: list[Job]) -> int:

@@ -30,6 +30,11 @@ from linkwright.synthesis.path import cli as path_cli
 STAGES = (synthesis_cli, sim_cli, fabrication_cli, rig_cli, pipeline, path_cli, studio_cli, batch)
 
 
+# The commands that run motion synthesis in this process: where the install did not compile
+# its kernels, the first synthesis compiles them all, saying so once.
+KERNEL_COMMANDS = ("synth", "design", "demo")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="linkwright",
@@ -66,6 +71,10 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _handle(args: argparse.Namespace) -> int:
     try:
+        if args.command in KERNEL_COMMANDS:
+            from linkwright.kernels import install_cold_start_hook
+
+            install_cold_start_hook()
         status: int = args.handler(args)
     except LinkwrightError as exc:
         print(f"linkwright {args.command}: {exc}", file=sys.stderr)

@@ -35,6 +35,7 @@ WORKLOAD = (("garbage-truck", 3000), ("sofa-bed", 3000), ("wall-bed", 1500), ("p
 EXAMPLES = Path(__file__).resolve().parent / "examples"
 
 Say = Callable[[str], None]
+_compiling = False  # compile_kernels is running: its own syntheses must not start another
 
 
 def _say_on_stderr(line: str) -> None:
@@ -64,12 +65,25 @@ def compile_notice() -> str:
 def compile_kernels(say: Say | None = None) -> float:
     """Compile every kernel into this process's cache and mark it complete; the seconds it
     took. Already compiled kernels load from the cache, so this is quick when warm."""
+    from linkwright.synthesis.synth import jit
+
+    global _compiling
+    start = time.perf_counter()
+    _compiling = True
+    try:
+        _compile_workload(say, start)
+    finally:
+        _compiling = False
+    seconds = time.perf_counter() - start
+    jit.write_manifest(jit.CACHE, seconds)
+    return seconds
+
+
+def _compile_workload(say: Say | None, start: float) -> None:
     from linkwright.synthesis.design import load_design
     from linkwright.synthesis.errors import NoSolutionError
-    from linkwright.synthesis.synth import jit
     from linkwright.synthesis.synth.run import synthesize
 
-    start = time.perf_counter()
     for name, samples in WORKLOAD:
         design = load_design(EXAMPLES / name / "design.json")
         # A "no answer" still ran every kernel up to the verdict: all the compile needs.
@@ -77,15 +91,22 @@ def compile_kernels(say: Say | None = None) -> float:
             synthesize(design, samples=samples, seed=0, jobs=1)
         if say is not None:
             say(f"  kernels for {name}: {time.perf_counter() - start:.0f} s")
-    seconds = time.perf_counter() - start
-    jit.write_manifest(jit.CACHE, seconds)
-    return seconds
+
+
+def install_cold_start_hook(say: Say | None = _say_on_stderr) -> None:
+    """Have every synthesis of this process compile the kernels first if they are not
+    (`synthesis.synth.run.cold_start_hook`), after its input is read: a bad design is
+    told at once, not after a compile."""
+    from linkwright.synthesis.synth import run
+
+    run.cold_start_hook = lambda: ensure_kernels(say)
 
 
 def ensure_kernels(say: Say | None = _say_on_stderr) -> bool:
     """Compile the kernels if the cache is not complete, first saying so (``say``); True
-    if it compiled. Commands call this before their first synthesis."""
-    if kernels_ready():
+    if it compiled. The commands call this before their first synthesis
+    (`install_cold_start_hook`)."""
+    if _compiling or kernels_ready():
         return False
     if say is not None:
         say(f"linkwright: {compile_notice()}")

@@ -80,6 +80,7 @@ class Board:
         self._worker: Worker | None = None
         self.running: Job | None = None
         self.ready = False  # the worker has loaded the kernels
+        self.compiling: str | None = None  # what the worker is compiling, said once
 
     def start(self) -> None:
         self._loop = asyncio.get_running_loop()
@@ -93,6 +94,10 @@ class Board:
         job_id, event, data = message
         if event == "ready":
             self.ready = True
+            self.compiling = None
+            return
+        if event == "compiling":
+            self.compiling = str(data.get("notice", "compiling the synthesis kernels"))
             return
         job = self.jobs.get(job_id)
         if job is None:

@@ -162,12 +162,17 @@ def create_app(workspace: Path, opened: Path | None = None) -> Starlette:
                 ),
                 "defaults": {"weights": asdict(Weights()), "search": asdict(SearchSettings())},
                 "first_answer": FIRST_ANSWER,
-                # False while the worker loads the compiled kernels (a few seconds; about a
-                # minute once after installing): a job sent meanwhile waits for it.
+                # False while the worker loads the compiled kernels (a second or two): a job
+                # sent meanwhile waits for it. worker_compiling says what it compiles, when
+                # an install did not (once: about a minute and a half).
                 "worker_ready": board.ready,
+                "worker_compiling": board.compiling,
                 "opened": _opened(workspace, opened),
             }
         )
+
+    async def worker(request: Request) -> Response:
+        return JSONResponse({"ready": board.ready, "compiling": board.compiling})
 
     async def example(request: Request) -> Response:
         from linkwright.pipeline import EXAMPLES, bundled_examples
@@ -269,6 +274,7 @@ def create_app(workspace: Path, opened: Path | None = None) -> Starlette:
     routes = [
         Route("/", page),
         Route("/api/session", _guarded(session)),
+        Route("/api/worker", _guarded(worker)),
         Route("/api/examples/{name}", _guarded(example)),
         Route("/api/curves/{name}", _guarded(curve)),
         Route("/api/design/check", _guarded(check_design), methods=["POST"]),

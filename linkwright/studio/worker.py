@@ -21,7 +21,9 @@ from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
 
-# (job id, event, data): event is "progress", "done", "failed"; ("", "ready", {}) once warm.
+# (job id, event, data): event is "progress", "done", "failed"; ("", "compiling", {"notice":
+# text}) before a compile of the kernels (once after an install, if it did not compile
+# them), ("", "ready", {}) once warm.
 Message = tuple[str, str, dict[str, Any]]
 _PARENT_CHECK_S = 1.0
 
@@ -40,6 +42,12 @@ def _serve(requests: Connection, events: Connection, parent: int) -> None:
             events.send(message)
 
     try:
+        from linkwright.kernels import compile_notice, ensure_kernels, kernels_ready
+
+        if not kernels_ready():
+            send(("", "compiling", {"notice": compile_notice()}))
+            log(compile_notice())
+            ensure_kernels(say=None)
         work.warm_up()
     except Exception:
         traceback.print_exc()  # the jobs will say what is wrong

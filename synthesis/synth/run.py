@@ -15,6 +15,7 @@ import os
 import platform
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any, Protocol
 
@@ -27,6 +28,7 @@ from linkwright.synthesis.kinematics import body_poses, solve
 from linkwright.synthesis.layering import LayeringProblem, NoLayeringError, layerable_sweep
 from linkwright.synthesis.linkage import Linkage, MechanismName
 from linkwright.synthesis.stack import FabParams, Stack, hubless_settings, plan_stack
+from linkwright.synthesis.synth import jit
 from linkwright.synthesis.synth.evaluate import evaluate
 from linkwright.synthesis.synth.mechanisms import MECHANISMS, Family
 from linkwright.synthesis.synth.pfo import ELITE, Scored, particle_filter
@@ -39,6 +41,12 @@ from linkwright.synthesis.synth.problem import (
 )
 from linkwright.synthesis.synth.sampling import Candidates, fit, sample_candidates
 from linkwright.synthesis.synth.sweep import CONSTRAINTS, COSTS
+
+# Called before a synthesis whose kernels are not all compiled in the cache (a checkout or
+# an install that did not compile them): the command line sets it to compile them all
+# first, saying so (`linkwright.kernels.ensure_kernels`). A library caller compiles as it
+# goes.
+cold_start_hook: Callable[[], object] | None = None
 
 BLOCK = 2048  # samples per seeded block
 SYNTHESIS_FORMAT = "linkwright/synthesis@1"
@@ -295,6 +303,9 @@ def synthesize(
     design = replace(design, search=search)
     jobs = max(1, jobs or default_jobs())
     check_pose_gaps(design, FabParams().snapped().gap_mm)
+    if cold_start_hook is not None and not jit.is_complete(jit.CACHE):
+        cold_start_hook()
+        start = time.perf_counter()  # the run's times are the run's, not the compile's
     problem = make_problem(design)
     families = families_for(design)
     runs = tuple(_search_family(problem, f, jobs, progress) for f in families)

@@ -19,7 +19,7 @@ from linkwright import cli
 from linkwright.pipeline import DEMO_EXAMPLE, PipelineProgress
 from linkwright.report import LOADED_MARKER, SECTIONS
 from tests.conftest import debian_tool
-from tests.signals import STOPS, stop_after
+from tests.signals import STOP_BOUND_S, STOPS, stop_after
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLE = ROOT / "examples" / "wall-bed" / "design.json"
@@ -277,14 +277,16 @@ def test_ctrl_c_and_sigterm_stop_the_whole_pipeline_at_once(
     tmp_path: Path, signum: int, status: int, word: str
 ) -> None:
     """In the middle of the run (the power shovel's synth, on two threads, takes ~15 s):
-    exit 130 (143) within 2 s, one line, no traceback, no stage's temporary folder left."""
+    exit 130 (143) at once, one line, no traceback, no stage's temporary folder left."""
     out = tmp_path / "out"
     argv = ["design", str(ROOT / "examples" / "power-shovel" / "design.json"), "-o", str(out)]
-    returncode, err, took = stop_after([*argv, "--jobs", "2", "--no-render"], signum, 5.0)
+    # 1 s after it holds OUT: the design read, synth under way
+    argv = [*argv, "--jobs", "2", "--no-render"]
+    returncode, err, took = stop_after(argv, signum, 1.0, working_in=out)
     assert returncode == status, err
-    assert took < 2.0, took
+    assert took < STOP_BOUND_S, took
     assert "Traceback" not in err and err.strip().endswith(word), err
-    assert not out.exists() or not [p for p in out.iterdir() if p.name.startswith(".")]
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]
 
 
 def test_key_poses_nearer_than_the_printing_gap_stop_design_before_it_writes(

@@ -1,5 +1,7 @@
-"""The wheel is whole: built from this checkout, installed in a fresh venv outside it,
-`linkwright demo` runs there on the examples the wheel carries."""
+"""The wheel is whole: built from this checkout, installed in a fresh venv outside it, it
+puts `linkwright` alone at the top of site-packages, carries its compiled kernels (so the
+first `linkwright demo` there, with an empty cache, compiles nothing and writes nothing into
+site-packages), and runs on the examples it carries."""
 
 from __future__ import annotations
 
@@ -12,6 +14,19 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
+_LIST_FILES = (
+    "from importlib.metadata import distribution; "
+    "print(*(f.as_posix() for f in distribution('linkwright').files))"
+)
+
+
+def _tree(folder: Path) -> dict[str, tuple[int, int]]:
+    """Every file under ``folder`` with its size and modification time (ns)."""
+    return {
+        str(p.relative_to(folder)): (p.stat().st_size, p.stat().st_mtime_ns)
+        for p in folder.rglob("*")
+        if p.is_file() and "__pycache__" not in p.parts
+    }
 
 
 @pytest.mark.slow
@@ -38,9 +53,11 @@ def test_the_installed_wheel_runs_the_demo(tmp_path: Path) -> None:
     work = tmp_path / "elsewhere"
     work.mkdir()
 
-    # The installed kernels compile once (about a minute) into a cache of this test's own:
-    # numba keys its cache by the source files' paths, and each run's venv is a new one.
-    env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path / "cache")}
+    # An empty cache of this test's own: the wheel's compiled kernels are copied into it.
+    cache = tmp_path / "cache"
+    env = {**os.environ, "XDG_CACHE_HOME": str(cache)}
+    for name in ("NUMBA_CACHE_DIR", "LINKWRIGHT_KERNEL_CACHE", "NUMBA_CPU_NAME"):
+        env.pop(name, None)
 
     def linkwright(*argv: str) -> subprocess.CompletedProcess[str]:
         return subprocess.run(
@@ -59,6 +76,21 @@ def test_the_installed_wheel_runs_the_demo(tmp_path: Path) -> None:
         text=True,
     ).stdout.strip()
     assert Path(where).is_relative_to(venv), where
+    # One import name: the distribution's files all sit under linkwright/ (and its
+    # dist-info, and the console script outside site-packages).
+    files = subprocess.run(
+        [str(python), "-c", _LIST_FILES], check=True, capture_output=True, text=True, cwd=work
+    ).stdout.split()
+    top = {f.split("/")[0] for f in files if not f.startswith("..")}
+    assert top == {"linkwright", "linkwright-0.1.0.dist-info"}, top
+    assert "linkwright/synthesis/synth/_compiled/manifest.json" in files
+    for generic in ("synthesis", "sim", "rig", "fabrication"):
+        found = subprocess.run(
+            [str(python), "-c", f"import {generic}"], cwd=work, capture_output=True, text=True
+        )
+        assert found.returncode != 0, f"`import {generic}` works: a top-level package"
+    installed = Path(where).parent
+    before = _tree(installed)
     # The studio's page ships whole: every file of its static folder.
     static = Path(where).parent / "studio" / "static"
     shipped = {p.name for p in static.iterdir()}
@@ -71,5 +103,10 @@ def test_the_installed_wheel_runs_the_demo(tmp_path: Path) -> None:
     )
     demo = linkwright("demo", "-o", "demo", "--samples", "300", "--jobs", "1", "--no-render")
     assert demo.returncode == 0, demo.stderr
+    # Warm from the first run: the kernels came with the wheel, and site-packages is only
+    # read (it may be read-only).
+    assert "compiling" not in demo.stderr, demo.stderr
+    assert list(cache.glob("linkwright/numba-*/manifest.json")), list(cache.rglob("*"))[:5]
+    assert _tree(installed) == before
     assert (work / "demo" / "report.html").is_file()
     assert (work / "demo" / "linkage.json").is_file()

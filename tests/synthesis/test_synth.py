@@ -28,7 +28,7 @@ from linkwright.synthesis.synth.problem import make_problem
 from linkwright.synthesis.synth.run import _pick_layerable, build_linkage, families_for, synthesize
 from linkwright.synthesis.synth.sampling import Candidates, fit
 from linkwright.synthesis.synth.sweep import CONSTRAINTS
-from tests.signals import STOPS, stop_after
+from tests.signals import STOP_BOUND_S, STOPS, stop_after
 from tests.synthesis.newton import NewtonSolver, continuation, slider_crank
 
 SQUARE = [[-5.0, -5.0], [5.0, -5.0], [5.0, 5.0], [-5.0, 5.0]]  # d = 10 mm
@@ -752,9 +752,9 @@ def test_a_key_pose_nearer_a_fixed_body_than_the_printing_gap_is_exit_2(
 def test_ctrl_c_and_sigterm_stop_a_threaded_synth_at_once(
     tmp_path: Path, signum: int, status: int, word: str
 ) -> None:
-    """SIGINT (or SIGTERM) in the middle of sampling on two threads: exit 130 (143) within
-    2 s, one line, no traceback, no output folder (issue 15's "has not exited after 150 s",
-    and SIGTERM "reported as Ctrl-C")."""
+    """SIGINT (or SIGTERM) in the middle of sampling on two threads: exit 130 (143) at once,
+    one line, no traceback, nothing written (issue 15's "has not exited after 150 s", and
+    SIGTERM "reported as Ctrl-C")."""
     # The kernels compiled (and cached on disk) first: a Ctrl-C during the first-run
     # compile is also heard (`synthesis.synth.threads`), but may take longer than 2 s.
     linkage, angles = _random_chain(5, 3, 70.0)
@@ -762,9 +762,9 @@ def test_ctrl_c_and_sigterm_stop_a_threaded_synth_at_once(
     out = tmp_path / "out"
     example = Path(__file__).parents[2] / "examples" / "power-shovel" / "design.json"
     argv = ["synth", str(example), "-o", str(out), "--jobs", "2"]
-    # 4 s: imports, the kernels loaded, sampling under way (a run takes ~15 s)
-    returncode, err, took = stop_after(argv, signum, 4.0)
+    # 1 s after it holds OUT: the kernels loaded, sampling under way (a run takes ~15 s)
+    returncode, err, took = stop_after(argv, signum, 1.0, working_in=out)
     assert returncode == status, err
-    assert took < 2.0, took
+    assert took < STOP_BOUND_S, took
     assert "Traceback" not in err and err.strip().endswith(word), err
-    assert not out.exists()
+    assert list(out.iterdir()) == []

@@ -913,6 +913,7 @@ async function startJob(body, extra = {}) {
   app.job = job;
   showProgress(kind, { stage: "starting", fraction: 0, elapsed_s: 0 });
   renderButtons();
+  watchWorker(); // a worker restarted by a cancel, or still warming: say what it does
   job.follower = followJob(job.id, {
     progress: (p) => {
       // Each stage reports its own fields: keep the last known value of every one.
@@ -923,6 +924,49 @@ async function startJob(body, extra = {}) {
     failed: (f) => finishJob(job, "failed", f),
     cancelled: () => finishJob(job, "cancelled"),
   });
+}
+
+/**
+ * Until the worker is warm, ask it how it stands once a second: the status bar, and a job
+ * that waits for it, say what it does (a compile of the kernels, once after an install
+ * that did not compile them, takes a minute and a half), with the job's clock running.
+ */
+async function watchWorker() {
+  if (app.watchingWorker) return;
+  app.watchingWorker = true;
+  try {
+    await followWorker();
+  } finally {
+    app.watchingWorker = false;
+  }
+}
+
+async function followWorker() {
+  for (;;) {
+    let worker;
+    try {
+      worker = await get("/api/worker");
+    } catch {
+      return;
+    }
+    app.worker = worker;
+    const job = app.job;
+    const waiting = job && job.state === "running" && !job.progress;
+    if (worker.ready) {
+      if (statusByMode.motion.startsWith("worker:")) status("", "motion");
+      return;
+    }
+    const doing = worker.compiling ? `${worker.compiling}` : "loading the synthesis kernels";
+    status(`worker: ${doing}`, "motion");
+    if (waiting) {
+      showProgress(job.kind, {
+        stage: worker.compiling ? "compiling the kernels (once)" : "loading the kernels",
+        elapsed_s: (performance.now() - job.started) / 1000,
+      });
+      $(job.kind === "path" ? "path-progress-stage" : "progress-stage").title = doing;
+    }
+    await new Promise((resolve) => setTimeout(resolve, 1000));
+  }
 }
 
 function showProgress(kind, p) {
@@ -1606,6 +1650,7 @@ async function init() {
     return;
   }
   app.session = session;
+  if (!session.worker_ready) watchWorker();
   $("session-info").textContent = `v${session.version ?? "?"} · workspace ${session.workspace ?? "?"}`;
   $("session-info").title = session.workspace ?? "";
   const examples = $("example");

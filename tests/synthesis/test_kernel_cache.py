@@ -1,0 +1,137 @@
+"""The compiled kernels' cache (`synthesis.synth.jit`, `linkwright.kernels`): what the
+set-up compiles covers every synthesis, a wheel's compiled kernels are adopted whole and
+only when they fit, and a cold command says it compiles before it does."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from linkwright.synthesis.synth import jit
+
+ROOT = Path(__file__).resolve().parents[2]
+
+# Counts numba's compiles while every bundled design is synthesized briefly, in a process
+# of its own whose cache is the one the set-up (`make kernels`) completed.
+_COUNT_COMPILES = """
+import json, sys
+from numba.core import event
+compiled = []
+class Listener(event.Listener):
+    def on_start(self, ev): pass
+    def on_end(self, ev): compiled.append(ev.data["dispatcher"].py_func.__qualname__)
+event.register("numba:compile", Listener())
+from linkwright.kernels import EXAMPLES
+from linkwright.pipeline import bundled_examples
+from linkwright.synthesis.design import load_design
+from linkwright.synthesis.errors import NoSolutionError
+from linkwright.synthesis.synth.run import synthesize
+for name in bundled_examples():
+    try:
+        synthesize(load_design(EXAMPLES / name / "design.json"), samples=2500, jobs=2)
+    except NoSolutionError:
+        pass
+print(json.dumps(sorted(set(compiled))))
+"""
+
+
+def _complete_cache(tmp_path: Path) -> Path:
+    """A copy of this process's complete cache (the set-up compiled it)."""
+    if not jit.is_complete(jit.CACHE):
+        pytest.fail(f"{jit.CACHE} is not complete: run `make kernels` (make test does)")
+    copy = tmp_path / "cache"
+    shutil.copytree(jit.CACHE, copy)
+    return copy
+
+
+@pytest.mark.slow
+def test_the_compiled_kernels_cover_every_bundled_design(tmp_path: Path) -> None:
+    env = {**os.environ, "LINKWRIGHT_KERNEL_CACHE": str(_complete_cache(tmp_path))}
+    ran = subprocess.run(
+        [sys.executable, "-c", _COUNT_COMPILES], env=env, capture_output=True, text=True
+    )
+    assert ran.returncode == 0, ran.stderr
+    assert json.loads(ran.stdout.splitlines()[-1]) == []
+
+
+def test_a_packaged_cache_is_adopted_whole_and_only_when_it_fits(tmp_path: Path) -> None:
+    packaged = tmp_path / "packaged"
+    (packaged / "sweep").mkdir(parents=True)
+    (packaged / "sweep" / "kernel-1.py311.nbi").write_bytes(b"index")
+    (packaged / "sweep" / "kernel-1.py311.1.nbc").write_bytes(b"code")
+    manifest = {**jit.expected_manifest(), "numba": "0.0.1"}  # another numba's
+    (packaged / jit.MANIFEST).write_text(json.dumps(manifest))
+    root = tmp_path / "user"
+    assert not jit.adopt_packaged(root, packaged)
+    assert not root.exists()
+
+    (packaged / jit.MANIFEST).write_text(json.dumps(jit.expected_manifest()))
+    assert jit.adopt_packaged(root, packaged)
+    assert (root / "sweep" / "kernel-1.py311.1.nbc").read_bytes() == b"code"
+    assert jit.is_complete(root)
+    # Complete already: left alone.
+    (root / "sweep" / "kernel-1.py311.1.nbc").write_bytes(b"mine")
+    assert not jit.adopt_packaged(root, packaged)
+    assert (root / "sweep" / "kernel-1.py311.1.nbc").read_bytes() == b"mine"
+
+
+def test_a_manifest_of_other_sources_is_not_complete(tmp_path: Path) -> None:
+    jit.write_manifest(tmp_path, 1.0)
+    assert jit.is_complete(tmp_path)
+    manifest = json.loads((tmp_path / jit.MANIFEST).read_text())
+    (tmp_path / jit.MANIFEST).write_text(json.dumps({**manifest, "sources": "0" * 16}))
+    assert not jit.is_complete(tmp_path)
+
+
+@pytest.mark.slow
+def test_a_cold_synth_says_it_compiles_once_and_a_bad_design_is_told_first(
+    tmp_path: Path,
+) -> None:
+    # Every kernel is in the cache but the mark of a complete one: the "compile" loads them.
+    cache = _complete_cache(tmp_path)
+    (cache / jit.MANIFEST).unlink()
+    env = {**os.environ, "LINKWRIGHT_KERNEL_CACHE": str(cache)}
+    linkwright = [sys.executable, "-m", "linkwright"]
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"format": "linkwright/design@1"}')
+    told = subprocess.run(
+        [*linkwright, "synth", str(bad), "-o", str(tmp_path / "bad")],
+        env=env,
+        capture_output=True,
+        text=True,
+    )
+    assert told.returncode == 2
+    assert "compiling" not in told.stderr and "name: required key is missing" in told.stderr
+
+    design = ROOT / "examples" / "folding-table" / "design.json"
+    argv = [*linkwright, "synth", str(design), "-o", str(tmp_path / "out"), "--samples", "2000"]
+    cold = subprocess.run(argv, env=env, capture_output=True, text=True)
+    assert cold.returncode == 0, cold.stderr
+    assert cold.stderr.count("compiling the synthesis kernels") == 1, cold.stderr
+    assert "this happens once" in cold.stderr
+    assert jit.is_complete(cache)
+    warm = subprocess.run(argv, env=env, capture_output=True, text=True)
+    assert warm.returncode == 0, warm.stderr
+    assert "compiling" not in warm.stderr
+
+
+def test_the_cache_holds_code_for_any_cpu_of_the_platform() -> None:
+    """Every entry of the set-up's cache is keyed (and so compiled) for numba's generic CPU
+    with no extra features, not this machine's model: a wheel built on one CPU is warm on
+    another."""
+    import pickle
+
+    indexes = sorted(jit.CACHE.rglob("*.nbi"))
+    assert len(indexes) > 50, indexes  # the kernels of every module
+    for index in indexes:
+        with index.open("rb") as f:
+            pickle.load(f)  # numba's version
+            _stamp, overloads = pickle.loads(f.read())
+        for _signature, (_triple, cpu, features), _hashes in overloads:
+            assert (cpu, features) == ("generic", ""), index
