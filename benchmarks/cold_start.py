@@ -34,7 +34,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from original_designs import CPP, DESIGNS, ORDER  # noqa: E402
+from original_designs import CPP, DESIGNS, ORDER
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -80,12 +80,17 @@ def _install(tmp: Path) -> tuple[Path, float]:
 def _design_file(name: str, folder: Path, env: dict[str, str], linkwright: Path) -> Path:
     """The original design as a design.json at original_designs.py's 10k setting."""
     imported = folder / f"{name}.json"
-    _timed([str(linkwright), "import", str(DESIGNS / f"{name}.xml"), "-o", str(imported)],
-           env, folder)
+    _timed(
+        [str(linkwright), "import", str(DESIGNS / f"{name}.xml"), "-o", str(imported)], env, folder
+    )
     design = json.loads(imported.read_text())
     design["mechanism"] = "auto"
-    design["search"] = {**design.get("search", {}), "samples": 10_000, "iterations": 10,
-                        "particles": 100}
+    design["search"] = {
+        **design.get("search", {}),
+        "samples": 10_000,
+        "iterations": 10,
+        "particles": 100,
+    }
     imported.write_text(json.dumps(design))
     return imported
 
@@ -120,8 +125,10 @@ def main() -> None:
         compiled = "compiling" in cold_err
         print(f"\nThe cold demo compiled kernels: {'yes' if compiled else 'no'}.\n")
 
-        print("| design | C++ s (one core) | linkwright in-process s | linkwright process s "
-              "| process / C++ |")
+        print(
+            "| design | C++ s (one core) | linkwright in-process s | linkwright process s "
+            "| process / C++ |"
+        )
         print("|---|---|---|---|---|")
         for name in args.designs:
             design = _design_file(name, work, env, linkwright)
