@@ -33,8 +33,9 @@ import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from original_designs import CPP, DESIGNS, ORDER
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from benchmarks.original_designs import CPP, DESIGNS, ORDER
 
 ROOT = Path(__file__).resolve().parents[1]
 
