@@ -547,6 +547,7 @@ def test_a_design_on_the_command_line_opens_in_the_sketch(page: Page, tmp_path: 
         expect(page.locator(tid("check-status"))).to_have_attribute("data-state", "ok")
         expect(page.locator(tid("results"))).to_be_hidden()
     finally:
+        page.goto("about:blank")  # the page stops asking this server before it goes
         stopped(server)
 
 
@@ -620,4 +621,5 @@ def test_a_folder_on_the_command_line_shows_its_candidate(
         answer = page.request.get(server.url + href.lstrip("/"))
         assert answer.ok and "<html" in answer.text().lower()
     finally:
+        page.goto("about:blank")  # the page stops asking this server before it goes
         stopped(server)

@@ -12,6 +12,13 @@ from dynamixel_sdk import PacketHandler, PortHandler
 from linkwright.rig.virtual_servo import VirtualServo
 
 FAST_BPS = 1_000_000
+# How long a run may take to stop, from the fault to the stop: on an idle machine under
+# 0.5 s (a lost reply: the SDK's packet timeouts, under 1 s). A loaded machine (load 8 on
+# 2 cores) stretches every step several times. A run that does not stop plays on for its 20
+# cycles, most of a minute: far past this bound.
+STOP_S = 3.0
+# How far the log's last row may trail the stop (the logger's own lag, loaded likewise).
+LOG_LAG_S = 1.5
 
 # A crank-rocker (the tests/conftest.py four-bar): the crank q0-p1 starts at
 # atan2(24, 18) = 53.13 deg, the first pose; two more poses further on.

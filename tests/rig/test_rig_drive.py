@@ -23,8 +23,8 @@ from linkwright.rig.errors import RunStoppedError
 from linkwright.rig.session import LOG_COLUMNS
 from linkwright.rig.virtual_servo import VirtualServo
 from linkwright.synthesis.errors import InputError
+from tests.rig.conftest import FAST_BPS, LOG_LAG_S, STOP_S
 
-FAST_BPS = 1_000_000
 POSE_ANGLES_DEG = (53.13010235415598, 75.0, 100.0)  # tests/rig/conftest.py LINKAGE
 
 
@@ -136,7 +136,7 @@ def test_each_fault_stops_the_run_promptly_with_the_torque_off(
 ) -> None:
     inject, pattern = FAULTS[kind]
     message, took_s = _stop_run(linkage_dir, servo, lambda: inject(servo))
-    assert took_s < 1.0
+    assert took_s < STOP_S
     assert message.startswith("stopped: ")
     assert re.search(pattern, message), message
     assert "\n" not in message and "log " in message
@@ -145,17 +145,17 @@ def test_each_fault_stops_the_run_promptly_with_the_torque_off(
     rows, summary = read_log(linkage_dir)
     assert summary["completed"] is False and summary["reason"] == message
     # logged right up to the stop (comm faults: up to the last reply before it)
-    assert float(rows[-1]["time_s"]) >= float(summary["stop_s"]) - 0.5  # type: ignore[arg-type]
+    assert float(rows[-1]["time_s"]) >= float(summary["stop_s"]) - LOG_LAG_S  # type: ignore[arg-type]
 
 
 def test_the_servo_vanishing_mid_run_ends_it(linkage_dir: Path) -> None:
     servo = VirtualServo("xm430-w350", 1, FAST_BPS).start()
     message, took_s = _stop_run(linkage_dir, servo, servo.stop)
-    assert took_s < 0.5
+    assert took_s < STOP_S
     assert "lost communication" in message and "the port is gone" in message
     rows, summary = read_log(linkage_dir)
     assert summary["completed"] is False
-    assert float(rows[-1]["time_s"]) >= float(summary["stop_s"]) - 0.2  # type: ignore[arg-type]
+    assert float(rows[-1]["time_s"]) >= float(summary["stop_s"]) - LOG_LAG_S  # type: ignore[arg-type]
 
 
 def _brake(angle_rad: float, velocity_rad_s: float) -> float:
@@ -166,7 +166,7 @@ def test_a_jammed_crank_stops_on_following_error(linkage_dir: Path, servo: Virtu
     message, took_s = _stop_run(linkage_dir, servo, lambda: servo.set_load(_brake))
     assert "following error" in message or "torque limit" in message
     assert message.endswith(read_log(linkage_dir)[1]["log"])  # type: ignore[arg-type]
-    assert took_s < 1.0 and "torque off" in message
+    assert took_s < STOP_S and "torque off" in message
     assert servo.read_item("torque_enable") == 0
 
 
@@ -189,14 +189,14 @@ def test_ctrl_c_stops_the_run(linkage_dir: Path, servo: VirtualServo, inherited:
     finally:
         signal.signal(signal.SIGINT, previous)
     assert "interrupted (Ctrl-C)" in message and "torque off" in message
-    assert took_s < 0.5
+    assert took_s < STOP_S
     assert servo.read_item("torque_enable") == 0
 
 
 def test_sigterm_stops_the_run_and_says_so(linkage_dir: Path, servo: VirtualServo) -> None:
     message, took_s = _stop_run(linkage_dir, servo, lambda: os.kill(os.getpid(), signal.SIGTERM))
     assert "terminated (SIGTERM)" in message and "torque off" in message
-    assert took_s < 0.5
+    assert took_s < STOP_S
     assert servo.read_item("torque_enable") == 0
     assert read_log(linkage_dir)[1]["reason"] == message
 

@@ -51,7 +51,7 @@ def test_home_here_zeroes_the_present_position(servo: VirtualServo) -> None:
         dxl.set_torque(True)
         dxl.write("profile_velocity", 100)
         dxl.write("goal_position", 3000)
-        deadline = time.monotonic() + 3.0
+        deadline = time.monotonic() + 10.0  # about a second: a loaded machine's margin
         while abs(dxl.read("present_position") - 3000) > 20 or dxl.read("moving"):
             assert time.monotonic() < deadline
         dxl.set_torque(False)

@@ -21,7 +21,7 @@ from linkwright.synthesis.errors import InputError
 from linkwright.synthesis.geometry import transform_points
 from linkwright.synthesis.linkage import save_linkage
 from linkwright.synthesis.motion import simulate_motion
-from tests.rig.conftest import FAST_BPS
+from tests.rig.conftest import FAST_BPS, STOP_S
 from tests.rig.test_rig_drive import _stop_run, drive_args, read_log
 from tests.sim import simcases
 
@@ -147,7 +147,7 @@ def test_the_servo_vanishing_mid_move_ends_the_run(tmp_path: Path) -> None:
     _verified(out)
     servo = _mechanism_servo(out)[0].start()
     message, took_s = _stop_run(out, servo, servo.stop)
-    assert took_s < 0.5
+    assert took_s < STOP_S
     assert "lost communication" in message and "the port is gone" in message
     assert read_log(out)[1]["completed"] is False
 

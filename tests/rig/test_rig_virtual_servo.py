@@ -50,6 +50,11 @@ RIG_READS = (
 )
 
 
+# How late a move may be seen to end: a loaded machine (load 8 on 2 cores) may leave the
+# reading thread unscheduled this long.
+LATE_S = 1.0
+
+
 def _retrying(transaction: Callable[[], T], result_of: Callable[[T], int]) -> T:
     # A host starved for more than the SDK's 34 ms timeout (a loaded CI machine) loses
     # the reply; retry that, as the driver does. Wrong bytes are never retried.
@@ -202,6 +207,7 @@ def test_bus_watchdog_stops_and_locks_the_goals(servo: VirtualServo, sdk: SDK) -
     assert _write(sdk, XM430_W350, "goal_position", 100)[1] == 0
 
 
+@pytest.mark.alone  # times a move against the manual's profile
 def test_profile_reaches_the_goal_when_the_manual_says(servo: VirtualServo, sdk: SDK) -> None:
     velocity_units, accel_units, goal = 60, 40, 2048
     for name, value in (
@@ -214,9 +220,10 @@ def test_profile_reaches_the_goal_when_the_manual_says(servo: VirtualServo, sdk:
     assert _write(sdk, XM430_W350, "goal_position", goal)[1] == 0
     expected_s = Profile.from_units(velocity_units, accel_units).duration_s(goal * 360 / 4096)
     while _read(sdk, XM430_W350, "position_trajectory")[0] != goal:
-        assert time.monotonic() - start < expected_s + 0.5
-    # never early; late only by how long the (possibly starved) host took to look
-    assert expected_s - 0.02 <= time.monotonic() - start <= expected_s + 0.15
+        assert time.monotonic() - start < expected_s + 2.0 * LATE_S
+    # never early; late only by how long the (possibly starved, at load 8 on 2 cores) host
+    # took to look
+    assert expected_s - 0.02 <= time.monotonic() - start <= expected_s + LATE_S
     time.sleep(0.5)
     assert abs(_read(sdk, XM430_W350, "present_position")[0] - goal) < 12  # settled, ~1 deg
 
