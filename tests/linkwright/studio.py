@@ -69,10 +69,11 @@ class Studio:
         return events[-1]
 
 
-def start_studio(workspace: Path, *args: str) -> Studio:
+def start_studio(workspace: Path, *args: str, env: dict[str, str] | None = None) -> Studio:
     """``linkwright studio`` on a free port (unless ``args`` name one); its URL is the first
-    line it prints, and it must answer at once (it listens before printing it)."""
-    env = {**os.environ, "MUJOCO_GL": "egl", "PYTHONUNBUFFERED": "1"}
+    line it prints, and it must answer at once (it listens before printing it). ``env``:
+    more environment variables."""
+    env = {**os.environ, "MUJOCO_GL": "egl", "PYTHONUNBUFFERED": "1", **(env or {})}
     workspace.parent.mkdir(parents=True, exist_ok=True)
     log = (workspace.parent / f"{workspace.name}.stderr").open("w")
     if "--port" not in args:

@@ -5,6 +5,7 @@ at a time, a cancel that kills the worker, and a clean Ctrl-C."""
 from __future__ import annotations
 
 import json
+import shutil
 import socket
 import time
 from collections.abc import Iterator
@@ -315,3 +316,37 @@ def test_a_bad_file_on_the_command_line_is_exit_2(tmp_path: Path) -> None:
     assert done.returncode == 2
     assert str(bad) in done.stderr
     assert done.stdout == ""
+
+
+@pytest.mark.slow
+def test_a_worker_that_must_compile_says_so_until_it_is_ready(tmp_path: Path) -> None:
+    """A cache whose kernels are all there but the mark of a complete one: the worker runs
+    the compile (here only loads), and /api/worker and the session say what it does until
+    it is warm, and the terminal says it too."""
+    from linkwright.synthesis.synth import jit
+
+    assert jit.is_complete(jit.CACHE), "run `make kernels` (make test does)"
+    cache = tmp_path / "cache"
+    shutil.copytree(jit.CACHE, cache)
+    (cache / jit.MANIFEST).unlink()
+    server = start_studio(tmp_path / "w", env={"LINKWRIGHT_KERNEL_CACHE": str(cache)})
+    try:
+        seen = []
+        deadline = time.monotonic() + 300.0  # the compile's loads, at load 8 on 2 cores
+        while time.monotonic() < deadline:
+            status, worker = server.call("GET", "/api/worker")
+            assert status == 200
+            seen.append(worker)
+            if worker["ready"]:
+                break
+            time.sleep(0.05)
+        compiling = [w["compiling"] for w in seen if w["compiling"]]
+        assert compiling and "compiling the synthesis kernels" in compiling[0], seen[-3:]
+        assert "once" in compiling[0] and str(cache) in compiling[0]
+        assert seen[-1] == {"ready": True, "compiling": None}
+        session = server.call("GET", "/api/session")[1]
+        assert session["worker_ready"] is True and session["worker_compiling"] is None
+        assert jit.is_complete(cache)
+        assert "compiling the synthesis kernels" in server.log.read_text()
+    finally:
+        stop_studio(server)
