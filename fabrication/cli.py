@@ -8,8 +8,8 @@ import sys
 from typing import Any
 
 from linkwright.synthesis.errors import InputError
+from linkwright.synthesis.fab_params import FabParams, ParamError
 from linkwright.synthesis.fileio import folder_lock
-from linkwright.synthesis.stack import FabParams, ParamError
 
 # Crank angles the fabrication check may step through: a tenth of a degree over a turn.
 MAX_CHECK_ANGLES = 3600

@@ -14,8 +14,7 @@ import numpy as np
 from manifold3d import CrossSection, Manifold, OpType
 from numpy.typing import ArrayLike
 
-from linkwright.synthesis.geometry import FloatArray
-from linkwright.synthesis.stack import (
+from linkwright.synthesis.fab_params import (
     HORN_BOLT_CLEARANCE_MM,
     HORN_BOLTS,
     HORN_BOSS_CLEARANCE_MM,
@@ -24,6 +23,7 @@ from linkwright.synthesis.stack import (
     HORN_SCREW_HEAD_MM,
     FabParams,
 )
+from linkwright.synthesis.geometry import FloatArray
 
 # Solids meant to fuse overlap by this much, so the union never leaves a zero-thickness seam.
 FUSE_MM = 0.05

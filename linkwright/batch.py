@@ -25,9 +25,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from linkwright.synthesis.design import MAX_SEED
 from linkwright.synthesis.errors import MAX_JOBS, InputError, LinkwrightError, check_option
 from linkwright.synthesis.fileio import finite_json, write_text_atomic
+from linkwright.synthesis.limits import MAX_SEED
 
 RESULTS = "results.jsonl"
 SUMMARY = "summary.md"
@@ -477,7 +477,7 @@ def _common(args: argparse.Namespace) -> None:
 
 def _batch_path(args: argparse.Namespace) -> int:
     from linkwright.synthesis.path.cli import MAX_TIME_LIMIT_S
-    from linkwright.synthesis.path.portfolio import COUPLERS, METHODS
+    from linkwright.synthesis.path.options import COUPLERS, METHODS
 
     _common(args)
     check_option("--time-limit", args.time_limit, 0.1, MAX_TIME_LIMIT_S)
@@ -503,7 +503,7 @@ def _batch_path(args: argparse.Namespace) -> int:
 
 
 def _batch_synth(args: argparse.Namespace) -> int:
-    from linkwright.synthesis.design import MAX_SAMPLES
+    from linkwright.synthesis.limits import MAX_SAMPLES
 
     _common(args)
     check_option("--samples", args.samples, 1, MAX_SAMPLES)

@@ -15,8 +15,9 @@ import threading
 import traceback
 from collections.abc import Sequence
 from types import FrameType
+from typing import Any
 
-from linkwright import __version__, batch, pipeline
+from linkwright import batch, pipeline
 from linkwright.fabrication import cli as fabrication_cli
 from linkwright.rig import cli as rig_cli
 from linkwright.sim import cli as sim_cli
@@ -26,8 +27,21 @@ from linkwright.synthesis.errors import LinkwrightError, Terminated
 from linkwright.synthesis.path import cli as path_cli
 
 # Each stage's command line, in the order of the pipeline; each adds its subcommands
-# with ``register(subparsers)``.
+# with ``register(subparsers)``. Registering imports nothing heavy (numpy, MuJoCo,
+# trimesh, numba, ...): each handler imports its stage when it runs, so that ``--help``
+# is quick (tests/linkwright/test_light_start.py, benchmarks/light_start.py).
 STAGES = (synthesis_cli, sim_cli, fabrication_cli, rig_cli, pipeline, path_cli, studio_cli, batch)
+
+
+class _VersionAction(argparse._VersionAction):
+    """``--version``, reading the installed version only when asked (importlib.metadata
+    is a noticeable part of a ``--help``)."""
+
+    def __call__(self, parser: argparse.ArgumentParser, *args: Any, **kwargs: Any) -> None:
+        from linkwright import __version__
+
+        self.version = f"linkwright {__version__}"
+        super().__call__(parser, *args, **kwargs)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -36,7 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="From a sketch of rigid bodies and key poses to a printed, "
         "servo-driven planar linkage.",
     )
-    parser.add_argument("--version", action="version", version=f"linkwright {__version__}")
+    parser.add_argument("--version", action=_VersionAction)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
     for stage in STAGES:

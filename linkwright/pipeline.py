@@ -15,13 +15,16 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
-from linkwright.report import ReportInput, StageOutcome, build_report, part_pictures
 from linkwright.synthesis.cli import check_synth_options
-from linkwright.synthesis.design import read_design
 from linkwright.synthesis.errors import InputError, LinkwrightError
 from linkwright.synthesis.fileio import check_output_folder, folder_lock, write_text_atomic
+
+# The stages and the report (numpy, MuJoCo, trimesh) are imported by `run_design` when it
+# runs: building the parser, and ``--help``, stays light.
+if TYPE_CHECKING:
+    from linkwright.report import StageOutcome
 
 STAGES = ("synth", "verify", "fabricate")
 # Share of the whole run's progress bar per stage (synth dominates; see benchmarks).
@@ -135,9 +138,11 @@ def run_design(
     Raises `StageFailedError` (after writing a report that names the failed stage) when a
     stage's answer is no; a bad design file raises its `InputError` before anything runs.
     """
+    from linkwright.report import ReportInput, StageOutcome, build_report, part_pictures
     from linkwright.sim.servo import get_servo
     from linkwright.sim.stage import write_verification
     from linkwright.sim.verify import VerifySettings, verify_folder
+    from linkwright.synthesis.design import read_design
     from linkwright.synthesis.stack import FabParams
     from linkwright.synthesis.stage import write_synth
     from linkwright.synthesis.synth.run import check_pose_gaps, synthesize

@@ -6,25 +6,69 @@ Control tables as data (`control_table`), a driver over the unmodified
 (`rig.virtual_servo`, imported on its own so ``python -m linkwright.rig.virtual_servo`` runs clean).
 """
 
-from linkwright.rig.control_table import (
-    MODELS_BY_NAME,
-    MODELS_BY_NUMBER,
-    XL430_W250,
-    XM430_W350,
-    ServoModel,
-)
-from linkwright.rig.driver import ServoBus, ServoReading, latency_timer_warning, scan
-from linkwright.rig.errors import (
-    CommunicationError,
-    HardwareFaultError,
-    ModelMismatchError,
-    PacketError,
-    PortLostError,
-    RunStoppedError,
-    ServoError,
-)
-from linkwright.rig.session import DriveOptions, RunResult, drive, dry_run, prepare_servo
-from linkwright.rig.trajectory import CrankPlan, Profile
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from linkwright.rig.control_table import (
+        MODELS_BY_NAME,
+        MODELS_BY_NUMBER,
+        XL430_W250,
+        XM430_W350,
+        ServoModel,
+    )
+    from linkwright.rig.driver import ServoBus, ServoReading, latency_timer_warning, scan
+    from linkwright.rig.errors import (
+        CommunicationError,
+        HardwareFaultError,
+        ModelMismatchError,
+        PacketError,
+        PortLostError,
+        RunStoppedError,
+        ServoError,
+    )
+    from linkwright.rig.session import DriveOptions, RunResult, drive, dry_run, prepare_servo
+    from linkwright.rig.trajectory import CrankPlan, Profile
+
+# Where each name lives: imported on first use (as SciPy does its submodules), so that
+# `linkwright.rig.cli` builds its parser without loading dynamixel_sdk and pyserial.
+_HOMES = {
+    "MODELS_BY_NAME": "control_table",
+    "MODELS_BY_NUMBER": "control_table",
+    "XL430_W250": "control_table",
+    "XM430_W350": "control_table",
+    "ServoModel": "control_table",
+    "ServoBus": "driver",
+    "ServoReading": "driver",
+    "latency_timer_warning": "driver",
+    "scan": "driver",
+    "CommunicationError": "errors",
+    "HardwareFaultError": "errors",
+    "ModelMismatchError": "errors",
+    "PacketError": "errors",
+    "PortLostError": "errors",
+    "RunStoppedError": "errors",
+    "ServoError": "errors",
+    "DriveOptions": "session",
+    "RunResult": "session",
+    "drive": "session",
+    "dry_run": "session",
+    "prepare_servo": "session",
+    "CrankPlan": "trajectory",
+    "Profile": "trajectory",
+}
+
+
+def __getattr__(name: str) -> Any:
+    home = _HOMES.get(name)
+    if home is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{home}"), name)
+    globals()[name] = value  # the next access is a plain lookup
+    return value
+
 
 __all__ = [
     "MODELS_BY_NAME",

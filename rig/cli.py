@@ -17,9 +17,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from types import FrameType
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from linkwright.rig.control_table import (
     ACCEL_REV_PER_MIN2_PER_UNIT,
@@ -27,19 +25,7 @@ from linkwright.rig.control_table import (
     MODELS_BY_NAME,
     VELOCITY_RPM_PER_UNIT,
 )
-from linkwright.rig.driver import ServoBus, candidate_ports, latency_timer_warning, scan
 from linkwright.rig.errors import RunStoppedError, ServoError
-from linkwright.rig.session import (
-    DRY_RUN_RATE_HZ,
-    DriveOptions,
-    RunResult,
-    drive,
-    dry_run,
-    new_log_paths,
-    prepare_servo,
-)
-from linkwright.rig.torque import PredictedTorque, load_predicted_torque
-from linkwright.rig.trajectory import CrankPlan
 from linkwright.rig.virtual_servo import (
     VirtualServo,
     add_arguments,
@@ -48,7 +34,15 @@ from linkwright.rig.virtual_servo import (
     serve_forever,
 )
 from linkwright.synthesis.errors import InputError, Terminated, check_option
-from linkwright.synthesis.linkage import load_linkage
+
+# The driver, the runs and numpy are imported by the handlers when they run: building the
+# parser, and ``--help``, loads neither dynamixel_sdk nor pyserial.
+if TYPE_CHECKING:
+    import numpy as np
+
+    from linkwright.rig.session import DriveOptions, RunResult
+    from linkwright.rig.torque import PredictedTorque
+    from linkwright.rig.trajectory import CrankPlan
 
 
 def register(subparsers: Any) -> None:
@@ -148,6 +142,8 @@ MAX_DRY_RUN_ROWS = 1_000_000
 
 def drive_options(args: argparse.Namespace) -> DriveOptions:
     """`DriveOptions` from the arguments, each checked with a message naming its option."""
+    from linkwright.rig.session import DriveOptions
+
     if not 1 <= args.cycles <= MAX_CYCLES:
         raise InputError("--cycles", None, f"must be 1..{MAX_CYCLES}, got {args.cycles}")
     # The registers count 0.229 rpm and 3.58 rpm/s: a smaller value would run faster
@@ -191,6 +187,10 @@ def drive_options(args: argparse.Namespace) -> DriveOptions:
 
 def load_pose_angles_deg(out_dir: Path) -> np.ndarray:
     """``(N,) float64`` crank angles of the input poses, from ``OUT/linkage.json``."""
+    import numpy as np
+
+    from linkwright.synthesis.linkage import load_linkage
+
     path = out_dir / "linkage.json"
     if not path.is_file():
         raise InputError(
@@ -204,6 +204,10 @@ def load_pose_angles_deg(out_dir: Path) -> np.ndarray:
 
 def run_drive(args: argparse.Namespace) -> int:
     """``linkwright drive``: returns 0 when the run completed; raises when it stopped."""
+    from linkwright.rig.session import new_log_paths
+    from linkwright.rig.torque import load_predicted_torque
+    from linkwright.rig.trajectory import CrankPlan
+
     options = drive_options(args)
     if args.baud not in BAUD_RATES_BPS.values():
         allowed = ", ".join(str(b) for b in sorted(BAUD_RATES_BPS.values()))
@@ -242,6 +246,9 @@ def _drive(
     log_path: Path,
     summary_path: Path,
 ) -> int:
+    from linkwright.rig.driver import ServoBus, latency_timer_warning
+    from linkwright.rig.session import DRY_RUN_RATE_HZ, drive, dry_run, prepare_servo
+
     if args.dry_run:
         if args.port:
             raise InputError("--port", None, "--dry-run drives no servo; leave --port out")
@@ -336,6 +343,8 @@ def _raise_interrupt(signum: int, frame: FrameType | None) -> None:
 
 
 def _resolve_port(port: str, baud: int, dxl_id: int) -> str:
+    from linkwright.rig.driver import scan
+
     if port != "auto":
         _check_port(port)
         return port
@@ -350,6 +359,8 @@ def _resolve_port(port: str, baud: int, dxl_id: int) -> str:
 
 def _check_port(port: str) -> None:
     """A --port that names no serial device is bad input (exit 2), not a servo failure."""
+    from linkwright.rig.driver import candidate_ports
+
     try:
         mode = Path(port).stat().st_mode
     except OSError as exc:

@@ -14,16 +14,14 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from linkwright.sim.model import GRAVITY_MODES
 from linkwright.sim.servo import DEFAULT_SERVO, SERVOS
-from linkwright.sim.stage import write_verification
-from linkwright.sim.verify import (
+from linkwright.sim.settings import (
     DEFAULT_SAFETY_FACTOR,
     DEFAULT_SPEED_RPM,
+    GRAVITY_MODES,
     MAX_PAYLOAD_G,
     VerificationError,
     VerifySettings,
-    verify_folder,
 )
 from linkwright.synthesis.errors import InputError
 from linkwright.synthesis.fileio import folder_lock
@@ -103,6 +101,10 @@ def _verify(args: argparse.Namespace) -> int:
 
 
 def _verify_locked(args: argparse.Namespace) -> int:
+    # MuJoCo and trimesh when the command runs, not when the parser is built.
+    from linkwright.sim.stage import write_verification
+    from linkwright.sim.verify import verify_folder
+
     out: Path = args.out
     settings = VerifySettings(
         servo=args.servo,

@@ -26,6 +26,7 @@ import numpy as np
 import trimesh
 
 from linkwright.sim.servo import DEFAULT_SERVO, SERVOS, ServoRating
+from linkwright.sim.settings import GRAVITY_MODES
 from linkwright.sim.shapes import capsule_outline, convex_pieces, prism
 from linkwright.sim.units import mm_to_m
 from linkwright.synthesis.design import Design
@@ -35,7 +36,6 @@ from linkwright.synthesis.layering import Component
 from linkwright.synthesis.linkage import Linkage
 from linkwright.synthesis.stack import Stack, column_outlines, linkage_digest, plan_stack
 
-GRAVITY_MODES = ("plane", "down", "none")
 WORLD = "world"
 
 # PLA as printed: 1.24 g/cm^3 (the filament makers' figure) = 1240 kg/m^3.

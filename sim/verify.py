@@ -13,7 +13,6 @@ import copy
 import math
 import os
 import time
-from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -22,14 +21,22 @@ import numpy as np
 from numpy.typing import NDArray
 
 from linkwright.sim.model import WORLD, BuiltModel, ModelOptions, build_model
-from linkwright.sim.servo import DEFAULT_SERVO, get_servo
+from linkwright.sim.servo import get_servo
+from linkwright.sim.settings import DEFAULT_SAFETY_FACTOR as DEFAULT_SAFETY_FACTOR
+from linkwright.sim.settings import DEFAULT_SPEED_RPM as DEFAULT_SPEED_RPM
+from linkwright.sim.settings import MAX_PAYLOAD_G as MAX_PAYLOAD_G
+from linkwright.sim.settings import (
+    MAX_SAFETY_FACTOR,
+    MAX_SIMULATED_S,
+    VerificationError,
+    VerifySettings,
+)
 from linkwright.sim.units import m_to_mm, mm_to_m
 from linkwright.synthesis.design import Design
 from linkwright.synthesis.errors import (
     AssemblyError,
     InputError,
     LinkageError,
-    NoSolutionError,
     check_option,
 )
 from linkwright.synthesis.geometry import FloatArray, Pose, wrap_angle
@@ -67,31 +74,6 @@ _FD_RAD = 1e-4
 _SAMPLE_S = 0.01
 # Clearance is measured up to this distance [m]; farther is "clear".
 _CLEARANCE_MAX_M = 1.0
-
-
-DEFAULT_SPEED_RPM = 10.0
-DEFAULT_SAFETY_FACTOR = 2.0
-
-
-class VerificationError(NoSolutionError):
-    """The physics ran and the linkage does not pass (exit status 1)."""
-
-
-# Bounds, so that one number cannot ask for a simulation without end.
-MAX_SIMULATED_S = 600.0
-MAX_SAFETY_FACTOR = 100.0
-MAX_PAYLOAD_G = 1e6
-
-
-@dataclass(frozen=True, slots=True)
-class VerifySettings:
-    """How to drive the crank: which servo, how fast, in which gravity, with what load."""
-
-    servo: str = DEFAULT_SERVO
-    speed_rpm: float = DEFAULT_SPEED_RPM
-    gravity: str = "plane"
-    payloads_g: Mapping[str, float] = field(default_factory=dict)
-    safety_factor: float = DEFAULT_SAFETY_FACTOR
 
 
 @dataclass(frozen=True)

@@ -9,20 +9,18 @@ import math
 from pathlib import Path
 from typing import Any
 
-from linkwright.synthesis.design import (
+from linkwright.synthesis.errors import MAX_JOBS, InputError, check_option
+from linkwright.synthesis.fileio import check_output_folder, folder_lock
+from linkwright.synthesis.limits import (
+    DEFAULT_MM_PER_UNIT,
     MAX_SAMPLES,
     MAX_SEED,
     MAX_STEP_DEG,
     MIN_STEP_DEG,
-    read_design,
-    save_design,
 )
-from linkwright.synthesis.design_xml import DEFAULT_MM_PER_UNIT, load_xml_design
-from linkwright.synthesis.errors import MAX_JOBS, InputError, check_option
-from linkwright.synthesis.fileio import check_output_folder, folder_lock
-from linkwright.synthesis.linkage import load_linkage
-from linkwright.synthesis.motion import simulate_motion
-from linkwright.synthesis.stage import write_motion, write_synth
+
+# The handlers import the library (numpy, shapely, numba) when they run: building the
+# parser, and ``--help``, stays light.
 
 
 def register(subparsers: Any) -> None:
@@ -90,6 +88,11 @@ def check_synth_options(samples: int | None, seed: int | None, jobs: int | None)
 
 
 def _simulate(args: argparse.Namespace) -> int:
+    from linkwright.synthesis.design import read_design
+    from linkwright.synthesis.linkage import load_linkage
+    from linkwright.synthesis.motion import simulate_motion
+    from linkwright.synthesis.stage import write_motion
+
     check_option("--step-deg", args.step_deg, MIN_STEP_DEG, MAX_STEP_DEG)
     check_output_folder(args.out)
     design = read_design(args.design)
@@ -118,6 +121,8 @@ def _simulate(args: argparse.Namespace) -> int:
 
 
 def _synth(args: argparse.Namespace) -> int:
+    from linkwright.synthesis.design import read_design
+    from linkwright.synthesis.stage import write_synth
     from linkwright.synthesis.synth.run import progress_bar, synthesize
 
     check_synth_options(args.samples, args.seed, args.jobs)
@@ -144,6 +149,9 @@ def _synth(args: argparse.Namespace) -> int:
 
 
 def _import(args: argparse.Namespace) -> int:
+    from linkwright.synthesis.design import save_design
+    from linkwright.synthesis.design_xml import load_xml_design
+
     scale: float = args.mm_per_unit
     if not (math.isfinite(scale) and scale > 0.0):
         raise InputError("--mm-per-unit", None, f"must be a finite number > 0, got {scale:g}")

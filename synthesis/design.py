@@ -22,6 +22,16 @@ from shapely.geometry import LinearRing, MultiPoint, Polygon
 from linkwright.synthesis.errors import DesignError
 from linkwright.synthesis.fileio import read_json, write_json_atomic
 from linkwright.synthesis.geometry import FloatArray, Pose, signed_area
+from linkwright.synthesis.limits import (
+    MAX_ITERATIONS,
+    MAX_PARTICLES,
+    MAX_SAMPLES,
+    MAX_SEED,
+    MAX_SIGMA,
+    MAX_STEP_DEG,
+    MAX_WEIGHT,
+    MIN_STEP_DEG,
+)
 from linkwright.synthesis.linkage import MECHANISMS as LINKAGE_MECHANISMS
 from linkwright.synthesis.linkage import MechanismName
 
@@ -321,19 +331,9 @@ class _Range(NamedTuple):
         return f"{kind} in {left}{low}, {high}{right}"
 
 
-# Upper bounds, so that one number cannot ask for unbounded work or memory: each far beyond
-# any design (the paper's settings are 100,000 samples, 100 particles, 20 iterations, 1 deg
-# steps) and within what this machine kind can run (README, "design.json").
-MAX_SAMPLES = 10_000_000
-MAX_PARTICLES = 100_000
-MAX_ITERATIONS = 10_000
-MIN_STEP_DEG = 0.01
-MAX_STEP_DEG = 45.0
-MAX_SEED = 2**63 - 1
-MAX_WEIGHT = 1e6
-MAX_SIGMA = 10.0
-# Coordinates within a kilometre, pose angles within ten turns, outlines of at most this
-# many points.
+# The search's bounds (MAX_SAMPLES, MAX_SEED, ...) are in `limits`, light for the command
+# line's parser. Coordinates within a kilometre, pose angles within ten turns, outlines of
+# at most this many points.
 MAX_COORD_MM = 1e6
 MAX_THETA_DEG = 3600.0
 MAX_POLYGON_POINTS = 10_000

@@ -23,10 +23,9 @@ import numpy as np
 from linkwright.synthesis.design import _THETA_DEG_DECIMALS, DESIGN_FORMAT, Design, parse_design
 from linkwright.synthesis.errors import DesignError
 from linkwright.synthesis.geometry import FloatArray, Pose, wrap_angle
+from linkwright.synthesis.limits import DEFAULT_MM_PER_UNIT
 
 SHAPE_TYPES = ("polygon", "rectangle", "circle")
-# The tool's scene units are unitless; at 10 mm a unit its objects are desk-prototype size.
-DEFAULT_MM_PER_UNIT = 10.0
 # The nine published files are 1-6 KB; anything this large is not a design and would only
 # cost memory to parse.
 MAX_FILE_BYTES = 20 * 1024 * 1024

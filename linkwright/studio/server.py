@@ -299,7 +299,7 @@ def create_app(workspace: Path, opened: Path | None = None) -> Starlette:
 
 
 def _check_synth(data: dict[str, Any], workspace: Path) -> dict[str, Any]:
-    from linkwright.synthesis.design import MAX_ITERATIONS, MAX_SAMPLES
+    from linkwright.synthesis.limits import MAX_ITERATIONS, MAX_SAMPLES
 
     design = parse_design(_field(data, "design", dict), "design")
     return {

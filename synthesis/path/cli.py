@@ -14,9 +14,8 @@ import os
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from linkwright.synthesis.design import MAX_SEED
 from linkwright.synthesis.errors import (
     MAX_JOBS,
     CurveError,
@@ -25,17 +24,14 @@ from linkwright.synthesis.errors import (
     check_option,
 )
 from linkwright.synthesis.fileio import check_output_folder
-from linkwright.synthesis.path.curve import Curve, load_curve
-from linkwright.synthesis.path.fourbar import FourBar
-from linkwright.synthesis.path.portfolio import (
-    COUPLERS,
-    METHODS,
-    PathSettings,
-    infeasibility_text,
-    synthesize,
-)
-from linkwright.synthesis.path.stage import write_path
-from linkwright.synthesis.path.task import parse_task
+from linkwright.synthesis.limits import MAX_SEED
+from linkwright.synthesis.path.options import COUPLERS, METHODS
+
+# The solvers (numpy, SciPy, SCIP) are imported by the handler when it runs: building the
+# parser, and ``--help``, stays light.
+if TYPE_CHECKING:
+    from linkwright.synthesis.path.curve import Curve
+    from linkwright.synthesis.path.fourbar import FourBar
 
 
 def register(sub: Any) -> None:
@@ -107,6 +103,8 @@ def _floats(n: int) -> Callable[[str], list[float]]:
 
 def with_options(curve: Curve, args: argparse.Namespace) -> Curve:
     """``curve`` with the task options of the command line in place of the file's."""
+    from linkwright.synthesis.path.task import parse_task
+
     given = {
         "anchor_region": None
         if args.anchor_box is None
@@ -132,6 +130,8 @@ def with_options(curve: Curve, args: argparse.Namespace) -> Curve:
 def failure(curve: Curve, fourbar: FourBar, threshold: float, time_limit: float) -> str:
     """Why the answer is not one: the task's constraints it misses (and what SCIP proved
     cannot be met together), or Q above the threshold."""
+    from linkwright.synthesis.path.portfolio import infeasibility_text
+
     task = fourbar.task
     if task is None or task["met"]:
         return (
@@ -149,6 +149,10 @@ def failure(curve: Curve, fourbar: FourBar, threshold: float, time_limit: float)
 
 
 def _path(args: argparse.Namespace) -> int:
+    from linkwright.synthesis.path.curve import load_curve
+    from linkwright.synthesis.path.portfolio import PathSettings, synthesize
+    from linkwright.synthesis.path.stage import write_path
+
     check_option("--time-limit", args.time_limit, 0.1, MAX_TIME_LIMIT_S)
     check_option("--threshold", args.threshold, 1e-6, 100.0)
     check_option("--jobs", args.jobs, 1, MAX_JOBS)

@@ -32,14 +32,11 @@ from linkwright.synthesis.path.ga import GASettings, run_ga
 from linkwright.synthesis.path.local import LocalResult, LocalSettings, local_search
 from linkwright.synthesis.path.metric import DENSE_POINTS
 from linkwright.synthesis.path.minimax import minimax_polish
+from linkwright.synthesis.path.options import COUPLERS, METHODS
 from linkwright.synthesis.path.sampling import feature_samples
 from linkwright.synthesis.path.scip_model import CONFIGURATIONS, E_UPPER, solve_global
 from linkwright.synthesis.path.task import Task
 
-METHODS = ("auto", "global", "local", "ga")
-# Where the coupler point may be: on the line C-D (the paper's model), anywhere on the
-# coupler, or both tried and the better kept.
-COUPLERS = ("collinear", "general", "auto")
 # The paper's best sample numbers with the area constraint (Table 4) and for the GA (Sec. 5.2).
 SCIP_SAMPLE_NUMBERS = (4, 5, 6)
 GA_SAMPLE_NUMBERS = (6, 7, 8)

@@ -1,0 +1,115 @@
+"""A light start: building the command line, printing every ``--help`` and parsing a
+command of every kind loads none of the heavy packages (MuJoCo, trimesh, numba, SciPy,
+...); each stage's handler imports them when it runs.
+
+Deterministic on purpose: a module list, not a timing (the times are measured by
+benchmarks/light_start.py).
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import textwrap
+
+# What a stage may import when it runs, never when its parser is built. numpy too: no
+# parser needs it.
+HEAVY = (
+    "numpy",
+    "numba",
+    "llvmlite",
+    "mujoco",
+    "trimesh",
+    "manifold3d",
+    "matplotlib",
+    "scipy",
+    "pyscipopt",
+    "shapely",
+    "starlette",
+    "uvicorn",
+    "distributed",
+    "dask",
+    "dynamixel_sdk",
+    "serial",
+    "PIL",
+    "svgpathtools",
+    "lxml",
+    "networkx",
+)
+
+# One command line of every (sub)command with every option that has a type= or choices=,
+# so that the type callables run too; parsed only, no handler is called.
+COMMANDS = (
+    ["simulate", "d.json", "l.json", "-o", "o", "--step-deg", "2"],
+    ["synth", "d.json", "-o", "o", "--samples", "10", "--seed", "1", "--jobs", "1"],
+    ["import", "d.xml", "-o", "d.json", "--mm-per-unit", "5"],
+    ["verify", "o", "--servo", "xl430-w250", "--speed-rpm", "5", "--gravity", "down",
+     "--payload", "bed=10", "--safety-factor", "3"],
+    ["fabricate", "o", "--link-height", "3", "--segments", "48", "--check-angles", "3"],
+    ["drive", "o", "--dry-run", "--id", "2", "--baud", "57600", "--model", "xm430-w350",
+     "--cycles", "2", "--speed-rpm", "5", "--bus-watchdog-ms", "100"],
+    ["virtual-servo", "--model", "xl430-w250", "--id", "3", "--baud", "57600"],
+    ["design", "d.json", "-o", "o", "--samples", "10", "--servo", "xm430-w350"],
+    ["demo", "-o", "o", "--seed", "2"],
+    ["path", "c.json", "-o", "o", "--time-limit", "1", "--method", "local", "--coupler",
+     "general", "--anchor-box", "0,0,10,10", "--link-mm", "1,20", "--frame-mm", "1,20",
+     "--jobs", "1", "--seed", "1"],
+    ["studio", "d.json", "--port", "0", "-o", "w"],
+    ["batch", "path", "f", "-o", "o", "--workers", "1", "--time-limit", "1", "--seed", "1"],
+    ["batch", "synth", "f", "-o", "o", "--samples", "10", "--seeds", "0-3",
+     "--weight", "size=0,1"],
+)  # fmt: skip
+
+SCRIPT = textwrap.dedent(
+    """
+    import argparse, contextlib, io, json, sys
+
+    from linkwright import cli
+
+    def subcommands(parser):
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for name, sub in action.choices.items():
+                    yield [name], sub
+                    for more, subsub in subcommands(sub):
+                        yield [name, *more], subsub
+
+    parser = cli.build_parser()
+    helped = []
+    for words in [[]] + [words for words, _ in subcommands(parser)]:
+        out = io.StringIO()
+        with contextlib.redirect_stdout(out):
+            try:
+                cli.build_parser().parse_args([*words, "--help"])
+            except SystemExit as exc:
+                assert exc.code == 0, (words, exc.code)
+        assert out.getvalue().startswith("usage: linkwright"), (words, out.getvalue())
+        helped.append(" ".join(words))
+    for argv in json.loads(sys.argv[1]):
+        cli.build_parser().parse_args(argv)
+    heavy = json.loads(sys.argv[2])
+    print(json.dumps({"helped": helped, "loaded": [m for m in heavy if m in sys.modules]}))
+    """
+)
+
+
+def test_help_and_parsing_load_no_heavy_package() -> None:
+    done = subprocess.run(
+        [sys.executable, "-c", SCRIPT, json.dumps(COMMANDS), json.dumps(HEAVY)],
+        capture_output=True,
+        text=True,
+        check=False,
+        timeout=120,
+    )
+    assert done.returncode == 0, done.stderr
+    result = json.loads(done.stdout)
+    # Every command's help was printed (the list is the parser's own, so a new command is
+    # covered without editing this test)...
+    helped = set(result["helped"])
+    assert {"", "synth", "verify", "fabricate", "drive", "path", "studio", "batch synth"} <= helped
+    parsed = [" ".join(argv) + " " for argv in COMMANDS]
+    missing = [h for h in helped if h and not any(c.startswith(h + " ") for c in parsed)]
+    assert missing == [], f"COMMANDS has no command line of {missing}"
+    # ...and nothing heavy came with it.
+    assert result["loaded"] == [], f"loaded by --help or parsing: {result['loaded']}"
