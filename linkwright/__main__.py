@@ -1,7 +1,5 @@
 """``python -m linkwright``: the same as the ``linkwright`` command."""
 
-import sys
+from linkwright.cli import run
 
-from linkwright.cli import main
-
-sys.exit(main())
+run()

@@ -8,6 +8,7 @@ answer is no, 2 bad input or usage, each failure on one line.
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import signal
 import sys
@@ -15,7 +16,7 @@ import threading
 import traceback
 from collections.abc import Sequence
 from types import FrameType
-from typing import Any
+from typing import Any, NoReturn
 
 from linkwright import batch, pipeline
 from linkwright.fabrication import cli as fabrication_cli
@@ -78,6 +79,18 @@ def main(argv: Sequence[str] | None = None) -> int:
             signal.signal(signal.SIGTERM, previous)
 
 
+def run() -> NoReturn:
+    """The ``linkwright`` command: `main` on ``sys.argv``, then exit with its status.
+
+    What is left is frozen out of the garbage collector first: the interpreter's
+    collections at exit walk the whole heap, numba's compiled kernels and type tables
+    included (about 0.4 s after a synth), for objects that the process's end frees anyway.
+    """
+    status = main()
+    gc.freeze()
+    sys.exit(status)
+
+
 def _handle(args: argparse.Namespace) -> int:
     try:
         status: int = args.handler(args)
@@ -110,4 +123,4 @@ def _handle(args: argparse.Namespace) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    run()
