@@ -70,6 +70,10 @@ def __getattr__(name: str) -> Any:
     return value
 
 
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_HOMES})
+
+
 __all__ = [
     "MODELS_BY_NAME",
     "MODELS_BY_NUMBER",
