@@ -8,6 +8,7 @@ answer is no, 2 bad input or usage, each failure on one line.
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import signal
 import sys
@@ -15,8 +16,9 @@ import threading
 import traceback
 from collections.abc import Sequence
 from types import FrameType
+from typing import Any, NoReturn
 
-from linkwright import __version__, batch, pipeline
+from linkwright import batch, pipeline
 from linkwright.fabrication import cli as fabrication_cli
 from linkwright.rig import cli as rig_cli
 from linkwright.sim import cli as sim_cli
@@ -26,7 +28,9 @@ from linkwright.synthesis.errors import LinkwrightError, Terminated
 from linkwright.synthesis.path import cli as path_cli
 
 # Each stage's command line, in the order of the pipeline; each adds its subcommands
-# with ``register(subparsers)``.
+# with ``register(subparsers)``. Registering imports nothing heavy (numpy, MuJoCo,
+# trimesh, numba, ...): each handler imports its stage when it runs, so that ``--help``
+# is quick (tests/linkwright/test_light_start.py, benchmarks/light_start.py).
 STAGES = (synthesis_cli, sim_cli, fabrication_cli, rig_cli, pipeline, path_cli, studio_cli, batch)
 
 
@@ -35,13 +39,24 @@ STAGES = (synthesis_cli, sim_cli, fabrication_cli, rig_cli, pipeline, path_cli, 
 KERNEL_COMMANDS = ("synth", "design", "demo")
 
 
+class _VersionAction(argparse._VersionAction):
+    """``--version``, reading the installed version only when asked (importlib.metadata
+    is a noticeable part of a ``--help``)."""
+
+    def __call__(self, parser: argparse.ArgumentParser, *args: Any, **kwargs: Any) -> None:
+        from linkwright import __version__
+
+        self.version = f"linkwright {__version__}"
+        super().__call__(parser, *args, **kwargs)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="linkwright",
         description="From a sketch of rigid bodies and key poses to a printed, "
         "servo-driven planar linkage.",
     )
-    parser.add_argument("--version", action="version", version=f"linkwright {__version__}")
+    parser.add_argument("--version", action=_VersionAction)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
     for stage in STAGES:
@@ -67,6 +82,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+
+
+def run() -> NoReturn:
+    """The ``linkwright`` command: `main` on ``sys.argv``, then exit with its status.
+
+    What is left is frozen out of the garbage collector first: the interpreter's
+    collections at exit walk the whole heap, numba's compiled kernels and type tables
+    included (about 0.4 s after a synth), for objects that the process's end frees anyway.
+    """
+    status = main()
+    gc.freeze()
+    sys.exit(status)
 
 
 def _handle(args: argparse.Namespace) -> int:
@@ -105,4 +132,4 @@ def _handle(args: argparse.Namespace) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    run()
