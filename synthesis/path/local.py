@@ -51,6 +51,8 @@ _TASK_PENALTY = 10.0
 # Weight of the tangential part of a point-to-point residual: small, because nearest
 # sample correspondences are only as good as the sampling along the curve.
 _TANGENTIAL = 0.3
+# Starts ranked at once by the proxy (a batch of a few MB).
+_CHUNK = 512
 
 
 @dataclass(frozen=True, slots=True)
@@ -470,10 +472,17 @@ def local_search(
         # pivots would spoil its curve, while the ranking (with the task's violations)
         # puts first the ones that both fit the curve and have their pivots in place.
         params = clip_to_space(params)
-        proxy = np.concatenate(
-            [_proxy(params[i : i + 512], branch[i : i + 512], target, angles, task)
-             for i in range(0, params.shape[0], 512)]
-        )  # fmt: skip
+        # Ranking all the starts takes most of a round (0.5 s on 2 cores): past the
+        # deadline, the first round refines the starts ranked so far, a later one ends.
+        proxy = np.full(params.shape[0], np.inf)
+        for i in range(0, params.shape[0], _CHUNK):
+            if i and time.monotonic() > deadline:
+                break
+            proxy[i : i + _CHUNK] = _proxy(
+                params[i : i + _CHUNK], branch[i : i + _CHUNK], target, angles, task
+            )
+        if best is not None and time.monotonic() > deadline:
+            break
         keep = np.argsort(proxy)[: settings.refine]
         params, branch = clip_to_space(params[keep], task), branch[keep]
         if best is None and fallback is None:
