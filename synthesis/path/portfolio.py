@@ -61,8 +61,12 @@ TARGETS_RESTARTS = 64
 POLISH_SHARE = 0.1
 POLISH_MAX_S = 2.0
 POOL = 4
-# A worker past its deadline by this much is stopped (SCIP overshoots its limit a little).
-_GRACE_S = 2.0
+# A worker's time limit ends this long before its share of the time [s], to leave it time to
+# report; one still running this long after the portfolio's deadline is stopped (SCIP
+# overshoots its limit a little), by SIGTERM and, this long after, SIGKILL.
+_REPORT_S = 0.1
+_GRACE_S = 0.2
+_KILL_AFTER_S = 0.2
 
 
 @dataclass(frozen=True, slots=True)
@@ -182,14 +186,18 @@ def proven_bound(records: list[dict[str, Any]]) -> dict[str, Any] | None:
     return best
 
 
-def _run_task(out: Any, index: int, fn: Callable[..., Any], kwargs: dict[str, Any]) -> None:
+def _run_task(
+    out: Any, index: int, fn: Callable[..., Any], kwargs: dict[str, Any], until: float
+) -> None:
     # The parent handles Ctrl-C and ends its workers with SIGTERM: a worker ignores a
     # Ctrl-C of its own (a terminal sends it to the whole process group) and dies at
     # once on SIGTERM, also inside SCIP, without a Python handler's traceback.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    # The time limit counts from here: a loaded machine may take a while to start a process.
+    time_limit_s = max(0.05, until - time.monotonic() - _REPORT_S)
     try:
-        out.put((index, fn(**kwargs), None))
+        out.put((index, fn(**kwargs, time_limit_s=time_limit_s), None))
     except Exception as exc:  # reported to the parent, which carries on with the rest
         out.put((index, None, repr(exc)))
 
@@ -200,70 +208,85 @@ def run_portfolio(
     deadline: float,
     on_result: Callable[[int, Any], bool],
 ) -> None:
-    """Run ``tasks`` in processes, ``jobs`` at a time, until all finish or ``on_result`` says stop.
+    """Run ``tasks`` in processes, ``jobs`` at a time, until all finish, ``on_result`` says
+    stop or ``deadline`` (time.monotonic) has passed.
 
-    Each task's ``time_limit_s`` is set at its launch to its share of the time left
-    (time left / waves still to run). ``on_result(index, result)`` returns True to stop;
-    the running processes are then terminated.
+    Each task's ``time_limit_s`` is its share of the time left at its launch (time left /
+    waves still to run), counted from its process's start. ``on_result(index, result)``
+    returns True to stop. At the end every process still running is stopped, and so is
+    any task still running `_GRACE_S` after ``deadline``, its answer lost.
     """
     ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context()
     out = ctx.Queue()
     pending = list(range(len(tasks)))
     running: dict[int, Any] = {}
+    reported: list[Any] = []  # processes that sent their answer, perhaps not yet ended
     stop = False
     try:
         while (pending or running) and not stop:
             while pending and len(running) < jobs:
-                i = pending.pop(0)
-                waves = math.ceil((len(pending) + 1) / jobs)
                 left = deadline - time.monotonic()
                 if left <= 0.05:
                     pending.clear()
                     break
+                i = pending.pop(0)
+                waves = math.ceil((len(pending) + 1) / jobs)
                 fn, kwargs = tasks[i]
-                proc = ctx.Process(
-                    target=_run_task,
-                    args=(out, i, fn, {**kwargs, "time_limit_s": left / waves}),
-                    daemon=True,
-                )
+                until = time.monotonic() + left / waves
+                proc = ctx.Process(target=_run_task, args=(out, i, fn, kwargs, until), daemon=True)
                 proc.start()
                 running[i] = proc
-            if not running:
+            wait = deadline + _GRACE_S - time.monotonic()
+            if not running or wait <= 0.0:
                 break
             try:
-                index, result, error = out.get(timeout=0.2)
+                index, result, error = out.get(timeout=min(0.2, wait))
             except queue.Empty:
-                if time.monotonic() > deadline + _GRACE_S:
-                    break
                 for i, proc in list(running.items()):
                     if not proc.is_alive() and proc.exitcode not in (0, None):
                         running.pop(i)  # died without reporting (killed, out of memory)
                 continue
-            proc = running.pop(index)
-            proc.join(timeout=1.0)
+            if index in running:
+                reported.append(running.pop(index))
             if error is None and on_result(index, result):
                 stop = True
     finally:
-        for proc in running.values():
+        stop_processes([*running.values(), *reported])
+
+
+def stop_processes(procs: list[Any]) -> None:
+    """End ``procs`` (multiprocessing processes) now: SIGTERM, then SIGKILL for any still
+    alive `_KILL_AFTER_S` later, and reap them."""
+    for proc in procs:
+        if proc.is_alive():
             proc.terminate()
-        for proc in running.values():
-            proc.join(timeout=1.0)
+    until = time.monotonic() + _KILL_AFTER_S
+    for proc in procs:
+        proc.join(timeout=max(0.0, until - time.monotonic()))
+    for proc in procs:
+        if proc.is_alive():
+            proc.kill()
+            proc.join(timeout=_KILL_AFTER_S)
 
 
 def synthesize(
     curve: Curve,
     settings: PathSettings = PathSettings(),
     on_better: Callable[[float, str], None] | None = None,
+    deadline: float | None = None,
 ) -> PathResult:
     """A four-bar whose coupler curve matches ``curve``, by ``settings.method``.
 
     With a task (``curve.task``) its constraints are the global model's constraints and
     the local stage's penalties; four-bars rank by (violation, Q), and the answer's
     ``task`` record gives each constraint's slack. When no four-bar found meets the task,
-    SCIP is asked which constraints cannot be met together (`explain_infeasible`).
+    SCIP is asked which constraints cannot be met together (`explain_infeasible`), in
+    `EXPLAIN_SHARE` of the time kept for it.
 
     ``on_better(q, stage)`` is called each time the best Q [%] so far improves (for a task
-    of targets only, the worst error relative to tolerance).
+    of targets only, the worst error relative to tolerance). ``deadline`` (time.monotonic):
+    when the answer is due, the explanation included; by default ``settings.time_limit_s``
+    from now. A command passes the time its own limit leaves, counted from its start.
     """
     if settings.method not in METHODS:
         raise ValueError(f"method must be one of {', '.join(METHODS)}, got {settings.method!r}")
@@ -272,11 +295,16 @@ def synthesize(
     if curve.task is not None and settings.method == "ga":
         raise ValueError("the GA takes no task constraints: use method auto, local or global")
     start = time.monotonic()
+    end = start + settings.time_limit_s if deadline is None else deadline
+    limit = max(0.0, end - start)
     polish_s = 0.0
     if curve.traced and settings.method in ("auto", "local"):
-        polish_s = min(POLISH_MAX_S, POLISH_SHARE * settings.time_limit_s)
-    # The search stages' end; the polish has the time after it.
-    deadline = start + settings.time_limit_s - polish_s
+        polish_s = min(POLISH_MAX_S, POLISH_SHARE * limit)
+    # With a task, the end of the time is kept for SCIP to say what cannot be met, unless
+    # the local stage meets the task (the answer then meets it too).
+    explain_s = 0.0 if curve.task is None else min(EXPLAIN_TOTAL_S, EXPLAIN_SHARE * limit)
+    # The search stages' end; the polish has the time after it, then the explanation.
+    search_end = end - polish_s - explain_s
     frame = Frame.for_curve(curve)
     norm = frame.to_normalised(curve.points).reshape(-1, 2)
     task = None if curve.task is None else curve.task.scaled(frame.offset, frame.scale)
@@ -304,7 +332,7 @@ def synthesize(
 
     if settings.method in ("local", "auto"):
         part = LOCAL_SHARE_GENERAL if settings.coupler == "general" else LOCAL_SHARE
-        budget = (deadline - start) * (1.0 if settings.method == "local" else part)
+        budget = (search_end - start) * (1.0 if settings.method == "local" else part)
         if settings.method == "auto" and not traced:
             # Targets alone: the global model is small and exact (the paper's gripper took
             # 0.2 s), so the local stage only finds it a warm start.
@@ -350,6 +378,8 @@ def synthesize(
             )
             if done():
                 break
+        if explain_s and best.merit[0] == 0.0:
+            search_end, explain_s = search_end + explain_s, 0.0
 
     if settings.method in ("global", "auto") and not done():
         # The global model stays collinear: the general one (scip_model, general=True) has
@@ -360,7 +390,7 @@ def synthesize(
         # Targets alone: few tiny models, whose time to a first answer is heavy-tailed,
         # so each is run again with other SCIP seeds, each run a short share of the time.
         variants = len(CONFIGURATIONS) * len(_directions(task))
-        fit = (deadline - time.monotonic()) * max(1, settings.jobs) / (variants * TARGETS_MODEL_S)
+        fit = (search_end - time.monotonic()) * max(1, settings.jobs) / (variants * TARGETS_MODEL_S)
         restarts = range(1 if traced else int(np.clip(fit, 1, TARGETS_RESTARTS)))
         for n, seed in ((n, seed) for seed in restarts for n in sample_numbers):
             for configuration in CONFIGURATIONS:
@@ -409,7 +439,7 @@ def synthesize(
                 best.offer(result.params, branch, merit, "global")
             return done()
 
-        run_portfolio(tasks, max(1, settings.jobs), deadline, on_global)
+        run_portfolio(tasks, max(1, settings.jobs), search_end, on_global)
         if scip_records:
             best.scip = {
                 "models": scip_records,
@@ -423,15 +453,22 @@ def synthesize(
             # For targets alone the model's optimum is 0 when a four-bar meets every target
             # exactly, as one usually can (up to 9 points): a bound there says nothing.
             best.bound = proven_bound(scip_records) if traced else None
-        left = deadline - time.monotonic()
-        if settings.method == "auto" and best.params is not None and best.stage == "global":
-            # Polish the global answer with the local stage's LM (seeded, short): at least
-            # 0.5 s, or, where the minimax polish follows, at least half its time.
-            shortest = 0.5 * polish_s if polish_s else 0.5
+        # Polish the global answer with the local stage's LM (seeded, short): at least
+        # 0.5 s, or, where the minimax polish follows, at least half its time, but never
+        # into the time kept for the explanation.
+        now = time.monotonic()
+        shortest = 0.5 * polish_s if polish_s else 0.5
+        lm_s = min(max(search_end - now, shortest), 2.0, end - explain_s - now)
+        if (
+            settings.method == "auto"
+            and best.params is not None
+            and best.stage == "global"
+            and lm_s > 0.05
+        ):
             polish = local_search(
                 norm,
                 replace(local_settings, starts=256, refine=16),
-                min(max(left, shortest), 2.0),
+                lm_s,
                 threshold,
                 best.params[None],
                 [best.branch],
@@ -472,18 +509,22 @@ def synthesize(
             best.offer(result.params, result.branch, (0.0, result.q), "ga")
             return done()
 
-        run_portfolio(ga_tasks, max(1, settings.jobs), deadline, on_ga)
+        run_portfolio(ga_tasks, max(1, settings.jobs), search_end, on_ga)
 
     if best.params is None:
         # Nothing returned a four-bar at all (every model timed out empty): fall back
         # to a quick local answer so there is always a mechanism to show.
+        # Past the end, still one round: there must be a mechanism to show.
+        quick = max(0.0, min(1.0, end - explain_s - time.monotonic()))
         try:
-            res = local_search(norm, replace(local_settings, starts=500, refine=32), 1.0, task=task)
+            res = local_search(
+                norm, replace(local_settings, starts=500, refine=32), quick, task=task
+            )
         except NoSolutionError as exc:
             if task is None or curve.task is None:
                 raise
-            proof = explain_infeasible(
-                samples[min(sample_numbers)], area, task, curve.task, settings
+            proof = explain_in_time(
+                samples[min(sample_numbers)], area, task, curve.task, settings.security, end
             )
             raise NoSolutionError(f"{exc}. {infeasibility_text(proof)}") from None
         best.offer(res.params, res.branch, res.merit, "local (fallback)")
@@ -491,11 +532,12 @@ def synthesize(
     if polish_s and dense is not None and not done():
         t0 = time.monotonic()
         before = best.merit
+        polish_end = end - (explain_s if best.merit[0] > 0.0 else 0.0)
         for merit, stage, params, branch in list(best.pool):
-            if time.monotonic() >= start + settings.time_limit_s:
+            if time.monotonic() >= polish_end:
                 break
             polished = minimax_polish(
-                params, branch, dense, scorer, start + settings.time_limit_s,
+                params, branch, dense, scorer, polish_end,
                 security=settings.security, task=task,
             )  # fmt: skip
             if polished.merit < merit:
@@ -511,8 +553,8 @@ def synthesize(
     if curve.task is not None:
         task_record = report(curve.task, world, best.branch)
         if not task_record["met"]:
-            task_record["infeasible"] = explain_infeasible(
-                samples[min(sample_numbers)], area, task, curve.task, settings
+            task_record["infeasible"] = explain_in_time(
+                samples[min(sample_numbers)], area, task, curve.task, settings.security, end
             )
     fourbar = FourBar.from_params(
         world,
@@ -535,6 +577,11 @@ def synthesize(
 
 def infeasibility_text(proof: dict[str, Any]) -> str:
     """What `explain_infeasible` found, in words."""
+    if proof.get("skipped"):
+        return (
+            "no time was left to ask SCIP which of the constraints cannot be met together "
+            "(a longer time limit leaves some)"
+        )
     if proof.get("proven"):
         groups = proof["groups"]
         return (
@@ -550,11 +597,40 @@ def _directions(task: Task | None) -> tuple[int, ...]:
     return (1, -1) if task is not None and task.ordered else (1,)
 
 
-# Time each SCIP model of the infeasibility search may take [s], and the search in all: as
-# long again as the run's time limit, within these bounds.
+# Time each SCIP model of the infeasibility search may take [s]; the share of the time limit
+# kept for the search, at most EXPLAIN_TOTAL_S [s]; and the least time [s] worth a try (the
+# gripper's links 5-15 mm are proven out of reach in 0.35 s on 2 cores).
 EXPLAIN_MODEL_S = 5.0
-EXPLAIN_MIN_S = 2.0
-EXPLAIN_TOTAL_S = 60.0
+EXPLAIN_SHARE = 0.3
+EXPLAIN_TOTAL_S = 20.0
+EXPLAIN_MIN_S = 0.2
+
+
+def explain_in_time(
+    samples: FloatArray,
+    area: float | None,
+    task: Task | None,
+    task_mm: Task,
+    security: float,
+    deadline: float,
+) -> dict[str, Any]:
+    """`explain_infeasible` in a process of its own, stopped by ``deadline``
+    (time.monotonic): a search cut short proved nothing, and with under `EXPLAIN_MIN_S`
+    left it is not tried (``skipped``)."""
+    started = time.monotonic()
+    record: dict[str, Any] = {"proven": False, "groups": [], "model_s": 0.0}
+    if deadline - started < EXPLAIN_MIN_S:
+        return {**record, "skipped": True}
+    kwargs = {"samples": samples, "area": area, "task": task, "task_mm": task_mm}
+    found: list[dict[str, Any]] = []
+
+    def keep(index: int, result: Any) -> bool:
+        found.append(result)
+        return True
+
+    tasks = [(explain_infeasible, {**kwargs, "security": security})]
+    run_portfolio(tasks, 1, deadline - _GRACE_S, keep)
+    return found[0] if found else {**record, "model_s": time.monotonic() - started}
 
 
 def explain_infeasible(
@@ -562,7 +638,8 @@ def explain_infeasible(
     area: float | None,
     task: Task | None,
     task_mm: Task,
-    settings: PathSettings,
+    security: float = SECURITY,
+    time_limit_s: float = EXPLAIN_TOTAL_S,
 ) -> dict[str, Any]:
     """Which of the task's constraint groups cannot be met together, as SCIP proves it.
 
@@ -572,12 +649,12 @@ def explain_infeasible(
     the model meets together (the curve, with a curve, is one of the groups: its sample
     points within the model's error bound). Unproven checks (time) keep their group, so
     the answer may name more than needed, never fewer. ``proven`` false: SCIP proved
-    nothing (a four-bar may exist that the search missed). The search takes at most as
-    long again as the run's time limit (2-60 s).
+    nothing (a four-bar may exist that the search missed). The search takes at most
+    ``time_limit_s`` [s], SCIP's own overshoot aside (`explain_in_time` bounds it).
     """
     assert task is not None
     started = time.monotonic()
-    total = min(EXPLAIN_TOTAL_S, max(EXPLAIN_MIN_S, settings.time_limit_s))
+    total = time_limit_s
     groups = task.groups() + (["curve"] if len(samples) else [])
 
     def proven(relaxed: set[str]) -> bool | None:
@@ -596,7 +673,7 @@ def explain_infeasible(
                     configuration,
                     None if free_curve else area,
                     min(EXPLAIN_MODEL_S, left),
-                    security=settings.security,
+                    security=security,
                     e_upper=1e3 if free_curve else E_UPPER,
                     task=kept,
                     direction=direction,
