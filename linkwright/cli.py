@@ -8,12 +8,16 @@ answer is no, 2 bad input or usage, each failure on one line.
 from __future__ import annotations
 
 import argparse
+import atexit
+import gc
 import os
 import signal
 import sys
 import threading
+import time
 import traceback
 from collections.abc import Sequence
+from pathlib import Path
 from types import FrameType
 
 from linkwright import __version__, batch, pipeline
@@ -48,9 +52,32 @@ def _terminate(signum: int, frame: FrameType | None) -> None:
     raise Terminated
 
 
+def process_started() -> float:
+    """When this process started, as a time.monotonic() value: from Linux's
+    /proc/self/stat (in clock ticks after boot, 10 ms), or now where it cannot be read."""
+    now = time.monotonic()
+    try:
+        stat = Path("/proc/self/stat").read_text()
+        ticks = int(stat.rsplit(")", 1)[1].split()[19])  # field 22, starttime
+        age = time.clock_gettime(time.CLOCK_BOOTTIME) - ticks / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError, AttributeError):
+        return now
+    return now - age if 0.0 <= age < 3600.0 else now
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command of ``argv`` (default: this process's command line, whose clock
+    started with the process: time limits count from there, imports included)."""
+    started = time.monotonic()
+    if argv is None:
+        started = process_started()
+        # The process ends when the command does: the interpreter's last garbage
+        # collections over every module's objects took 0.5 s at exit on a loaded machine,
+        # time that counts against a command's time limit. Files are closed by then.
+        atexit.register(gc.freeze)
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.started = started
     # SIGTERM stops a command as Ctrl-C does (exit 143 rather than 130). Only the main
     # thread of the main interpreter may set handlers: in-process callers elsewhere keep
     # theirs.

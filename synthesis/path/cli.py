@@ -34,7 +34,7 @@ from linkwright.synthesis.path.portfolio import (
     infeasibility_text,
     synthesize,
 )
-from linkwright.synthesis.path.stage import write_path
+from linkwright.synthesis.path.stage import synthesis_deadline, write_path
 from linkwright.synthesis.path.task import parse_task
 
 
@@ -47,7 +47,12 @@ def register(sub: Any) -> None:
     )
     p.add_argument("curve", type=Path, help="curve.json or .svg")
     p.add_argument("-o", "--out", type=Path, required=True, help="output folder")
-    p.add_argument("--time-limit", type=float, default=30.0, help="seconds (default 30)")
+    p.add_argument(
+        "--time-limit",
+        type=float,
+        default=30.0,
+        help="seconds for the whole command, from its start (default 30)",
+    )
     p.add_argument(
         "--threshold",
         type=float,
@@ -162,7 +167,7 @@ def _path(args: argparse.Namespace) -> int:
     settings = PathSettings(
         args.method, args.time_limit, args.threshold, args.jobs, args.seed, coupler=args.coupler
     )
-    result = synthesize(curve, settings)
+    result = synthesize(curve, settings, deadline=synthesis_deadline(args.started, args.time_limit))
     out: Path = args.out
     written, note = write_path(curve, result, out)
     fb = result.fourbar

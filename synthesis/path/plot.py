@@ -59,6 +59,17 @@ def _draw_linkage(ax: Any, fourbar: FourBar, crank_rad: float, mirror: float | N
                             xytext=(5, 5))  # fmt: skip
 
 
+def pyplot() -> Any:
+    """``matplotlib.pyplot`` on the Agg backend (no display: files only). Its import takes
+    half a second: a command with a time limit loads it before the search."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
 def fourbar_png(
     curve_points: FloatArray,
     fourbar: FourBar,
@@ -71,11 +82,7 @@ def fourbar_png(
     four-bar at the crank angles of its first and last targets; with ``mirror_x``, the
     mirrored copy beside it (a gripper's pair of jaws).
     """
-    import matplotlib
-
-    matplotlib.use("Agg")  # no display: files only
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     coupler = fourbar.coupler_curve(720)
     coupler = np.vstack([coupler, coupler[:1]])
     mirror = None if task is None else task.mirror_x

@@ -3,6 +3,8 @@ makes one, a linkage.json with a design.json whose coupler body rides E."""
 
 from __future__ import annotations
 
+import io
+import time
 from pathlib import Path
 
 from linkwright.synthesis.errors import LinkwrightError
@@ -10,11 +12,34 @@ from linkwright.synthesis.fileio import write_bytes_atomic, write_json_atomic, w
 from linkwright.synthesis.linkage import save_linkage
 from linkwright.synthesis.path.curve import Curve
 from linkwright.synthesis.path.fourbar import save_fourbar
-from linkwright.synthesis.path.plot import fourbar_png
+from linkwright.synthesis.path.plot import fourbar_png, pyplot
 from linkwright.synthesis.path.portfolio import PathResult
 
 # The files path owns in its folder.
 PATH_FILES = ("fourbar.json", "fourbar.png", "linkage.json", "design.json")
+# The time kept after the search for writing the folder and ending the process [s]: at least
+# WRITE_MIN_S, and WRITE_PROBES times what a small plot took just before the search (on a
+# loaded machine both slow alike; the folder's plot took 1.7 times the small one at load 5
+# on 2 cores, 0.32 s against 0.18 s).
+WRITE_MIN_S = 0.3
+WRITE_PROBES = 2.5
+
+
+def synthesis_deadline(started: float, time_limit_s: float) -> float:
+    """When (time.monotonic) synthesis must end for a run begun at ``started`` (a command's
+    start, a batch job's) to have written its folder within ``time_limit_s`` [s] of it.
+
+    Loads matplotlib first (half a second, counted before the search rather than after it)
+    and times a small plot, to keep the time writing will take on this machine now."""
+    plt = pyplot()
+    t0 = time.monotonic()
+    fig, ax = plt.subplots(figsize=(6, 6), dpi=110)
+    ax.plot([0.0, 1.0], [0.0, 1.0], label="probe")
+    ax.legend()
+    fig.savefig(io.BytesIO(), format="png", bbox_inches="tight")
+    plt.close(fig)
+    probe_s = time.monotonic() - t0
+    return started + time_limit_s - max(WRITE_MIN_S, WRITE_PROBES * probe_s)
 
 
 def write_path(curve: Curve, result: PathResult, out: Path) -> tuple[list[str], str]:
