@@ -158,12 +158,14 @@ def synth_jobs(
 
 def run_job(job: Job, out: str) -> dict[str, Any]:
     """Run ``job`` into ``out/jobs/KEY`` and return its row; never raises for the job's
-    own failure (bad input, no answer, a bug): the row says what happened."""
+    own failure (bad input, no answer, a bug): the row says what happened. A path job's
+    time limit counts from here, as a command's from its start."""
     start = time.perf_counter()
+    started = time.monotonic()
     row: dict[str, Any] = {"job": job.key, "kind": job.kind, "input": job.source}
     folder = Path(out) / "jobs" / job.key
     try:
-        row.update(_RUNNERS[job.kind](job, folder))
+        row.update(_RUNNERS[job.kind](job, folder, started))
         row.update(status="ok", exit=0, reason="")
     except _PartialAnswerError as exc:
         row.update(exc.row)
@@ -186,11 +188,11 @@ def run_job(job: Job, out: str) -> dict[str, Any]:
     return row
 
 
-def _run_path(job: Job, folder: Path) -> dict[str, Any]:
+def _run_path(job: Job, folder: Path, started: float) -> dict[str, Any]:
     from linkwright.synthesis.path.cli import failure
     from linkwright.synthesis.path.curve import load_curve
     from linkwright.synthesis.path.portfolio import PathSettings, synthesize
-    from linkwright.synthesis.path.stage import write_path
+    from linkwright.synthesis.path.stage import synthesis_deadline, write_path
 
     o = job.options
     curve = load_curve(job.source)
@@ -204,7 +206,8 @@ def _run_path(job: Job, folder: Path) -> dict[str, Any]:
     def better(q: float, stage: str) -> None:
         anytime.append([round(time.monotonic() - start, 4), q])
 
-    result = synthesize(curve, settings, on_better=better)
+    deadline = synthesis_deadline(started, o["time_limit_s"])
+    result = synthesize(curve, settings, on_better=better, deadline=deadline)
     _, note = write_path(curve, result, folder)
     fb = result.fourbar
     row = {
@@ -230,7 +233,7 @@ def _run_path(job: Job, folder: Path) -> dict[str, Any]:
     return row
 
 
-def _run_synth(job: Job, folder: Path) -> dict[str, Any]:
+def _run_synth(job: Job, folder: Path, started: float) -> dict[str, Any]:
     from dataclasses import replace
 
     from linkwright.synthesis.design import read_design
@@ -268,7 +271,7 @@ class _PartialAnswerError(LinkwrightError):
         self.row = row
 
 
-_RUNNERS: dict[str, Callable[[Job, Path], dict[str, Any]]] = {
+_RUNNERS: dict[str, Callable[[Job, Path, float], dict[str, Any]]] = {
     "path": _run_path,
     "synth": _run_synth,
 }
@@ -444,7 +447,12 @@ def register(sub: Any) -> None:
 
     path = kinds.add_parser("path", parents=[common], help="path synthesis over curves")
     path.add_argument("folder", type=Path, help="folder of curve.json / .svg files")
-    path.add_argument("--time-limit", type=float, default=30.0, help="seconds a curve (default 30)")
+    path.add_argument(
+        "--time-limit",
+        type=float,
+        default=30.0,
+        help="seconds a curve, from its job's start, writing included (default 30)",
+    )
     path.add_argument("--threshold", type=float, default=5.0, help="Q [%%] to stop at (default 5)")
     path.add_argument("--method", default="auto", help="solver (default auto)")
     path.add_argument("--seed", type=int, default=0, help="random seed (default 0)")

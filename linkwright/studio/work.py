@@ -362,8 +362,9 @@ def path(request: dict[str, Any], workspace: Path, emit: Emit) -> dict[str, Any]
     time spent against the time limit."""
     from linkwright.synthesis.path.curve import parse_curve
     from linkwright.synthesis.path.portfolio import PathSettings, synthesize
-    from linkwright.synthesis.path.stage import write_path
+    from linkwright.synthesis.path.stage import synthesis_deadline, write_path
 
+    started = time.monotonic()
     curve = parse_curve(request["curve"], "curve")
     limit = float(request.get("time_limit_s") or 5.0)
     settings = PathSettings(
@@ -400,7 +401,9 @@ def path(request: dict[str, Any], workspace: Path, emit: Emit) -> dict[str, Any]
     clock = threading.Thread(target=ticker, daemon=True)
     clock.start()
     try:
-        result = synthesize(curve, settings, on_better=better)
+        result = synthesize(
+            curve, settings, on_better=better, deadline=synthesis_deadline(started, limit)
+        )
     finally:
         done.set()
         clock.join()
