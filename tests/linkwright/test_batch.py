@@ -142,19 +142,21 @@ def test_a_path_batch_runs_tasks_and_a_task_that_cannot_be_met_is_its_row(
 
 
 def test_a_path_jobs_time_limit_counts_from_its_start_and_bounds_it(tmp_path: Path) -> None:
-    """Each path job ends within its --time-limit (2 s) + 1 s of its own start in its
+    """Each path job ends within its --time-limit (3 s) + 1 s of its own start in its
     worker, imports, search, SCIP's explanation of the unmet gripper and writing included;
     before, 5 s jobs took 7.7-8 s (rows' ``seconds``) on 2 idle cores."""
     curves = tmp_path / "curves"
     curves.mkdir()
     shutil.copy(EXAMPLES / "curves" / "drop.svg", curves / "drop.svg")
     shutil.copy(EXAMPLES / "gripper" / "curve.json", curves / "gripper.json")
-    limit = 2.0
-    # A loaded machine's margin: the imports a worker's first job makes, timed now (on 2
-    # idle cores 1 s; at load 8 four times that).
+    limit = 3.0
+    # The work no limit can cut (imports, one quick round, writing), timed now as the path
+    # command with the least limit: 2.5-3 s on 2 idle cores, 14 s at load 9, where it alone
+    # is longer than the limit; a fifth more for a load that changes meanwhile.
+    least = [sys.executable, "-m", "linkwright", "path", str(curves / "drop.svg"), "--time-limit"]
     t0 = time.monotonic()
-    subprocess.run([sys.executable, "-c", "import linkwright.synthesis.path.portfolio"], check=True)
-    startup = time.monotonic() - t0
+    subprocess.run([*least, "0.1", "-o", str(tmp_path / "fixed")], capture_output=True)
+    bound = 1.2 * max(limit, time.monotonic() - t0) + 1.0
     options = {**PATH_OPTIONS, "method": "auto", "time_limit_s": limit, "jobs": 2}
     options["threshold_q"] = 0.01  # never met: each job runs to its limit
     rows = run_batch(path_jobs(curves, options), tmp_path / "out", workers=2).rows
@@ -162,4 +164,4 @@ def test_a_path_jobs_time_limit_counts_from_its_start_and_bounds_it(tmp_path: Pa
     for row in rows:
         assert row["status"] in ("ok", "no answer"), row
         assert (tmp_path / "out" / row["folder"] / "fourbar.png").is_file()
-        assert row["seconds"] <= limit + 1.0 + startup, (row, startup)
+        assert row["seconds"] <= bound, (row, bound)

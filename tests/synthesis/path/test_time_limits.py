@@ -22,17 +22,6 @@ DROP = EXAMPLES / "curves" / "drop.svg"
 pytestmark = pytest.mark.slow
 
 
-def _startup_s() -> float:
-    """What the command must load before its search can start, timed now: the start of
-    the interpreter and the imports of the command line and the solvers."""
-    t0 = time.monotonic()
-    subprocess.run(
-        [sys.executable, "-c", "import linkwright.cli, linkwright.synthesis.path.portfolio"],
-        check=True,
-    )
-    return time.monotonic() - t0
-
-
 def _run(argv: list[str], prelude: str = "") -> tuple[float, subprocess.CompletedProcess[str]]:
     """``python -m linkwright ARGV`` (after ``prelude``, Python run first in the same
     process) and its wall time from before the process starts to its exit."""
@@ -46,11 +35,23 @@ def _run(argv: list[str], prelude: str = "") -> tuple[float, subprocess.Complete
     return time.monotonic() - t0, done
 
 
-# The bound checked is T + 1 s (the issue's) plus the start-up timed in the same test: the
-# command counts its start-up inside T, but on a loaded machine (load 8 on 2 cores) the
-# start-up alone can take longer than T, and then even an answer from no search at all
-# ends after T. On an idle machine the start-up is 1-2 s; before the clock counted from the
-# command's start, these runs ended 2.5-6 s past T.
+def _bound_s(argv: list[str], limit: float, prelude: str = "") -> tuple[float, float]:
+    """The wall time the command ``argv`` with ``--time-limit limit`` may take, and the
+    time of its work that no limit can cut.
+
+    That work (the interpreter's start, imports, one quick round, writing the folder) is
+    the same command run now with the least limit, 0.1 s: 2.5-3 s on 2 idle cores, 14 s at
+    load 9, where it alone is longer than the limit. The bound is T + 1 s, or that work +
+    1 s where it is longer, and a fifth more for a load that changes between the two
+    runs. Before the limit bounded the whole command, a 3 s limit ended 2.5-6 s past it
+    on 2 idle cores, over this bound there (at most 4.6 s past it)."""
+    elsewhere = list(argv)
+    elsewhere[argv.index("-o") + 1] += "-fixed"
+    fixed, done = _run([*elsewhere, "--time-limit", "0.1"], prelude)
+    assert done.returncode in (0, 1), done.stderr
+    return 1.2 * max(limit, fixed) + 1.0, fixed
+
+
 @pytest.mark.parametrize("jobs", [1, 2])
 @pytest.mark.parametrize(
     ("curve", "options"),
@@ -62,40 +63,40 @@ def test_the_path_command_ends_within_its_time_limit(
 ) -> None:
     """The gripper (a task of targets alone: when it is not met in time, the explanation
     too) and a drawn curve whose threshold cannot be met, so each runs to its limit."""
-    limit = 2.0
-    startup = _startup_s()
-    argv = ["path", str(curve), "-o", str(tmp_path / "out"), "--jobs", str(jobs), *options]
+    limit = 3.0
+    out = tmp_path / "out"
+    argv = ["path", str(curve), "-o", str(out), "--jobs", str(jobs), *options]
+    bound, fixed = _bound_s(argv, limit)
     took, done = _run([*argv, "--time-limit", f"{limit:g}"])
     assert done.returncode in (0, 1), done.stderr
-    assert (tmp_path / "out" / "fourbar.json").is_file() and (
-        tmp_path / "out" / "fourbar.png"
-    ).is_file()
-    assert took <= limit + 1.0 + startup, (took, startup, done.stdout, done.stderr)
+    assert (out / "fourbar.json").is_file() and (out / "fourbar.png").is_file()
+    assert took <= bound, (took, fixed, done.stdout, done.stderr)
 
 
 def test_the_time_limit_counts_from_the_start_of_the_process(tmp_path: Path) -> None:
     """Two seconds spent before the command line is read (as a slow start-up would) come
     out of the limit, not on top of it."""
-    limit = 3.0
-    startup = _startup_s()
+    limit = 5.0
     argv = ["path", str(DROP), "-o", str(tmp_path / "out"), "--threshold", "0.01", "--jobs", "1"]
-    took, done = _run([*argv, "--time-limit", f"{limit:g}"], prelude="import time; time.sleep(2)")
+    prelude = "import time; time.sleep(2)"
+    bound, fixed = _bound_s(argv, limit, prelude)
+    took, done = _run([*argv, "--time-limit", f"{limit:g}"], prelude)
     assert done.returncode == 1, done.stderr
-    assert took <= limit + 1.0 + startup, (took, startup, done.stderr)
+    assert took <= bound, (took, fixed, done.stderr)
 
 
 def test_an_infeasible_task_is_explained_within_the_time_limit(tmp_path: Path) -> None:
     """The gripper with 5-15 mm links: SCIP's proof of what cannot be met is made inside
-    the limit (it took as long again as the limit after it before)."""
+    the limit (it had as long again as the limit after it before)."""
     limit = 3.0
-    startup = _startup_s()
-    argv = ["path", str(GRIPPER), "-o", str(tmp_path / "out"), "--link-mm", "5,15"]
-    took, done = _run([*argv, "--time-limit", f"{limit:g}", "--jobs", "2"])
+    argv = ["path", str(GRIPPER), "-o", str(tmp_path / "out"), "--link-mm", "5,15", "--jobs", "2"]
+    bound, fixed = _bound_s(argv, limit)
+    took, done = _run([*argv, "--time-limit", f"{limit:g}"])
     assert done.returncode == 1, done.stderr
     assert "the task is not met" in done.stderr
     # Either SCIP's word on it, or that there was no time left to ask (a loaded machine).
     assert "SCIP proved" in done.stderr or "no time was left" in done.stderr, done.stderr
-    assert took <= limit + 1.0 + startup, (took, startup, done.stderr)
+    assert took <= bound, (took, fixed, done.stderr)
 
 
 def _overrun(time_limit_s: float, ignore_sigterm: bool) -> None:
