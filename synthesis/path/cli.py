@@ -43,7 +43,12 @@ def register(sub: Any) -> None:
     )
     p.add_argument("curve", type=Path, help="curve.json or .svg")
     p.add_argument("-o", "--out", type=Path, required=True, help="output folder")
-    p.add_argument("--time-limit", type=float, default=30.0, help="seconds (default 30)")
+    p.add_argument(
+        "--time-limit",
+        type=float,
+        default=30.0,
+        help="seconds for the whole command, from its start (default 30)",
+    )
     p.add_argument(
         "--threshold",
         type=float,
@@ -151,7 +156,7 @@ def failure(curve: Curve, fourbar: FourBar, threshold: float, time_limit: float)
 def _path(args: argparse.Namespace) -> int:
     from linkwright.synthesis.path.curve import load_curve
     from linkwright.synthesis.path.portfolio import PathSettings, synthesize
-    from linkwright.synthesis.path.stage import write_path
+    from linkwright.synthesis.path.stage import synthesis_deadline, write_path
 
     check_option("--time-limit", args.time_limit, 0.1, MAX_TIME_LIMIT_S)
     check_option("--threshold", args.threshold, 1e-6, 100.0)
@@ -166,7 +171,7 @@ def _path(args: argparse.Namespace) -> int:
     settings = PathSettings(
         args.method, args.time_limit, args.threshold, args.jobs, args.seed, coupler=args.coupler
     )
-    result = synthesize(curve, settings)
+    result = synthesize(curve, settings, deadline=synthesis_deadline(args.started, args.time_limit))
     out: Path = args.out
     written, note = write_path(curve, result, out)
     fb = result.fourbar

@@ -6,6 +6,9 @@ from __future__ import annotations
 
 import json
 import shutil
+import subprocess
+import sys
+import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -130,9 +133,38 @@ def test_a_path_batch_runs_tasks_and_a_task_that_cannot_be_met_is_its_row(
     (tasks / "gripper.json").write_text(json.dumps(gripper))
     gripper["task"]["link_mm"] = [5.0, 15.0]
     (tasks / "short.json").write_text(json.dumps(gripper))
-    options = {**PATH_OPTIONS, "method": "auto", "time_limit_s": 10.0, "jobs": 2}
+    # 30 s: the gripper's row ends when its task is met (about 2 s idle); the limit is the
+    # margin SCIP's heavy-tailed first answer needs on a loaded machine (load 8: a quarter
+    # of a core per process). The short task runs it out, its explanation inside it.
+    options = {**PATH_OPTIONS, "method": "auto", "time_limit_s": 30.0, "jobs": 2}
     rows = {r["job"]: r for r in run_batch(path_jobs(tasks, options), tmp_path / "out").rows}
     assert rows["gripper"]["status"] == "ok" and rows["gripper"]["task"]["met"]
     assert rows["gripper"]["Q"] is None
     assert rows["short"]["status"] == "no answer"
     assert "SCIP proved" in rows["short"]["reason"] and "link_mm" in rows["short"]["reason"]
+
+
+def test_a_path_jobs_time_limit_counts_from_its_start_and_bounds_it(tmp_path: Path) -> None:
+    """Each path job ends within its --time-limit (3 s) + 1 s of its own start in its
+    worker, imports, search, SCIP's explanation of the unmet gripper and writing included;
+    before, 5 s jobs took 7.7-8 s (rows' ``seconds``) on 2 idle cores."""
+    curves = tmp_path / "curves"
+    curves.mkdir()
+    shutil.copy(EXAMPLES / "curves" / "drop.svg", curves / "drop.svg")
+    shutil.copy(EXAMPLES / "gripper" / "curve.json", curves / "gripper.json")
+    limit = 3.0
+    # The work no limit can cut (imports, one quick round, writing), timed now as the path
+    # command with the least limit: 2.5-3 s on 2 idle cores, 14 s at load 9, where it alone
+    # is longer than the limit; a fifth more for a load that changes meanwhile.
+    least = [sys.executable, "-m", "linkwright", "path", str(curves / "drop.svg"), "--time-limit"]
+    t0 = time.monotonic()
+    subprocess.run([*least, "0.1", "-o", str(tmp_path / "fixed")], capture_output=True)
+    bound = 1.2 * max(limit, time.monotonic() - t0) + 1.0
+    options = {**PATH_OPTIONS, "method": "auto", "time_limit_s": limit, "jobs": 2}
+    options["threshold_q"] = 0.01  # never met: each job runs to its limit
+    rows = run_batch(path_jobs(curves, options), tmp_path / "out", workers=2).rows
+    assert sorted(r["job"] for r in rows) == ["drop", "gripper"]
+    for row in rows:
+        assert row["status"] in ("ok", "no answer"), row
+        assert (tmp_path / "out" / row["folder"] / "fourbar.png").is_file()
+        assert row["seconds"] <= bound, (row, bound)

@@ -18,6 +18,7 @@ import pytest
 from linkwright.cli import main
 from linkwright.synthesis.errors import CurveError
 from linkwright.synthesis.path.constraints import (
+    MET_TOLERANCE_MM,
     in_cyclic_order,
     nearest_approach,
     report,
@@ -270,14 +271,19 @@ def test_task_options_replace_the_files_and_bad_ones_are_exit_2(tmp_path: Path) 
 def test_the_gripper_example_meets_its_tolerances_and_draws_the_pair(tmp_path: Path) -> None:
     out = tmp_path / "out"
     src = GRIPPER
-    assert main(["path", str(src), "-o", str(out), "--time-limit", "20", "--jobs", "2"]) == 0
+    # The search stops when the task is met (about 2 s on 2 idle cores): the limit is the
+    # margin SCIP's heavy-tailed first answer needs at load 8, where it gets a quarter of
+    # a core per process.
+    assert main(["path", str(src), "-o", str(out), "--time-limit", "90", "--jobs", "2"]) == 0
     fb = load_fourbar(out / "fourbar.json")
     curve = load_curve(src)
     assert curve.task is not None and fb.task is not None and fb.task["met"]
     tight = min(t.tolerance for t in curve.task.targets)
     rows = {r["constraint"]: r for r in fb.task["constraints"]}
     assert rows["targets[3]"]["value_mm"] <= tight
-    assert rows["in_order"]["met"] and rows["anchor_region"]["slack_mm"] >= 0.0
+    # Met as the task counts it: SCIP's answers sit on the region's edge, to its tolerance.
+    assert rows["in_order"]["met"] and rows["anchor_region"]["met"]
+    assert rows["anchor_region"]["slack_mm"] >= -MET_TOLERANCE_MM
     assert (out / "fourbar.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # The four-bar is a linkage the later stages read.
     assert (out / "linkage.json").is_file()
