@@ -23,7 +23,7 @@ from linkwright.synthesis.errors import (
     NoSolutionError,
     check_option,
 )
-from linkwright.synthesis.fileio import check_output_folder
+from linkwright.synthesis.fileio import check_output_folder, folder_lock
 from linkwright.synthesis.limits import MAX_SEED
 from linkwright.synthesis.path.options import COUPLERS, METHODS
 
@@ -171,9 +171,11 @@ def _path(args: argparse.Namespace) -> int:
     settings = PathSettings(
         args.method, args.time_limit, args.threshold, args.jobs, args.seed, coupler=args.coupler
     )
-    result = synthesize(curve, settings, deadline=synthesis_deadline(args.started, args.time_limit))
     out: Path = args.out
-    written, note = write_path(curve, result, out)
+    deadline = synthesis_deadline(args.started, args.time_limit)
+    with folder_lock(out):  # an existing folder: nothing else writes it meanwhile
+        result = synthesize(curve, settings, deadline=deadline)
+        written, note = write_path(curve, result, out)
     fb = result.fourbar
     summary = {
         "Q": fb.Q,

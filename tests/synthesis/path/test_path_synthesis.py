@@ -39,7 +39,7 @@ from linkwright.synthesis.path.scip_model import (
     solution_values,
     solve_global,
 )
-from tests.signals import STOPS, stop_after
+from tests.signals import STOP_BOUND_S, STOPS, stop_after
 
 # Two crank-rockers of different character: a kidney with a near-cusp, a smooth oval.
 KIDNEY = FourBar.from_params([0.0, 0.0, 3.0, 0.5, 1.0, 2.5, 3.0, 4.5], 1)
@@ -398,19 +398,20 @@ def test_path_command_exits_1_with_the_best_q_when_the_threshold_is_missed(
     assert (out / "fourbar.json").exists() and (out / "fourbar.png").exists()
 
 
+@pytest.mark.alone  # times how soon two SCIP workers stop
 @pytest.mark.parametrize(("signum", "status", "word"), STOPS)
 def test_ctrl_c_and_sigterm_stop_the_scip_portfolio_at_once(
     tmp_path: Path, signum: int, status: int, word: str
 ) -> None:
-    """SIGINT (or SIGTERM) while SCIP runs in two worker processes: exit 130 (143) within
-    2 s, one line, no worker's traceback, nothing written. Before, the workers ran on to
-    their time limit (15 s here) and each printed a traceback."""
+    """SIGINT (or SIGTERM) while SCIP runs in two worker processes: exit 130 (143) at once,
+    one line, no worker's traceback, nothing written. Before, the workers ran on to their
+    time limit (15 s here) and each printed a traceback."""
     kidney = Path(__file__).parents[3] / "examples" / "curves" / "kidney.json"
     out = tmp_path / "out"
     argv = ["path", str(kidney), "-o", str(out), "--method", "global", "--jobs", "2"]
-    # 5 s: imports done, the first wave of SCIP models solving
-    returncode, err, took = stop_after([*argv, "--time-limit", "60"], signum, 5.0)
+    # 2 s after it holds OUT: the curve read, the first wave of SCIP models solving
+    returncode, err, took = stop_after([*argv, "--time-limit", "60"], signum, 2.0, working_in=out)
     assert returncode == status, err
-    assert took < 2.0, took
+    assert took < STOP_BOUND_S, took
     assert "Traceback" not in err and err.strip().endswith(word), err
-    assert not out.exists()
+    assert list(out.iterdir()) == []
