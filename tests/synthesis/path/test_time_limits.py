@@ -19,7 +19,9 @@ EXAMPLES = Path(__file__).parents[3] / "examples"
 GRIPPER = EXAMPLES / "gripper" / "curve.json"
 DROP = EXAMPLES / "curves" / "drop.svg"
 
-pytestmark = pytest.mark.slow
+# Alone: each test times whole commands against each other, and the suite's own load
+# between two of them is noise the bound need not carry.
+pytestmark = [pytest.mark.slow, pytest.mark.alone]
 
 
 def _run(argv: list[str], prelude: str = "") -> tuple[float, subprocess.CompletedProcess[str]]:
@@ -42,14 +44,14 @@ def _bound_s(argv: list[str], limit: float, prelude: str = "") -> tuple[float, f
     That work (the interpreter's start, imports, one quick round, writing the folder) is
     the same command run now with the least limit, 0.1 s: 2.5-3 s on 2 idle cores, 14 s at
     load 9, where it alone is longer than the limit. The bound is T + 1 s, or that work +
-    1 s where it is longer, and a fifth more for a load that changes between the two
-    runs. Before the limit bounded the whole command, a 3 s limit ended 2.5-6 s past it
+    1 s where it is longer, and three tenths more for a load that changes between the
+    two runs (a fifth was exceeded once, by 0.2 s, with two CPU-bound processes beside). Before the limit bounded the whole command, a 3 s limit ended 2.5-6 s past it
     on 2 idle cores, over this bound there (at most 4.6 s past it)."""
     elsewhere = list(argv)
     elsewhere[argv.index("-o") + 1] += "-fixed"
     fixed, done = _run([*elsewhere, "--time-limit", "0.1"], prelude)
     assert done.returncode in (0, 1), done.stderr
-    return 1.2 * max(limit, fixed) + 1.0, fixed
+    return 1.3 * max(limit, fixed) + 1.0, fixed
 
 
 @pytest.mark.parametrize("jobs", [1, 2])
