@@ -45,8 +45,9 @@ def _bound_s(argv: list[str], limit: float, prelude: str = "") -> tuple[float, f
     the same command run now with the least limit, 0.1 s: 2.5-3 s on 2 idle cores, 14 s at
     load 9, where it alone is longer than the limit. The bound is T + 1 s, or that work +
     1 s where it is longer, and three tenths more for a load that changes between the
-    two runs (a fifth was exceeded once, by 0.2 s, with two CPU-bound processes beside). Before the limit bounded the whole command, a 3 s limit ended 2.5-6 s past it
-    on 2 idle cores, over this bound there (at most 4.6 s past it)."""
+    two runs (a fifth was exceeded once, by 0.2 s, with two CPU-bound processes beside).
+    Before the limit bounded the whole command, a 3 s limit ended 2.5-6 s past it on 2
+    idle cores, over this bound there (at most 4.9 s past it)."""
     elsewhere = list(argv)
     elsewhere[argv.index("-o") + 1] += "-fixed"
     fixed, done = _run([*elsewhere, "--time-limit", "0.1"], prelude)
