@@ -153,6 +153,13 @@ class RunLog:
         if not self._file.closed:
             self._file.close()
 
+    def count_rows(self) -> int:
+        """The rows in the closed file: what the summary reports. ``rows`` may be one short
+        of it: a Ctrl-C or SIGTERM raised between a row's write and its count (seen on a
+        loaded machine) leaves the row in the file, flushed when it closes."""
+        with self.path.open(newline="") as f:
+            return sum(1 for _ in csv.reader(f)) - 1
+
     def __enter__(self) -> RunLog:
         return self
 
@@ -266,7 +273,7 @@ def drive(
         stop_s = time.monotonic() - start
         action = _stop(servo, options, port_lost=monitor.port_lost)
         duration = time.monotonic() - start
-        samples = log.rows
+    samples = log.count_rows()
     torque = None
     if prediction is not None and monitor.crank_deg:
         torque = compare(

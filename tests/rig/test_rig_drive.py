@@ -20,7 +20,7 @@ import pytest
 
 from linkwright.rig import cli
 from linkwright.rig.errors import RunStoppedError
-from linkwright.rig.session import LOG_COLUMNS
+from linkwright.rig.session import LOG_COLUMNS, RunLog
 from linkwright.rig.virtual_servo import VirtualServo
 from linkwright.synthesis.errors import InputError
 from tests.rig.conftest import FAST_BPS, LOG_LAG_S, STOP_S
@@ -352,3 +352,23 @@ def test_a_broken_verify_json_is_exit_2_before_the_servo(
         cli.run_drive(drive_args(linkage_dir, servo.port_name))
     assert info.value.source == str(linkage_dir / "verify.json")
     assert servo.read_item("torque_enable") == 0
+
+
+def test_a_row_stopped_before_its_count_is_counted_from_the_file(tmp_path: Path) -> None:
+    """A Ctrl-C (or SIGTERM) raised between a row's write and its count leaves the row in
+    the file: the summary's count is the file's (a loaded machine showed 24 against 25)."""
+    log = RunLog(tmp_path / "run.csv")
+    real = log._writer
+
+    class Interrupted:
+        def writerow(self, row: list[str]) -> None:
+            real.writerow(row)
+            raise KeyboardInterrupt
+
+    log.write({c: 1.0 for c in LOG_COLUMNS})
+    log._writer = Interrupted()  # type: ignore[assignment]
+    with pytest.raises(KeyboardInterrupt):
+        log.write({c: 2.0 for c in LOG_COLUMNS})
+    log.close()
+    assert log.rows == 1
+    assert log.count_rows() == 2
