@@ -25,6 +25,7 @@ import argparse
 import json
 import os
 import platform
+import shutil
 import statistics
 import subprocess
 import sys
@@ -44,24 +45,37 @@ def _load() -> str:
     return " ".join(Path("/proc/loadavg").read_text().split()[:3])
 
 
-def _timed(argv: list[str], env: dict[str, str], cwd: Path) -> tuple[float, str]:
+def _timed(
+    argv: list[str], env: dict[str, str], cwd: Path, allowed: tuple[int, ...] = (0,)
+) -> tuple[float, str]:
     start = time.perf_counter()
     done = subprocess.run(argv, env=env, cwd=cwd, capture_output=True, text=True)
     seconds = time.perf_counter() - start
-    if done.returncode != 0:
+    if done.returncode not in allowed:
         raise SystemExit(f"{' '.join(argv)}: exit {done.returncode}\n{done.stderr}")
     return seconds, done.stderr
 
 
+# Not part of a fresh clone: the checkout's own venv, caches and build folder (whose
+# compiled kernels a build would reuse).
+_NOT_IN_A_CLONE = shutil.ignore_patterns(
+    ".git", ".venv", "build", "*.egg-info", "__pycache__", ".mypy_cache", ".ruff_cache",
+    ".pytest_cache", ".hypothesis", "linkwright-demo", "linkwright-studio", "_compiled",
+)  # fmt: skip
+
+
 def _install(tmp: Path) -> tuple[Path, float]:
-    """A fresh venv holding the wheel built now; the seconds the build took."""
+    """A fresh venv holding the wheel built now, from a copy of the checkout as a clone
+    has it; the seconds the build took."""
+    source = tmp / "source"
+    shutil.copytree(ROOT, source, symlinks=True, ignore=_NOT_IN_A_CLONE)
     dist = tmp / "dist"
     env = {**os.environ, "XDG_CACHE_HOME": str(tmp / "build-cache")}
     for name in ("NUMBA_CACHE_DIR", "LINKWRIGHT_KERNEL_CACHE"):
         env.pop(name, None)
     pip = [sys.executable, "-m", "pip"]
     build = ["wheel", "--quiet", "--no-deps", "--no-build-isolation", "--wheel-dir", str(dist)]
-    build_s, _ = _timed([*pip, *build, str(ROOT)], env, tmp)
+    build_s, _ = _timed([*pip, *build, str(source)], env, tmp)
     (wheel,) = dist.glob("linkwright-*.whl")
     venv = tmp / "venv"
     subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True)
@@ -135,18 +149,20 @@ def main() -> None:
             design = _design_file(name, work, env, linkwright)
             out = work / f"out-{name}"
             argv = [str(linkwright), "synth", str(design), "-o", str(out), "--jobs", "1"]
-            _timed(argv, env, work)  # the first run of a design writes its folder anew
+            # Exit 1 (no linkage meets the poses: bed2 as one chain) is timed as well.
+            _timed(argv, env, work, (0, 1))  # the first run of a design writes its folder
             walls, inside = [], []
+            record = out / "synthesis.json"
             for _ in range(args.repeat):
-                wall, _ = _timed(argv, env, work)
+                record.unlink(missing_ok=True)
+                wall, _ = _timed(argv, env, work, (0, 1))
                 walls.append(wall)
-                inside.append(json.loads((out / "synthesis.json").read_text())["times_s"]["total"])
+                if record.is_file():  # written only when a linkage was found
+                    inside.append(json.loads(record.read_text())["times_s"]["total"])
             cpp = CPP[name][0]
             wall = statistics.median(walls)
-            print(
-                f"| {name} | {cpp:.2f} | {statistics.median(inside):.2f} | {wall:.2f} "
-                f"| {wall / cpp:.2f} |"
-            )
+            within = f"{statistics.median(inside):.2f}" if inside else "no linkage (exit 1)"
+            print(f"| {name} | {cpp:.2f} | {within} | {wall:.2f} | {wall / cpp:.2f} |")
     print(f"\nLoad after: {_load()}")
 
 
