@@ -7,7 +7,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint types unit fuzz bench clean kernels
+.PHONY: demo test check lint types unit fuzz bench clean kernels
 
 # MuJoCo renders on the CPU through EGL; no display is needed.
 export MUJOCO_GL := egl
@@ -27,7 +27,12 @@ demo: kernels
 	.ci/system-deps egl
 	$(BIN)/linkwright demo
 
-test: lint types unit
+# Lint and types on one core while the kernels compile (single-threaded) on the other.
+test: $(STAMP)
+	$(MAKE) --no-print-directory -j2 check kernels
+	$(MAKE) --no-print-directory unit
+
+check: lint types
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -9,6 +9,11 @@ Each round also gives the worker's own time for the job (synthesis and writing t
 candidates' folders), so the rest is the page's and the transport's share.
 
     .venv/bin/python benchmarks/studio.py --example garbage-truck --rounds 5
+
+``--cold`` opens the page as soon as the studio prints its URL, not once its worker is
+warm, and also gives the time from the page's load to the first animated candidate: what
+a user meets right after starting it (on a fresh install, with ``--linkwright`` the
+installed command and an empty ``XDG_CACHE_HOME``).
 """
 
 from __future__ import annotations
@@ -42,11 +47,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--example", default="garbage-truck")
     parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--cold", action="store_true", help="do not wait for the worker")
+    parser.add_argument("--linkwright", help="the linkwright command (default: this checkout's)")
     args = parser.parse_args()
 
     with tempfile.TemporaryDirectory(prefix="studio-bench-") as tmp:
+        command = [args.linkwright] if args.linkwright else [sys.executable, "-m", "linkwright"]
         server = subprocess.Popen(
-            [sys.executable, "-m", "linkwright", "studio", "--out", tmp],
+            [*command, "studio", "--out", tmp],
             stdout=subprocess.PIPE,
             text=True,
             cwd=ROOT,
@@ -57,12 +65,14 @@ def main() -> None:
         try:
             url = server.stdout.readline().strip()
             start = time.monotonic()
-            while not _session(url)["worker_ready"]:
+            while not args.cold and not _session(url)["worker_ready"]:
                 time.sleep(0.1)
             warm_s = time.monotonic() - start
+            first_s = None
             with sync_playwright() as p:
                 browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
                 page = browser.new_page(viewport={"width": 1400, "height": 900})
+                loaded = time.perf_counter()
                 page.goto(url)
                 page.select_option("[data-testid=example]", args.example)
                 page.wait_for_function(
@@ -83,6 +93,8 @@ def main() -> None:
                         polling="raf",
                     )
                     shown_s = time.perf_counter() - t0
+                    if first_s is None:
+                        first_s = time.perf_counter() - loaded
                     worker_s = page.evaluate("window.studio.synth.seconds")
                     rows.append((shown_s, worker_s))
                     page.wait_for_function(
@@ -97,7 +109,11 @@ def main() -> None:
     print(
         f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}"
     )
-    print(f"worker warm after {warm_s:.1f} s; example {args.example}, {args.rounds} rounds")
+    if args.cold:
+        print(f"cold: the page opened at once; its first animated candidate {first_s:.1f} s later")
+    else:
+        print(f"worker warm after {warm_s:.1f} s")
+    print(f"example {args.example}, {args.rounds} rounds")
     print("| round | Synthesize to first animated candidate (s) | worker's job (s) |")
     print("|---|---|---|")
     for i, (s, w) in enumerate(rows, 1):
