@@ -21,6 +21,7 @@ from typing import Any
 
 from starlette.applications import Starlette
 from starlette.exceptions import HTTPException
+from starlette.middleware import Middleware
 from starlette.requests import Request
 from starlette.responses import FileResponse, JSONResponse, Response, StreamingResponse
 from starlette.routing import Mount, Route
@@ -62,6 +63,59 @@ class RequestError(Exception):
     def response(self) -> JSONResponse:
         error = {"message": str(self), "source": self.source, "field": self.field}
         return JSONResponse({"error": error}, status_code=self.status)
+
+
+# The names a browser may use for the studio: it listens on 127.0.0.1 only, and a page of
+# any other name that reaches it (DNS rebinding: evil.example resolved to 127.0.0.1) reads
+# and starts nothing.
+LOOPBACK_NAMES = frozenset({"127.0.0.1", "localhost", "[::1]"})
+_SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
+
+
+def _host_name(value: str) -> str:
+    """The name part of a Host header or an origin's authority (``127.0.0.1:8000``)."""
+    if value.startswith("["):
+        return value[: value.find("]") + 1].lower()
+    return value.rsplit(":", 1)[0].lower() if value.count(":") == 1 else value.lower()
+
+
+def refusal(method: str, headers: dict[str, str]) -> str | None:
+    """Why a request is refused before any route sees it, or None: a Host that is not the
+    loopback's; for a request that changes anything, an Origin of another site (a web page's
+    form or fetch; the page's own requests, and clients that send no Origin, pass) or a body
+    that is not JSON (a cross-site "simple" request cannot send application/json without
+    the browser asking first)."""
+    host = headers.get("host", "")
+    if _host_name(host) not in LOOPBACK_NAMES:
+        return f"the studio answers on the loopback's names only, not Host {host!r}"
+    if method in _SAFE_METHODS:
+        return None
+    origin = headers.get("origin")
+    if origin is not None:
+        scheme, _, authority = origin.partition("://")
+        if scheme != "http" or _host_name(authority) not in LOOPBACK_NAMES:
+            return f"requests from another site ({origin!r}) are refused"
+    has_body = headers.get("content-length", "0") != "0" or "transfer-encoding" in headers
+    kind = headers.get("content-type", "").split(";")[0].strip().lower()
+    if has_body and kind != "application/json":
+        return f"a request body must be application/json, not {kind or 'none'!r}"
+    return None
+
+
+class LoopbackOnly:
+    """ASGI middleware: every HTTP request passes `refusal` first, or is a 403 naming why."""
+
+    def __init__(self, app: Callable[..., Awaitable[None]]) -> None:
+        self.app = app
+
+    async def __call__(self, scope: dict[str, Any], receive: Any, send: Any) -> None:
+        if scope["type"] == "http":
+            headers = {k.decode("latin-1"): v.decode("latin-1") for k, v in scope["headers"]}
+            why = refusal(scope["method"], headers)
+            if why is not None:
+                await RequestError(403, why).response()(scope, receive, send)
+                return
+        await self.app(scope, receive, send)
 
 
 def _guarded(handler: Handler) -> Handler:
@@ -263,13 +317,19 @@ def create_app(workspace: Path, opened: Path | None = None) -> Starlette:
         await board.cancel(job)
         return JSONResponse({"job": job.id, "state": job.state})
 
+    # Where /files/ may lead: the workspace, and the folder named on the command line
+    # (linked into it as the run "opened"). Any other link is not followed.
+    roots = [workspace] + ([opened.resolve()] if opened is not None and opened.is_dir() else [])
+
     async def files(request: Request) -> Response:
         relative = request.path_params["path"]
         target = workspace / relative
-        # No way out of the workspace but the opened folder's link.
         if ".." in Path(relative).parts or Path(relative).is_absolute() or not target.is_file():
             raise RequestError(404, f"no file {relative!r} in the workspace", "files")
-        return FileResponse(target)
+        real = target.resolve()
+        if not any(real.is_relative_to(root) for root in roots):
+            raise RequestError(404, f"no file {relative!r} in the workspace", "files")
+        return FileResponse(real)
 
     routes = [
         Route("/", page),
@@ -298,6 +358,7 @@ def create_app(workspace: Path, opened: Path | None = None) -> Starlette:
         routes=routes,
         lifespan=lifespan,
         exception_handlers={HTTPException: not_found},
+        middleware=[Middleware(LoopbackOnly)],
     )
 
 

@@ -30,11 +30,14 @@ class Studio:
     stdout: list[str] = field(default_factory=list)  # what it printed after the URL
 
     def call(self, method: str, path: str, body: Any = None, raw: bytes | None = None,
-             timeout: float = 30.0) -> tuple[int, Any]:  # fmt: skip
-        """(status, decoded JSON answer) of one request."""
+             timeout: float = 30.0, headers: dict[str, str] | None = None,
+             ) -> tuple[int, Any]:  # fmt: skip
+        """(status, decoded JSON answer) of one request (``headers``: more, or in place of
+        the JSON content type)."""
         data = raw if raw is not None else None if body is None else json.dumps(body).encode()
         request = urllib.request.Request(self.url.rstrip("/") + path, data=data, method=method)
-        request.add_header("Content-Type", "application/json")
+        for name, value in {"Content-Type": "application/json", **(headers or {})}.items():
+            request.add_header(name, value)
         try:
             with urllib.request.urlopen(request, timeout=timeout) as answer:
                 return answer.status, json.loads(answer.read() or b"null")

@@ -127,6 +127,49 @@ def test_the_workspace_serves_nothing_outside_it(studio: Studio) -> None:
         assert "error" in answer
 
 
+def test_a_link_in_the_workspace_leads_nowhere_outside_it(studio: Studio, tmp_path: Path) -> None:
+    """A link planted in the workspace (run-999 -> /etc) is not followed (issue 26: it
+    served /etc/passwd)."""
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    (outside / "secret.txt").write_text("not yours")
+    link = studio.workspace / "run-999"
+    link.symlink_to(outside, target_is_directory=True)
+    try:
+        status, answer = studio.call("GET", "/files/run-999/secret.txt")
+        assert status == 404, answer
+    finally:
+        link.unlink()
+
+
+def test_another_sites_requests_are_refused(studio: Studio) -> None:
+    """What a web page elsewhere could send the studio is a 403 that starts nothing: a
+    "simple" cross-site POST (text/plain, its Origin), any request under another host name
+    (DNS rebinding); the page's own requests pass (issue 26, items 5 and 6)."""
+    design = json.loads((EXAMPLES / "garbage-truck" / "design.json").read_text())
+    body = json.dumps({"kind": "synth", "design": design}).encode()
+    status, answer = studio.call(
+        "POST",
+        "/api/jobs",
+        raw=body,
+        headers={"Content-Type": "text/plain", "Origin": "http://evil.example"},
+    )
+    assert status == 403 and "another site" in answer["error"]["message"], answer
+    status, answer = studio.call(
+        "POST", "/api/jobs", raw=body, headers={"Content-Type": "text/plain"}
+    )
+    assert status == 403 and "application/json" in answer["error"]["message"], answer
+    port = studio.url.rstrip("/").rsplit(":", 1)[1]
+    for host in ("evil.example", f"evil.example:{port}", f"127.0.0.1.evil.example:{port}"):
+        status, answer = studio.call("GET", "/api/session", headers={"Host": host})
+        assert status == 403 and "loopback" in answer["error"]["message"], (host, answer)
+    status, _ = studio.call("GET", "/api/session", headers={"Host": f"localhost:{port}"})
+    assert status == 200
+    origin = {"Origin": f"http://127.0.0.1:{port}"}
+    status, _ = studio.call("POST", "/api/design/check", {"design": design}, headers=origin)
+    assert status == 200
+
+
 def test_an_original_xml_imports_as_the_cli_imports_it(studio: Studio, tmp_path: Path) -> None:
     status, answer = studio.call("POST", "/api/import/xml", {"xml": BED, "name": "bed.xml"})
     assert status == 200
