@@ -158,7 +158,15 @@ def _import(args: argparse.Namespace) -> int:
     out: Path = args.out
     if out.is_dir():
         raise InputError("-o", None, f"{out} is a folder; give the design.json file to write")
+    if out.exists() and args.design.exists() and out.samefile(args.design):
+        raise InputError("-o", None, f"{out} is the input file; give another file to write")
+    above = next((p for p in out.absolute().parents if p.exists()), None)
+    if above is not None and not above.is_dir():
+        raise InputError("-o", None, f"{str(above)!r} is a file, not a folder")
     design = load_xml_design(args.design, scale)
-    save_design(design, out)
+    try:
+        save_design(design, out)
+    except OSError as exc:  # a folder that cannot be written, a parent that is a file
+        raise InputError(str(out), None, f"cannot write it ({exc.strerror or exc})") from exc
     print(f"wrote {out}: {design.summary()} (1 unit = {scale:g} mm)")
     return 0

@@ -43,7 +43,9 @@ _MAX_NUMBER = 1e6
 # A decimal number as Qt writes it (QString::number) and as a person types it; float()
 # alone would also take '1_000' and non-ASCII digits. inf and nan match so that they are
 # reported as non-finite rather than as not numbers.
-_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|[+-]?(?:inf|infinity|nan)", re.I)
+_NUMBER = re.compile(
+    r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|[+-]?(?:inf|infinity|nan)", re.I | re.ASCII
+)
 # ElementTree's messages end with the position, its column counted from 0.
 
 _ROOT_CHILDREN = ("fixed_body", "moving_body")

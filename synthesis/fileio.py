@@ -26,8 +26,12 @@ from linkwright.synthesis.errors import InputError
 
 
 def write_bytes_atomic(data: bytes, path: str | os.PathLike[str]) -> None:
-    """Write ``data`` to ``path`` atomically, creating its folder if needed."""
+    """Write ``data`` to ``path`` atomically, creating its folder if needed. A ``path``
+    that exists as anything but a regular file (a device such as /dev/null, a folder, a
+    pipe) is bad input: the rename would replace it."""
     path = Path(path)
+    if path.exists() and not path.is_file():
+        raise InputError(str(path), None, "is not a regular file; refusing to replace it")
     path.parent.mkdir(parents=True, exist_ok=True)
     # Not mkstemp: its files are private (0600); this one gets the umask's permissions.
     tmp = path.parent / f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp"

@@ -12,6 +12,7 @@ import pytest
 from linkwright import cli
 from linkwright.synthesis.design import Design, load_design, save_design
 from linkwright.synthesis.linkage import Linkage, chain_linkage, save_linkage
+from tests.synthesis.test_design_xml import BED
 
 Problem = Callable[[list[float]], tuple[Design, Linkage]]
 
@@ -151,3 +152,29 @@ def test_an_internal_error_is_exit_3_in_one_line(
     monkeypatch.setenv("LINKWRIGHT_TRACEBACK", "1")
     assert cli.main(argv) == 3
     assert "Traceback" in capsys.readouterr().err
+
+
+def test_import_replaces_no_device_nor_its_input_and_names_a_bad_place(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """-o /dev/null (run as root it became a regular file), -o the input itself (it was
+    overwritten with JSON) and -o under a regular file (exit 3) are exit 2, naming what is
+    wrong, and nothing is replaced (issue 26, items 1 and 11)."""
+    import stat
+
+    xml = tmp_path / "bed.xml"
+    xml.write_text(BED)
+    before = xml.read_text()
+    (tmp_path / "file").write_text("mine")
+    cases = {
+        "/dev/null": "is not a regular file",
+        str(xml): "is the input file",
+        str(tmp_path / "file" / "x.json"): "is a file, not a folder",
+    }
+    for out, said in cases.items():
+        assert cli.main(["import", str(xml), "-o", out]) == 2, out
+        assert said in capsys.readouterr().err, out
+    assert stat.S_ISCHR(Path("/dev/null").stat().st_mode)
+    assert xml.read_text() == before
+    assert (tmp_path / "file").read_text() == "mine"
+    assert cli.main(["import", str(xml), "-o", str(tmp_path / "bed.json")]) == 0

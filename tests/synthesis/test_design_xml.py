@@ -377,6 +377,11 @@ BAD = {
         _mangled('width="30"', 'width="3_0"'),
         "bed.xml: design/fixed_body[1]/params: attribute 'width': expected a number, got '3_0'",
     ),
+    "non-ascii digits": (
+        _mangled('width="30"', 'width="\u0663\u0660"'),  # Arabic-Indic 30: float() takes it
+        "bed.xml: design/fixed_body[1]/params: attribute 'width': expected a number, got "
+        "'\u0663\u0660'",
+    ),
     "empty number": (
         _mangled('<point y="0" x="18"/>', '<point y="" x="18"/>'),
         "bed.xml: design/moving_body[1]/linkage_region/point[2]: attribute 'y': expected a "
