@@ -22,7 +22,7 @@ from typing import Any
 from starlette.applications import Starlette
 from starlette.exceptions import HTTPException
 from starlette.middleware import Middleware
-from starlette.requests import Request
+from starlette.requests import ClientDisconnect, Request
 from starlette.responses import FileResponse, JSONResponse, Response, StreamingResponse
 from starlette.routing import Mount, Route
 from starlette.staticfiles import StaticFiles
@@ -131,6 +131,9 @@ def _guarded(handler: Handler) -> Handler:
             return RequestError.from_input(exc).response()
         except HTTPException:
             raise
+        except ClientDisconnect:
+            # The client went away mid-request: nobody to answer, nothing to report.
+            return Response(status_code=400)
         except Exception as exc:
             traceback.print_exc()
             return RequestError(
@@ -158,6 +161,8 @@ async def _body(request: Request) -> dict[str, Any]:
         data = json.loads(raw)
     except (ValueError, UnicodeDecodeError) as exc:
         raise RequestError(422, f"the request is not JSON: {exc}", "request") from None
+    except RecursionError:  # a body nested 100,000 deep: bad input, not a bug
+        raise RequestError(422, "the request is not JSON: nested too deeply", "request") from None
     if not isinstance(data, dict):
         raise RequestError(422, "the request must be a JSON object", "request")
     return data

@@ -142,6 +142,14 @@ def test_a_link_in_the_workspace_leads_nowhere_outside_it(studio: Studio, tmp_pa
         link.unlink()
 
 
+def test_a_body_nested_too_deep_is_bad_input_not_a_bug(studio: Studio) -> None:
+    """100,000 nested lists was a 500 and a RecursionError traceback (issue 26, item 8)."""
+    deep = b"[" * 100_000 + b"]" * 100_000
+    status, answer = studio.call("POST", "/api/design/check", raw=deep)
+    assert status == 422 and "nested too deeply" in answer["error"]["message"], answer
+    assert "Traceback" not in studio.log.read_text()
+
+
 def test_another_sites_requests_are_refused(studio: Studio) -> None:
     """What a web page elsewhere could send the studio is a 403 that starts nothing: a
     "simple" cross-site POST (text/plain, its Origin), any request under another host name
