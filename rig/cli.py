@@ -25,7 +25,7 @@ from linkwright.rig.control_table import (
     MODELS_BY_NAME,
     VELOCITY_RPM_PER_UNIT,
 )
-from linkwright.rig.errors import RunStoppedError, ServoError
+from linkwright.rig.errors import HungUp, RunStoppedError, ServoError
 from linkwright.rig.virtual_servo import (
     VirtualServo,
     add_arguments,
@@ -227,13 +227,17 @@ def run_drive(args: argparse.Namespace) -> int:
             "fewer --cycles, a higher --speed-rpm or a shorter --dwell-s",
         )
     prediction = load_predicted_torque(out_dir)
+    had_rig = (out_dir / "rig").is_dir()
     log_path, summary_path = new_log_paths(out_dir)
     try:
         return _drive(args, options, angles, plan, prediction, log_path, summary_path)
     except BaseException:
-        # A run that stopped before its log began leaves no empty log behind.
+        # A run that stopped before its log began leaves no empty log behind, nor the
+        # empty rig/ folder it made for it (a port that is gone).
         if log_path.exists() and log_path.stat().st_size == 0:
             log_path.unlink()
+            if not had_rig and not any(log_path.parent.iterdir()):
+                log_path.parent.rmdir()
         raise
 
 
@@ -282,6 +286,9 @@ def _drive(
     previous = {
         signal.SIGTERM: signal.signal(signal.SIGTERM, _raise_interrupt),
         signal.SIGINT: signal.signal(signal.SIGINT, signal.default_int_handler),
+        # The terminal or the ssh session closing: the default action would kill the
+        # process with the torque on.
+        signal.SIGHUP: signal.signal(signal.SIGHUP, _raise_hangup),
     }
     try:
         with (
@@ -331,9 +338,13 @@ def _report(result: RunResult, args: argparse.Namespace) -> int:
     if result.torque is not None:
         print(result.torque.describe())
     if not result.completed:
-        raise RunStoppedError(result.reason)
+        raise RunStoppedError(result.reason, result.exit_status)
     print(result.reason)
     return 0
+
+
+def _raise_hangup(signum: int, frame: FrameType | None) -> None:
+    raise HungUp
 
 
 def _raise_interrupt(signum: int, frame: FrameType | None) -> None:

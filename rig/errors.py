@@ -6,7 +6,7 @@
 
 from __future__ import annotations
 
-from linkwright.synthesis.errors import LinkwrightError
+from linkwright.synthesis.errors import LinkwrightError, Terminated
 
 
 class ServoError(LinkwrightError):
@@ -34,7 +34,17 @@ class PacketError(ServoError):
 
 
 class RunStoppedError(ServoError):
-    """A bench run ended before it completed; the message is the one-line reason."""
+    """A bench run ended before it completed; the message is the one-line reason.
+    ``exit_status``: 1, or the signal's (130 Ctrl-C, 143 SIGTERM, 129 SIGHUP) when one
+    stopped it."""
+
+    def __init__(self, reason: str, exit_status: int = 1) -> None:
+        super().__init__(reason)
+        self.exit_status = exit_status
+
+
+class HungUp(Terminated):
+    """SIGHUP (the terminal or the ssh session closed), stopping a run as SIGTERM does."""
 
 
 class PortLostError(CommunicationError):

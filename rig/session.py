@@ -31,7 +31,13 @@ from linkwright.rig.control_table import (
     describe_hardware_error,
 )
 from linkwright.rig.driver import ServoBus, ServoReading
-from linkwright.rig.errors import CommunicationError, HardwareFaultError, PortLostError, ServoError
+from linkwright.rig.errors import (
+    CommunicationError,
+    HardwareFaultError,
+    HungUp,
+    PortLostError,
+    ServoError,
+)
 from linkwright.rig.torque import (
     BoolArray,
     PredictedTorque,
@@ -108,6 +114,7 @@ class RunResult:
     max_following_error_deg: float
     torque: TorqueComparison | None = None
     stop_s: float = 0.0  # when the loop ended, from the start of the run
+    exit_status: int = 1  # the command's when it did not complete (a signal's: 130, 143, 129)
 
 
 def new_log_paths(out_dir: Path) -> tuple[Path, Path]:
@@ -262,14 +269,17 @@ def drive(
     run = _Run(plan, options)
     start = time.monotonic()
     why = ""
+    exit_status = 1
     completed = False
     with RunLog(log_path) as log:
         try:
             completed, why = _loop(servo, run, monitor, log, start)
+        except HungUp:
+            why, exit_status = "hung up (SIGHUP)", 129
         except Terminated:
-            why = "terminated (SIGTERM)"
+            why, exit_status = "terminated (SIGTERM)", 143
         except KeyboardInterrupt:
-            why = "interrupted (Ctrl-C)"
+            why, exit_status = "interrupted (Ctrl-C)", 130
         stop_s = time.monotonic() - start
         action = _stop(servo, options, port_lost=monitor.port_lost)
         duration = time.monotonic() - start
@@ -296,6 +306,7 @@ def drive(
         monitor.max_following_error_deg,
         torque,
         stop_s,
+        exit_status,
     )
     _write_summary(result, servo, plan, options)
     return result

@@ -101,9 +101,14 @@ def test_drive_tracks_the_trajectory_and_logs_every_cycle(
 
 
 def _stop_run(
-    linkage_dir: Path, servo: VirtualServo, fault: Callable[[], None], *extra: str
+    linkage_dir: Path,
+    servo: VirtualServo,
+    fault: Callable[[], None],
+    *extra: str,
+    status: list[int] | None = None,
 ) -> tuple[str, float]:
-    """Run a long drive, inject ``fault`` at 0.4 s; the stop message and how long it took."""
+    """Run a long drive, inject ``fault`` at 0.4 s; the stop message and how long it took
+    (and the command's exit status appended to ``status``)."""
     args = drive_args(linkage_dir, servo.port_name, "--cycles", "20", *extra)
     injected: list[float] = []
 
@@ -119,6 +124,8 @@ def _stop_run(
     finally:
         timer.cancel()
     assert injected, "the run ended before the fault"
+    if status is not None:
+        status.append(stopped.value.exit_status)
     return str(stopped.value), time.monotonic() - injected[0]
 
 
@@ -184,21 +191,43 @@ def test_ctrl_c_stops_the_run(linkage_dir: Path, servo: VirtualServo, inherited:
     previous = signal.signal(
         signal.SIGINT, signal.SIG_IGN if inherited == "ignored" else signal.default_int_handler
     )
+    status: list[int] = []
     try:
-        message, took_s = _stop_run(linkage_dir, servo, lambda: os.kill(os.getpid(), signal.SIGINT))
+        message, took_s = _stop_run(
+            linkage_dir, servo, lambda: os.kill(os.getpid(), signal.SIGINT), status=status
+        )
     finally:
         signal.signal(signal.SIGINT, previous)
     assert "interrupted (Ctrl-C)" in message and "torque off" in message
+    assert status == [130]  # as the README promises (it was 1)
     assert took_s < STOP_S
     assert servo.read_item("torque_enable") == 0
 
 
 def test_sigterm_stops_the_run_and_says_so(linkage_dir: Path, servo: VirtualServo) -> None:
-    message, took_s = _stop_run(linkage_dir, servo, lambda: os.kill(os.getpid(), signal.SIGTERM))
+    status: list[int] = []
+    message, took_s = _stop_run(
+        linkage_dir, servo, lambda: os.kill(os.getpid(), signal.SIGTERM), status=status
+    )
     assert "terminated (SIGTERM)" in message and "torque off" in message
+    assert status == [143]
     assert took_s < STOP_S
     assert servo.read_item("torque_enable") == 0
     assert read_log(linkage_dir)[1]["reason"] == message
+
+
+def test_a_hangup_stops_the_run_with_the_torque_off(linkage_dir: Path, servo: VirtualServo) -> None:
+    """The terminal or ssh session closing (SIGHUP) killed drive by the default action,
+    the servo left with its torque on (issue 26, item 3)."""
+    status: list[int] = []
+    message, took_s = _stop_run(
+        linkage_dir, servo, lambda: os.kill(os.getpid(), signal.SIGHUP), status=status
+    )
+    assert "hung up (SIGHUP)" in message and "torque off" in message
+    assert status == [129]
+    assert took_s < STOP_S
+    assert servo.read_item("torque_enable") == 0
+    assert signal.getsignal(signal.SIGHUP) is signal.SIG_DFL  # given back
 
 
 class _EndOfInput:
@@ -330,10 +359,11 @@ def test_unbounded_runs_are_refused_before_anything_is_written(
 def test_a_port_that_is_no_serial_device_is_exit_2(
     linkage_dir: Path, port: str, reason: str
 ) -> None:
-    """Was exit 1, the code of a servo that failed."""
+    """Was exit 1, the code of a servo that failed; and it left an empty rig/ behind."""
     with pytest.raises(InputError, match=reason) as info:
         cli.run_drive(drive_args(linkage_dir, port))
     assert info.value.exit_status == 2
+    assert not (linkage_dir / "rig").exists()
 
 
 @pytest.mark.parametrize(
