@@ -17,7 +17,8 @@ import multiprocessing as mp
 import queue
 import signal
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -199,6 +200,24 @@ def _run_task(
         out.put((index, None, repr(exc)))
 
 
+@contextmanager
+def _children_allowed() -> Iterator[None]:
+    """Let a daemonic process start the portfolio's processes: multiprocessing refuses
+    ("daemonic processes are not allowed to have children"), and a worker of a Dask cluster
+    started by `dask worker` is one. The refusal guards against orphans; the portfolio
+    stops every process it starts before it returns (`stop_processes`), and each is a
+    daemon of its own, so the flag is lifted only while one starts."""
+    me = mp.current_process()
+    daemonic = bool(me._config.get("daemon"))  # type: ignore[attr-defined]
+    if daemonic:
+        me._config["daemon"] = False  # type: ignore[attr-defined]
+    try:
+        yield
+    finally:
+        if daemonic:
+            me._config["daemon"] = True  # type: ignore[attr-defined]
+
+
 def run_portfolio(
     tasks: list[tuple[Callable[..., Any], dict[str, Any]]],
     jobs: int,
@@ -231,7 +250,8 @@ def run_portfolio(
                 fn, kwargs = tasks[i]
                 until = time.monotonic() + left / waves
                 proc = ctx.Process(target=_run_task, args=(out, i, fn, kwargs, until), daemon=True)
-                proc.start()
+                with _children_allowed():
+                    proc.start()
                 running[i] = proc
             wait = deadline + _GRACE_S - time.monotonic()
             if not running or wait <= 0.0:

@@ -169,3 +169,50 @@ def test_a_path_jobs_time_limit_counts_from_its_start_and_bounds_it(tmp_path: Pa
         assert row["status"] in ("ok", "no answer"), row
         assert (tmp_path / "out" / row["folder"] / "fourbar.png").is_file()
         assert row["seconds"] <= bound, (row, bound)
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port: int = s.getsockname()[1]
+        return port
+
+
+def test_a_path_batch_runs_on_a_cluster_started_by_dasks_own_commands(tmp_path: Path) -> None:
+    """`dask scheduler` and `dask worker` (its worker a daemonic process, as Dask starts it):
+    path's SCIP portfolio starts processes of its own there. It died with "daemonic
+    processes are not allowed to have children" (issue 26, item 13)."""
+    from distributed import Client
+
+    bin_dir = Path(sys.executable).parent
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    logs = (tmp_path / "scheduler.log").open("w"), (tmp_path / "worker.log").open("w")
+    scheduler = subprocess.Popen(
+        [str(bin_dir / "dask"), "scheduler", "--host", "127.0.0.1", "--port", str(port),
+         "--no-dashboard"], stdout=logs[0], stderr=subprocess.STDOUT,
+    )  # fmt: skip
+    worker = subprocess.Popen(
+        [str(bin_dir / "dask"), "worker", address, "--nworkers", "1", "--nthreads", "1",
+         "--no-dashboard", "--host", "127.0.0.1"], stdout=logs[1], stderr=subprocess.STDOUT,
+    )  # fmt: skip
+    try:
+        with Client(address, timeout=120) as client:
+            client.wait_for_workers(1, timeout=120)  # minutes of margin on a loaded machine
+        curves = tmp_path / "curves"
+        curves.mkdir()
+        shutil.copy(EXAMPLES / "curves" / "kidney.json", curves / "kidney.json")
+        # Any four-bar is an answer (threshold 100 %): the point is that SCIP ran there.
+        options = {**PATH_OPTIONS, "method": "global", "time_limit_s": 4.0, "jobs": 2}
+        options["threshold_q"] = 100.0
+        rows = run_batch(path_jobs(curves, options), tmp_path / "out", scheduler=address).rows
+        assert [r["status"] for r in rows] == ["ok"], rows
+        assert rows[0]["stage"] == "global", rows
+    finally:
+        for proc in (worker, scheduler):
+            proc.terminate()
+            proc.wait(timeout=60)
+        for log in logs:
+            log.close()
