@@ -72,28 +72,34 @@ LOOPBACK_NAMES = frozenset({"127.0.0.1", "localhost", "[::1]"})
 _SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
 
 
-def _host_name(value: str) -> str:
-    """The name part of a Host header or an origin's authority (``127.0.0.1:8000``)."""
+def _host_name(value: str) -> tuple[str, str]:
+    """The name and the port (``""`` if none) of a Host header or an origin's authority
+    (``127.0.0.1:8000``, ``[::1]:8000``)."""
+    value = value.lower()
     if value.startswith("["):
-        return value[: value.find("]") + 1].lower()
-    return value.rsplit(":", 1)[0].lower() if value.count(":") == 1 else value.lower()
+        end = value.find("]") + 1
+        return value[:end], value[end + 1 :] if value[end : end + 1] == ":" else ""
+    name, _, port = value.partition(":")
+    return name, port
 
 
-def refusal(method: str, headers: dict[str, str]) -> str | None:
+def refusal(method: str, headers: dict[str, str], port: int | None = None) -> str | None:
     """Why a request is refused before any route sees it, or None: a Host that is not the
-    loopback's; for a request that changes anything, an Origin of another site (a web page's
-    form or fetch; the page's own requests, and clients that send no Origin, pass) or a body
-    that is not JSON (a cross-site "simple" request cannot send application/json without
-    the browser asking first)."""
+    loopback's, or names another port than ``port`` (the one the studio listens on); for a
+    request that changes anything, an Origin of another site (a web page's form or fetch;
+    the page's own requests, and clients that send no Origin, pass) or a body that is not
+    JSON (a cross-site "simple" request cannot send application/json without the browser
+    asking first)."""
     host = headers.get("host", "")
-    if _host_name(host) not in LOOPBACK_NAMES:
-        return f"the studio answers on the loopback's names only, not Host {host!r}"
+    name, host_port = _host_name(host)
+    if name not in LOOPBACK_NAMES or (port is not None and host_port != str(port)):
+        return f"the studio answers on the loopback's names and its port only, not Host {host!r}"
     if method in _SAFE_METHODS:
         return None
     origin = headers.get("origin")
     if origin is not None:
         scheme, _, authority = origin.partition("://")
-        if scheme != "http" or _host_name(authority) not in LOOPBACK_NAMES:
+        if scheme != "http" or _host_name(authority)[0] not in LOOPBACK_NAMES:
             return f"requests from another site ({origin!r}) are refused"
     has_body = headers.get("content-length", "0") != "0" or "transfer-encoding" in headers
     kind = headers.get("content-type", "").split(";")[0].strip().lower()
@@ -111,7 +117,8 @@ class LoopbackOnly:
     async def __call__(self, scope: dict[str, Any], receive: Any, send: Any) -> None:
         if scope["type"] == "http":
             headers = {k.decode("latin-1"): v.decode("latin-1") for k, v in scope["headers"]}
-            why = refusal(scope["method"], headers)
+            server = scope.get("server")
+            why = refusal(scope["method"], headers, server[1] if server else None)
             if why is not None:
                 await RequestError(403, why).response()(scope, receive, send)
                 return

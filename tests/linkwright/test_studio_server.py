@@ -168,7 +168,9 @@ def test_another_sites_requests_are_refused(studio: Studio) -> None:
     )
     assert status == 403 and "application/json" in answer["error"]["message"], answer
     port = studio.url.rstrip("/").rsplit(":", 1)[1]
-    for host in ("evil.example", f"evil.example:{port}", f"127.0.0.1.evil.example:{port}"):
+    hosts = ("evil.example", f"evil.example:{port}", f"127.0.0.1.evil.example:{port}",
+             "127.0.0.1", f"127.0.0.1:{int(port) + 1}")  # fmt: skip
+    for host in hosts:
         status, answer = studio.call("GET", "/api/session", headers={"Host": host})
         assert status == 403 and "loopback" in answer["error"]["message"], (host, answer)
     status, _ = studio.call("GET", "/api/session", headers={"Host": f"localhost:{port}"})
