@@ -145,6 +145,7 @@ def test_a_path_batch_runs_tasks_and_a_task_that_cannot_be_met_is_its_row(
     assert "SCIP proved" in rows["short"]["reason"] and "link_mm" in rows["short"]["reason"]
 
 
+@pytest.mark.alone  # times whole jobs against a bound measured beside them
 def test_a_path_jobs_time_limit_counts_from_its_start_and_bounds_it(tmp_path: Path) -> None:
     """Each path job ends within its --time-limit (3 s) + 1 s of its own start in its
     worker, imports, search, SCIP's explanation of the unmet gripper and writing included;
