@@ -9,6 +9,7 @@ user's files and other stages' stay.
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import json
 import math
@@ -136,7 +137,10 @@ def write_stage(
     the names and ``write(folder)`` writes them into ``folder``. Everything is written into
     a temporary folder inside ``out`` first; only then is each name moved into place,
     replacing the earlier run's, and an owned name this run did not write is removed (an
-    earlier run's stale file). Names the stage does not own are never touched.
+    earlier run's stale file). Names the stage does not own are never touched. An owned
+    folder (``parts``) is merged, not replaced: its files from this run replace theirs, the
+    files the stage wrote there before and not now are removed (the folder's `MANIFEST`
+    lists them), and any other file in it (the user's own) stays.
     """
     owned = list(files)
     out = Path(out)
@@ -168,14 +172,58 @@ def _write_stage(
         trash.mkdir()
         for name in owned:
             target, new = out / name, tmp / name
+            if target.is_dir() and not target.is_symlink() and (new.is_dir() or not new.exists()):
+                _merge_folder(target, new if new.exists() else None)
+                continue
             if target.is_dir() and not target.is_symlink():
                 target.rename(trash / name)
+            if new.is_dir():
+                _write_manifest(new, _files_under(new))
             if new.exists():
                 new.replace(target)
             elif target.exists() or target.is_symlink():
                 target.unlink()
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+# In an owned folder (``parts/``): the files the stage wrote there, one relative path a line.
+MANIFEST = ".linkwright-files"
+
+
+def _files_under(folder: Path) -> list[str]:
+    return sorted(
+        p.relative_to(folder).as_posix()
+        for p in folder.rglob("*")
+        if p.is_file() and p.name != MANIFEST
+    )
+
+
+def _write_manifest(folder: Path, names: list[str]) -> None:
+    write_text_atomic("".join(f"{n}\n" for n in names), folder / MANIFEST)
+
+
+def _merge_folder(target: Path, new: Path | None) -> None:
+    """Move ``new``'s files into the existing folder ``target`` (each replaced whole), and
+    remove those of target's manifest that ``new`` does not hold; nothing else of target is
+    touched. ``new`` None: the stage wrote no such folder this time."""
+    manifest = target / MANIFEST
+    before = manifest.read_text().split("\n") if manifest.is_file() else []
+    now = _files_under(new) if new is not None else []
+    for name in now:
+        assert new is not None
+        (target / name).parent.mkdir(parents=True, exist_ok=True)
+        (new / name).replace(target / name)
+    for name in set(before) - set(now) - {""}:
+        stale = target / name
+        if ".." not in Path(name).parts and stale.is_file() and not stale.is_symlink():
+            stale.unlink()
+    if now:
+        _write_manifest(target, now)
+    else:
+        manifest.unlink(missing_ok=True)
+        with contextlib.suppress(OSError):
+            target.rmdir()  # only if nothing else (the user's) is left in it
 
 
 # Every file linkwright reads is far smaller: a 10,000-point polygon is about 0.4 MB.

@@ -12,7 +12,7 @@ import pytest
 
 from linkwright.cli import main
 from linkwright.synthesis.errors import InputError
-from linkwright.synthesis.fileio import finite_json, folder_lock, write_stage
+from linkwright.synthesis.fileio import MANIFEST, finite_json, folder_lock, write_stage
 
 
 def _text(value: str) -> Callable[[Path], None]:
@@ -42,7 +42,12 @@ def _in(names: list[str], value: str) -> Callable[[Path], None]:
 
 
 def _state(out: Path) -> dict[str, str]:
-    return {str(p.relative_to(out)): p.read_text() for p in out.rglob("*") if p.is_file()}
+    """Every file under ``out`` but the owned folders' manifests, with its text."""
+    return {
+        str(p.relative_to(out)): p.read_text()
+        for p in out.rglob("*")
+        if p.is_file() and p.name != MANIFEST
+    }
 
 
 def test_a_rerun_replaces_its_own_names_and_keeps_the_rest(tmp_path: Path) -> None:
@@ -51,11 +56,22 @@ def test_a_rerun_replaces_its_own_names_and_keeps_the_rest(tmp_path: Path) -> No
     (out / "mine.txt").write_text("mine")
     (out / "rig").mkdir()
     (out / "rig" / "log.csv").write_text("log")
+    (out / "parts" / "my-bracket.stl").write_text("mine too")
     write_stage(out, {"a.json": _text("2"), "parts": _folder({"x.stl": "2"})})
-    # parts/ is replaced whole: y.stl of the first run does not linger in it.
+    # y.stl of the first run does not linger in parts/; the user's own file there stays
+    # (issue 26: fabricate replaced the folder whole and deleted it).
     assert _state(out) == {
         "a.json": "2",
         "parts/x.stl": "2",
+        "parts/my-bracket.stl": "mine too",
+        "mine.txt": "mine",
+        "rig/log.csv": "log",
+    }
+    # A run that writes no parts/ removes its own files there, not the user's.
+    write_stage(out, ["a.json", "parts"], _in(["a.json"], "3"))
+    assert _state(out) == {
+        "a.json": "3",
+        "parts/my-bracket.stl": "mine too",
         "mine.txt": "mine",
         "rig/log.csv": "log",
     }
