@@ -1,5 +1,5 @@
 """``python -m linkwright``: the same as the ``linkwright`` command."""
 
-from linkwright.cli import run
+from linkwright.entry import run
 
 run()

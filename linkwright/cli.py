@@ -26,7 +26,7 @@ from linkwright.rig import cli as rig_cli
 from linkwright.sim import cli as sim_cli
 from linkwright.studio import cli as studio_cli
 from linkwright.synthesis import cli as synthesis_cli
-from linkwright.synthesis.errors import LinkwrightError, Terminated
+from linkwright.synthesis.errors import LinkwrightError, Terminated, stop_of
 from linkwright.synthesis.path import cli as path_cli
 
 # Each stage's command line, in the order of the pipeline; each adds its subcommands
@@ -96,7 +96,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     # thread of the main interpreter may set handlers: in-process callers elsewhere keep
     # theirs.
     previous = None
-    if threading.current_thread() is threading.main_thread():
+    main_thread = threading.current_thread() is threading.main_thread()
+    # (The command's own process already has its handlers: `linkwright.entry`.)
+    if main_thread and signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
         previous = signal.signal(signal.SIGTERM, _terminate)
     try:
         return _handle(args)
@@ -117,8 +119,44 @@ def run() -> NoReturn:
     sys.exit(status)
 
 
+# What each command's handler imports, imported before its work begins: a signal during
+# these imports ends the process at once (`linkwright.entry`), instead of surfacing inside
+# an extension's import as its error.
+_PRELOAD = {
+    "synth": ("linkwright.synthesis.synth.run", "linkwright.synthesis.stage"),
+    "simulate": ("linkwright.synthesis.motion", "linkwright.synthesis.stage"),
+    "import": ("linkwright.synthesis.design_xml",),
+    "verify": ("linkwright.sim.verify", "linkwright.sim.stage"),
+    "fabricate": ("linkwright.fabrication.pipeline", "linkwright.fabrication.export"),
+    "path": ("linkwright.synthesis.path.portfolio", "linkwright.synthesis.path.stage"),
+    "drive": ("linkwright.rig.session",),
+    "virtual-servo": ("linkwright.rig.virtual_servo",),
+    "studio": ("linkwright.studio.server", "uvicorn"),
+    "batch": ("distributed", "linkwright.synthesis.synth.run"),
+}
+for _command in ("design", "demo"):
+    _PRELOAD[_command] = (
+        *_PRELOAD["synth"],
+        *_PRELOAD["verify"],
+        *_PRELOAD["fabricate"],
+        "linkwright.report",
+    )
+
+
+def _begin(command: str) -> None:
+    """Import what ``command`` works with, then let signals stop its work cleanly."""
+    import importlib
+
+    from linkwright import entry
+
+    for module in _PRELOAD.get(command, ()):
+        importlib.import_module(module)
+    entry.work_begins()
+
+
 def _handle(args: argparse.Namespace) -> int:
     try:
+        _begin(args.command)
         if args.command in KERNEL_COMMANDS:
             from linkwright.kernels import install_cold_start_hook
 
@@ -127,12 +165,10 @@ def _handle(args: argparse.Namespace) -> int:
     except LinkwrightError as exc:
         print(f"linkwright {args.command}: {exc}", file=sys.stderr)
         return exc.exit_status
-    except Terminated:
-        print(f"linkwright {args.command}: terminated (SIGTERM)", file=sys.stderr)
-        return 143
-    except KeyboardInterrupt:
-        print(f"linkwright {args.command}: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:  # Ctrl-C, and SIGTERM and SIGHUP (`entry`)
+        status, words = stop_of(exc)
+        print(f"linkwright {args.command}: {words}", file=sys.stderr)
+        return status
     except BrokenPipeError:
         # The reader of stdout went away (`| head`): nothing left to say, and no traceback.
         sys.stderr.close()

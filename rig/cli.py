@@ -25,7 +25,7 @@ from linkwright.rig.control_table import (
     MODELS_BY_NAME,
     VELOCITY_RPM_PER_UNIT,
 )
-from linkwright.rig.errors import HungUp, RunStoppedError, ServoError
+from linkwright.rig.errors import RunStoppedError, ServoError
 from linkwright.rig.virtual_servo import (
     VirtualServo,
     add_arguments,
@@ -33,7 +33,7 @@ from linkwright.rig.virtual_servo import (
     parse_fault,
     serve_forever,
 )
-from linkwright.synthesis.errors import InputError, Terminated, check_option
+from linkwright.synthesis.errors import HungUp, InputError, Terminated, check_option
 
 # The driver, the runs and numpy are imported by the handlers when they run: building the
 # parser, and ``--help``, loads neither dynamixel_sdk nor pyserial.

@@ -6,7 +6,7 @@
 
 from __future__ import annotations
 
-from linkwright.synthesis.errors import LinkwrightError, Terminated
+from linkwright.synthesis.errors import LinkwrightError
 
 
 class ServoError(LinkwrightError):
@@ -41,10 +41,6 @@ class RunStoppedError(ServoError):
     def __init__(self, reason: str, exit_status: int = 1) -> None:
         super().__init__(reason)
         self.exit_status = exit_status
-
-
-class HungUp(Terminated):
-    """SIGHUP (the terminal or the ssh session closed), stopping a run as SIGTERM does."""
 
 
 class PortLostError(CommunicationError):

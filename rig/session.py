@@ -34,7 +34,6 @@ from linkwright.rig.driver import ServoBus, ServoReading
 from linkwright.rig.errors import (
     CommunicationError,
     HardwareFaultError,
-    HungUp,
     PortLostError,
     ServoError,
 )
@@ -52,7 +51,7 @@ from linkwright.rig.trajectory import (
     profile_acceleration_units,
     profile_velocity_units,
 )
-from linkwright.synthesis.errors import InputError, Terminated
+from linkwright.synthesis.errors import HungUp, InputError, Terminated
 
 LOG_COLUMNS = (
     "time_s",

@@ -58,6 +58,24 @@ class Terminated(KeyboardInterrupt):
     Ctrl-C, the servo's torque-off included, stops the same way), reported as itself."""
 
 
+class HungUp(Terminated):
+    """SIGHUP (the terminal or the ssh session closed), stopping a command as SIGTERM
+    does; exit 129."""
+
+
+# What each stop is, as a command reports it: its exit status and the end of its one line.
+STOPPED = {HungUp: (129, "hung up (SIGHUP)"), Terminated: (143, "terminated (SIGTERM)")}
+INTERRUPTED = (130, "interrupted")
+
+
+def stop_of(exc: KeyboardInterrupt) -> tuple[int, str]:
+    """The exit status and the words of a stop (Ctrl-C, SIGTERM, SIGHUP)."""
+    for kind, stop in STOPPED.items():
+        if isinstance(exc, kind):
+            return stop
+    return INTERRUPTED
+
+
 # Threads or processes one --jobs may ask for.
 MAX_JOBS = 256
 

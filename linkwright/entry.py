@@ -1,0 +1,73 @@
+"""The ``linkwright`` command's first lines: its signals are handled before anything heavy
+is imported, so that Ctrl-C, SIGTERM or SIGHUP at any moment ends it with one line and the
+exit status the README gives (130, 143, 129), never a traceback.
+
+While the command starts (its imports, which take seconds on a loaded machine, and
+reading its arguments), a signal ends the process at once: nothing is written, locked or
+started yet, and an exception raised inside an extension's import would surface as that
+extension's error ("ImportError: initialization failed"). Once the command's work begins
+(`work_begins`), a signal raises KeyboardInterrupt, `Terminated` or `HungUp` where the
+process is, so that the work stops cleanly (a servo's torque off, temporary files
+removed, worker processes stopped).
+
+A signal the process inherited as ignored (``nohup``, a background job of a
+non-interactive shell) stays ignored, as Unix tools do; ``drive`` takes SIGINT anyway, for
+the motor's sake.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+from types import FrameType
+from typing import NoReturn
+
+from linkwright.synthesis.errors import HungUp, Terminated, stop_of
+
+_RAISES: dict[int, type[KeyboardInterrupt]] = {
+    signal.SIGINT: KeyboardInterrupt,
+    signal.SIGTERM: Terminated,
+    signal.SIGHUP: HungUp,
+}
+_starting = True
+
+
+def _command_name() -> str:
+    named = next((a for a in sys.argv[1:2] if not a.startswith("-")), None)
+    return f"linkwright {named}" if named else "linkwright"
+
+
+def _stop(signum: int, frame: FrameType | None) -> None:
+    stop = _RAISES[signum]()
+    if not _starting:
+        raise stop
+    status, words = stop_of(stop)
+    try:
+        sys.stderr.write(f"{_command_name()}: {words}\n")
+        sys.stderr.flush()
+    except (OSError, ValueError):  # the terminal is gone (SIGHUP): nothing to tell
+        pass
+    os._exit(status)
+
+
+def install_stops() -> None:
+    """Ctrl-C, SIGTERM and SIGHUP stop the command (`_stop`), unless inherited ignored."""
+    for signum in _RAISES:
+        if signal.getsignal(signum) is not signal.SIG_IGN:
+            signal.signal(signum, _stop)
+
+
+def work_begins() -> None:
+    """From here a signal raises where the process is, for the work to stop cleanly."""
+    global _starting
+    _starting = False
+
+
+def run() -> NoReturn:
+    """The ``linkwright`` command (and ``python -m linkwright``)."""
+    install_stops()
+    from linkwright.cli import run as command
+
+    command()
+    raise AssertionError("the command returns by sys.exit")  # pragma: no cover
