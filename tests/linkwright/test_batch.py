@@ -208,9 +208,13 @@ def test_a_path_batch_runs_on_a_cluster_started_by_dasks_own_commands(tmp_path: 
         # Any four-bar is an answer (threshold 100 %): the point is that SCIP ran there.
         options = {**PATH_OPTIONS, "method": "global", "time_limit_s": 4.0, "jobs": 2}
         options["threshold_q"] = 100.0
-        rows = run_batch(path_jobs(curves, options), tmp_path / "out", scheduler=address).rows
-        assert [r["status"] for r in rows] == ["ok"], rows
-        assert rows[0]["stage"] == "global", rows
+        out = tmp_path / "out"
+        rows = run_batch(path_jobs(curves, options), out, scheduler=address).rows
+        assert [r["status"] for r in rows] == ["ok"], rows  # was "error" (daemonic)
+        # SCIP's models ran in the portfolio's processes (whether or not one of them found
+        # the answer in 4 s: on a loaded machine the local fallback may).
+        written = json.loads((out / rows[0]["folder"] / "fourbar.json").read_text())
+        assert written["scip"]["models"], written["scip"]
     finally:
         for proc in (worker, scheduler):
             proc.terminate()
