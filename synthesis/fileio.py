@@ -209,11 +209,12 @@ def _merge_folder(target: Path, new: Path | None) -> None:
     touched. ``new`` None: the stage wrote no such folder this time."""
     manifest = target / MANIFEST
     before = manifest.read_text().split("\n") if manifest.is_file() else []
-    now = _files_under(new) if new is not None else []
-    for name in now:
-        assert new is not None
-        (target / name).parent.mkdir(parents=True, exist_ok=True)
-        (new / name).replace(target / name)
+    now = []
+    if new is not None:
+        now = _files_under(new)
+        for name in now:
+            (target / name).parent.mkdir(parents=True, exist_ok=True)
+            (new / name).replace(target / name)
     for name in set(before) - set(now) - {""}:
         stale = target / name
         if ".." not in Path(name).parts and stale.is_file() and not stale.is_symlink():

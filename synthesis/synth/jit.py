@@ -33,6 +33,9 @@ from typing import Any
 import numba
 from numba.core import caching
 
+from linkwright.synthesis.errors import InputError
+from linkwright.synthesis.fileio import write_bytes_atomic
+
 _PACKAGE = Path(__file__).resolve().parent
 # Where a wheel's build puts the compiled kernels (`linkwright.kernels.compile_kernels`).
 PACKAGED = _PACKAGE / "_compiled"
@@ -87,13 +90,7 @@ def is_complete(root: Path) -> bool:
 def write_manifest(root: Path, seconds: float) -> None:
     """Mark ``root`` complete: every kernel was compiled into it, in ``seconds``."""
     manifest = {**expected_manifest(), "compile_s": round(seconds, 1)}
-    _write_atomic(root / MANIFEST, json.dumps(manifest, indent=1).encode())
-
-
-def _write_atomic(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_bytes(data)
-    tmp.replace(path)
+    write_bytes_atomic(json.dumps(manifest, indent=1).encode(), root / MANIFEST)
 
 
 def _writable(folder: Path) -> bool:
@@ -140,10 +137,9 @@ def adopt_packaged(root: Path, packaged: Path = PACKAGED) -> bool:
             if source.is_dir() or source.name == MANIFEST:
                 continue
             target = root / source.relative_to(packaged)
-            target.parent.mkdir(parents=True, exist_ok=True)
-            _write_atomic(target, source.read_bytes())
-        _write_atomic(root / MANIFEST, (packaged / MANIFEST).read_bytes())
-    except OSError:
+            write_bytes_atomic(source.read_bytes(), target)
+        write_bytes_atomic((packaged / MANIFEST).read_bytes(), root / MANIFEST)
+    except (OSError, InputError):  # InputError: a cache entry that is not a regular file
         return False
     return True
 
