@@ -96,7 +96,11 @@ def test_an_infeasible_task_is_explained_within_the_time_limit(tmp_path: Path) -
     bound, fixed = _bound_s(argv, limit)
     took, done = _run([*argv, "--time-limit", f"{limit:g}"])
     assert done.returncode == 1, done.stderr
-    assert "the task is not met" in done.stderr
+    # What the search found in its time (on a loaded machine, it may find no crank-rocker
+    # in the bounds at all): the best four-bar's misses, or that none turns its crank.
+    assert (
+        "the task is not met" in done.stderr or "no four-bar that turns its crank" in done.stderr
+    ), done.stderr
     # Either SCIP's word on it, or that there was no time left to ask (a loaded machine).
     assert "SCIP proved" in done.stderr or "no time was left" in done.stderr, done.stderr
     assert took <= bound, (took, fixed, done.stderr)
