@@ -7,6 +7,7 @@ import json
 import sys
 from typing import Any
 
+from linkwright.flags import renamed
 from linkwright.synthesis.errors import InputError
 from linkwright.synthesis.fab_params import FabParams, ParamError
 from linkwright.synthesis.fileio import folder_lock
@@ -15,7 +16,7 @@ from linkwright.synthesis.fileio import folder_lock
 MAX_CHECK_ANGLES = 3600
 
 # option -> (FabParams field, help); every length in mm.
-_LENGTHS = {
+LENGTH_OPTIONS = {
     "--link-height": ("link_height_mm", "LD, height of a link plate"),
     "--cap-height": ("cap_height_mm", "JD, height of a snap cap (and of the room for it)"),
     "--gap": ("gap_mm", "GP, gap between plates of adjacent layers"),
@@ -45,8 +46,11 @@ def register(subparsers: Any) -> None:
         "out", nargs="?", metavar="OUT", help="folder holding design.json and linkage.json"
     )
     p.add_argument("--coupon", action="store_true", help="write the clearance coupon (0.1-0.5 mm)")
-    p.add_argument("-o", "--output", metavar="DIR", help="where to write (default: OUT)")
-    for option, (name, text) in _LENGTHS.items():
+    out = p.add_argument(
+        "-o", "--out", dest="output", metavar="DIR", help="where to write (default: OUT)"
+    )
+    renamed(p, "--output", out)
+    for option, (name, text) in LENGTH_OPTIONS.items():
         p.add_argument(
             option,
             type=float,
@@ -69,18 +73,24 @@ def register(subparsers: Any) -> None:
         metavar="N",
         help="crank angles at which the parts are checked not to intersect (default 5)",
     )
-    p.add_argument("--no-pictures", action="store_true", help="skip assembly.png and plate.png")
+    no_render = p.add_argument(
+        "--no-render",
+        dest="no_pictures",
+        action="store_true",
+        help="skip assembly.png and plate.png",
+    )
+    renamed(p, "--no-pictures", no_render)
     p.add_argument("--json", action="store_true", help="print the fabrication record on stdout")
     p.set_defaults(handler=run)
 
 
 def params_from_args(args: argparse.Namespace) -> FabParams:
     """`FabParams` from the parsed options; `InputError` names the option at fault."""
-    values = {name: getattr(args, name) for name, _ in _LENGTHS.values()}
+    values = {name: getattr(args, name) for name, _ in LENGTH_OPTIONS.values()}
     try:
         return FabParams(**values, segments=args.segments, servo_hub=not args.no_servo_hub)
     except ParamError as exc:
-        options = {n: o for o, (n, _) in _LENGTHS.items()} | {"segments": "--segments"}
+        options = {n: o for o, (n, _) in LENGTH_OPTIONS.items()} | {"segments": "--segments"}
         raise InputError(options.get(exc.field, "fabricate"), None, str(exc)) from exc
 
 

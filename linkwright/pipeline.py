@@ -19,7 +19,12 @@ from typing import TYPE_CHECKING, Any, TextIO
 
 from linkwright.synthesis.cli import check_synth_options
 from linkwright.synthesis.errors import InputError, LinkwrightError
-from linkwright.synthesis.fileio import check_output_folder, folder_lock, write_text_atomic
+from linkwright.synthesis.fileio import (
+    check_output_folder,
+    folder_lock,
+    write_bytes_atomic,
+    write_text_atomic,
+)
 
 # The stages and the report (numpy, MuJoCo, trimesh) are imported by `run_design` when it
 # runs: building the parser, and ``--help``, stays light.
@@ -287,6 +292,28 @@ def register(subparsers: Any) -> None:
     _common(d, DEFAULT_SERVO, sorted(SERVOS))
     d.set_defaults(handler=_demo)
 
+    r = subparsers.add_parser(
+        "report",
+        help="write OUT/report.html over whatever stages OUT holds",
+        description="One self-contained page over a stage folder: synth's (design.json, "
+        "linkage.json) at least, with verify's and fabricate's records where they ran. "
+        "Stages run one by one end with the same page `design` writes.",
+    )
+    r.add_argument("out", type=Path, metavar="OUT", help="a folder synth wrote")
+    r.set_defaults(handler=_report)
+
+    e = subparsers.add_parser(
+        "examples",
+        help="list the bundled designs and curves, or copy one out to start from",
+        description="Without options, one line per bundled example: its name, what it is "
+        "and the command that runs it. With --copy NAME DIR, copies that example's files "
+        "into DIR (a new or empty folder).",
+    )
+    e.add_argument(
+        "--copy", nargs=2, metavar=("NAME", "DIR"), help="copy example NAME into folder DIR"
+    )
+    e.set_defaults(handler=_examples)
+
 
 def _common(p: argparse.ArgumentParser, default_servo: str, servos: list[str]) -> None:
     p.add_argument("--samples", type=int, help="initial samples (default: the design's search)")
@@ -375,4 +402,75 @@ def _run(design: Path, out: Path, args: argparse.Namespace) -> int:
             f"{result.design}: passed synth, verify and fabricate ({parts}; "
             f"{time.perf_counter() - start:.1f} s in all)\nwrote {result.report}"
         )
+    return 0
+
+
+def _report(args: argparse.Namespace) -> int:
+    from linkwright.report import folder_report
+    from linkwright.synthesis.stage import read_stage
+
+    read_stage(args.out)  # a folder that holds no synth output is bad input, named
+    with folder_lock(args.out):
+        report = folder_report(args.out)
+    print(f"wrote {report}")
+    return 0
+
+
+@dataclass(frozen=True)
+class Example:
+    """A bundled example: its name, its files' folder or file, and what it is."""
+
+    name: str
+    files: tuple[Path, ...]
+    about: str
+    command: str
+
+
+def bundled() -> list[Example]:
+    """Every bundled example, designs first, then curves, each in name order."""
+    found = []
+    for design in sorted(EXAMPLES.glob("*/design.json")):
+        data = json.loads(design.read_text())
+        bodies = data.get("moving_bodies", [])
+        poses = len(bodies[0].get("poses", [])) if bodies else 0
+        k = len(bodies)
+        about = f"{k} moving bod{'y' if k == 1 else 'ies'} x {poses} poses, {data['mechanism']}"
+        if not (design.parent / "linkage.json").is_file():
+            about += " (no printable linkage known for it yet)"
+        files = tuple(sorted(p for p in design.parent.iterdir() if p.is_file()))
+        name = design.parent.name
+        found.append(Example(name, files, about, f"linkwright demo --example {name}"))
+    curves = sorted(EXAMPLES.glob("*/curve.json")) + sorted((EXAMPLES / "curves").glob("*"))
+    for curve in curves:
+        name = curve.parent.name if curve.name == "curve.json" else curve.stem
+        if curve.suffix == ".json":
+            points = json.loads(curve.read_text()).get("points")
+            kind = "a path task (targets)" if points is None else f"a curve of {len(points)} points"
+        else:
+            kind = f"a drawn curve ({curve.suffix[1:].upper()})"
+        command = f"linkwright examples --copy {name} DIR; linkwright path DIR/{curve.name} -o OUT"
+        found.append(Example(name, (curve,), f"for path, {kind}", command))
+    return found
+
+
+def _examples(args: argparse.Namespace) -> int:
+    examples = {e.name: e for e in bundled()}
+    if args.copy is None:
+        width = max(len(name) for name in examples)
+        for e in examples.values():
+            print(f"{e.name:<{width}}  {e.about}: {e.command}")
+        return 0
+    name, where = args.copy[0], Path(args.copy[1])
+    if name not in examples:
+        raise InputError("--copy", None, f"no example {name!r}; bundled: {', '.join(examples)}")
+    check_output_folder(where, "--copy")
+    if where.is_dir() and any(where.iterdir()):
+        raise InputError("--copy", None, f"{where} is not empty: copy into a new or empty folder")
+    where.mkdir(parents=True, exist_ok=True)
+    written = []
+    for source in examples[name].files:
+        target = where / source.name
+        write_bytes_atomic(source.read_bytes(), target)
+        written.append(target)
+    print(f"wrote {', '.join(str(p) for p in written)}")
     return 0

@@ -111,6 +111,110 @@ def build_report(run: ReportInput) -> str:
     )
 
 
+def folder_report(folder: Path, command: str = "") -> Path:
+    """Write ``folder/report.html`` from what a stage folder holds: synth's folder at least
+    (design.json, linkage.json), with verify's and fabricate's records where those ran.
+
+    Each stage's time is the one its record gives; a stage whose record is missing is "not
+    reached". ``command`` is shown as the run's command; by default, the stage commands
+    that reproduce the folder.
+    """
+    import json
+
+    from linkwright.synthesis.fileio import write_text_atomic
+    from linkwright.synthesis.stage import read_stage
+
+    folder = Path(folder)
+    design, linkage = read_stage(folder)
+    records: dict[str, dict[str, Any] | None] = {}
+    for key, name in (
+        ("synthesis", "synthesis.json"),
+        ("verification", "verify.json"),
+        ("fabrication", "fabrication.json"),
+    ):
+        path = folder / name
+        records[key] = json.loads(path.read_text()) if path.is_file() else None
+    synthesis, verification, fabrication = (
+        records["synthesis"], records["verification"], records["fabrication"]
+    )  # fmt: skip
+    stages = [StageOutcome("synth", True, _seconds(synthesis, "times_s"))]
+    if verification is not None:
+        failures = "; ".join(verification.get("failures", []))
+        seconds = _seconds(verification, "timing_s")
+        stages.append(StageOutcome("verify", bool(verification.get("passed")), seconds, failures))
+    else:
+        stages.append(StageOutcome("verify", False))
+    if fabrication is not None:
+        stages.append(StageOutcome("fabricate", True, _seconds(fabrication, "times_s")))
+    else:
+        stages.append(StageOutcome("fabricate", False))
+    pictures = {}
+    if fabrication is not None:
+        pictures = part_pictures(folder, sorted({p["file"] for p in fabrication["parts"]}))
+    servo = ((verification or {}).get("servo") or {}).get("name", "xm430-w350")
+    page = build_report(
+        ReportInput(
+            design=design,
+            out=folder,
+            stages=tuple(stages),
+            linkage=linkage,
+            synthesis=synthesis,
+            verification=verification,
+            fabrication=fabrication,
+            part_pictures=pictures,
+            servo=servo,
+            command=command or _stage_commands(folder, synthesis, verification, fabrication),
+        )
+    )
+    report = folder / "report.html"
+    write_text_atomic(page, report)
+    return report
+
+
+def _seconds(record: dict[str, Any] | None, key: str) -> float:
+    """A stage record's time: its ``total``, or the sum of its parts."""
+    times = (record or {}).get(key) or {}
+    if "total" in times:
+        return float(times["total"])
+    return float(sum(v for v in times.values() if isinstance(v, (int, float))))
+
+
+def _stage_commands(
+    folder: Path,
+    synthesis: dict[str, Any] | None,
+    verification: dict[str, Any] | None,
+    fabrication: dict[str, Any] | None,
+) -> str:
+    """The stage commands that make ``folder`` again, one line each."""
+    out = shlex.quote(str(folder))
+    synth = ["linkwright", "synth", str(folder / "design.json"), "-o", str(folder)]
+    if synthesis is not None:
+        synth += [
+            "--samples",
+            str(synthesis["search"]["samples"]),
+            "--seed",
+            str(synthesis["seed"]),
+        ]
+    lines = [shlex.join(synth)]
+    if verification is not None:
+        servo = (verification.get("servo") or {}).get("name")
+        lines.append(f"linkwright verify {out}" + (f" --servo {servo}" if servo else ""))
+    if fabrication is not None:
+        from linkwright.fabrication.cli import LENGTH_OPTIONS
+        from linkwright.synthesis.fab_params import FabParams
+
+        defaults, params = FabParams(), fabrication.get("params", {})
+        words = [
+            f"{option} {params[name]:g}"
+            for option, (name, _) in LENGTH_OPTIONS.items()
+            if name in params and params[name] != getattr(defaults, name)
+        ]
+        if params.get("servo_hub") is False:
+            words.append("--no-servo-hub")
+        lines.append(" ".join([f"linkwright fabricate {out}", *words]))
+    return "\n".join(lines)
+
+
 # Sections ----------------------------------------------------------------------------
 
 
@@ -127,7 +231,15 @@ def _not_reached(run: ReportInput) -> str:
 
 def _summary(run: ReportInput) -> str:
     failed = run.failed
-    if failed is None:
+    ran = [s.name for s in run.stages if s.seconds is not None]
+    not_run = [s.name for s in run.stages if s.seconds is None]
+    if failed is None and not_run:
+        banner = (
+            f'<p class="verdict missing" id="verdict">Passed {", ".join(ran)}; not run yet: '
+            f"{', '.join(not_run)} (<code>linkwright {not_run[0]} OUT</code>, then "
+            "<code>linkwright report OUT</code>).</p>"
+        )
+    elif failed is None:
         banner = (
             '<p class="verdict pass" id="verdict">Passed: synthesized, verified in MuJoCo and '
             "ready to print.</p>"
@@ -297,7 +409,7 @@ def _synthesis(run: ReportInput) -> str:
         f"collision check); worst transmission angle "
         f"{record['min_transmission_deg']:.1f} deg (at least "
         f"{record['min_transmission_bound_deg']:g} required). Seed {record['seed']}, "
-        f"{record['jobs']} process(es); {times}.</p>"
+        f"{record['jobs']} thread(s); {times}.</p>"
         '<div class="row"><table><tr><th>cost term</th><th>value</th></tr>'
         + cost_rows
         + f"</table><table><tr><th>rejected by</th><th>samples</th>{headers}</tr>"
@@ -470,19 +582,19 @@ def _drive(run: ReportInput) -> str:
         (
             "On a simulated servo: start it in one terminal (it prints its port, e.g. "
             "<code>/dev/pts/3</code>), then drive it from another:",
-            f"linkwright virtual-servo --model {model}\n"
-            f"linkwright drive {out} --port /dev/pts/3 --model {model} --assume-calibrated",
+            f"linkwright virtual-servo --servo {model}\n"
+            f"linkwright drive {out} --port /dev/pts/3 --servo {model} --assume-calibrated",
         ),
         (
             f"On the rig, the {html.escape(run.servo)} on the crank hub, powered, on USB: "
             "calibrate and drive. With the torque off it asks you to turn the crank by hand "
             f"to the first pose (crank angle {first} deg) and press Enter; that position "
             "becomes the servo's home:",
-            f"linkwright drive {out} --port auto --model {model}",
+            f"linkwright drive {out} --port auto --servo {model}",
         ),
         (
             "Later runs keep that calibration:",
-            f"linkwright drive {out} --port auto --model {model} --keep-homing --cycles 3",
+            f"linkwright drive {out} --port auto --servo {model} --keep-homing --cycles 3",
         ),
         (
             "Unsure of the printer's fit? Print the clearance coupon first and pass the "

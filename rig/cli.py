@@ -19,6 +19,7 @@ from pathlib import Path
 from types import FrameType
 from typing import TYPE_CHECKING, Any
 
+from linkwright.flags import renamed
 from linkwright.rig.control_table import (
     ACCEL_REV_PER_MIN2_PER_UNIT,
     BAUD_RATES_BPS,
@@ -60,35 +61,76 @@ def register(subparsers: Any) -> None:
     drive_parser.add_argument(
         "--port", help="serial port (e.g. /dev/ttyUSB0), or 'auto' to scan; not with --dry-run"
     )
-    drive_parser.add_argument("--id", type=int, default=1, dest="dxl_id", metavar="ID")
-    drive_parser.add_argument("--baud", type=int, default=57600, help="bps (default 57600)")
     drive_parser.add_argument(
-        "--model",
-        choices=sorted(MODELS_BY_NAME),
-        help="expected servo model (default: whichever answers)",
+        "--id", type=int, default=1, dest="dxl_id", metavar="ID", help="servo ID (default 1)"
     )
-    drive_parser.add_argument("--cycles", type=int, default=1)
-    drive_parser.add_argument("--speed-rpm", type=float, default=10.0, help="crank speed")
-    drive_parser.add_argument("--dwell-s", type=float, default=0.5, help="pause at each pose")
-    drive_parser.add_argument("--accel-rpm-per-s", type=float, default=60.0)
+    drive_parser.add_argument("--baud", type=int, default=57600, help="bps (default 57600)")
+    servo = drive_parser.add_argument(
+        "--servo",
+        dest="model",
+        metavar="MODEL",
+        choices=sorted(MODELS_BY_NAME),
+        help=f"expected servo model, one of {', '.join(sorted(MODELS_BY_NAME))} "
+        "(default: whichever answers)",
+    )
+    renamed(drive_parser, "--model", servo)
+    drive_parser.add_argument(
+        "--cycles",
+        type=int,
+        metavar="N",
+        default=1,
+        help="out to the last pose and back, N times (default 1)",
+    )
+    drive_parser.add_argument(
+        "--speed-rpm",
+        type=float,
+        metavar="RPM",
+        default=10.0,
+        help="peak crank speed [rpm] (default 10)",
+    )
+    drive_parser.add_argument(
+        "--dwell-s",
+        type=float,
+        metavar="S",
+        default=0.5,
+        help="pause at each pose [s] (default 0.5)",
+    )
+    drive_parser.add_argument(
+        "--accel-rpm-per-s",
+        type=float,
+        metavar="RPM_PER_S",
+        default=60.0,
+        help="crank acceleration [rpm/s] (default 60)",
+    )
     drive_parser.add_argument(
         "--torque-limit-pct",
         type=float,
+        metavar="PCT",
         default=50.0,
-        help="cap on the servo's output as %% of stall torque (PWM limit; jam detection)",
+        help="cap on the servo's output [%% of stall torque] (PWM limit; jam detection; "
+        "default 50)",
     )
-    drive_parser.add_argument("--max-following-error-deg", type=float, default=15.0)
+    drive_parser.add_argument(
+        "--max-following-error-deg",
+        type=float,
+        metavar="DEG",
+        default=15.0,
+        help="stop when the crank lags its plan by more [deg] (default 15)",
+    )
     drive_parser.add_argument(
         "--rate-hz",
         type=float,
+        metavar="HZ",
         default=100.0,
-        help="control-loop rate; 0 = as fast as the bus allows",
+        help="control-loop rate [Hz]; 0 = as fast as the bus allows (default 100)",
     )
     drive_parser.add_argument(
         "--bus-watchdog-ms",
         type=int,
+        metavar="MS",
         default=500,
-        help="the servo stops by itself when the host is silent this long (0: off)",
+        help="the servo stops by itself when the host is silent this long [ms] (0: off; "
+        "default 500)",
     )
     drive_parser.add_argument(
         "--hold-on-stop", action="store_true", help="on any stop, hold position with torque on"

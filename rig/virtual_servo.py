@@ -803,9 +803,27 @@ def _sleep_until(deadline: float) -> None:
 # ---------------------------------------------------------------- stand-alone
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The ``virtual-servo`` command-line options (shared with ``python -m``)."""
-    parser.add_argument("--model", default="xm430-w350", choices=sorted(MODELS_BY_NAME))
-    parser.add_argument("--id", type=int, default=1, dest="dxl_id", metavar="ID")
-    parser.add_argument("--baud", type=int, default=57600, choices=sorted(BAUD_RATES_BPS.values()))
+    from linkwright.flags import renamed
+
+    servo = parser.add_argument(
+        "--servo",
+        dest="model",
+        metavar="MODEL",
+        default="xm430-w350",
+        choices=sorted(MODELS_BY_NAME),
+        help=f"the model to be, one of {', '.join(sorted(MODELS_BY_NAME))} (default xm430-w350)",
+    )
+    renamed(parser, "--model", servo)
+    parser.add_argument(
+        "--id", type=int, default=1, dest="dxl_id", metavar="ID", help="servo ID (default 1)"
+    )
+    parser.add_argument(
+        "--baud",
+        type=int,
+        default=57600,
+        choices=sorted(BAUD_RATES_BPS.values()),
+        help="bps (default 57600)",
+    )
     parser.add_argument(
         "--mechanism",
         metavar="OUT",

@@ -47,7 +47,7 @@ def register(subparsers: Any) -> None:
         "--speed-rpm",
         type=float,
         default=DEFAULT_SPEED_RPM,
-        help=f"peak crank speed (default {DEFAULT_SPEED_RPM:g})",
+        help=f"peak crank speed [rpm] (default {DEFAULT_SPEED_RPM:g})",
     )
     p.add_argument(
         "--gravity",

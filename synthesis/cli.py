@@ -34,7 +34,7 @@ def register(subparsers: Any) -> None:
     sim.add_argument("design", type=Path, help="design.json, or the original tool's .xml")
     sim.add_argument("linkage", type=Path, help="linkage.json")
     sim.add_argument("-o", "--out", type=Path, required=True, help="output folder")
-    sim.add_argument("--step-deg", type=float, default=1.0, help="crank step (default 1)")
+    sim.add_argument("--step-deg", type=float, default=1.0, help="crank step [deg] (default 1)")
     sim.add_argument("--json", action="store_true", help="print the result record on stdout")
     sim.set_defaults(handler=_simulate)
 

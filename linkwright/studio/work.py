@@ -308,50 +308,13 @@ def fabricate_view(workspace: Path, folder: Path) -> dict[str, Any]:
 
 
 def report(request: dict[str, Any], workspace: Path, emit: Emit) -> dict[str, Any]:
-    """The ``design`` command's report.html, from what the candidate folder holds."""
-    from linkwright.report import ReportInput, StageOutcome, build_report, part_pictures
-    from linkwright.synthesis.fileio import write_text_atomic
-    from linkwright.synthesis.stage import read_stage
+    """The ``design`` command's report.html, from what the candidate folder holds; its
+    command box gives the stage commands that make the folder again."""
+    from linkwright.report import folder_report
 
     folder = candidate_folder(workspace, request)
-    design, linkage = read_stage(folder)
     emit("progress", {"stage": "report: writing", "fraction": 0.2})
-    records: dict[str, dict[str, Any] | None] = {}
-    for key, name in (
-        ("synthesis", "synthesis.json"),
-        ("verification", "verify.json"),
-        ("fabrication", "fabrication.json"),
-    ):
-        path = folder / name
-        records[key] = json.loads(path.read_text()) if path.is_file() else None
-    stages = [StageOutcome("synth", True, 0.0)]
-    verification = records["verification"]
-    if verification is not None:
-        failures = "; ".join(verification.get("failures", []))
-        stages.append(StageOutcome("verify", bool(verification.get("passed")), 0.0, failures))
-    else:
-        stages.append(StageOutcome("verify", False))
-    fabrication = records["fabrication"]
-    made = fabrication is not None
-    stages.append(StageOutcome("fabricate", made, 0.0 if made else None))
-    pictures = {}
-    if fabrication is not None:
-        pictures = part_pictures(folder, sorted({p["file"] for p in fabrication["parts"]}))
-    page = build_report(
-        ReportInput(
-            design=design,
-            out=folder,
-            stages=tuple(stages),
-            linkage=linkage,
-            synthesis=records["synthesis"],
-            verification=verification,
-            fabrication=fabrication,
-            part_pictures=pictures,
-            command="linkwright studio",
-        )
-    )
-    write_text_atomic(page, folder / "report.html")
-    return {"url": file_url(workspace, folder / "report.html")}
+    return {"url": file_url(workspace, folder_report(folder))}
 
 
 # Path synthesis ----------------------------------------------------------------------------

@@ -82,7 +82,12 @@ def register(sub: Any) -> None:
         metavar="MIN,MAX",
         help="task: the fixed link A-B within [MIN, MAX] mm (replaces frame_mm)",
     )
-    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="processes")
+    p.add_argument(
+        "--jobs",
+        type=int,
+        default=os.cpu_count() or 1,
+        help="cores: the portfolio's worker processes (default: all cores)",
+    )
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--json", action="store_true", help="print the result record on stdout")
     p.set_defaults(handler=_path)

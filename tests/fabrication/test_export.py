@@ -34,7 +34,7 @@ def _run(argv: list[str]) -> int:
 
 
 def test_fabricate_writes_every_output(stage_folder: Path) -> None:
-    assert _run(["fabricate", str(stage_folder), "--no-pictures"]) == 0
+    assert _run(["fabricate", str(stage_folder), "--no-render"]) == 0
     record = json.loads((stage_folder / "fabrication.json").read_text())
     assert record["format"] == "linkwright/fabrication@1"
     assert record["layers"] >= 2
@@ -87,7 +87,7 @@ def test_options_reach_the_parts(stage_folder: Path, tmp_path: Path) -> None:
                 "--link-width",
                 "12",
                 "--no-servo-hub",
-                "--no-pictures",
+                "--no-render",
             ]
         )
         == 0
@@ -135,7 +135,7 @@ def test_heights_snap_to_layers() -> None:
 def test_failed_run_keeps_the_previous_output(
     stage_folder: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    assert _run(["fabricate", str(stage_folder), "--no-pictures"]) == 0
+    assert _run(["fabricate", str(stage_folder), "--no-render"]) == 0
     before = (stage_folder / "fabrication.json").read_text()
     stl_before = sorted(p.name for p in (stage_folder / "parts").iterdir())
 
@@ -144,7 +144,7 @@ def test_failed_run_keeps_the_previous_output(
 
     monkeypatch.setattr("linkwright.fabrication.render.assembly_sheet_svg", broken)
     with pytest.raises(RuntimeError):
-        _run(["fabricate", str(stage_folder), "--clearance", "0.3", "--no-pictures"])
+        _run(["fabricate", str(stage_folder), "--clearance", "0.3", "--no-render"])
     assert (stage_folder / "fabrication.json").read_text() == before
     assert sorted(p.name for p in (stage_folder / "parts").iterdir()) == stl_before
     assert not list(stage_folder.glob(".fabricate-*"))
@@ -205,13 +205,13 @@ def test_a_part_larger_than_the_bed_is_printed_in_pieces_that_fit(
     """The default bed takes every part of the four-bar whole; a 40 mm bed does not. Each
     part too large for it is cut into pieces that fit inside its 5 mm margin, named in a
     warning and in the record's split; together the pieces hold the part's whole volume."""
-    assert _run(["fabricate", str(stage_folder), "--no-pictures"]) == 0
+    assert _run(["fabricate", str(stage_folder), "--no-render"]) == 0
     whole = json.loads((stage_folder / "fabrication.json").read_text())
     assert not [w for w in whole["warnings"] if "print bed" in w] and whole["split"] == []
     big = {p["name"]: p for p in whole["parts"] if max(p["print_size_mm"][:2]) > 30.0}
     assert big  # the test means something: some part is over the 30 mm usable
     capsys.readouterr()
-    assert _run(["fabricate", str(stage_folder), "--no-pictures", "--bed-size", "40"]) == 0
+    assert _run(["fabricate", str(stage_folder), "--no-render", "--bed-size", "40"]) == 0
     record = json.loads((stage_folder / "fabrication.json").read_text())
     warned = [w for w in record["warnings"] if "larger than the 40 mm print bed" in w]
     assert {w.split()[1] for w in warned} == set(big)
@@ -230,8 +230,8 @@ def test_identical_runs_write_identical_3mf_files(stage_folder: Path, tmp_path: 
     """trimesh draws a random UUID per object; the written 3MF replaces them by stable ones,
     so two runs are byte-identical, and the file still loads with every part."""
     first = tmp_path / "first"
-    assert _run(["fabricate", str(stage_folder), "--no-pictures", "-o", str(first)]) == 0
-    assert _run(["fabricate", str(stage_folder), "--no-pictures"]) == 0
+    assert _run(["fabricate", str(stage_folder), "--no-render", "-o", str(first)]) == 0
+    assert _run(["fabricate", str(stage_folder), "--no-render"]) == 0
     for name in ("assembly.3mf", "plates/plate-1.3mf"):
         assert (first / name).read_bytes() == (stage_folder / name).read_bytes(), name
     record = json.loads((stage_folder / "fabrication.json").read_text())

@@ -169,7 +169,7 @@ def test_fabricate(truck: Path, data: st.DataObject) -> None:
     files = data.draw(truck_folder(truck, ("design.json", "linkage.json", "stack.json")))
     with place() as where:
         _write(where.out, files)
-        run(where, ["fabricate", str(where.out), "--no-pictures"])
+        run(where, ["fabricate", str(where.out), "--no-render"])
 
 
 @settings(max_examples=budget(20))

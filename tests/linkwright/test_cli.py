@@ -31,6 +31,8 @@ DESIGN_COMMANDS = (
     "import",
     "studio",
     "batch",
+    "report",
+    "examples",
 )
 
 

@@ -151,8 +151,8 @@ def test_report_shows_this_runs_numbers(passed: dict[str, Any]) -> None:
     assert "data:image/png" in sections["plate"]
     for command in (
         f"linkwright drive {out} --dry-run",
-        f"linkwright drive {out} --port auto --model xm430-w350",
-        "linkwright virtual-servo --model xm430-w350",
+        f"linkwright drive {out} --port auto --servo xm430-w350",
+        "linkwright virtual-servo --servo xm430-w350",
     ):
         assert command in sections["drive"], command
 

@@ -111,7 +111,7 @@ def test_a_malformed_stack_is_exit_2_naming_the_field(
     assert str(truck / STACK_FILE) in str(error.value)
     if field is not None:
         assert error.value.field is not None and error.value.field.startswith(field)
-    assert cli.main(["fabricate", str(truck), "--no-pictures"]) == 2
+    assert cli.main(["fabricate", str(truck), "--no-render"]) == 2
     assert not (truck / "fabrication.json").exists()
     assert STACK_FILE in capsys.readouterr().err
 
@@ -126,13 +126,13 @@ def test_verify_and_fabricate_read_the_stack_synth_wrote_and_say_when_it_changes
     save_stack(plan_stack(design, linkage), truck / STACK_FILE)
     save_linkage(linkage, truck / "linkage.json")
     assert cli.main(["verify", str(truck), "--no-render"]) == 0
-    assert cli.main(["fabricate", str(truck), "--no-pictures"]) == 0
+    assert cli.main(["fabricate", str(truck), "--no-render"]) == 0
     verified = json.loads((truck / "verify.json").read_text())["stack"]
     printed = json.loads((truck / "fabrication.json").read_text())["stack"]
     assert verified["source"] == printed["source"] == STACK_FILE
     assert verified["sha256"] == printed["sha256"] == load_stack(truck / STACK_FILE).digest()
     capsys.readouterr()
-    assert cli.main(["fabricate", str(truck), "--no-pictures", "--gap", "0.6"]) == 0
+    assert cli.main(["fabricate", str(truck), "--no-render", "--gap", "0.6"]) == 0
     err = capsys.readouterr().err
     assert "verify.json checked another stack" in err and "other print settings" in err
     rewritten = load_stack(truck / STACK_FILE)
