@@ -10,7 +10,7 @@ from typing import Any
 from linkwright.flags import renamed
 from linkwright.synthesis.errors import InputError
 from linkwright.synthesis.fab_params import FabParams, ParamError
-from linkwright.synthesis.fileio import folder_lock
+from linkwright.synthesis.fileio import folder_lock, wrote_line
 
 # Crank angles the fabrication check may step through: a tenth of a degree over a turn.
 MAX_CHECK_ANGLES = 3600
@@ -129,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
             count = sum(p["count"] for p in record["parts"])
             print(
                 f"{count} parts ({len(record['parts'])} distinct) on {record['layers']} layers, "
-                f"{record['plates']} plates: {where}"
+                f"{record['plates']} plates\n" + wrote_line(where, result.files)
             )
             for warning in record["warnings"]:
                 print(f"warning: {warning}", file=sys.stderr)

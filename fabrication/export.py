@@ -307,13 +307,13 @@ def write_outputs(
     files: dict[str, Callable[[Path], None]],
     record: dict[str, Any],
     record_name: str = "fabrication.json",
-) -> None:
+) -> list[str]:
     """`synthesis.fileio.write_stage` of ``files`` and, last, the record (``record_name``)."""
 
     def write_record(path: Path) -> None:
         path.write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")
 
-    write_stage(out, {**files, record_name: write_record})
+    return write_stage(out, {**files, record_name: write_record})
 
 
 def write_stl_folder(parts: Sequence[PrintPart]) -> Callable[[Path], None]:

@@ -95,6 +95,7 @@ class FabricationResult:
 
     record: dict[str, Any]
     assembly: Assembly
+    files: tuple[str, ...] = ()  # the names written, for the "wrote" line
 
 
 def fabricate(
@@ -188,9 +189,9 @@ def fabricate(
             "stack": {"file": STACK_FILE, "source": source, "sha256": stack.digest()},
         },
     )
-    export.write_outputs(target, files, record)
+    written = export.write_outputs(target, files, record)
     record["times_s"]["export"] = round(time.perf_counter() - start, 4)
-    return FabricationResult(record, assembly)
+    return FabricationResult(record, assembly, tuple(written))
 
 
 def _verified_stack(folder: Path) -> str | None:

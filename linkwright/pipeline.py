@@ -98,10 +98,13 @@ class PipelineResult:
 
 
 class PipelineProgress:
-    """One line on a terminal: the stage (k of 3), what it is doing, a bar over the run."""
+    """The stage (k of 3), what it is doing, and a bar over the whole run: one line redrawn
+    on a terminal, plain lines elsewhere (`linkwright.progress.Progress`)."""
 
     def __init__(self, stream: TextIO) -> None:
-        self.stream = stream
+        from linkwright.progress import Progress
+
+        self.bar = Progress(stream)
         self.done = 0.0  # weight of the finished stages
         self.stage = ""
         self.best = 0.0  # the bar never moves back within a stage
@@ -116,19 +119,14 @@ class PipelineProgress:
     def show(self, detail: str, fraction: float) -> None:
         self.best = max(self.best, min(1.0, fraction))
         total = self.done + _WEIGHTS.get(self.stage, 0.0) * self.best
-        filled = int(30 * total)
         step = f"[{STAGES.index(self.stage) + 1}/{len(STAGES)}] " if self.stage in STAGES else ""
-        label = f"{step}{detail}"[:44]
-        bar = f"{'#' * filled}{'.' * (30 - filled)}"
-        self.stream.write(f"\r{label:<44} [{bar}] {100 * total:3.0f}%")
-        self.stream.flush()
+        self.bar.update(f"{step}{detail}", total)
 
     def message(self, text: str) -> None:
         self.show(text, self.best)
 
     def close(self) -> None:
-        self.stream.write("\n")
-        self.stream.flush()
+        self.bar.close()
 
 
 def run_design(
@@ -377,7 +375,7 @@ def _demo(args: argparse.Namespace) -> int:
 def _run(design: Path, out: Path, args: argparse.Namespace) -> int:
     options = _options(args)
     command = _command_line(args)
-    progress = PipelineProgress(sys.stderr) if sys.stderr.isatty() else None
+    progress = PipelineProgress(sys.stderr)
     start = time.perf_counter()
     try:
         result = run_design(design, out, options, progress, command)
@@ -394,6 +392,8 @@ def _run(design: Path, out: Path, args: argparse.Namespace) -> int:
                 )
             )
         raise
+    finally:
+        progress.close()  # cleared before the last line, whatever ended the run
     if args.json:
         print(json.dumps(result.to_json()))
     else:

@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -24,7 +23,7 @@ from linkwright.sim.settings import (
     VerifySettings,
 )
 from linkwright.synthesis.errors import InputError
-from linkwright.synthesis.fileio import folder_lock
+from linkwright.synthesis.fileio import folder_lock, wrote_line
 
 
 def register(subparsers: Any) -> None:
@@ -113,9 +112,14 @@ def _verify_locked(args: argparse.Namespace) -> int:
         payloads_g=parse_payloads(args.payload),
         safety_factor=args.safety_factor,
     )
-    _progress("verify: simulating")
-    result = verify_folder(out, settings)
-    record = write_verification(result, out, render=not args.no_render, progress=_progress)
+    from linkwright.progress import Progress
+
+    with Progress() as progress:
+        progress.update("verify: simulating")
+        result = verify_folder(out, settings)
+        record = write_verification(
+            result, out, render=not args.no_render, progress=progress.update
+        )
     if args.json:
         print(json.dumps({k: v for k, v in record.items() if k != "torque"}))
     else:
@@ -137,15 +141,18 @@ def _summary(record: dict[str, Any], out: Path) -> str:
         f"  least clearance {'n/a' if clearance is None else f'{clearance:.2f} mm'}, "
         f"transmission >= {record['transmission']['min_deg']:.1f} deg, "
         f"{len(record['contacts'])} forbidden contact(s)",
-        f"wrote {out / 'verify.json'} and {out / 'model.xml'}",
+        wrote_line(out, _written(record, out)),
     ]
     return "\n".join(lines)
 
 
+def _written(record: dict[str, Any], out: Path) -> list[str]:
+    """What verify wrote: its record, the model (and its meshes: verify owns the folder,
+    so it is there only when this run wrote it), the plots and the animation."""
+    files = record["files"]
+    names = ["verify.json", files["model"], *(["meshes/"] if (out / "meshes").is_dir() else [])]
+    return names + [files[k] for k in ("torque_plot", "clearance_plot", "animation") if files[k]]
+
+
 def _g(value: float | None) -> str:
     return "n/a" if value is None else f"{value:.2g}"
-
-
-def _progress(message: str) -> None:
-    if sys.stderr.isatty():
-        print(message, file=sys.stderr)

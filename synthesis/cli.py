@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from linkwright.synthesis.errors import MAX_JOBS, InputError, check_option
-from linkwright.synthesis.fileio import check_output_folder, folder_lock
+from linkwright.synthesis.fileio import check_output_folder, folder_lock, wrote_line
 from linkwright.synthesis.limits import (
     DEFAULT_MM_PER_UNIT,
     MAX_SAMPLES,
@@ -99,12 +99,13 @@ def _simulate(args: argparse.Namespace) -> int:
     linkage = load_linkage(args.linkage)
     motion = simulate_motion(design, linkage, args.step_deg)
     out: Path = args.out
-    write_motion(design, linkage, motion, out)
+    written = write_motion(design, linkage, motion, out)
     first, last = float(motion.crank_deg[0]), float(motion.crank_deg[-1])
     worst = float(motion.transmission_deg.min())
     summary = {
         "motion": str(out / "motion.json"),
         "animation": str(out / "animation.svg"),
+        "files": written,
         "steps": int(motion.crank_deg.size),
         "crank_deg": [first, last],
         "min_transmission_deg": worst,
@@ -114,23 +115,24 @@ def _simulate(args: argparse.Namespace) -> int:
     else:
         print(
             f"{design.name}: {motion.crank_deg.size} steps from {first:.1f} to {last:.1f} deg, "
-            f"worst transmission angle {worst:.1f} deg\n"
-            f"wrote {summary['motion']} and {summary['animation']}"
+            f"worst transmission angle {worst:.1f} deg\n" + wrote_line(out, written)
         )
     return 0
 
 
 def _synth(args: argparse.Namespace) -> int:
+    from linkwright.progress import Progress
     from linkwright.synthesis.design import read_design
     from linkwright.synthesis.stage import write_synth
-    from linkwright.synthesis.synth.run import progress_bar, synthesize
+    from linkwright.synthesis.synth.run import synthesize
 
     check_synth_options(args.samples, args.seed, args.jobs)
     check_output_folder(args.out)
     design = read_design(args.design)
     with folder_lock(args.out):  # an existing folder: nothing else writes it meanwhile
-        result = synthesize(design, args.samples, args.seed, args.jobs, progress_bar())
-        write_synth(design, result, args.out, design.search.step_deg)
+        with Progress() as bar:
+            result = synthesize(design, args.samples, args.seed, args.jobs, bar.synth)
+        written = write_synth(design, result, args.out, design.search.step_deg)
     record = result.record
     if args.json:
         print(json.dumps(record))
@@ -141,9 +143,7 @@ def _synth(args: argparse.Namespace) -> int:
             f"(accuracy {cost['accuracy']:.2e}, smoothness {cost['smoothness']:.3f}, "
             f"location {cost['location']:.3f}, size {cost['size']:.3f}); "
             f"{counts['valid']} of {counts['samples']} samples valid; {times['total']:.1f} s\n"
-            f"wrote {args.out}/linkage.json, "
-            + ("stack.json, " if record.get("stack") else "")
-            + "synthesis.json, preview.svg, animation.svg"
+            + wrote_line(args.out, written)
         )
     return 0
 

@@ -129,8 +129,9 @@ def write_stage(
     out: Path,
     files: Mapping[str, Callable[[Path], None]] | Sequence[str],
     write: Callable[[Path], None] | None = None,
-) -> None:
-    """Write a stage's outputs into ``out``: all of them, or none.
+) -> list[str]:
+    """Write a stage's outputs into ``out``: all of them, or none; returns the names
+    written (a folder's with a trailing ``/``), in the stage's order, for its "wrote" line.
 
     Either ``files`` maps each top-level name the stage owns in ``out`` (a file, or a
     folder like ``parts``) to a function writing it at the path given; or ``files`` lists
@@ -147,7 +148,7 @@ def write_stage(
     try:
         out.mkdir(parents=True, exist_ok=True)
         with folder_lock(out):
-            _write_stage(out, owned, files, write)
+            return _write_stage(out, owned, files, write)
     except OSError as exc:
         # A parent that is a file, a read-only folder, /proc, a full disk: the place is at
         # fault, not the work, and nothing of this run was left there.
@@ -159,7 +160,7 @@ def _write_stage(
     owned: list[str],
     files: Mapping[str, Callable[[Path], None]] | Sequence[str],
     write: Callable[[Path], None] | None,
-) -> None:
+) -> list[str]:
     tmp = Path(tempfile.mkdtemp(prefix=".linkwright-", dir=out))
     try:
         if write is None:
@@ -168,6 +169,7 @@ def _write_stage(
                 writer(tmp / name)
         else:
             write(tmp)
+        written = [n + "/" if (tmp / n).is_dir() else n for n in owned if (tmp / n).exists()]
         trash = tmp / ".old"
         trash.mkdir()
         for name in owned:
@@ -185,6 +187,12 @@ def _write_stage(
                 target.unlink()
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+    return written
+
+
+def wrote_line(out: str | os.PathLike[str], names: Sequence[str]) -> str:
+    """A stage's last line: ``wrote OUT/: a.json, b.svg, parts/``."""
+    return f"wrote {Path(out)}/: {', '.join(names)}"
 
 
 # In an owned folder (``parts/``): the files the stage wrote there, one relative path a line.

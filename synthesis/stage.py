@@ -55,7 +55,7 @@ def read_stage(folder: str | os.PathLike[str]) -> tuple[Design, Linkage]:
     return design, linkage
 
 
-def write_synth(design: Design, result: SynthesisResult, out: Path, step_deg: float) -> None:
+def write_synth(design: Design, result: SynthesisResult, out: Path, step_deg: float) -> list[str]:
     """Write synth's files into ``out``, all or none: the design as used, the linkage, the
     record, the motion and the pictures. The folder's other files (the user's, a later
     stage's, the bench's logs) stay."""
@@ -74,10 +74,10 @@ def write_synth(design: Design, result: SynthesisResult, out: Path, step_deg: fl
         "animation.svg": lambda p: write_text_atomic(motion_svg(design, result.linkage, motion), p),
     }
     assert tuple(writers) == SYNTH_FILES
-    write_stage(Path(out), writers)
+    return write_stage(Path(out), writers)
 
 
-def write_motion(design: Design, linkage: Linkage, motion: Motion, out: Path) -> None:
+def write_motion(design: Design, linkage: Linkage, motion: Motion, out: Path) -> list[str]:
     """Write simulate's ``motion.json`` and ``animation.svg`` into ``out``, both or none."""
     record = motion.to_json()
     svg = motion_svg(design, linkage, motion)
@@ -86,4 +86,4 @@ def write_motion(design: Design, linkage: Linkage, motion: Motion, out: Path) ->
         "animation.svg": lambda p: write_text_atomic(svg, p),
     }
     assert tuple(writers) == MOTION_FILES
-    write_stage(Path(out), writers)
+    return write_stage(Path(out), writers)

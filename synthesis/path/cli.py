@@ -23,7 +23,7 @@ from linkwright.synthesis.errors import (
     NoSolutionError,
     check_option,
 )
-from linkwright.synthesis.fileio import check_output_folder, folder_lock
+from linkwright.synthesis.fileio import check_output_folder, folder_lock, wrote_line
 from linkwright.synthesis.limits import MAX_SEED
 from linkwright.synthesis.path.options import COUPLERS, METHODS
 
@@ -203,7 +203,8 @@ def _path(args: argparse.Namespace) -> int:
             + (f"; {fb.bound_text()}" if fb.bound else "")
             + "".join(f"\n  {line}" for line in fb.slack_lines())
             + "\n"
-            f"wrote {', '.join(written)}" + (f"\n{note}" if note else "")
+            + wrote_line(out, [Path(p).name for p in written])
+            + (f"\n{note}" if note else "")
         )
     if not result.met_threshold:
         raise NoSolutionError(failure(curve, fb, args.threshold, args.time_limit))

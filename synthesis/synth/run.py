@@ -13,7 +13,6 @@ from __future__ import annotations
 import math
 import os
 import platform
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -638,19 +637,3 @@ def _no_solution_message(design: Design, runs: tuple[FamilyRun, ...]) -> str:
     else:
         advice = "try more samples (--samples)"
     return f"no valid linkage for {design.name!r} ({'; '.join(parts)}); {advice}"
-
-
-def progress_bar(stream: Any = None) -> Progress | None:
-    """A one-line bar on stderr, or None when stderr is not a terminal."""
-    stream = stream or sys.stderr
-    if not stream.isatty():
-        return None
-
-    def show(stage: str, fraction: float, /, **detail: Any) -> None:
-        filled = int(30 * fraction)
-        stream.write(f"\r{stage:<28} [{'#' * filled}{'.' * (30 - filled)}] {100 * fraction:3.0f}%")
-        if fraction >= 1.0:
-            stream.write("\n")
-        stream.flush()
-
-    return show
