@@ -10,7 +10,7 @@ from typing import Any
 from linkwright.flags import renamed
 from linkwright.synthesis.errors import InputError
 from linkwright.synthesis.fab_params import FabParams, ParamError
-from linkwright.synthesis.fileio import folder_lock, wrote_line
+from linkwright.synthesis.fileio import check_output_folder, folder_lock, wrote_line
 
 # Crank angles the fabrication check may step through: a tenth of a degree over a turn.
 MAX_CHECK_ANGLES = 3600
@@ -108,14 +108,14 @@ def run(args: argparse.Namespace) -> int:
     if args.coupon:
         if args.output is None:
             raise InputError("--coupon", None, "give the folder to write with -o DIR")
+        check_output_folder(args.output)
         record = write_coupon(args.output, params)
         where = args.output
     else:
         if args.out is None:
-            raise InputError(
-                "fabricate", None, "give OUT, the folder holding design.json and linkage.json"
-            )
+            raise InputError("OUT", None, "give the folder holding design.json and linkage.json")
         where = args.output or args.out
+        check_output_folder(where)
         with folder_lock(args.out):
             result = fabricate(args.out, params, where, args.check_angles, not args.no_pictures)
         record = result.record

@@ -115,6 +115,10 @@ def run() -> NoReturn:
     included (about 0.4 s after a synth), for objects that the process's end frees anyway.
     """
     status = main()
+    if status != 0:
+        # A failure's traceback cycles still hold what the work made (manifold3d's solids,
+        # whose binding then lists each as leaked at exit): collected first.
+        gc.collect()
     gc.freeze()  # also time a command's time limit counts: 0.5 s at exit when loaded
     sys.exit(status)
 

@@ -180,3 +180,17 @@ def test_import_replaces_no_device_nor_its_input_and_names_a_bad_place(
     assert xml.read_text() == before
     assert (tmp_path / "file").read_text() == "mine"
     assert cli.main(["import", str(xml), "-o", str(tmp_path / "bed.json")]) == 0
+
+
+def test_fabricate_names_a_missing_out_once_and_an_output_that_is_a_file(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert cli.main(["fabricate"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("fabricate") == 1 and "OUT" in err, err
+    afile = tmp_path / "afile"
+    afile.write_text("mine")
+    truck = ROOT / "examples" / "garbage-truck"
+    assert cli.main(["fabricate", str(truck), "-o", str(afile), "--no-render"]) == 2
+    assert "is a file, not a folder" in capsys.readouterr().err
+    assert afile.read_text() == "mine"
