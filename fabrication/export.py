@@ -148,7 +148,7 @@ def split_oversized(
                     continue  # an outline with a notch: this cell holds nothing
                 x0, y0, z0, _, _, _ = piece.bounding_box()
                 number = len(names) + 1
-                name = f"{p.name}-{number}"
+                name = f"{p.name}-piece{number}"  # as its file is called
                 names.append(name)
                 out.append(
                     replace(

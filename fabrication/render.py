@@ -53,31 +53,41 @@ def _draw(ax: plt.Axes, items: Sequence[tuple[Manifold, str, str]], side: bool) 
     ax.set_aspect("equal")
 
 
+def _extent(solids: Sequence[Manifold]) -> np.ndarray:
+    """``(6,)``: the solids' joint bounding box (x0, y0, z0, x1, y1, z1)."""
+    boxes = np.array([s.bounding_box() for s in solids])
+    return np.concatenate([boxes[:, :3].min(axis=0), boxes[:, 3:].max(axis=0)])
+
+
 def render_assembly_png(
     assembly: Assembly,
     path: pathlib.Path,
     solids: Sequence[Manifold] | None = None,
     title: str = "",
 ) -> None:
-    """Top view (layers drawn bottom up) and side view of the parts, at the first pose or posed."""
+    """Top view (layers drawn bottom up) and side view of the parts, at the first pose or
+    posed. The figure takes the parts' proportions (no empty bands), and the legend lists
+    the layers that hold a part."""
     parts = assembly.parts
     solids = [p.solid for p in parts] if solids is None else list(solids)
     order = sorted(range(len(parts)), key=lambda i: solids[i].bounding_box()[5])
     items = [(solids[i], _colour(parts[i].layer), parts[i].name) for i in order]
-    fig, (top, side) = plt.subplots(2, 1, figsize=(8, 10), height_ratios=[3, 1])
+    x0, y0, z0, x1, y1, z1 = _extent(solids)
+    width_in = 8.0
+    inches = width_in / max(x1 - x0, 1.0)  # per mm, at the figure's width
+    top_in = float(np.clip((y1 - y0) * inches, 2.0, 9.0))
+    side_in = float(np.clip((z1 - z0) * inches, 0.8, 3.0))
+    fig, (top, side) = plt.subplots(
+        2, 1, figsize=(width_in, top_in + side_in + 1.4), height_ratios=[top_in, side_in]
+    )
     _draw(top, items, side=False)
     top.set_title(title or "assembly, top view (colour = layer)")
     side_items = sorted(items, key=lambda it: -it[0].bounding_box()[4])  # far (large y) first
     _draw(side, side_items, side=True)
     side.set_title("side view (x, z)")
-    for k in range(assembly.stack.n_layers + 1):
-        top.plot(
-            [],
-            [],
-            color=_colour(k),
-            linewidth=6,
-            label="bodies, connectors" if k == 0 else f"layer {k}",
-        )
+    for k in sorted({p.layer for p in parts}):
+        label = "bodies, connectors" if k == 0 else f"layer {k}"
+        top.plot([], [], color=_colour(k), linewidth=6, label=label)
     top.legend(loc="best", fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -87,25 +97,42 @@ def render_assembly_png(
 def render_plate_png(
     plates: Sequence[tuple[str, int, float, Manifold]], bed_mm: float, path: pathlib.Path
 ) -> None:
-    """The print plates seen from above, each bed outlined."""
-    fig, ax = plt.subplots(figsize=(10, 5))
-    for k, offset in sorted({(k, off) for _, k, off, _ in plates}):
+    """The print plates seen from above, each bed outlined; each part named once by its
+    file's name, with its count, above it where it is too narrow to hold the name."""
+    beds = sorted({(k, off) for _, k, off, _ in plates})
+    span = max(off for _, off in beds) + bed_mm
+    fig, ax = plt.subplots(figsize=(max(6.0, 5.0 * span / bed_mm), 5.6))
+    for k, offset in beds:
         ax.add_patch(
             Rectangle((offset, 0.0), bed_mm, bed_mm, fill=False, linestyle="--", edgecolor="grey")
         )
         ax.text(offset, bed_mm + 4, f"plate {k + 1}", fontsize=8)
     _draw(ax, [(s, "#1f77b4", n) for n, _, _, s in plates], side=False)
+    counts: dict[str, int] = {}
+    for name, *_ in plates:
+        counts[name.split("#")[0]] = counts.get(name.split("#")[0], 0) + 1
+    # A character of the 7 pt labels, in mm on the plate: the axes fill about nine tenths
+    # of the figure along whichever side the equal aspect makes the limit.
+    mm_per_inch = max(
+        span / (0.9 * fig.get_figwidth()), (bed_mm + 19.0) / (0.85 * fig.get_figheight())
+    )
+    mm_per_char = 0.6 * 7 / 72 * mm_per_inch
+    named: set[str] = set()
     for name, _, _, solid in plates:
+        stem = name.split("#")[0]
+        if stem in named:
+            continue
+        named.add(stem)
         b = solid.bounding_box()
-        ax.text(
-            0.5 * (b[0] + b[3]),
-            0.5 * (b[1] + b[4]),
-            name.split("#")[0],
-            fontsize=5,
-            ha="center",
-            va="center",
-        )
-    ax.set_title("print plates (top view)")
+        text = stem + (f" x{counts[stem]}" if counts[stem] > 1 else "")
+        inside = len(text) * mm_per_char < 0.8 * (b[3] - b[0]) and b[4] - b[1] > 8.0
+        if inside:
+            at, va = (0.5 * (b[0] + b[3]), 0.5 * (b[1] + b[4])), "center"
+        else:
+            at, va = (b[0], b[4] + 1.5), "bottom"
+        ax.text(*at, text, fontsize=7, ha="center" if inside else "left", va=va)
+    ax.set_ylim(-5.0, bed_mm + 14.0)
+    ax.set_title("print plates (top view; each part by its file's name)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -115,9 +115,9 @@ def run() -> NoReturn:
     included (about 0.4 s after a synth), for objects that the process's end frees anyway.
     """
     status = main()
-    if status != 0:
-        # A failure's traceback cycles still hold what the work made (manifold3d's solids,
-        # whose binding then lists each as leaked at exit): collected first.
+    if "manifold3d" in sys.modules:
+        # Cycles that hold manifold3d's solids (a failure's traceback, matplotlib's figures)
+        # are collected first: its binding lists each solid alive at exit as leaked.
         gc.collect()
     gc.freeze()  # also time a command's time limit counts: 0.5 s at exit when loaded
     sys.exit(status)

@@ -238,6 +238,16 @@ class _Builder:
         # MuJoCo's own parent-child filter would also hide a body hitting its parent.
         spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_FILTERPARENT
         spec.compiler.degree = False
+        # A light, flat background for renders (MuJoCo clears to black without a skybox).
+        spec.add_texture(
+            name="background",
+            type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
+            builtin=mujoco.mjtBuiltin.mjBUILTIN_FLAT,
+            rgb1=[1.0, 1.0, 1.0],
+            rgb2=[1.0, 1.0, 1.0],
+            width=16,
+            height=16,
+        )
         spec.visual.headlight.ambient = [0.3, 0.3, 0.3]
         spec.visual.headlight.diffuse = [0.35, 0.35, 0.35]
         spec.worldbody.add_light(

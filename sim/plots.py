@@ -29,17 +29,24 @@ def _legs(v: Verification) -> list[tuple[str, np.ndarray]]:
     return [("outward", moving & (idx <= turn)), ("return", moving & (idx > turn))]
 
 
+# Outward and return in styles that stay apart where the curves coincide: the outward leg
+# wide and pale, the return leg narrow and dashed on top of it.
+_STYLES = (
+    {"color": "tab:blue", "lw": 3.2, "alpha": 0.55},
+    {"color": "tab:orange", "lw": 1.3, "ls": (0, (5, 3))},
+)
+
+
 def plot_torque(v: Verification, path: Path) -> Path:
     """Crank torque [N m] against crank angle [deg]: forward, inverse, and the allowance."""
     tr = v.trajectory
     torque = v.record["torque"]
     fig, ax = plt.subplots(figsize=(7.0, 4.0), dpi=110)
-    for (name, mask), colour in zip(_legs(v), ("tab:blue", "tab:orange"), strict=True):
+    for (name, mask), style in zip(_legs(v), _STYLES, strict=True):
         ax.plot(
             tr.crank_deg[mask],
             tr.torque_nm[mask],
-            color=colour,
-            lw=1.6,
+            **style,  # type: ignore[arg-type]
             label=f"forward simulation, {name}",
         )
         ax.plot(
@@ -91,9 +98,9 @@ def plot_clearance(v: Verification, path: Path) -> Path:
     tr = v.trajectory
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(7.0, 5.5), dpi=110, sharex=True)
     clearance: FloatArray = np.where(np.isfinite(tr.clearance_mm), tr.clearance_mm, np.nan)
-    for (name, mask), colour in zip(_legs(v), ("tab:blue", "tab:orange"), strict=True):
-        top.plot(tr.crank_deg[mask], clearance[mask], color=colour, lw=1.4, label=name)
-        bottom.plot(tr.crank_deg[mask], tr.transmission_deg[mask], color=colour, lw=1.4, label=name)
+    for (name, mask), style in zip(_legs(v), _STYLES, strict=True):
+        top.plot(tr.crank_deg[mask], clearance[mask], **style, label=name)
+        bottom.plot(tr.crank_deg[mask], tr.transmission_deg[mask], **style, label=name)
     gap = v.record["clearance"].get("gap_mm")
     if gap is not None:
         top.axhline(gap, color="tab:red", lw=1.0, ls=":", label=f"printing gap {gap:g} mm")

@@ -16,7 +16,7 @@ from PIL import Image
 from linkwright.sim.verify import Verification
 
 _FRAMES = 60
-_SIZE = (480, 360)  # width, height [px]
+_SIZE = (960, 720)  # width, height [px]
 
 
 class RenderError(RuntimeError):

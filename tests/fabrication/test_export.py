@@ -151,11 +151,41 @@ def test_failed_run_keeps_the_previous_output(
 
 
 def test_pictures_are_written(stage_folder: Path) -> None:
+    """Both pictures, with no empty band across the assembly view (a row with nothing
+    drawn is white from edge to edge: at most a margin's worth of them)."""
+    from PIL import Image
+
     result = pipeline.fabricate(stage_folder, check_angles=2)
     for name in ("assembly.png", "plate.png"):
         data = (stage_folder / name).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
+    with Image.open(stage_folder / "assembly.png") as image:
+        pixels = np.asarray(image.convert("L"))
+    empty = np.all(pixels > 250, axis=1).mean()
+    assert empty < 0.2, f"{empty:.0%} of assembly.png's rows are empty"
     assert result.record["times_s"]["ordering"] < 5.0
+
+
+def test_the_legend_lists_the_layers_that_hold_a_part(
+    assembly: Assembly, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import matplotlib.figure
+
+    from linkwright.fabrication import render
+
+    labels: list[str] = []
+    save = matplotlib.figure.Figure.savefig
+
+    def keep_labels(fig: matplotlib.figure.Figure, *args: object, **kwargs: object) -> None:
+        legend = fig.axes[0].get_legend()
+        labels.extend(t.get_text() for t in legend.get_texts())
+        save(fig, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", keep_labels)
+    render.render_assembly_png(assembly, tmp_path / "a.png")
+    held = {p.layer for p in assembly.parts}
+    expected = ["bodies, connectors"] * (0 in held) + [f"layer {k}" for k in sorted(held) if k]
+    assert labels == expected
 
 
 def test_coupon_covers_the_clearances(tmp_path: Path) -> None:
@@ -221,6 +251,8 @@ def test_a_part_larger_than_the_bed_is_printed_in_pieces_that_fit(
     for split in record["split"]:
         pieces = [by_name[name] for name in split["pieces"]]
         assert len(pieces) >= 2 and split["part"] not in by_name
+        # A piece is called as its file is, in the pictures and the warning too.
+        assert all(Path(p["file"]).stem == p["name"] for p in pieces), pieces
         assert all(max(p["print_size_mm"][:2]) <= 30.0 + 1e-6 for p in pieces)
         volume = sum(p["volume_mm3"] for p in pieces)
         assert volume == pytest.approx(big[split["part"]]["volume_mm3"], rel=1e-3)

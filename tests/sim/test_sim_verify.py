@@ -415,3 +415,6 @@ def test_render_writes_an_animated_gif(tmp_path: Path) -> None:
         gif.seek(2)
         middle = np.asarray(gif.convert("RGB"))
     assert first.std() > 5 and np.abs(first.astype(int) - middle).sum() > 0  # not blank, it moves
+    # Large enough to read in the report, on a light background (the corners show none of it).
+    assert first.shape[:2] == (720, 960)
+    assert all(first[y, x].min() > 240 for y in (0, -1) for x in (0, -1)), first[0, 0]
