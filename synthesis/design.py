@@ -101,6 +101,8 @@ class MovingBody:
     body's own linkage keeps out of (the links whose joints are all on this body or the
     ground), as the original tool's per-body linkage_avoidance; links that join two moving
     bodies are not held to them.
+    region_defaulted: the file drew no region for this body and `linkage_region` is the
+    original tools' default (`synthesis.design_xml.default_region`), not the user's choice.
     """
 
     name: str
@@ -108,6 +110,7 @@ class MovingBody:
     poses: tuple[Pose, ...]
     linkage_region: FloatArray
     avoid_regions: tuple[FloatArray, ...] = ()
+    region_defaulted: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "polygon", _frozen_points(self.polygon, self.name, 3))
@@ -131,6 +134,7 @@ class MovingBody:
             and np.array_equal(self.polygon, other.polygon)
             and np.array_equal(self.linkage_region, other.linkage_region)
             and _arrays_equal(self.avoid_regions, other.avoid_regions)
+            and self.region_defaulted == other.region_defaulted
         )
 
     def pose_array(self) -> FloatArray:
@@ -253,13 +257,26 @@ class Design:
                 count(len(self.fixed_bodies), "fixed body", "fixed bodies"),
                 f"{count(self.n_bodies, 'moving body', 'moving bodies')} x {self.n_poses} poses",
                 # One per moving body: design.json has no other kind.
-                count(self.n_bodies, "linkage region", "linkage regions"),
+                count(self.n_bodies, "linkage region", "linkage regions") + self._defaulted(),
                 count(
                     len(self.avoid_regions) + sum(len(b.avoid_regions) for b in self.moving_bodies),
                     "avoid region",
                     "avoid regions",
                 ),
             ]
+        )
+
+    def _defaulted(self) -> str:
+        """`` (body2's defaulted: ...)`` naming the bodies whose region the file did not
+        draw, or nothing."""
+        names = [b.name for b in self.moving_bodies if b.region_defaulted]
+        if not names:
+            return ""
+        owned = [f"{n}'s" for n in names]
+        whose = owned[0] if len(owned) == 1 else ", ".join(owned[:-1]) + " and " + owned[-1]
+        return (
+            f" ({whose} defaulted to the original tools' box around the fixed bodies and "
+            "the body's first pose)"
         )
 
     def to_json(self) -> dict[str, Any]:
@@ -292,6 +309,7 @@ class Design:
                         if body.avoid_regions
                         else {}
                     ),
+                    **({"region_defaulted": True} if body.region_defaulted else {}),
                 }
                 for body in self.moving_bodies
             ],
@@ -363,7 +381,7 @@ _TOP_KEYS = (
 )
 _TOP_REQUIRED = ("format", "name", "fixed_bodies", "moving_bodies")
 _FIXED_KEYS = ("name", "polygon")
-_MOVING_KEYS = ("name", "polygon", "poses", "linkage_region", "avoid_regions")
+_MOVING_KEYS = ("name", "polygon", "poses", "linkage_region", "avoid_regions", "region_defaulted")
 _MOVING_REQUIRED = ("name", "polygon", "poses", "linkage_region")
 _POSE_KEYS = ("x", "y", "theta_deg")
 
@@ -442,6 +460,11 @@ class _Reader:
         if any(ord(ch) < 32 or ord(ch) == 127 for ch in value):
             # MuJoCo's names are C strings (a NUL ends one), and messages are one line.
             raise self.fail(path, f"control characters are not allowed, got {value!r}")
+        return value
+
+    def boolean(self, value: object, path: str) -> bool:
+        if not isinstance(value, bool):
+            raise self.fail(path, f"expected true or false, got {_describe(value)}")
         return value
 
     def choice(self, value: object, path: str, choices: Sequence[str]) -> str:
@@ -624,7 +647,8 @@ def parse_design(data: object, source: str) -> Design:
             body.get("avoid_regions", []), f"{path}.avoid_regions", 0, "a list of polygons"
         )
         own_avoid = tuple(read.polygon(r, f"{path}.avoid_regions[{j}]") for j, r in enumerate(own))
-        moving.append(MovingBody(label, polygon, poses, region, own_avoid))
+        defaulted = read.boolean(body.get("region_defaulted", False), f"{path}.region_defaulted")
+        moving.append(MovingBody(label, polygon, poses, region, own_avoid, defaulted))
 
     _check_every_step_moves(moving, read)
 

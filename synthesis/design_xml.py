@@ -200,12 +200,28 @@ def _box_outline(kind: str, width: float, height: float) -> FloatArray:
 
 @dataclass(frozen=True, slots=True, eq=False)
 class _MovingBody:
-    """One moving_body element: its shapes (one per key pose) and its regions."""
+    """One moving_body element: its shapes (one per key pose) and its regions.
+
+    region: its ``<linkage_region>``, None when the file has none (`default_region`).
+    """
 
     path: str
     shapes: tuple[_Shape, ...]
-    region: _Shape
+    region: _Shape | None
     avoid: tuple[_Shape, ...]
+
+
+def default_region(fixed: Sequence[FloatArray], first_pose: FloatArray) -> FloatArray:
+    """``(4, 2) float64``, counter-clockwise: the linkage region the multi-body tools give
+    a moving body that has none (``Canvas::calculateSolutions``), the axis-aligned bounding
+    box of every fixed body's points and the body's outline at its first pose [mm].
+
+    fixed: each ``(P, 2)`` a fixed body in the world frame; first_pose: ``(P, 2)`` the
+    body's outline there, in the world frame.
+    """
+    points = np.concatenate([*fixed, first_pose])
+    (x0, y0), (x1, y1) = points.min(axis=0), points.max(axis=0)
+    return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
 
 
 def _moving_body(read: _Reader, element: ET.Element, path: str) -> _MovingBody:
@@ -217,8 +233,6 @@ def _moving_body(read: _Reader, element: ET.Element, path: str) -> _MovingBody:
         raise read.fail(
             path, f"expected a <shape> per key pose, at least 2, got {len(shapes)} <shape>"
         )
-    if not regions:
-        raise read.fail(path, "missing <linkage_region>: where this body's joints may go")
     if len(regions) > 1:
         raise read.fail(regions[1].path, "a second <linkage_region>; a moving body has one")
     first = shapes[0]
@@ -234,7 +248,7 @@ def _moving_body(read: _Reader, element: ET.Element, path: str) -> _MovingBody:
                 "rigid, so every <shape> must be the same outline (points or params) at "
                 "another pose",
             )
-    return _MovingBody(path, tuple(shapes), regions[0], tuple(avoid))
+    return _MovingBody(path, tuple(shapes), regions[0] if regions else None, tuple(avoid))
 
 
 def _unwrapped(thetas: Sequence[float]) -> list[float]:
@@ -291,6 +305,16 @@ def _convert(
     read = _Reader(source, mm_per_unit)
     if root.tag != "design":
         raise read.fail(root.tag, f"expected the root element <design>, got <{root.tag}>")
+    layer = root.find("layer")
+    if layer is not None:
+        raise read.fail(
+            "design/layer[1]",
+            "<layer> is the 2017 format of the original tools (one <layer> of shapes per key "
+            "pose, no <moving_body>); the tools themselves no longer read it at the commits "
+            "this importer follows (KinematicDesign 200e69d, the multi-body tools of "
+            "2018-09), nor does linkwright: draw the design again as <fixed_body> and "
+            "<moving_body> elements",
+        )
     fixed: list[_Shape] = []
     moving: list[_MovingBody] = []
     for child_path, child in read.children(root, "design", _ROOT_CHILDREN, "<design>"):
@@ -318,7 +342,11 @@ def _convert(
         field = f"moving_bodies[{i}]"
         origins[field] = body.path
         origins[f"{field}.polygon"] = body.shapes[0].path
-        origins[f"{field}.linkage_region"] = body.region.path
+        if body.region is not None:
+            origins[f"{field}.linkage_region"] = body.region.path
+            region_mm = body.region.world()
+        else:
+            region_mm = default_region([shape.world() for shape in fixed], body.shapes[0].world())
         thetas = _unwrapped([shape.pose.theta_rad for shape in body.shapes])
         poses = []
         for j, (shape, theta) in enumerate(zip(body.shapes, thetas, strict=True)):
@@ -336,8 +364,9 @@ def _convert(
                 "name": f"body{i + 1}",
                 "polygon": body.shapes[0].local.tolist(),
                 "poses": poses,
-                "linkage_region": body.region.world().tolist(),
+                "linkage_region": region_mm.tolist(),
                 **({"avoid_regions": avoid_json} if avoid_json else {}),
+                **({"region_defaulted": True} if body.region is None else {}),
             }
         )
     data = {
@@ -365,7 +394,9 @@ def load_xml_design(
     their own frame and its pose i is its i-th shape's pose, the angles unwrapped so each
     turns at most 180 degrees from the one before. A body's ``<linkage_avoidance>``
     polygons are its own ``avoid_regions``: the tool keeps that body's linkage out of
-    them. Attributes the reader does not use (author, date, subtype) are ignored, as the
+    them. A body without a ``<linkage_region>`` gets the multi-body tools' default
+    (`default_region`), marked ``region_defaulted``. A file of the 2017 ``<layer>`` format
+    is refused. Attributes the reader does not use (author, date, subtype) are ignored, as the
     tool ignores them; every attribute it uses is required.
 
     Raises `DesignError` naming the file and the element (``design/fixed_body[2]``), also

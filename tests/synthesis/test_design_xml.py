@@ -421,10 +421,6 @@ BAD = {
         _mangled("</design>", board([(1.0, 2.0, 0.0), (1.0, 3.0, 0.0)]) + "</design>"),
         "bed.xml: design/moving_body[2]: 2 <shape> elements but design/moving_body[1] has 3",
     ),
-    "no linkage region": (
-        BED[: BED.index("        <linkage_region")] + "    </moving_body>\n</design>",
-        "bed.xml: design/moving_body[1]: missing <linkage_region>",
-    ),
     "two linkage regions": (
         _mangled(
             "    </moving_body>",
@@ -596,3 +592,139 @@ def test_synth_takes_the_xml_and_writes_its_design_json(
     assert cli.main(["synth", str(xml), "-o", str(out), "--samples", "500", "--jobs", "1"]) == 0
     capsys.readouterr()
     assert load_design(out / "design.json") == load_xml_design(xml)
+
+
+# The multi-body tools' files (issue 28) ---------------------------------------------------
+
+# Two fixed bodies (a turned rectangle and a polygon) and two moving bodies: the first with
+# its own region, the second, a circle in two poses, with none.
+TWO_BODIES = """<design author="Gen Nishida" version="1.0" date="05/15/2018">
+    <fixed_body type="rectangle">
+        <pose x="2" y="1" theta="0.5"/>
+        <params width="10" height="-3"/>
+    </fixed_body>
+    <fixed_body type="polygon">
+        <pose x="-4" y="6" theta="0"/>
+        <point x="0" y="0"/><point x="3" y="0"/><point x="3" y="9"/>
+    </fixed_body>
+    <moving_body>
+        <shape type="rectangle"><pose x="20" y="5" theta="0"/>
+            <params width="4" height="2"/></shape>
+        <shape type="rectangle"><pose x="22" y="9" theta="0.4"/>
+            <params width="4" height="2"/></shape>
+        <linkage_region type="polygon"><pose x="10" y="0" theta="0"/>
+            <point x="0" y="0"/><point x="20" y="0"/><point x="20" y="20"/><point x="0" y="20"/>
+        </linkage_region>
+    </moving_body>
+    <moving_body>
+        <shape type="circle"><pose x="14" y="16" theta="0.3"/>
+            <params width="6" height="4"/></shape>
+        <shape type="circle"><pose x="15" y="20" theta="0.9"/>
+            <params width="6" height="4"/></shape>
+    </moving_body>
+</design>
+"""
+
+
+def _world(x: float, y: float, theta: float, local: list[tuple[float, float]]) -> np.ndarray:
+    """``local`` points placed by the pose (x, y, theta) [units, rad], by hand."""
+    c, s = math.cos(theta), math.sin(theta)
+    return np.array([[x + c * u - s * v, y + s * u + c * v] for u, v in local])
+
+
+def test_a_body_without_a_region_gets_the_tools_bounding_box(tmp_path: Path) -> None:
+    design = load_xml_design(write(tmp_path, TWO_BODIES, "two.xml"))
+    first, second = design.moving_bodies
+    assert not first.region_defaulted and second.region_defaulted
+    assert first.linkage_region.tolist() == [[100, 0], [300, 0], [300, 200], [100, 200]]
+    # Canvas::calculateSolutions: the box around every fixed body's points and the body's
+    # points at its first pose (the circle's 36, on the ellipse in its 6 x 4 box).
+    a = 2 * np.pi * np.arange(36) / 36
+    ellipse = [(3 + 3 * math.cos(t), 2 + 2 * math.sin(t)) for t in a]
+    points = np.concatenate(
+        [
+            _world(2, 1, 0.5, [(0, 0), (10, 0), (10, -3), (0, -3)]),
+            _world(-4, 6, 0.0, [(0, 0), (3, 0), (3, 9)]),
+            _world(14, 16, 0.3, ellipse),
+        ]
+    )
+    (x0, y0), (x1, y1) = points.min(axis=0) * 10, points.max(axis=0) * 10
+    box = {(x0, y0), (x1, y0), (x1, y1), (x0, y1)}
+    got = {tuple(p) for p in second.linkage_region.tolist()}
+    assert len(got) == 4
+    for corner in got:
+        assert min(math.dist(corner, b) for b in box) < 1e-5
+    assert signed_area(second.linkage_region) > 0.0
+    # The second body's circles are read as circles: the same 36-gon at both poses.
+    assert second.polygon.shape == (36, 2)
+    assert [round(p.theta_rad, 9) for p in second.poses] == [0.3, 0.9]
+
+
+def test_import_says_which_regions_were_defaulted_and_the_file_keeps_it(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    xml = write(tmp_path, TWO_BODIES, "two.xml")
+    out = tmp_path / "two.json"
+    assert cli.main(["import", str(xml), "-o", str(out)]) == 0
+    assert capsys.readouterr().out == (
+        f"wrote {out}: two, 2 fixed bodies, 2 moving bodies x 2 poses, 2 linkage regions "
+        "(body2's defaulted to the original tools' box around the fixed bodies and the "
+        "body's first pose), 0 avoid regions (1 unit = 10 mm)\n"
+    )
+    data = json.loads(out.read_text())
+    assert "region_defaulted" not in data["moving_bodies"][0]
+    assert data["moving_bodies"][1]["region_defaulted"] is True
+    assert load_design(out) == load_xml_design(xml)
+    data["moving_bodies"][1]["region_defaulted"] = "yes"
+    with pytest.raises(DesignError, match=r"moving_bodies\[1\]\.region_defaulted: expected "):
+        parse_design(data, "two.json")
+
+
+# The 2017 format: shapes in one <layer> per key pose, a subtype telling bodies from regions.
+LAYERS = """<design author="Gen Nishida" version="1.0" date="07/24/2017">
+    <layer>
+        <shape type="rectangle" subtype="0"><pose x="0" y="0" theta="0"/>
+            <params width="30" height="5"/></shape>
+        <shape type="rectangle" subtype="0"><pose x="30" y="5" theta="0"/>
+            <params width="5" height="-14"/></shape>
+    </layer>
+    <layer>
+        <shape type="rectangle" subtype="0"><pose x="0" y="0" theta="0"/>
+            <params width="30" height="5"/></shape>
+        <shape type="rectangle" subtype="0"><pose x="29" y="18" theta="0.1"/>
+            <params width="5" height="-14"/></shape>
+    </layer>
+</design>
+"""
+
+
+def test_the_2017_layer_format_is_refused_naming_it(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    xml = write(tmp_path, LAYERS, "old.xml")
+    out = tmp_path / "old.json"
+    assert cli.main(["import", str(xml), "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"linkwright import: {xml}: design/layer[1]: <layer> is the 2017 ")
+    assert "no longer read it" in err and "<moving_body>" in err
+    assert err.count("\n") == 1
+    assert not out.exists()
+    assert cli.main(["synth", str(xml), "-o", str(tmp_path / "out")]) == 2
+    assert "design/layer[1]: <layer> is the 2017 format" in capsys.readouterr().err
+
+
+ORIGINAL_MULTI_BODY = Path(__file__).resolve().parents[3] / "shared/original-designs/multi-body"
+
+
+@pytest.mark.skipif(not ORIGINAL_MULTI_BODY.is_dir(), reason="the original files are not here")
+@pytest.mark.parametrize(
+    "name",
+    sorted(p.name for p in ORIGINAL_MULTI_BODY.glob("*.xml"))
+    if ORIGINAL_MULTI_BODY.is_dir()
+    else [],
+)
+def test_every_original_multi_body_file_imports(tmp_path: Path, name: str) -> None:
+    design = load_xml_design(ORIGINAL_MULTI_BODY / name)
+    assert design.n_bodies >= 2
+    save_design(design, tmp_path / "design.json")
+    assert load_design(tmp_path / "design.json") == design
