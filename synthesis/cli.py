@@ -123,6 +123,7 @@ def _simulate(args: argparse.Namespace) -> int:
 def _synth(args: argparse.Namespace) -> int:
     from linkwright.synthesis.design import read_design
     from linkwright.synthesis.stage import write_synth
+    from linkwright.synthesis.synth.regions import describe_enlargement, describe_outside
     from linkwright.synthesis.synth.run import progress_bar, synthesize
 
     check_synth_options(args.samples, args.seed, args.jobs)
@@ -145,6 +146,9 @@ def _synth(args: argparse.Namespace) -> int:
             + ("stack.json, " if record.get("stack") else "")
             + "synthesis.json, preview.svg, animation.svg"
         )
+        outside = describe_outside(record)
+        for line in [*describe_enlargement(record), *([outside] if outside else [])]:
+            print(f"{design.name}: {line}")
     return 0
 
 

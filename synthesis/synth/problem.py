@@ -135,11 +135,26 @@ class Checks(NamedTuple):
 
 @dataclass(frozen=True, eq=False)
 class Problem:
-    """A design prepared for synthesis (design body order throughout)."""
+    """A design prepared for synthesis (design body order throughout).
+
+    region_scale: how much the linkage regions joints are drawn in are enlarged about the
+    centres of their bounding boxes (`sampling_region`), as the original tools enlarge
+    them 2x and then 3x when no candidate is found; E_loc is still measured from the
+    regions as drawn (the tools' distance map is of those).
+    """
 
     design: Design
     body_names: tuple[str, ...]
     scene: Scene
+    region_scale: float = 1.0
+
+    def sampling_region(self, body: int) -> FloatArray:
+        """``(R, 2) float64``: body ``body``'s linkage region [mm], enlarged by
+        `region_scale` about the centre of its bounding box (``enlargePolygon``)."""
+        region = self.design.moving_bodies[body].linkage_region
+        # As drawn, bit for bit, at scale 1: the samples of a search that needs no
+        # enlargement stay what they were.
+        return region if self.region_scale == 1.0 else enlarged_polygon(region, self.region_scale)
 
     @property
     def n_bodies(self) -> int:
@@ -191,6 +206,13 @@ class Problem:
                 [weights.accuracy, weights.smoothness, weights.location, weights.size]
             ),
         )
+
+
+def enlarged_polygon(polygon: FloatArray, scale: float) -> FloatArray:
+    """``(R, 2) float64``: ``polygon (R, 2)`` scaled by ``scale`` about the centre of its
+    axis-aligned bounding box."""
+    centre = 0.5 * (polygon.min(axis=0) + polygon.max(axis=0))
+    return centre + scale * (polygon - centre)
 
 
 def make_problem(design: Design) -> Problem:

@@ -39,6 +39,7 @@ from linkwright.synthesis.synth.problem import (
     Problem,
     make_problem,
 )
+from linkwright.synthesis.synth.regions import REGION_SCALES, outside_record
 from linkwright.synthesis.synth.sampling import Candidates, fit, sample_candidates
 from linkwright.synthesis.synth.sweep import CONSTRAINTS, COSTS
 
@@ -306,26 +307,46 @@ def synthesize(
     if cold_start_hook is not None and not jit.is_complete(jit.CACHE):
         cold_start_hook()
         start = time.perf_counter()  # the run's times are the run's, not the compile's
-    problem = make_problem(design)
     families = families_for(design)
-    runs = tuple(_search_family(problem, f, jobs, progress) for f in families)
+    problem, runs, attempts = _search_regions(make_problem(design), families, jobs, progress)
     winners = [r for r in runs if r.best is not None]
     if not winners:
-        raise NoSolutionError(_no_solution_message(design, runs))
+        raise NoSolutionError(_no_solution_message(design, runs, attempts))
     run, linkage, swept = _pick_layerable(design, problem, families, runs, progress)
+    family = _family_of(families, run)
     # The stack verify and fabricate read (stack.json): solved once, here.
     stack = _planned_stack(design, linkage, swept) if swept is not None else None
     layerable = stack is not None
     total = time.perf_counter() - start
-    record = _record(design, problem, run, runs, jobs, total)
+    record = _record(design, problem, family, run, runs, jobs, total)
+    record["region_enlargement"] = {"scale": problem.region_scale, "attempts": attempts}
     record["layerable"] = layerable
     record["stack"] = _stack_summary(stack)
     chosen: tuple[Candidate, ...] = ()
     if candidates > 0:
-        winner = Candidate(linkage, _candidate_record(problem, run, run.best, layerable), stack)
+        own = _candidate_record(problem, family, run, run.best, layerable)
+        winner = Candidate(linkage, own, stack)
         others = _candidates(design, problem, families, runs, linkage, candidates - 1)
         chosen = (winner, *others)
     return SynthesisResult(linkage, record, runs, stack, chosen)
+
+
+def _search_regions(
+    problem: Problem, families: list[Family], jobs: int, progress: Progress | None
+) -> tuple[Problem, tuple[FamilyRun, ...], list[dict[str, Any]]]:
+    """Every family's search with the joints drawn in the linkage regions, and while no
+    family finds a valid candidate, again in the regions enlarged by each of
+    `REGION_SCALES` in turn, as the original tools do. Returns the problem at the scale of
+    the last search, its runs, and per search its scale, samples and valid candidates."""
+    attempts: list[dict[str, Any]] = []
+    for scale in REGION_SCALES:
+        scaled = replace(problem, region_scale=scale)
+        runs = tuple(_search_family(scaled, f, jobs, progress) for f in families)
+        samples, valid = sum(r.samples for r in runs), sum(r.valid for r in runs)
+        attempts.append({"scale": scale, "samples": samples, "valid": valid})
+        if any(r.best is not None for r in runs):
+            break
+    return scaled, runs, attempts
 
 
 def _stack_summary(stack: Stack | None) -> dict[str, Any] | None:
@@ -356,7 +377,8 @@ def _candidates(
         seen.append(linkage)
         swept = layerable_sweep(design, linkage, hubless_settings())
         stack = _planned_stack(design, linkage, swept) if swept is not None else None
-        record = _candidate_record(problem, run, pick, stack is not None)
+        family = _family_of(families, run)
+        record = _candidate_record(problem, family, run, pick, stack is not None)
         out.append(Candidate(linkage, record, stack))
     return out
 
@@ -398,7 +420,7 @@ def _same_joints(a: Linkage, b: Linkage, tol_mm: float = 0.1) -> bool:
 
 
 def _candidate_record(
-    problem: Problem, run: FamilyRun, best: Scored | None, layerable: bool
+    problem: Problem, family: Family, run: FamilyRun, best: Scored | None, layerable: bool
 ) -> dict[str, Any]:
     """The parts of ``synthesis.json`` that belong to linkage ``best`` of ``run``'s family."""
     assert best is not None
@@ -411,6 +433,7 @@ def _candidate_record(
         "mean_link_mm": float(best.costs[0, 3]) * problem.d_ref_mm / SCENE_UNITS_PER_D,
         "min_transmission_deg": float(np.degrees(best.min_transmission_rad[0])),
         "layerable": layerable,
+        "outside_regions": outside_record(problem, family, best.cand.xy[0]),
     }
 
 
@@ -544,6 +567,7 @@ def _run_record(run: FamilyRun) -> dict[str, Any]:
 def _record(
     design: Design,
     problem: Problem,
+    family: Family,
     run: FamilyRun,
     runs: tuple[FamilyRun, ...],
     jobs: int,
@@ -554,7 +578,7 @@ def _record(
     for r in runs:
         for k in times:
             times[k] += r.seconds[k]
-    own = _candidate_record(problem, run, run.best, layerable=False)  # synthesize sets it
+    own = _candidate_record(problem, family, run, run.best, layerable=False)  # synthesize sets it
     return {
         "format": SYNTHESIS_FORMAT,
         "design": design.name,
@@ -576,6 +600,7 @@ def _record(
         "mean_link_mm": own["mean_link_mm"],
         "min_transmission_deg": own["min_transmission_deg"],
         "min_transmission_bound_deg": design.search.min_transmission_deg,
+        "outside_regions": own["outside_regions"],
         "search": {
             "samples": design.search.samples,
             "sigma": design.search.sigma,
@@ -621,7 +646,9 @@ _RELAX = {
 }
 
 
-def _no_solution_message(design: Design, runs: tuple[FamilyRun, ...]) -> str:
+def _no_solution_message(
+    design: Design, runs: tuple[FamilyRun, ...], attempts: list[dict[str, Any]]
+) -> str:
     parts = []
     removed = dict.fromkeys(CONSTRAINTS, 0)
     for r in runs:
@@ -637,7 +664,14 @@ def _no_solution_message(design: Design, runs: tuple[FamilyRun, ...]) -> str:
         advice += f" (to relax {relax}); or try more samples (--samples)"
     else:
         advice = "try more samples (--samples)"
-    return f"no valid linkage for {design.name!r} ({'; '.join(parts)}); {advice}"
+    scales = [f"{a['scale']:g}x" for a in attempts[1:]]
+    enlarged = (
+        f", nor with the linkage regions enlarged {' and then '.join(scales)} about their "
+        "centres, as the original tools enlarge them"
+        if scales
+        else ""
+    )
+    return f"no valid linkage for {design.name!r}{enlarged} ({'; '.join(parts)}); {advice}"
 
 
 def progress_bar(stream: Any = None) -> Progress | None:

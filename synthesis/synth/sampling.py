@@ -207,7 +207,7 @@ def sample_candidates(
     starts = int(np.max(family.arrays.comp_tries))
     xy = np.empty((n, starts, family.n_joints, 2))
     for j, region in enumerate(family.joint_region):
-        polygon = problem.design.moving_bodies[region].linkage_region
+        polygon = problem.sampling_region(int(region))
         xy[:, :, j] = sample_in_polygon(rng, polygon, n * starts).reshape(n, starts, 2)
     phi = rng.uniform(0.0, np.pi, (n, starts)) if family.has_slider else np.zeros((n, starts))
     redraws = Candidates(xy[:, 1:], targets, phi[:, 1:])

@@ -711,6 +711,8 @@ def test_cli_exits_1_with_counts_when_nothing_survives(
     assert main(["synth", str(src), "-o", str(out), "--samples", "500", "--jobs", "1"]) == 1
     err = capsys.readouterr().err
     assert "no valid linkage" in err and "--samples" in err
+    # Nor in the regions enlarged as the original tools enlarge them.
+    assert "nor with the linkage regions enlarged 2x and then 3x about their centres" in err
     # The candidates that got furthest collided with the wall, and the advice says so.
     assert "furthest failed collision" in err and "collision: more room between" in err
     assert not out.exists()
