@@ -27,7 +27,8 @@ def joint_distances_mm(problem: Problem, family: Family, xy: FloatArray) -> Floa
     """``(J,) float64``: how far each joint of ``xy (J, 2)`` [mm] lies outside the linkage
     region it is drawn in (`Family.joint_region`), as drawn; 0 inside it."""
     bodies = problem.design.moving_bodies
-    regions = shapely.polygons([bodies[int(k)].linkage_region for k in family.joint_region])
+    # One Polygon each: regions of different vertex counts make no (J, R, 2) array.
+    regions = [shapely.Polygon(bodies[int(k)].linkage_region) for k in family.joint_region]
     return np.asarray(shapely.distance(shapely.points(xy), regions), dtype=np.float64)
 
 

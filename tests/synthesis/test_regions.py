@@ -15,8 +15,11 @@ import shapely
 from linkwright.cli import main
 from linkwright.synthesis.design import Design, parse_design
 from linkwright.synthesis.linkage import load_linkage
-from linkwright.synthesis.synth.problem import enlarged_polygon
+from linkwright.synthesis.synth.problem import enlarged_polygon, make_problem
+from linkwright.synthesis.synth.regions import joint_distances_mm
+from linkwright.synthesis.synth.run import families_for
 from tests.conftest import plate_problem
+from tests.synthesis.test_synth import _design_from, _random_chain
 
 GRASHOF = {"q0": [0.0, 0.0], "r0": [100.0, 0.0], "p1": [18.0, 24.0], "q1": [110.0, 90.0]}
 
@@ -140,3 +143,23 @@ def test_a_winner_inside_its_region_reports_nothing_outside(
     assert inside == (record["outside_regions"]["joint"] is None)
     assert ("outside the linkage regions" in stdout) == (not inside)
     assert "region enlarged" not in stdout
+
+
+def test_regions_of_different_vertex_counts_are_each_measured() -> None:
+    """Two bodies, a box and a pentagon (the power shovel's regions differ so): each joint
+    is measured from the region it is drawn in."""
+    linkage, angles = _random_chain(4, 2, 70.0)
+    data = _design_from(linkage, angles).to_json()
+    (x0, y0), _, (x1, y1), _ = data["moving_bodies"][1]["linkage_region"]
+    pentagon = [[x0, y0], [x1, y0], [x1, y1], [0.5 * (x0 + x1), y1 + 40.0], [x0, y1]]
+    data["moving_bodies"][1]["linkage_region"] = pentagon
+    design = parse_design(data, "test")
+    problem = make_problem(design)
+    family = next(f for f in families_for(design) if f.topology == "chain")
+    xy = np.array([linkage.xy[linkage.joint_names.index(n)] for n in family.joint_names])
+    xy = xy + np.array([0.0, 60.0])  # some joints out of their regions
+    got = joint_distances_mm(problem, family, xy)
+    for j, region in enumerate(family.joint_region):
+        polygon = shapely.Polygon(design.moving_bodies[int(region)].linkage_region)
+        assert got[j] == pytest.approx(polygon.distance(shapely.Point(xy[j])))
+    assert np.any(got > 1.0)
