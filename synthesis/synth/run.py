@@ -341,12 +341,25 @@ def _search_regions(
     attempts: list[dict[str, Any]] = []
     for scale in REGION_SCALES:
         scaled = replace(problem, region_scale=scale)
-        runs = tuple(_search_family(scaled, f, jobs, progress) for f in families)
+        told = progress if scale == 1.0 else _labelled(progress, f"(regions {scale:g}x)")
+        runs = tuple(_search_family(scaled, f, jobs, told) for f in families)
         samples, valid = sum(r.samples for r in runs), sum(r.valid for r in runs)
         attempts.append({"scale": scale, "samples": samples, "valid": valid})
         if any(r.best is not None for r in runs):
             break
     return scaled, runs, attempts
+
+
+def _labelled(progress: Progress | None, label: str) -> Progress | None:
+    """``progress`` with ``label`` after every stage's name."""
+    if progress is None:
+        return None
+    tell = progress
+
+    def labelled(stage: str, fraction: float, /, **detail: Any) -> None:
+        tell(f"{stage} {label}", fraction, **detail)
+
+    return labelled
 
 
 def _stack_summary(stack: Stack | None) -> dict[str, Any] | None:

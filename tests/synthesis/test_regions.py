@@ -17,7 +17,7 @@ from linkwright.synthesis.design import Design, parse_design
 from linkwright.synthesis.linkage import load_linkage
 from linkwright.synthesis.synth.problem import enlarged_polygon, make_problem
 from linkwright.synthesis.synth.regions import joint_distances_mm
-from linkwright.synthesis.synth.run import families_for
+from linkwright.synthesis.synth.run import families_for, synthesize
 from tests.conftest import plate_problem
 from tests.synthesis.test_synth import _design_from, _random_chain
 
@@ -163,3 +163,16 @@ def test_regions_of_different_vertex_counts_are_each_measured() -> None:
         polygon = shapely.Polygon(design.moving_bodies[int(region)].linkage_region)
         assert got[j] == pytest.approx(polygon.distance(shapely.Point(xy[j])))
     assert np.any(got > 1.0)
+
+
+def test_the_progress_of_an_enlarged_search_says_so() -> None:
+    stages: list[str] = []
+
+    def record(stage: str, fraction: float, /, **detail: Any) -> None:
+        stages.append(stage)
+
+    result = synthesize(_enlargement_design(), samples=6000, jobs=2, progress=record)
+    assert result.record["region_enlargement"]["scale"] == 2.0
+    assert any(s.endswith("sampling") for s in stages)
+    assert any(s.endswith("sampling (regions 2x)") for s in stages)
+    assert not any("3x" in s for s in stages)
