@@ -124,6 +124,7 @@ def _synth(args: argparse.Namespace) -> int:
     from linkwright.progress import Progress
     from linkwright.synthesis.design import read_design
     from linkwright.synthesis.stage import write_synth
+    from linkwright.synthesis.synth.regions import describe_enlargement, describe_outside
     from linkwright.synthesis.synth.run import synthesize
 
     check_synth_options(args.samples, args.seed, args.jobs)
@@ -142,9 +143,12 @@ def _synth(args: argparse.Namespace) -> int:
             f"{design.name}: {record['mechanism']}, cost {cost['total']:.4f} "
             f"(accuracy {cost['accuracy']:.2e}, smoothness {cost['smoothness']:.3f}, "
             f"location {cost['location']:.3f}, size {cost['size']:.3f}); "
-            f"{counts['valid']} of {counts['samples']} samples valid; {times['total']:.1f} s\n"
-            + wrote_line(args.out, written)
+            f"{counts['valid']} of {counts['samples']} samples valid; {times['total']:.1f} s"
         )
+        outside = describe_outside(record)
+        for line in [*describe_enlargement(record), *([outside] if outside else [])]:
+            print(f"{design.name}: {line}")
+        print(wrote_line(args.out, written))
     return 0
 
 
