@@ -37,8 +37,11 @@ CHROMIUM = "/usr/bin/chromium"
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _session(url: str) -> dict[str, object]:
-    with urllib.request.urlopen(url + "api/session", timeout=10) as answer:
+def _session(url: str, token: str) -> dict[str, object]:
+    request = urllib.request.Request(
+        url + "api/session", headers={"Authorization": f"token {token}"}
+    )
+    with urllib.request.urlopen(request, timeout=10) as answer:
         session: dict[str, object] = json.load(answer)
         return session
 
@@ -63,9 +66,10 @@ def main() -> None:
         assert server.stdout is not None
         rows = []
         try:
-            url = server.stdout.readline().strip()
+            printed = server.stdout.readline().strip()  # http://127.0.0.1:PORT/?token=...
+            url, _, token = printed.partition("?token=")
             start = time.monotonic()
-            while not args.cold and not _session(url)["worker_ready"]:
+            while not args.cold and not _session(url, token)["worker_ready"]:
                 time.sleep(0.1)
             warm_s = time.monotonic() - start
             first_s = None
@@ -73,7 +77,7 @@ def main() -> None:
                 browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
                 page = browser.new_page(viewport={"width": 1400, "height": 900})
                 loaded = time.perf_counter()
-                page.goto(url)
+                page.goto(printed)
                 page.select_option("[data-testid=example]", args.example)
                 page.wait_for_function(
                     "name => window.studio && window.studio.design && "

@@ -81,6 +81,7 @@ class Board:
         self.running: Job | None = None
         self.ready = False  # the worker has loaded the kernels
         self.compiling: str | None = None  # what the worker is compiling, said once
+        self._stopped = False  # for good: the studio is stopping
 
     def start(self) -> None:
         self._loop = asyncio.get_running_loop()
@@ -119,6 +120,8 @@ class Board:
             self.running = None
 
     async def submit(self, kind: str, request: dict[str, Any]) -> Job:
+        if self._stopped:
+            raise BusyError("the studio is stopping")
         if self.running is not None:
             raise BusyError(
                 f"job {self.running.id} ({self.running.kind}) is running: wait for it or "
@@ -143,10 +146,16 @@ class Board:
         self.ready = False
         if self._worker is not None:
             self._worker.kill()
+        if self._stopped:
+            self._worker = None
+            return
         log("worker stopped; a fresh one is warming up")
         self._worker = Worker(self._from_worker)
 
     def stop(self) -> None:
+        """Cancel the running job and kill the worker's process group, for good (again: a
+        no-op)."""
+        self._stopped = True
         if self.running is not None:
             self.running.add("cancelled", {})
             self.running = None

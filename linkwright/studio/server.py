@@ -29,6 +29,7 @@ from starlette.staticfiles import StaticFiles
 
 from linkwright import __version__
 from linkwright.studio import work
+from linkwright.studio.guard import Guard
 from linkwright.studio.jobs import Board, BusyError, Job
 from linkwright.synthesis.design import MAX_SEED, SearchSettings, Weights, parse_design, read_design
 from linkwright.synthesis.errors import InputError
@@ -63,66 +64,6 @@ class RequestError(Exception):
     def response(self) -> JSONResponse:
         error = {"message": str(self), "source": self.source, "field": self.field}
         return JSONResponse({"error": error}, status_code=self.status)
-
-
-# The names a browser may use for the studio: it listens on 127.0.0.1 only, and a page of
-# any other name that reaches it (DNS rebinding: evil.example resolved to 127.0.0.1) reads
-# and starts nothing.
-LOOPBACK_NAMES = frozenset({"127.0.0.1", "localhost", "[::1]"})
-_SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
-
-
-def _host_name(value: str) -> tuple[str, str]:
-    """The name and the port (``""`` if none) of a Host header or an origin's authority
-    (``127.0.0.1:8000``, ``[::1]:8000``)."""
-    value = value.lower()
-    if value.startswith("["):
-        end = value.find("]") + 1
-        return value[:end], value[end + 1 :] if value[end : end + 1] == ":" else ""
-    name, _, port = value.partition(":")
-    return name, port
-
-
-def refusal(method: str, headers: dict[str, str], port: int | None = None) -> str | None:
-    """Why a request is refused before any route sees it, or None: a Host that is not the
-    loopback's, or names another port than ``port`` (the one the studio listens on); for a
-    request that changes anything, an Origin of another site (a web page's form or fetch;
-    the page's own requests, and clients that send no Origin, pass) or a body that is not
-    JSON (a cross-site "simple" request cannot send application/json without the browser
-    asking first)."""
-    host = headers.get("host", "")
-    name, host_port = _host_name(host)
-    if name not in LOOPBACK_NAMES or (port is not None and host_port != str(port)):
-        return f"the studio answers on the loopback's names and its port only, not Host {host!r}"
-    if method in _SAFE_METHODS:
-        return None
-    origin = headers.get("origin")
-    if origin is not None:
-        scheme, _, authority = origin.partition("://")
-        if scheme != "http" or _host_name(authority)[0] not in LOOPBACK_NAMES:
-            return f"requests from another site ({origin!r}) are refused"
-    has_body = headers.get("content-length", "0") != "0" or "transfer-encoding" in headers
-    kind = headers.get("content-type", "").split(";")[0].strip().lower()
-    if has_body and kind != "application/json":
-        return f"a request body must be application/json, not {kind or 'none'!r}"
-    return None
-
-
-class LoopbackOnly:
-    """ASGI middleware: every HTTP request passes `refusal` first, or is a 403 naming why."""
-
-    def __init__(self, app: Callable[..., Awaitable[None]]) -> None:
-        self.app = app
-
-    async def __call__(self, scope: dict[str, Any], receive: Any, send: Any) -> None:
-        if scope["type"] == "http":
-            headers = {k.decode("latin-1"): v.decode("latin-1") for k, v in scope["headers"]}
-            server = scope.get("server")
-            why = refusal(scope["method"], headers, server[1] if server else None)
-            if why is not None:
-                await RequestError(403, why).response()(scope, receive, send)
-                return
-        await self.app(scope, receive, send)
 
 
 def _guarded(handler: Handler) -> Handler:
@@ -198,9 +139,10 @@ def _number(data: dict[str, Any], key: str, low: float, high: float, integer: bo
     return value
 
 
-def create_app(workspace: Path, opened: Path | None = None) -> Starlette:
+def create_app(workspace: Path, opened: Path | None = None, *, token: str) -> Starlette:
     """The studio for ``workspace`` (its runs are written there), showing ``opened`` (a
-    design file or a stage folder, checked by the caller) when the page loads."""
+    design file or a stage folder, checked by the caller) when the page loads, to requests
+    that carry ``token`` (`guard.Guard`). Its `Board` is ``app.state.board``."""
     workspace = workspace.resolve()
     board = Board(workspace)
 
@@ -366,12 +308,14 @@ def create_app(workspace: Path, opened: Path | None = None) -> Starlette:
         message = exc.detail if isinstance(exc, HTTPException) else "internal error"
         return RequestError(status, f"{message}: {request.url.path}").response()
 
-    return Starlette(
+    app = Starlette(
         routes=routes,
         lifespan=lifespan,
         exception_handlers={HTTPException: not_found},
-        middleware=[Middleware(LoopbackOnly)],
+        middleware=[Middleware(Guard, token=token)],
     )
+    app.state.board = board
+    return app
 
 
 # Checking a job request before it reaches the worker -------------------------------------

@@ -1,5 +1,6 @@
 """A real `linkwright studio` for the tests: the command in a subprocess, its URL read off
-its first line, requests over HTTP, and a Ctrl-C at the end that must stop it cleanly."""
+its first line and opened as a browser does (its token becomes the session's cookie),
+requests over HTTP with that cookie, and a Ctrl-C at the end that must stop it cleanly."""
 
 from __future__ import annotations
 
@@ -21,40 +22,79 @@ ROOT = Path(__file__).resolve().parents[2]
 EXAMPLES = ROOT / "examples"
 
 
+# The URL `linkwright studio` prints first: its address and the session's token.
+PRINTED = re.compile(r"(http://127\.0\.0\.1:(\d+)/)\?token=([A-Za-z0-9_~.-]{16,256})")
+
+
+class _NoRedirect(urllib.request.HTTPRedirectHandler):
+    def redirect_request(self, *args: Any, **kwargs: Any) -> None:
+        return None  # the 303 itself is the answer
+
+
+_RAW = urllib.request.build_opener(_NoRedirect)
+
+
+def send(url: str, method: str = "GET", data: bytes | None = None,
+         headers: dict[str, str] | None = None, timeout: float = 30.0,
+         ) -> tuple[int, dict[str, str], bytes]:  # fmt: skip
+    """(status, headers with lowercase names, body) of one request, as sent: a redirect is
+    not followed, a 4xx or 5xx is an answer."""
+    request = urllib.request.Request(url, data=data, method=method)
+    for name, value in (headers or {}).items():
+        request.add_header(name, value)
+    try:
+        with _RAW.open(request, timeout=timeout) as answer:
+            return answer.status, {k.lower(): v for k, v in answer.headers.items()}, answer.read()
+    except urllib.error.HTTPError as exc:
+        return exc.code, {k.lower(): v for k, v in exc.headers.items()}, exc.read()
+
+
 @dataclass
 class Studio:
-    url: str
+    url: str  # the page's clean address, http://127.0.0.1:PORT/
+    token: str
     process: subprocess.Popen[str]
     workspace: Path
     log: Path  # its stderr
+    cookie: str = ""  # what its first page load set: NAME=TOKEN
     stdout: list[str] = field(default_factory=list)  # what it printed after the URL
+
+    @property
+    def printed(self) -> str:
+        """The URL it printed, with the token."""
+        return f"{self.url}?token={self.token}"
+
+    @property
+    def port(self) -> int:
+        return int(self.url.rstrip("/").rsplit(":", 1)[1])
+
+    def _headers(self, headers: dict[str, str] | None, authorized: bool) -> dict[str, str]:
+        return {**({"Cookie": self.cookie} if authorized else {}), **(headers or {})}
 
     def call(self, method: str, path: str, body: Any = None, raw: bytes | None = None,
              timeout: float = 30.0, headers: dict[str, str] | None = None,
-             ) -> tuple[int, Any]:  # fmt: skip
-        """(status, decoded JSON answer) of one request (``headers``: more, or in place of
-        the JSON content type)."""
+             authorized: bool = True) -> tuple[int, Any]:  # fmt: skip
+        """(status, decoded JSON answer) of one request with the session's cookie (none if
+        not ``authorized``); ``headers``: more, or in place of the JSON content type."""
         data = raw if raw is not None else None if body is None else json.dumps(body).encode()
-        request = urllib.request.Request(self.url.rstrip("/") + path, data=data, method=method)
-        for name, value in {"Content-Type": "application/json", **(headers or {})}.items():
-            request.add_header(name, value)
-        try:
-            with urllib.request.urlopen(request, timeout=timeout) as answer:
-                return answer.status, json.loads(answer.read() or b"null")
-        except urllib.error.HTTPError as exc:
-            return exc.code, json.loads(exc.read() or b"null")
+        status, _, answer = send(
+            self.url.rstrip("/") + path,
+            method,
+            data,
+            self._headers({"Content-Type": "application/json", **(headers or {})}, authorized),
+            timeout,
+        )
+        return status, json.loads(answer or b"null")
 
-    def fetch(self, path: str) -> tuple[int, bytes]:
+    def fetch(self, path: str, authorized: bool = True) -> tuple[int, bytes]:
         """(status, body) of a GET."""
-        try:
-            with urllib.request.urlopen(self.url.rstrip("/") + path, timeout=30) as answer:
-                return answer.status, answer.read()
-        except urllib.error.HTTPError as exc:
-            return exc.code, exc.read()
+        status, _, body = send(self.url.rstrip("/") + path, headers=self._headers(None, authorized))
+        return status, body
 
     def events(self, job: str, timeout: float = 120.0) -> Iterator[tuple[str, dict[str, Any]]]:
         """The job's server-sent events, parsed, until the stream ends."""
         request = urllib.request.Request(f"{self.url.rstrip('/')}/api/jobs/{job}/events")
+        request.add_header("Cookie", self.cookie)
         with urllib.request.urlopen(request, timeout=timeout) as stream:
             event = ""
             for raw in stream:
@@ -76,7 +116,8 @@ def start_studio(workspace: Path, *args: str, env: dict[str, str] | None = None)
     """``linkwright studio`` on a free port (unless ``args`` name one); its URL is the first
     line it prints, and it must answer at once (it listens before printing it). ``env``:
     more environment variables."""
-    env = {**os.environ, "MUJOCO_GL": "egl", "PYTHONUNBUFFERED": "1", **(env or {})}
+    inherited = {k: v for k, v in os.environ.items() if k != "LINKWRIGHT_STUDIO_TOKEN"}
+    env = {**inherited, "MUJOCO_GL": "egl", "PYTHONUNBUFFERED": "1", **(env or {})}
     workspace.parent.mkdir(parents=True, exist_ok=True)
     log = (workspace.parent / f"{workspace.name}.stderr").open("w")
     if "--port" not in args:
@@ -88,16 +129,19 @@ def start_studio(workspace: Path, *args: str, env: dict[str, str] | None = None)
         text=True,
         cwd=ROOT,
         env=env,
+        # A background job of a non-interactive shell (a CI run) inherits SIGINT ignored.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     assert process.stdout is not None
     first = process.stdout.readline().strip()
-    if not re.fullmatch(r"http://127\.0\.0\.1:\d+/", first):
+    printed = PRINTED.fullmatch(first)
+    if printed is None:
         process.kill()
         process.wait()
         log.close()
         err = Path(log.name).read_text()
         raise AssertionError(f"studio printed {first!r} first; stderr: {err}")
-    studio = Studio(first, process, workspace, Path(log.name))
+    studio = Studio(printed.group(1), printed.group(3), process, workspace, Path(log.name))
     # Whatever it prints later is drained so that a full pipe never blocks it.
     stdout = process.stdout
 
@@ -106,10 +150,24 @@ def start_studio(workspace: Path, *args: str, env: dict[str, str] | None = None)
             studio.stdout.append(line)
 
     threading.Thread(target=drain, daemon=True).start()
+    studio.cookie = open_page(studio)
     status, _ = studio.call("GET", "/api/session")
     assert status == 200
     log.close()  # the child holds its own descriptor
     return studio
+
+
+def open_page(studio: Studio) -> str:
+    """Open the URL it printed as a browser does: a 303 to the clean address that sets the
+    session's cookie, HttpOnly, SameSite=Strict, for the whole studio. The cookie, as the
+    browser sends it back (NAME=TOKEN)."""
+    status, headers, _ = send(studio.printed)
+    assert (status, headers.get("location")) == (303, "/"), (status, headers)
+    cookie = headers["set-cookie"]
+    pair, *attributes = (part.strip() for part in cookie.split(";"))
+    assert pair == f"linkwright-studio-{studio.port}={studio.token}", cookie
+    assert {a.lower() for a in attributes} >= {"httponly", "samesite=strict", "path=/"}, cookie
+    return pair
 
 
 def stop_studio(studio: Studio, timeout_s: float = 10.0) -> tuple[int, str]:

@@ -55,9 +55,9 @@ def browser() -> Iterator[Browser]:
 
 
 def stopped(server: Studio) -> None:
-    """Ctrl-C, as a user stops it: it must exit 0 within 10 s."""
+    """Ctrl-C, as a user stops it: it must exit 130 (as every command) within 10 s."""
     status, err = stop_studio(server)
-    assert status == 0, f"linkwright studio exited {status} on SIGINT: {err}"
+    assert status == 130, f"linkwright studio exited {status} on SIGINT: {err}"
 
 
 # The page and its console ------------------------------------------------------------------------
@@ -109,7 +109,10 @@ def tid(name: str) -> str:
 
 
 def open_studio(page: Page, server: Studio) -> None:
-    page.goto(server.url)
+    """The URL it printed, as a user opens it: the token becomes the session's cookie and
+    the address bar shows the clean address."""
+    page.goto(server.printed)
+    assert page.url == server.url
     page.wait_for_function("window.studio && window.studio.session !== null")
 
 
@@ -531,6 +534,34 @@ def test_no_linkage_is_shown_as_an_answer(page: Page, studio: Studio) -> None:
     expect(status).to_contain_text("no valid linkage")
     expect(page.locator(tid("error"))).to_be_hidden()  # not a crash
     expect(page.locator(tid("results"))).to_be_hidden()
+
+
+# The session's token --------------------------------------------------------------------------
+
+
+def test_the_page_opens_from_the_printed_url_only_and_scripts_cannot_read_its_cookie(
+    page: Page, studio: Studio, console: Console
+) -> None:
+    """Without the token, or with another studio's, the browser shows a page that says
+    where to find the URL; the printed URL sets a cookie that no script reads and no other
+    site's page sends, and leaves the clean address in the address bar."""
+    console.expected_statuses.add(403)  # the refused page loads, on purpose
+    for url in (studio.url, f"{studio.url}?token={studio.token[::-1]}"):
+        answer = page.goto(url)
+        assert answer is not None and answer.status == 403, url
+        expect(page.locator("body")).to_contain_text("open the URL that `linkwright studio`")
+    assert page.context.cookies() == []
+    open_studio(page, studio)
+    assert page.evaluate("document.cookie") == ""  # HttpOnly
+    assert studio.token not in page.evaluate("location.href")
+    (cookie,) = page.context.cookies()
+    assert cookie["name"] == f"linkwright-studio-{studio.port}"
+    assert cookie["value"] == studio.token
+    assert (cookie["httpOnly"], cookie["sameSite"], cookie["path"]) == (True, "Strict", "/")
+    # The page's own requests carry it: the session came, and a check of a design works.
+    assert studio_value(page, "session.workspace") == str(studio.workspace.resolve())
+    page.select_option(tid("example"), "garbage-truck")
+    expect(page.locator(tid("check-status"))).to_have_attribute("data-state", "ok")
 
 
 # On the command line: a design, a stage folder ---------------------------------------------------

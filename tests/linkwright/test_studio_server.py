@@ -1,12 +1,18 @@
 """The studio's server over real HTTP (`linkwright studio` in a subprocess): its answers
-cross-checked against the commands and readers it wraps, its bad-request answers, one job
-at a time, a cancel that kills the worker, and a clean Ctrl-C."""
+cross-checked against the commands and readers it wraps, its bad-request answers, its
+session token, one job at a time, a cancel that kills the worker, and a clean Ctrl-C
+within 2 s whatever its clients hold open."""
 
 from __future__ import annotations
 
 import json
+import os
+import re
 import shutil
+import signal
 import socket
+import subprocess
+import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -15,10 +21,12 @@ import numpy as np
 import pytest
 
 from linkwright import cli
+from linkwright.studio.cli import TOKEN_ENV
+from linkwright.studio.server import STATIC
 from linkwright.synthesis.design import parse_design
 from linkwright.synthesis.errors import InputError
 from linkwright.synthesis.path.fourbar import parse_fourbar
-from tests.linkwright.studio import EXAMPLES, Studio, start_studio, stop_studio
+from tests.linkwright.studio import EXAMPLES, Studio, open_page, send, start_studio, stop_studio
 from tests.synthesis.test_design_xml import BED
 
 pytestmark = pytest.mark.slow
@@ -55,7 +63,7 @@ def studio(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Studio]:
     running = start_studio(tmp_path_factory.mktemp("workspace"), "--port", "0")
     yield running
     status, err = stop_studio(running)
-    assert status == 0, err
+    assert status == 130, err  # Ctrl-C, as for every command (README)
     assert "Traceback" not in err, err
 
 
@@ -178,6 +186,129 @@ def test_another_sites_requests_are_refused(studio: Studio) -> None:
     origin = {"Origin": f"http://127.0.0.1:{port}"}
     status, _ = studio.call("POST", "/api/design/check", {"design": design}, headers=origin)
     assert status == 200
+
+
+# Each thing a client may hold that is not the session's token.
+NOT_THE_TOKEN = {
+    "none": None,
+    "empty": "",
+    "a prefix": lambda t: t[:-1],
+    "a suffix added": lambda t: t + "A",
+    "case swapped": lambda t: t.swapcase(),
+    "another": lambda t: t[::-1],
+}
+
+
+def _wrong(token: str, kind: str) -> str | None:
+    make = NOT_THE_TOKEN[kind]
+    return make(token) if callable(make) else make
+
+
+@pytest.mark.parametrize("kind", NOT_THE_TOKEN)
+def test_without_the_token_the_api_and_the_files_are_refused(studio: Studio, kind: str) -> None:
+    """Every route but the page's first load needs the session's token, as a cookie or a
+    header; anything else is a 403 that says to open the URL the studio printed, and starts
+    nothing."""
+    wrong = _wrong(studio.token, kind)
+    assert wrong != studio.token
+    (studio.workspace / "run-77").mkdir(exist_ok=True)
+    (studio.workspace / "run-77" / "note.txt").write_text("yours")
+    status, _ = studio.fetch("/files/run-77/note.txt")
+    assert status == 200  # with the cookie
+    runs = sorted(p.name for p in studio.workspace.iterdir())
+    cookie = f"linkwright-studio-{studio.port}"
+    ways = [{}] if wrong is None else [{"Cookie": f"{cookie}={wrong}"},
+                                       {"Authorization": f"token {wrong}"}]  # fmt: skip
+    requests = [("GET", "/api/session", None), ("GET", "/api/worker", None),
+                ("GET", "/files/run-77/note.txt", None), ("GET", "/static/studio.js", None),
+                ("POST", "/api/jobs", {"kind": "synth", "design": TRUCK, **QUICK}),
+                ("POST", "/api/design/check", {"design": TRUCK})]  # fmt: skip
+    for headers in ways:
+        for method, path, body in requests:
+            data = None if body is None else json.dumps(body).encode()
+            got, answer_headers, answer = send(
+                studio.url.rstrip("/") + path,
+                method,
+                data,
+                {"Content-Type": "application/json", **headers},
+            )
+            assert got == 403, (method, path, headers, answer)
+            error = json.loads(answer)["error"]
+            assert "open the URL that `linkwright studio` printed" in error["message"]
+            assert error["source"] == "token"
+            assert "set-cookie" not in answer_headers
+    assert sorted(p.name for p in studio.workspace.iterdir()) == runs  # no job ran
+    assert studio.call("GET", "/api/worker")[0] == 200  # and the cookie still works
+
+
+@pytest.mark.parametrize("kind", NOT_THE_TOKEN)
+def test_the_page_without_its_token_is_a_page_saying_where_to_find_it(
+    studio: Studio, kind: str
+) -> None:
+    wrong = _wrong(studio.token, kind)
+    url = studio.url if wrong is None else f"{studio.url}?token={wrong}"
+    status, headers, body = send(url)
+    assert status == 403
+    assert headers["content-type"].startswith("text/html")
+    assert "set-cookie" not in headers
+    text = body.decode()
+    assert "open the URL that `linkwright studio` printed on its terminal" in text
+    if wrong is not None:
+        assert "not this studio" in text
+    assert studio.token not in text
+
+
+def test_the_printed_url_sets_the_cookie_and_the_token_or_its_header_opens_all(
+    studio: Studio,
+) -> None:
+    """The URL the studio printed: a 303 to the clean address with the cookie (`open_page`
+    checks its attributes), and the page and the API answer the cookie; a script's
+    ``Authorization: token ...`` header opens the same, with no cookie."""
+    assert re.fullmatch(r"[A-Za-z0-9_-]{43}", studio.token)  # 256 random bits
+    cookie = open_page(studio)
+    status, _, page = send(studio.url, headers={"Cookie": cookie})
+    assert status == 200 and b"<title>" in page, page[:200]
+    assert page == (STATIC / "index.html").read_bytes()
+    for header in ({"Cookie": cookie}, {"Authorization": f"token {studio.token}"},
+                   {"Authorization": f"Token  {studio.token} "}):  # fmt: skip
+        status, session = studio.call("GET", "/api/session", headers=header, authorized=False)
+        assert status == 200 and session["workspace"], header
+        status, _ = studio.call(
+            "POST", "/api/design/check", {"design": TRUCK}, headers=header, authorized=False
+        )
+        assert status == 200, header
+    for header in ({"Authorization": f"Bearer {studio.token}"},
+                   {"Authorization": studio.token},
+                   {"Cookie": f"linkwright-studio-{studio.port + 1}={studio.token}"},
+                   {"Cookie": f"token={studio.token}"}):  # fmt: skip
+        status, _ = studio.call("GET", "/api/session", headers=header, authorized=False)
+        assert status == 403, header
+    # A cross-site request is refused for what it is, token or not.
+    status, answer = studio.call("GET", "/api/session", headers={"Host": "evil.example"})
+    assert status == 403 and "loopback" in answer["error"]["message"]
+
+
+def test_a_token_named_in_the_environment_is_the_studios(tmp_path: Path) -> None:
+    token = "scripted-studio-token-0123456789"
+    named = start_studio(tmp_path / "ws", env={TOKEN_ENV: token})
+    try:
+        assert named.token == token
+        assert named.call("GET", "/api/worker")[0] == 200
+        assert named.call("GET", "/api/worker", authorized=False)[0] == 403
+    finally:
+        status, err = stop_studio(named)
+    assert status == 130, err
+    for bad in ("", "short", "has space in it 0123456789", "x" * 257, "ünïcode-token-0123456789"):
+        done = subprocess.run(
+            [sys.executable, "-m", "linkwright", "studio", "--out", str(tmp_path / "w")],
+            capture_output=True,
+            text=True,
+            timeout=120,
+            env={**os.environ, TOKEN_ENV: bad},
+        )
+        assert done.returncode == 2, (bad, done.stderr)
+        assert TOKEN_ENV in done.stderr and "Traceback" not in done.stderr
+        assert done.stdout == ""
 
 
 def test_an_original_xml_imports_as_the_cli_imports_it(studio: Studio, tmp_path: Path) -> None:
@@ -335,7 +466,7 @@ def test_a_folder_named_on_the_command_line_is_shown(tmp_path: Path) -> None:
         assert (out / "verify.json").is_file()  # written into the folder, as verify would
     finally:
         status, err = stop_studio(opened)
-    assert status == 0, err
+    assert status == 130, err
 
 
 def test_an_original_xml_named_on_the_command_line_opens(tmp_path: Path) -> None:
@@ -349,15 +480,12 @@ def test_an_original_xml_named_on_the_command_line_opens(tmp_path: Path) -> None
     finally:
         code, err = stop_studio(opened)
     assert status == 200
-    assert code == 0, err
+    assert code == 130, err
     assert session["opened"]["kind"] == "design"
     assert session["opened"]["design"] == load_xml_design(xml).to_json()
 
 
 def test_a_bad_file_on_the_command_line_is_exit_2(tmp_path: Path) -> None:
-    import subprocess
-    import sys
-
     bad = tmp_path / "bad.json"
     bad.write_text("{}")
     done = subprocess.run(
@@ -403,3 +531,118 @@ def test_a_worker_that_must_compile_says_so_until_it_is_ready(tmp_path: Path) ->
         assert "compiling the synthesis kernels" in server.log.read_text()
     finally:
         stop_studio(server)
+
+
+# Stopping whatever is open --------------------------------------------------------------
+
+
+def _stat(pid: int) -> list[str] | None:
+    """The fields of /proc/PID/stat after the command's name (state, ppid, pgrp, ...)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+
+
+def _group(pgid: int) -> set[int]:
+    """The live processes of process group ``pgid``."""
+    out = set()
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        fields = _stat(int(stat.parent.name))
+        if fields is not None and fields[0] != "Z" and int(fields[2]) == pgid:
+            out.add(int(stat.parent.name))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    fields = _stat(pid)
+    return fields is not None and fields[0] != "Z"
+
+
+def _warm(studio: Studio) -> None:
+    """Wait for its worker to load the kernels (minutes of margin on a loaded machine)."""
+    deadline = time.monotonic() + 300.0
+    while not studio.call("GET", "/api/worker")[1]["ready"]:
+        assert time.monotonic() < deadline, "the studio's worker never became ready"
+        time.sleep(0.1)
+
+
+def _interrupted(studio: Studio) -> tuple[int, str, float]:
+    """Ctrl-C: its exit status, its stderr, and the seconds from the signal to its exit."""
+    sent = time.monotonic()
+    studio.process.send_signal(signal.SIGINT)
+    studio.process.wait(timeout=60)
+    return studio.process.returncode, studio.log.read_text(), time.monotonic() - sent
+
+
+def _connect(studio: Studio, request: str) -> socket.socket:
+    """A connection that has sent ``request`` (its head: the Host and cookie are added)."""
+    method_line, _, rest = request.partition("\r\n")
+    head = f"{method_line}\r\nHost: 127.0.0.1:{studio.port}\r\nCookie: {studio.cookie}\r\n"
+    sock = socket.create_connection(("127.0.0.1", studio.port), timeout=60)
+    sock.sendall((head + rest).encode())
+    return sock
+
+
+def _read_until(sock: socket.socket, marker: bytes) -> bytes:
+    got = b""
+    while marker not in got:
+        chunk = sock.recv(65536)
+        assert chunk, f"closed before {marker!r}: {got!r}"
+        got += chunk
+    return got
+
+
+def _read_to_end(sock: socket.socket) -> bytes:
+    got = b""
+    while chunk := sock.recv(65536):
+        got += chunk
+    return got
+
+
+@pytest.mark.alone  # times a stop against a bare one measured beside it
+def test_ctrl_c_stops_it_within_2_s_whatever_its_clients_hold_open(tmp_path: Path) -> None:
+    """Issue 26, item 9: with a half-sent request open it took 6.5 s to stop. Here it holds
+    a half-sent request, an idle keep-alive connection and the event stream of a path job
+    whose portfolio runs in processes of the worker's own; Ctrl-C must end it within 2 s
+    more than a studio with nothing open takes (measured just before: the interpreter's
+    exit on this machine, now), exit 130, with every process of the worker gone, each
+    client answered or closed, and no traceback."""
+    bare = start_studio(tmp_path / "bare")
+    _warm(bare)
+    status, err, bare_s = _interrupted(bare)
+    assert status == 130 and "Traceback" not in err, err
+
+    busy = start_studio(tmp_path / "busy")
+    _warm(busy)
+    (worker,) = _workers(busy)
+    curve = json.loads((EXAMPLES / "curves" / "kidney.json").read_text())
+    # SCIP's global search runs in processes, and no Q is low enough to stop it early.
+    job = {"kind": "path", "curve": curve, "method": "global", "time_limit_s": 300,
+           "threshold_q": 1e-6}  # fmt: skip
+    status, answer = busy.call("POST", "/api/jobs", job)
+    assert status == 202, answer
+    stream = _connect(busy, f"GET /api/jobs/{answer['job']}/events HTTP/1.1\r\n\r\n")
+    _read_until(stream, b"event: progress")
+    deadline = time.monotonic() + 120.0
+    while len(group := _group(worker)) < 2:  # the portfolio's processes are running
+        assert time.monotonic() < deadline, "the path job started no processes"
+        time.sleep(0.1)
+    half = _connect(
+        busy,
+        "POST /api/jobs HTTP/1.1\r\nContent-Type: application/json\r\n"
+        "Content-Length: 1000\r\n\r\n{",
+    )
+    idle = _connect(busy, "GET /api/worker HTTP/1.1\r\n\r\n")
+    _read_until(idle, b'"compiling":null}')  # answered; the connection stays open
+    time.sleep(0.3)  # the half-sent body has reached the server's handler
+
+    status, err, took_s = _interrupted(busy)
+    assert status == 130, err
+    assert err.strip().endswith("linkwright studio: interrupted"), err
+    assert "Traceback" not in err and "ERROR" not in err, err
+    assert took_s <= 2.0 + bare_s, f"stopped in {took_s:.2f} s; with nothing open {bare_s:.2f} s"
+    assert [pid for pid in group if _alive(pid)] == []
+    assert _read_to_end(half).startswith(b"HTTP/1.1 503 ")  # told, not left hanging
+    assert b"event: cancelled" in _read_to_end(stream)
+    assert _read_to_end(idle) == b""
