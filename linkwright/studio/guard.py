@@ -24,6 +24,7 @@ LOOPBACK_NAMES = frozenset({"127.0.0.1", "localhost", "[::1]"})
 _SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
 
 _AUTH_SCHEME = "token"  # Authorization: token SECRET, as Jupyter's
+_OWS = " \t"  # the whitespace HTTP allows around a header's parts (str.strip takes more)
 
 
 def cookie_name(port: int | None) -> str:
@@ -67,7 +68,7 @@ def refusal(method: str, headers: dict[str, str], port: int | None = None) -> st
         ):
             return f"requests from another site ({origin!r}) are refused"
     has_body = headers.get("content-length", "0") != "0" or "transfer-encoding" in headers
-    kind = headers.get("content-type", "").split(";")[0].strip().lower()
+    kind = headers.get("content-type", "").split(";")[0].strip(_OWS).lower()
     if has_body and kind != "application/json":
         return f"a request body must be application/json, not {kind or 'none'!r}"
     return None
@@ -85,8 +86,8 @@ def carries_token(headers: dict[str, str], token: str, port: int | None) -> bool
     cookie = cookie_parser(headers.get("cookie", "")).get(cookie_name(port))
     if cookie is not None and same_token(cookie, token):
         return True
-    scheme, _, given = headers.get("authorization", "").strip().partition(" ")
-    return scheme.lower() == _AUTH_SCHEME and same_token(given.strip(), token)
+    scheme, _, given = headers.get("authorization", "").strip(_OWS).partition(" ")
+    return scheme.lower() == _AUTH_SCHEME and same_token(given.strip(_OWS), token)
 
 
 _WITHOUT_TOKEN = (
