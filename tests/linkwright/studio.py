@@ -112,10 +112,11 @@ class Studio:
         return events[-1]
 
 
-def start_studio(workspace: Path, *args: str, env: dict[str, str] | None = None) -> Studio:
+def start_studio(workspace: Path, *args: str, env: dict[str, str] | None = None,
+                 sigint: Any = signal.SIG_DFL) -> Studio:  # fmt: skip
     """``linkwright studio`` on a free port (unless ``args`` name one); its URL is the first
     line it prints, and it must answer at once (it listens before printing it). ``env``:
-    more environment variables."""
+    more environment variables; ``sigint``: the disposition of SIGINT it inherits."""
     inherited = {k: v for k, v in os.environ.items() if k != "LINKWRIGHT_STUDIO_TOKEN"}
     env = {**inherited, "MUJOCO_GL": "egl", "PYTHONUNBUFFERED": "1", **(env or {})}
     workspace.parent.mkdir(parents=True, exist_ok=True)
@@ -129,8 +130,9 @@ def start_studio(workspace: Path, *args: str, env: dict[str, str] | None = None)
         text=True,
         cwd=ROOT,
         env=env,
-        # A background job of a non-interactive shell (a CI run) inherits SIGINT ignored.
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+        # A background job of a non-interactive shell (a CI run) inherits SIGINT ignored:
+        # a user's studio in a terminal does not, unless ``sigint`` says so.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, sigint),
     )
     assert process.stdout is not None
     first = process.stdout.readline().strip()

@@ -646,3 +646,34 @@ def test_ctrl_c_stops_it_within_2_s_whatever_its_clients_hold_open(tmp_path: Pat
     assert _read_to_end(half).startswith(b"HTTP/1.1 503 ")  # told, not left hanging
     assert b"event: cancelled" in _read_to_end(stream)
     assert _read_to_end(idle) == b""
+
+
+@pytest.mark.parametrize(
+    ("signum", "status", "words"),
+    [(signal.SIGTERM, 143, "terminated (SIGTERM)"), (signal.SIGHUP, 129, "hung up (SIGHUP)")],
+)
+def test_sigterm_and_sighup_stop_it_as_every_command_and_an_ignored_sigint_stays_ignored(
+    tmp_path: Path, signum: int, status: int, words: str
+) -> None:
+    """A studio started with SIGINT ignored (``nohup``, a script's background job) keeps
+    serving on Ctrl-C; SIGTERM and SIGHUP stop it with a request half sent, with their
+    exit status and line (README), its worker gone and the request answered."""
+    studio = start_studio(tmp_path / "ws", sigint=signal.SIG_IGN)
+    (worker,) = _workers(studio)
+    half = _connect(
+        studio,
+        "POST /api/design/check HTTP/1.1\r\nContent-Type: application/json\r\n"
+        "Content-Length: 1000\r\n\r\n{",
+    )
+    studio.process.send_signal(signal.SIGINT)
+    time.sleep(0.5)
+    assert studio.process.poll() is None
+    assert studio.call("GET", "/api/worker")[0] == 200
+    studio.process.send_signal(signum)
+    studio.process.wait(timeout=60)
+    err = studio.log.read_text()
+    assert studio.process.returncode == status, err
+    assert err.strip().endswith(f"linkwright studio: {words}"), err
+    assert "Traceback" not in err and "ERROR" not in err, err
+    assert not _alive(worker)
+    assert _read_to_end(half).startswith(b"HTTP/1.1 503 ")
