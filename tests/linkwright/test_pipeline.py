@@ -229,10 +229,12 @@ def test_design_that_cannot_be_synthesized_stops_at_synth(
     (out / "report.html").write_text('<p class="verdict pass">Passed</p>')
     status = cli.main(["design", str(blocked_design), "-o", str(out), "--samples", SAMPLES])
     assert status == 1
-    err = capsys.readouterr().err
-    assert err.startswith(
+    err = capsys.readouterr().err.splitlines()
+    # The progress lines (not a terminal here), then the one line of the failure, last.
+    assert err[-1].startswith(
         "linkwright design: stopped at synth: no valid linkage for 'blocked-truck'"
-    )
+    ), err
+    assert all(not line.startswith("linkwright") for line in err[:-1]), err
     for later in ("linkage.json", "verify.json", "model.xml", "fabrication.json", "parts"):
         assert not (out / later).exists(), later
     text = (out / "report.html").read_text()
