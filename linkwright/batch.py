@@ -13,10 +13,12 @@ sends them to an existing one.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import itertools
 import json
 import math
 import os
+import shutil
 import sys
 import time
 import traceback
@@ -26,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from linkwright.synthesis.errors import MAX_JOBS, InputError, LinkwrightError, check_option
-from linkwright.synthesis.fileio import finite_json, write_text_atomic
+from linkwright.synthesis.fileio import finite_json, folder_lock, write_text_atomic
 from linkwright.synthesis.limits import MAX_SEED
 
 RESULTS = "results.jsonl"
@@ -165,6 +167,7 @@ def run_job(job: Job, out: str) -> dict[str, Any]:
     row: dict[str, Any] = {"job": job.key, "kind": job.kind, "input": job.source}
     folder = Path(out) / "jobs" / job.key
     try:
+        _clear_temporaries(folder)  # an earlier attempt's, on a worker that was lost
         row.update(_RUNNERS[job.kind](job, folder, started))
         row.update(status="ok", exit=0, reason="")
     except _PartialAnswerError as exc:
@@ -188,6 +191,31 @@ def run_job(job: Job, out: str) -> dict[str, Any]:
     return row
 
 
+def in_dask_worker() -> bool:
+    """Whether this runs a task of a Dask worker. Its processes may be daemonic (`dask
+    worker` starts them so), which may not have children, and a child process would
+    outlive a worker that is lost: a job's parallel parts run on threads there."""
+    try:
+        from distributed import get_worker
+
+        get_worker()
+    except (ImportError, ValueError):
+        return False
+    return True
+
+
+def _clear_temporaries(folder: Path) -> None:
+    """Remove the temporary folders a stage writer killed mid-write left in ``folder``
+    (`write_stage` writes into ``.linkwright-*`` there, then moves the files into place);
+    only while no other process writes it (the folder's lock)."""
+    if not folder.is_dir():
+        return
+    with folder_lock(folder):
+        for tmp in folder.glob(".linkwright-*"):
+            if tmp.is_dir() and not tmp.is_symlink():
+                shutil.rmtree(tmp, ignore_errors=True)
+
+
 def _run_path(job: Job, folder: Path, started: float) -> dict[str, Any]:
     from linkwright.synthesis.path.cli import failure
     from linkwright.synthesis.path.curve import load_curve
@@ -198,7 +226,7 @@ def _run_path(job: Job, folder: Path, started: float) -> dict[str, Any]:
     curve = load_curve(job.source)
     settings = PathSettings(
         o["method"], o["time_limit_s"], o["threshold_q"], o["jobs"], o["seed"],
-        coupler=o.get("coupler", "collinear"),
+        coupler=o.get("coupler", "collinear"), threads=in_dask_worker(),
     )  # fmt: skip
     start = time.monotonic()
     anytime: list[list[float]] = []  # (s, best Q so far [%]) each time it improves
@@ -244,6 +272,8 @@ def _run_synth(job: Job, folder: Path, started: float) -> dict[str, Any]:
     design = read_design(job.source)
     if o.get("weights"):
         design = replace(design, weights=replace(design.weights, **o["weights"]))
+    # synth's --jobs are threads of this process (the kernels run without the GIL): it
+    # starts no process, inside a Dask worker or not.
     result = synthesize(design, o.get("samples"), o.get("seed"), o.get("jobs"))
     write_synth(design, result, folder, design.search.step_deg)
     record = result.record
@@ -311,7 +341,6 @@ def run_batch(
 ) -> BatchResult:
     """Run the jobs not yet in ``out/results.jsonl`` on Dask, appending a row as each
     ends; then write ``out/summary.md``."""
-    import dask
     from distributed import Client, LocalCluster, as_completed
 
     out.mkdir(parents=True, exist_ok=True)
@@ -327,57 +356,99 @@ def run_batch(
     rows = [earlier[job.key] for job in jobs if job.key in earlier]
     done = len(rows)
     if todo:
-        # Path synthesis runs a portfolio of processes: its workers must be able to have
-        # children, which a daemonic process may not.
-        with dask.config.set({"distributed.worker.daemon": False}):
-            cluster = None
-            if scheduler is None:
-                cluster = LocalCluster(
-                    n_workers=workers or os.cpu_count() or 1,
-                    threads_per_worker=1,
-                    processes=True,
-                    dashboard_address=None,
-                    silence_logs=40,
-                )
-            client = Client(cluster if cluster is not None else scheduler)
-            try:
-                futures = {
-                    client.submit(
-                        run_job, job, str(out.resolve()), key=f"linkwright-{job.key}", pure=False
-                    ): job
-                    for job in todo
-                }
-                with (out / RESULTS).open("a") as results:
-                    for future in as_completed(futures):
-                        job = futures[future]
-                        try:
-                            row = future.result()
-                        except Exception as exc:  # the worker died under it
-                            row = {
-                                "job": job.key,
-                                "kind": job.kind,
-                                "input": job.source,
-                                "status": "error",
-                                "exit": 3,
-                                "reason": "the worker running it was lost: "
-                                f"{type(exc).__name__}: {exc}",
-                            }
-                        row = finite_json(row)  # an unbounded figure is null, not a crash
-                        results.write(json.dumps(row, allow_nan=False) + "\n")
-                        results.flush()
-                        os.fsync(results.fileno())
-                        rows.append(row)
-                        done += 1
-                        if progress is not None:
-                            progress(done, len(jobs), row)
-            finally:
-                client.close()
-                if cluster is not None:
-                    cluster.close()
+        cluster = None
+        if scheduler is None:
+            cluster = LocalCluster(
+                n_workers=workers or os.cpu_count() or 1,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=None,
+                silence_logs=40,
+            )
+        client = Client(cluster if cluster is not None else scheduler)
+        try:
+            # A job whose worker is lost is run again on another by the scheduler itself,
+            # until it has lost `distributed.scheduler.allowed-failures` + 1 workers (3 by
+            # default; the scheduler's own setting): then it is a row, `lost_row`.
+            futures = {
+                client.submit(
+                    run_job, job, str(out.resolve()), key=f"linkwright-{job.key}", pure=False
+                ): job
+                for job in todo
+            }
+            with (out / RESULTS).open("a") as results:
+                for future in as_completed(futures):
+                    job = futures[future]
+                    try:
+                        row = future.result()
+                    except Exception as exc:  # the workers died under it
+                        row = lost_row(job, exc, out)
+                    row = finite_json(row)  # an unbounded figure is null, not a crash
+                    results.write(json.dumps(row, allow_nan=False) + "\n")
+                    results.flush()
+                    os.fsync(results.fileno())
+                    rows.append(row)
+                    done += 1
+                    if progress is not None:
+                        progress(done, len(jobs), row)
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
     order = {job.key: i for i, job in enumerate(jobs)}
     rows.sort(key=lambda r: order.get(r["job"], len(order)))
     write_text_atomic(summary_table(rows), out / SUMMARY)
     return BatchResult(rows, len(todo), len(jobs) - len(todo))
+
+
+def lost_row(job: Job, exc: Exception, out: Path) -> dict[str, Any]:
+    """The row of a job that never returned one: its worker (each worker that ran it, for
+    Dask's `KilledWorker`) died under it, or the task itself failed in Dask. What it had
+    written of its folder is removed, so that nothing there looks like a finished job's."""
+    from distributed import KilledWorker
+
+    if isinstance(exc, KilledWorker):
+        why = (
+            "the worker running it was lost (killed, out of memory, or its machine gone) "
+            "as many times as the scheduler allows (distributed.scheduler.allowed-failures)"
+        )
+    else:
+        why = "it failed in Dask before it could report"
+    folder = out / "jobs" / job.key
+    with contextlib.suppress(OSError, LinkwrightError):
+        _discard(folder, _owned_files()[job.kind])
+    return {
+        "job": job.key,
+        "kind": job.kind,
+        "input": job.source,
+        "status": "error",
+        "exit": 3,
+        "reason": f"{why}: {type(exc).__name__}: {exc}",
+        "folder": str(Path("jobs") / job.key),
+    }
+
+
+def _discard(folder: Path, owned: Sequence[str]) -> None:
+    """Remove what a job that did not finish wrote in its folder: the stage's temporary
+    folders and the files it owns there (a kill between two of its final renames leaves
+    some of them); the folder itself when nothing else is left in it."""
+    if not folder.is_dir():
+        return
+    _clear_temporaries(folder)
+    with folder_lock(folder):
+        for name in owned:
+            path = folder / name
+            if path.is_file() and not path.is_symlink():
+                path.unlink()
+    with contextlib.suppress(OSError):
+        folder.rmdir()
+
+
+def _owned_files() -> dict[str, tuple[str, ...]]:
+    from linkwright.synthesis.path.stage import PATH_FILES
+    from linkwright.synthesis.stage import SYNTH_FILES
+
+    return {"path": PATH_FILES, "synth": SYNTH_FILES}
 
 
 _COLUMNS = {

@@ -16,9 +16,9 @@ import math
 import multiprocessing as mp
 import queue
 import signal
+import threading
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -35,7 +35,13 @@ from linkwright.synthesis.path.metric import DENSE_POINTS
 from linkwright.synthesis.path.minimax import minimax_polish
 from linkwright.synthesis.path.options import COUPLERS, METHODS
 from linkwright.synthesis.path.sampling import feature_samples
-from linkwright.synthesis.path.scip_model import CONFIGURATIONS, E_UPPER, solve_global
+from linkwright.synthesis.path.scip_model import (
+    CONFIGURATIONS,
+    E_UPPER,
+    release_thread,
+    solve_global,
+    stop_thread,
+)
 from linkwright.synthesis.path.task import Task
 
 # The paper's best sample numbers with the area constraint (Table 4) and for the GA (Sec. 5.2).
@@ -61,7 +67,8 @@ POLISH_MAX_S = 2.0
 POOL = 4
 # A worker's time limit ends this long before its share of the time [s], to leave it time to
 # report; one still running this long after the portfolio's deadline is stopped (SCIP
-# overshoots its limit a little), by SIGTERM and, this long after, SIGKILL.
+# overshoots its limit a little), by SIGTERM and, this long after, SIGKILL (a thread: by
+# SCIP's interrupt, tried for that long).
 _REPORT_S = 0.1
 _GRACE_S = 0.2
 _KILL_AFTER_S = 0.2
@@ -70,9 +77,11 @@ _KILL_AFTER_S = 0.2
 @dataclass(frozen=True, slots=True)
 class PathSettings:
     """method: one of `METHODS`; time_limit_s: wall time of the run; threshold_q [%]: Q that
-    stops the search; jobs: processes for the portfolio; security: Grashof s (normalised);
-    coupler: one of `COUPLERS`. The local stage searches the general coupler (``auto``:
-    both kinds, half its time each), and so does the GA (``auto``: general); the global
+    stops the search; jobs: processes (or threads) for the portfolio; security: Grashof s
+    (normalised); coupler: one of `COUPLERS`; threads: the portfolio on threads of this
+    process instead of child processes (inside a Dask worker: `run_portfolio`). The local
+    stage searches the general coupler (``auto``: both kinds, half its time each), and so
+    does the GA (``auto``: general); the global
     model (SCIP) stays collinear, warm-started from the best collinear answer, and in
     ``auto`` the local stage's LM, general unless the coupler is collinear, polishes its
     answer."""
@@ -84,6 +93,7 @@ class PathSettings:
     seed: int = 0
     security: float = SECURITY
     coupler: str = "collinear"
+    threads: bool = False
 
 
 @dataclass(frozen=True)
@@ -192,6 +202,12 @@ def _run_task(
     # once on SIGTERM, also inside SCIP, without a Python handler's traceback.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    _report(out, index, fn, kwargs, until)
+
+
+def _report(
+    out: Any, index: int, fn: Callable[..., Any], kwargs: dict[str, Any], until: float
+) -> None:
     # The time limit counts from here: a loaded machine may take a while to start a process.
     time_limit_s = max(0.05, until - time.monotonic() - _REPORT_S)
     try:
@@ -200,22 +216,78 @@ def _run_task(
         out.put((index, None, repr(exc)))
 
 
-@contextmanager
-def _children_allowed() -> Iterator[None]:
-    """Let a daemonic process start the portfolio's processes: multiprocessing refuses
-    ("daemonic processes are not allowed to have children"), and a worker of a Dask cluster
-    started by `dask worker` is one. The refusal guards against orphans; the portfolio
-    stops every process it starts before it returns (`stop_processes`), and each is a
-    daemon of its own, so the flag is lifted only while one starts."""
-    me = mp.current_process()
-    daemonic = bool(me._config.get("daemon"))  # type: ignore[attr-defined]
-    if daemonic:
-        me._config["daemon"] = False  # type: ignore[attr-defined]
+def _run_task_thread(
+    out: Any, index: int, fn: Callable[..., Any], kwargs: dict[str, Any], until: float
+) -> None:
     try:
-        yield
+        _report(out, index, fn, kwargs, until)
     finally:
-        if daemonic:
-            me._config["daemon"] = True  # type: ignore[attr-defined]
+        release_thread(threading.get_ident())
+
+
+class _Processes:
+    """The portfolio's tasks in child processes, ended by a signal when they must stop."""
+
+    def __init__(self) -> None:
+        fork = "fork" in mp.get_all_start_methods()
+        self.ctx = mp.get_context("fork") if fork else mp.get_context()
+        self.out = self.ctx.Queue()
+
+    def start(
+        self, index: int, fn: Callable[..., Any], kwargs: dict[str, Any], until: float
+    ) -> Any:
+        proc = self.ctx.Process(
+            target=_run_task, args=(self.out, index, fn, kwargs, until), daemon=True
+        )
+        proc.start()
+        return proc
+
+    def lost(self, proc: Any) -> bool:
+        """Died without reporting (killed, out of memory)."""
+        return not proc.is_alive() and proc.exitcode not in (0, None)
+
+    def stop(self, procs: list[Any]) -> None:
+        stop_processes(procs)
+
+
+class _Threads:
+    """The portfolio's tasks on threads of this process: SCIP solves without the GIL
+    (`solve_global`), so each thread has a core, and one that must stop is interrupted
+    (`stop_thread`); a task that cannot be interrupted (the GA) runs to its own limit, its
+    answer dropped."""
+
+    def __init__(self) -> None:
+        self.out: queue.Queue[Any] = queue.Queue()
+
+    def start(
+        self, index: int, fn: Callable[..., Any], kwargs: dict[str, Any], until: float
+    ) -> threading.Thread:
+        thread = threading.Thread(
+            target=_run_task_thread,
+            args=(self.out, index, fn, kwargs, until),
+            name=f"portfolio-{index}",
+            daemon=True,
+        )
+        thread.start()
+        return thread
+
+    def lost(self, thread: threading.Thread) -> bool:
+        return False  # a thread always reports (`_report`)
+
+    def stop(self, threads: list[threading.Thread]) -> None:
+        left = [t for t in threads if t.is_alive()]
+        until = time.monotonic() + _KILL_AFTER_S
+        while left:
+            left = [t for t in left if t.ident is not None and not stop_thread(t.ident)]
+            if not left or time.monotonic() > until:
+                break
+            time.sleep(0.01)
+
+
+def may_fork() -> bool:
+    """Whether this process may start the portfolio's processes: a daemonic one (a worker
+    of a Dask cluster started by `dask worker`, a multiprocessing pool's) may not."""
+    return not mp.current_process().daemon
 
 
 def run_portfolio(
@@ -223,17 +295,18 @@ def run_portfolio(
     jobs: int,
     deadline: float,
     on_result: Callable[[int, Any], bool],
+    threads: bool = False,
 ) -> None:
-    """Run ``tasks`` in processes, ``jobs`` at a time, until all finish, ``on_result`` says
-    stop or ``deadline`` (time.monotonic) has passed.
+    """Run ``tasks``, ``jobs`` at a time, in processes (``threads``: on threads of this
+    process, as also where this process may not fork), until all finish, ``on_result``
+    says stop or ``deadline`` (time.monotonic) has passed.
 
     Each task's ``time_limit_s`` is its share of the time left at its launch (time left /
-    waves still to run), counted from its process's start. ``on_result(index, result)``
-    returns True to stop. At the end every process still running is stopped, and so is
-    any task still running `_GRACE_S` after ``deadline``, its answer lost.
+    waves still to run), counted from its start. ``on_result(index, result)`` returns True
+    to stop. At the end every task still running is stopped, and so is any task still
+    running `_GRACE_S` after ``deadline``, its answer lost.
     """
-    ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context()
-    out = ctx.Queue()
+    runner: _Processes | _Threads = _Threads() if threads or not may_fork() else _Processes()
     pending = list(range(len(tasks)))
     running: dict[int, Any] = {}
     reported: list[Any] = []  # processes that sent their answer, perhaps not yet ended
@@ -248,27 +321,23 @@ def run_portfolio(
                 i = pending.pop(0)
                 waves = math.ceil((len(pending) + 1) / jobs)
                 fn, kwargs = tasks[i]
-                until = time.monotonic() + left / waves
-                proc = ctx.Process(target=_run_task, args=(out, i, fn, kwargs, until), daemon=True)
-                with _children_allowed():
-                    proc.start()
-                running[i] = proc
+                running[i] = runner.start(i, fn, kwargs, time.monotonic() + left / waves)
             wait = deadline + _GRACE_S - time.monotonic()
             if not running or wait <= 0.0:
                 break
             try:
-                index, result, error = out.get(timeout=min(0.2, wait))
+                index, result, error = runner.out.get(timeout=min(0.2, wait))
             except queue.Empty:
-                for i, proc in list(running.items()):
-                    if not proc.is_alive() and proc.exitcode not in (0, None):
-                        running.pop(i)  # died without reporting (killed, out of memory)
+                for i, task in list(running.items()):
+                    if runner.lost(task):
+                        running.pop(i)
                 continue
             if index in running:
                 reported.append(running.pop(index))
             if error is None and on_result(index, result):
                 stop = True
     finally:
-        stop_processes([*running.values(), *reported])
+        runner.stop([*running.values(), *reported])
 
 
 def stop_processes(procs: list[Any]) -> None:
@@ -346,6 +415,14 @@ def synthesize(
 
     def done() -> bool:
         return scorer.met(best.merit, threshold)
+
+    def explain() -> dict[str, Any]:
+        """What SCIP proves of the task's constraints that cannot be met, by ``end``."""
+        assert curve.task is not None
+        sampled = samples[min(sample_numbers)]
+        return explain_in_time(
+            sampled, area, task, curve.task, settings.security, end, settings.threads
+        )
 
     if settings.method in ("local", "auto"):
         part = LOCAL_SHARE_GENERAL if settings.coupler == "general" else LOCAL_SHARE
@@ -456,7 +533,7 @@ def synthesize(
                 best.offer(result.params, branch, merit, "global")
             return done()
 
-        run_portfolio(tasks, max(1, settings.jobs), search_end, on_global)
+        run_portfolio(tasks, max(1, settings.jobs), search_end, on_global, settings.threads)
         if scip_records:
             best.scip = {
                 "models": scip_records,
@@ -526,7 +603,7 @@ def synthesize(
             best.offer(result.params, result.branch, (0.0, result.q), "ga")
             return done()
 
-        run_portfolio(ga_tasks, max(1, settings.jobs), search_end, on_ga)
+        run_portfolio(ga_tasks, max(1, settings.jobs), search_end, on_ga, settings.threads)
 
     if best.params is None:
         # Nothing returned a four-bar at all (every model timed out empty): fall back
@@ -540,9 +617,7 @@ def synthesize(
         except NoSolutionError as exc:
             if task is None or curve.task is None:
                 raise
-            proof = explain_in_time(
-                samples[min(sample_numbers)], area, task, curve.task, settings.security, end
-            )
+            proof = explain()
             raise NoSolutionError(f"{exc}. {infeasibility_text(proof)}") from None
         best.offer(res.params, res.branch, res.merit, "local (fallback)")
     assert best.params is not None
@@ -570,9 +645,7 @@ def synthesize(
     if curve.task is not None:
         task_record = report(curve.task, world, best.branch)
         if not task_record["met"]:
-            task_record["infeasible"] = explain_in_time(
-                samples[min(sample_numbers)], area, task, curve.task, settings.security, end
-            )
+            task_record["infeasible"] = explain()
     fourbar = FourBar.from_params(
         world,
         best.branch,
@@ -630,10 +703,11 @@ def explain_in_time(
     task_mm: Task,
     security: float,
     deadline: float,
+    threads: bool = False,
 ) -> dict[str, Any]:
-    """`explain_infeasible` in a process of its own, stopped by ``deadline``
-    (time.monotonic): a search cut short proved nothing, and with under `EXPLAIN_MIN_S`
-    left it is not tried (``skipped``)."""
+    """`explain_infeasible` in a process of its own (``threads``: on a thread), stopped by
+    ``deadline`` (time.monotonic): a search cut short proved nothing, and with under
+    `EXPLAIN_MIN_S` left it is not tried (``skipped``)."""
     started = time.monotonic()
     record: dict[str, Any] = {"proven": False, "groups": [], "model_s": 0.0}
     if deadline - started < EXPLAIN_MIN_S:
@@ -646,7 +720,7 @@ def explain_in_time(
         return True
 
     tasks = [(explain_infeasible, {**kwargs, "security": security})]
-    run_portfolio(tasks, 1, deadline - _GRACE_S, keep)
+    run_portfolio(tasks, 1, deadline - _GRACE_S, keep, threads)
     return found[0] if found else {**record, "model_s": time.monotonic() - started}
 
 

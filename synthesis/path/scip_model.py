@@ -10,6 +10,7 @@ in the normalised frame (curves 4 units wide), where Table 1's bounds make sense
 from __future__ import annotations
 
 import math
+import threading
 import time
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -31,6 +32,13 @@ E_UPPER = 0.1
 # close to one, so the model keeps the area within this relative band.
 AREA_TOLERANCE = 0.05
 _COORD, _LENGTH, _W = 10.0, 10.0, 5.0
+# The models being solved on each thread of this process, and the threads told to stop
+# (`stop_thread`): a portfolio run on threads (`portfolio.run_portfolio`) ends a solve as it
+# would end a process. SCIP takes an interrupt while it presolves or solves (these stages).
+_SOLVING: dict[int, Any] = {}
+_STOPPED: set[int] = set()
+_LOCK = threading.Lock()
+_INTERRUPTIBLE_STAGES = (5, 9)  # SCIP_STAGE_PRESOLVING, SCIP_STAGE_SOLVING
 
 
 @dataclass(frozen=True)
@@ -313,6 +321,28 @@ def branch_of(params: ArrayLike, vals: dict[Any, float], n: int) -> int:
     return 1 if s >= 0 else -1
 
 
+def stop_thread(thread_id: int) -> bool:
+    """Tell the SCIP solves of thread ``thread_id`` to stop: the one running ends at SCIP's
+    next check (status ``userinterrupt``, its best four-bar kept), and any it starts after
+    ends at once. False while the running one is in a stage that takes no interrupt yet
+    (setting up): call again. `release_thread` when the thread ends."""
+    with _LOCK:
+        _STOPPED.add(thread_id)
+        model = _SOLVING.get(thread_id)
+        if model is None:
+            return True
+        if model.getStage() not in _INTERRUPTIBLE_STAGES:
+            return False
+        model.interruptSolve()
+        return True
+
+
+def release_thread(thread_id: int) -> None:
+    """Forget a `stop_thread` of a thread that has ended (a new thread may get its id)."""
+    with _LOCK:
+        _STOPPED.discard(thread_id)
+
+
 def solve_global(
     targets: ArrayLike,
     configuration: Configuration,
@@ -370,7 +400,17 @@ def solve_global(
         m.setParam("randomization/randomseedshift", seed)
     m.setParam("misc/catchctrlc", False)  # a Ctrl-C is the caller's to handle
     accepted = add_solution(pm, vals) if vals is not None else False
-    m.optimize()
+    me = threading.get_ident()
+    with _LOCK:
+        if me in _STOPPED:
+            m.setParam("limits/time", 0.0)  # told to stop before it began: report at once
+        _SOLVING[me] = m
+    try:
+        # Without the GIL: the portfolio's threads solve their models on cores of their own.
+        m.optimizeNogil()
+    finally:
+        with _LOCK:
+            del _SOLVING[me]
     status = str(m.getStatus())
     params = None
     e = math.inf
