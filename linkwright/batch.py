@@ -53,7 +53,9 @@ class Job:
 
 def _inputs(folder: Path, suffixes: tuple[str, ...], nested: str | None) -> list[Path]:
     """The input files of a batch folder (sorted): files with one of ``suffixes``, and
-    ``SUB/nested`` for each subfolder that holds one. A single file is a batch of one."""
+    ``SUB/nested`` for each subfolder that holds one. A single file is a batch of one.
+    The paths are absolute: a worker of a cluster runs in a folder of its own."""
+    folder = folder.absolute()
     if folder.is_file():
         return [folder]
     if not folder.is_dir():

@@ -1,23 +1,39 @@
 """`linkwright batch` on a real local Dask cluster: one row per job, each row what its
 command writes in the job's folder, a failed job a row with its reason that does not stop
-the others, a grid of seeds and weights, and a resumed batch that redoes nothing."""
+the others, a grid of seeds and weights, and a resumed batch that redoes nothing. On a
+cluster started by Dask's own commands: path and synth jobs, and a worker killed under a
+job (run again elsewhere, or a row with the reason), the other jobs' outputs intact."""
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import shutil
+import signal
 import subprocess
 import sys
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
 from linkwright import cli
-from linkwright.batch import RESULTS, SUMMARY, finished_rows, path_jobs, run_batch, synth_jobs
+from linkwright.batch import (
+    RESULTS,
+    SUMMARY,
+    Job,
+    finished_rows,
+    path_jobs,
+    run_batch,
+    synth_jobs,
+)
 from linkwright.synthesis.design import Design, save_design
 from linkwright.synthesis.linkage import Linkage
+from linkwright.synthesis.stage import SYNTH_FILES
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 PATH_OPTIONS = {"method": "local", "time_limit_s": 1.5, "threshold_q": 5.0, "jobs": 1, "seed": 0}
@@ -181,43 +197,217 @@ def _free_port() -> int:
         return port
 
 
-def test_a_path_batch_runs_on_a_cluster_started_by_dasks_own_commands(tmp_path: Path) -> None:
-    """`dask scheduler` and `dask worker` (its worker a daemonic process, as Dask starts it):
-    path's SCIP portfolio starts processes of its own there. It died with "daemonic
-    processes are not allowed to have children" (issue 26, item 13)."""
-    from distributed import Client
+class _DaskCluster:
+    """A scheduler and workers started by Dask's own commands, as a user would start them:
+    `dask scheduler`, and `dask worker ADDRESS --nworkers 1 --nthreads 1` (a nanny, and
+    the worker a daemonic process of it), each in a process group of its own."""
 
-    bin_dir = Path(sys.executable).parent
-    port = _free_port()
-    address = f"tcp://127.0.0.1:{port}"
-    logs = (tmp_path / "scheduler.log").open("w"), (tmp_path / "worker.log").open("w")
-    scheduler = subprocess.Popen(
-        [str(bin_dir / "dask"), "scheduler", "--host", "127.0.0.1", "--port", str(port),
-         "--no-dashboard"], stdout=logs[0], stderr=subprocess.STDOUT,
-    )  # fmt: skip
-    worker = subprocess.Popen(
-        [str(bin_dir / "dask"), "worker", address, "--nworkers", "1", "--nthreads", "1",
-         "--no-dashboard", "--host", "127.0.0.1"], stdout=logs[1], stderr=subprocess.STDOUT,
-    )  # fmt: skip
+    def __init__(self, logs: Path, workers: int, allowed_failures: int | None = None) -> None:
+        self.bin = Path(sys.executable).parent
+        port = _free_port()
+        self.address = f"tcp://127.0.0.1:{port}"
+        self.logs = logs
+        self.groups: list[subprocess.Popen[bytes]] = []
+        env = dict(os.environ)
+        if allowed_failures is not None:
+            env["DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES"] = str(allowed_failures)
+        try:
+            self._start(["scheduler", "--host", "127.0.0.1", "--port", str(port),
+                         "--no-dashboard"], "scheduler", env)  # fmt: skip
+            worker = ["worker", self.address, "--nworkers", "1", "--nthreads", "1"]
+            for i in range(workers):
+                self._start([*worker, "--no-dashboard", "--host", "127.0.0.1"], f"worker{i}", env)
+            from distributed import Client
+
+            with Client(self.address, timeout=120) as client:
+                client.wait_for_workers(workers, timeout=180)  # minutes of margin under load
+        except BaseException:
+            self.close()
+            raise
+
+    def _start(self, argv: list[str], name: str, env: dict[str, str]) -> None:
+        with (self.logs / f"{name}.log").open("w") as log:
+            self.groups.append(
+                subprocess.Popen(
+                    [str(self.bin / "dask"), *argv],
+                    stdout=log,
+                    stderr=subprocess.STDOUT,
+                    env=env,
+                    start_new_session=True,
+                    cwd=self.logs,  # not this process's folder, as on another machine
+                )
+            )
+
+    def kill_worker_under(
+        self, key: str, in_portfolio: bool = False
+    ) -> tuple[threading.Thread, dict[str, Any]]:
+        """A thread that waits until the scheduler has the job ``key`` processing on a
+        worker (``in_portfolio``: and until that worker runs path's portfolio on its
+        threads), then kills that worker's whole process group (nanny and worker) by
+        SIGKILL. The dict it returns gets the worker's address, its portfolio threads and
+        child processes at the kill, or the error."""
+        happened: dict[str, Any] = {}
+
+        def inside() -> tuple[int, int]:
+            # Run in the worker by client.run (pickled by value: a local function).
+            import threading
+            from pathlib import Path
+
+            threads = sum(t.name.startswith("portfolio-") for t in threading.enumerate())
+            tasks = Path("/proc/self/task").glob("*/children")
+            return threads, sum(len(p.read_text().split()) for p in tasks)
+
+        def watch() -> None:
+            from distributed import Client
+
+            try:
+                with Client(self.address, timeout=120) as client:
+                    pids = client.run(os.getpid)  # worker address -> its process
+                    t0 = time.monotonic()
+                    while time.monotonic() - t0 < 600 and "worker" not in happened:
+                        for worker, keys in client.processing().items():
+                            if f"linkwright-{key}" not in keys:
+                                continue
+                            threads, children = client.run(inside, workers=[worker])[worker]
+                            if in_portfolio and not threads:
+                                continue
+                            os.killpg(os.getpgid(pids[worker]), signal.SIGKILL)
+                            happened.update(worker=worker, threads=threads, children=children)
+                        time.sleep(0.05)
+            except Exception as exc:
+                happened["error"] = repr(exc)
+
+        thread = threading.Thread(target=watch, daemon=True)
+        thread.start()
+        return thread, happened
+
+    def warm(self) -> None:
+        """Import path's stage in every worker, as a cluster that has run jobs has: under
+        load the imports alone may take a job's few seconds (its limit counts them)."""
+        from distributed import Client
+
+        def imports() -> None:
+            import linkwright.synthesis.path.portfolio
+            import linkwright.synthesis.path.stage  # noqa: F401
+
+        with Client(self.address, timeout=120) as client:
+            client.run(imports)
+
+    def close(self) -> None:
+        for proc in reversed(self.groups):
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, signal.SIGTERM)
+        for proc in reversed(self.groups):
+            try:
+                proc.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait(timeout=60)
+
+
+@pytest.fixture
+def dask_cluster(tmp_path: Path) -> Iterator[Callable[..., _DaskCluster]]:
+    started: list[_DaskCluster] = []
+
+    def start(workers: int, allowed_failures: int | None = None) -> _DaskCluster:
+        started.append(_DaskCluster(tmp_path, workers, allowed_failures))
+        return started[-1]
+
     try:
-        with Client(address, timeout=120) as client:
-            client.wait_for_workers(1, timeout=120)  # minutes of margin on a loaded machine
-        curves = tmp_path / "curves"
-        curves.mkdir()
-        shutil.copy(EXAMPLES / "curves" / "kidney.json", curves / "kidney.json")
-        # Any four-bar is an answer (threshold 100 %): the point is that SCIP ran there.
-        options = {**PATH_OPTIONS, "method": "global", "time_limit_s": 4.0, "jobs": 2}
-        options["threshold_q"] = 100.0
-        out = tmp_path / "out"
-        rows = run_batch(path_jobs(curves, options), out, scheduler=address).rows
-        assert [r["status"] for r in rows] == ["ok"], rows  # was "error" (daemonic)
-        # SCIP's models ran in the portfolio's processes (whether or not one of them found
-        # the answer in 4 s: on a loaded machine the local fallback may).
-        written = json.loads((out / rows[0]["folder"] / "fourbar.json").read_text())
-        assert written["scip"]["models"], written["scip"]
+        yield start
     finally:
-        for proc in (worker, scheduler):
-            proc.terminate()
-            proc.wait(timeout=60)
-        for log in logs:
-            log.close()
+        for cluster in started:
+            cluster.close()
+
+
+def _stamp(folder: Path) -> dict[str, int]:
+    return {p.name: p.stat().st_mtime_ns for p in folder.iterdir()}
+
+
+def test_path_and_synth_batches_run_on_dasks_own_cluster_and_a_lost_worker_is_retried(
+    tmp_path: Path,
+    dask_cluster: Callable[..., _DaskCluster],
+    four_bar_problem: Callable[[list[float]], tuple[Design, Linkage]],
+) -> None:
+    """On workers started by `dask worker` (daemonic processes: path's SCIP portfolio died
+    there with "daemonic processes are not allowed to have children", issue 26, item 13),
+    the portfolio runs on the worker's threads. The worker running the kidney is killed
+    under it (its process group, SIGKILL): the scheduler runs the job again on the other
+    worker, which writes its folder whole; then a synth batch (--jobs 2: threads) runs on
+    the worker left, and the path batch's folders stay as they were."""
+    cluster = dask_cluster(workers=2)
+    cluster.warm()
+    curves = tmp_path / "curves"
+    curves.mkdir()
+    shutil.copy(EXAMPLES / "curves" / "kidney.json", curves / "kidney.json")
+    shutil.copy(EXAMPLES / "curves" / "drop.svg", curves / "drop.svg")
+    # Never met (0.01 %): each job runs SCIP's models to its limit, long enough for the kill
+    # to land under it and, on a loaded machine, for the models to report after imports.
+    options = {**PATH_OPTIONS, "method": "global", "time_limit_s": 10.0, "jobs": 2}
+    options["threshold_q"] = 0.01
+    killer, killed = cluster.kill_worker_under("kidney", in_portfolio=True)
+    out = tmp_path / "out"
+    # Named relative to this process's folder, as a user types it: the workers run elsewhere.
+    jobs = path_jobs(Path(os.path.relpath(curves)), options)
+    rows = {r["job"]: r for r in run_batch(jobs, out, cluster.address).rows}
+    killer.join(timeout=60)
+    # Killed with SCIP's models on threads of the worker and no process of its own.
+    assert "worker" in killed and killed["threads"] >= 1 and killed["children"] == 0, killed
+    for name in ("drop", "kidney"):
+        row = rows[name]
+        assert row["status"] == "no answer", row  # a finished job: the best Q, not met
+        folder = out / row["folder"]
+        assert {"fourbar.json", "fourbar.png"} <= {p.name for p in folder.iterdir()}, name
+        assert not list(folder.glob(".linkwright-*")), "a half-written attempt was left"
+        written = json.loads((folder / "fourbar.json").read_text())
+        assert row["Q"] == pytest.approx(written["Q"])
+        # SCIP's models ran on the worker's threads, whichever stage won in the time.
+        assert written.get("scip", {}).get("models"), (name, row)
+    stamps = {name: _stamp(out / "jobs" / name) for name in rows}
+    results = (out / RESULTS).read_text()
+
+    design, _ = four_bar_problem([100.0, 150.0])
+    designs = tmp_path / "designs"
+    designs.mkdir()
+    save_design(design, designs / "plate.json")
+    jobs = synth_jobs(designs, [0, 1], [], {"samples": 1500, "jobs": 2})
+    grid = run_batch(jobs, out / "grid", cluster.address).rows
+    assert [r["status"] for r in grid] == ["ok", "ok"], grid
+    for row in grid:
+        record = json.loads((out / "grid" / row["folder"] / "synthesis.json").read_text())
+        assert row["cost"] == pytest.approx(record["cost"]["total"])
+    assert {name: _stamp(out / "jobs" / name) for name in rows} == stamps
+    assert (out / RESULTS).read_text() == results
+
+
+def test_a_job_whose_worker_is_lost_past_the_schedulers_allowance_is_a_row_with_the_reason(
+    tmp_path: Path,
+    dask_cluster: Callable[..., _DaskCluster],
+    four_bar_problem: Callable[[list[float]], tuple[Design, Linkage]],
+) -> None:
+    """A scheduler that allows no failure (allowed-failures 0): the worker killed under the
+    long synth job makes it Dask's KilledWorker, a row "error" that says the worker was
+    lost; nothing of it is left in its folder, and the short job beside it is done."""
+    cluster = dask_cluster(workers=2, allowed_failures=0)
+    design, _ = four_bar_problem([100.0, 150.0])
+    save_design(design, tmp_path / "plate.json")
+    source = str(tmp_path / "plate.json")
+    jobs = [
+        Job("long", "synth", source, {"samples": 400_000, "jobs": 1, "seed": 0}),
+        Job("short", "synth", source, {"samples": 1500, "jobs": 1, "seed": 0}),
+    ]
+    killer, killed = cluster.kill_worker_under("long")
+    out = tmp_path / "out"
+    rows = {r["job"]: r for r in run_batch(jobs, out, cluster.address).rows}
+    killer.join(timeout=60)
+    assert "worker" in killed, killed
+    lost = rows["long"]
+    assert (lost["status"], lost["exit"]) == ("error", 3), lost
+    assert "worker running it was lost" in lost["reason"] and "KilledWorker" in lost["reason"]
+    assert not (out / "jobs" / "long").exists() or not any(
+        (out / "jobs" / "long" / name).exists() for name in SYNTH_FILES
+    )
+    assert rows["short"]["status"] == "ok", rows["short"]
+    assert (out / rows["short"]["folder"] / "linkage.json").is_file()
+    assert sorted(r["job"] for r in finished_rows(out)) == ["long", "short"]
+    assert "1 error, 1 ok" in (out / SUMMARY).read_text()
