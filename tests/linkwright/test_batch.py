@@ -27,8 +27,10 @@ from linkwright.batch import (
     SUMMARY,
     Job,
     finished_rows,
+    lost_row,
     path_jobs,
     run_batch,
+    run_job,
     synth_jobs,
 )
 from linkwright.synthesis.design import Design, save_design
@@ -411,3 +413,38 @@ def test_a_job_whose_worker_is_lost_past_the_schedulers_allowance_is_a_row_with_
     assert (out / rows["short"]["folder"] / "linkage.json").is_file()
     assert sorted(r["job"] for r in finished_rows(out)) == ["long", "short"]
     assert "1 error, 1 ok" in (out / SUMMARY).read_text()
+
+
+def test_a_job_run_again_clears_what_its_lost_attempt_left(tmp_path: Path) -> None:
+    """A worker killed mid-write leaves `write_stage`'s temporary folder in the job's
+    folder: the job run again (as the scheduler does, elsewhere) removes it and writes
+    its files whole."""
+    shutil.copy(EXAMPLES / "curves" / "kidney.json", tmp_path / "kidney.json")
+    (job,) = path_jobs(tmp_path / "kidney.json", PATH_OPTIONS)
+    left = tmp_path / "out" / "jobs" / "kidney" / ".linkwright-k1ll3d"
+    left.mkdir(parents=True)
+    (left / "fourbar.json").write_text('{"cut": ')
+    row = run_job(job, str(tmp_path / "out"))
+    assert row["status"] in ("ok", "no answer"), row
+    folder = tmp_path / "out" / row["folder"]
+    assert not left.exists()
+    assert json.loads((folder / "fourbar.json").read_text())["Q"] == pytest.approx(row["Q"])
+
+
+def test_a_lost_jobs_row_says_why_and_its_partial_files_go(tmp_path: Path) -> None:
+    """Killed between two of write_stage's renames: the files it had moved into place go
+    with its temporary folder (nothing there looks like a finished job's); a file of the
+    user's in the folder stays."""
+    (job,) = path_jobs(EXAMPLES / "curves" / "kidney.json", PATH_OPTIONS)
+    folder = tmp_path / "jobs" / "kidney"
+    (folder / ".linkwright-k1ll3d").mkdir(parents=True)
+    (folder / "fourbar.json").write_text("{}")
+    (folder / "notes.txt").write_text("mine")
+    row = lost_row(job, RuntimeError("the scheduler went away"), tmp_path)
+    assert (row["job"], row["status"], row["exit"]) == ("kidney", "error", 3)
+    assert "the scheduler went away" in row["reason"]
+    assert sorted(p.name for p in folder.iterdir()) == ["notes.txt"]
+    (folder / "notes.txt").unlink()
+    (folder / "fourbar.png").write_bytes(b"\x89PNG")
+    lost_row(job, RuntimeError("again"), tmp_path)
+    assert not folder.exists()  # nothing else was in it
