@@ -57,6 +57,8 @@ VERIFY_FORMAT = "linkwright/verify@1"
 # Pass thresholds. A printed pin has ~0.1 mm of play, so a model error below a tenth
 # of that is invisible on the bench.
 LOOP_TOL_MM = 0.01
+# What to try when the linkage itself is at fault: synth's next-best answer.
+_ANOTHER = "try another linkage: synth (or design) again with another --seed"
 POSE_TOL_MM = 0.01
 POSE_TOL_DEG = 0.01
 # Two parts closer than this are touching (mesh contacts report ~1e-9 m at rest).
@@ -526,7 +528,8 @@ def _judge(
         i = int(np.argmax(lag))
         failures.append(
             f"the servo cannot follow the planned crank motion: it lags {lag_max:.1f} deg behind "
-            f"at crank {crank_deg[i]:.1f} deg (planned {ref_deg[i]:.1f} deg)"
+            f"at crank {crank_deg[i]:.1f} deg (planned {ref_deg[i]:.1f} deg); try a lower "
+            "--speed-rpm or a stronger --servo"
         )
 
     # 3. Contacts and clearance.
@@ -542,7 +545,7 @@ def _judge(
     for c in contacts:
         failures.append(
             f"{c.pair[0]} touches {c.pair[1]} at crank {c.crank_deg:.1f} deg, "
-            f"{c.depth_mm:.2f} mm deep"
+            f"{c.depth_mm:.2f} mm deep; {_ANOTHER}"
         )
     clearance_mm = m_to_mm(run.clearance_m)
     assert built.stack is not None
@@ -581,7 +584,7 @@ def _judge(
         failures.append(
             f"{pair[0]} and {pair[1]} come {dist_mm:.2f} mm apart at crank {angle:.1f} deg, "
             f"at depth {z[0]:.1f}-{z[1]:.1f} mm ({where}): less than the printing gap "
-            f"({gap:g} mm) that printed parts need between them: they would rub or jam"
+            f"({gap:g} mm) that printed parts need between them: they would rub or jam; " + _ANOTHER
         )
     clearance["below_gap"] = too_close
 
@@ -607,7 +610,8 @@ def _judge(
         failures.append(
             f"the crank needs {peak:.2f} N m at crank {crank_deg[peak_i]:.1f} deg; with safety "
             f"factor {settings.safety_factor:g} the {servo.name} ({servo.stall_torque_nm:g} N m "
-            f"stall) allows {limit:.2f} N m"
+            f"stall) allows {limit:.2f} N m; try a stronger --servo, a lower --speed-rpm or "
+            "a lighter --payload"
         )
     if not contacts and valid.all() and agreement > TORQUE_AGREEMENT_TOL:
         failures.append(
@@ -622,7 +626,7 @@ def _judge(
     if mu_min < design.search.min_transmission_deg:
         failures.append(
             f"the transmission angle falls to {mu_min:.1f} deg at crank {crank_deg[mu_i]:.1f} deg "
-            f"(at least {design.search.min_transmission_deg:g} deg required)"
+            f"(at least {design.search.min_transmission_deg:g} deg required); {_ANOTHER}"
         )
 
     masses = {

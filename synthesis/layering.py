@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
+from numpy.typing import NDArray
 from pyscipopt import Model, quicksum
 from shapely.geometry import LineString, Point, Polygon
 from shapely.ops import nearest_points
@@ -616,6 +617,31 @@ def _clearance(
     return np.min(gap.reshape(gap.shape[0], -1), axis=1)
 
 
+def _near(
+    seg_a: tuple[FloatArray, FloatArray], seg_b: tuple[FloatArray, FloatArray], margin: float
+) -> NDArray[np.bool_]:
+    """``(A,)``: at which samples two footprints come nearer than ``margin``, there or
+    before the next sample.
+
+    Between two samples the gap can dip below both ends of it: it changes no faster than
+    the footprints move, so over the interval it stays above the mean of the two sampled
+    gaps less half their relative travel (the larger travel of any segment end of each,
+    the chord of a turn of a degree being its arc to 1e-5). A gap verify would measure in
+    the continuous motion is then caught here too, whatever the sweep's step."""
+    gap = _clearance(seg_a, seg_b)
+    hits = gap < margin
+    if gap.shape[0] > 1:
+        travel = _travel(seg_a[0]) + _travel(seg_b[0])
+        hits[:-1] |= 0.5 * (gap[:-1] + gap[1:] - travel) < margin
+    return hits
+
+
+def _travel(ends: FloatArray) -> FloatArray:
+    """``(A - 1,)``: how far a footprint's segment ends move, at most, between samples."""
+    step = np.linalg.norm(np.diff(ends, axis=0), axis=-1)
+    return step.reshape(step.shape[0], -1).max(axis=1)
+
+
 def _disc(centres: FloatArray, radius: float) -> tuple[FloatArray, FloatArray]:
     """A disc as a footprint: ``(A, 1, 2, 2)`` degenerate segment."""
     ends = np.repeat(centres[:, None, None, :], 2, axis=2)
@@ -661,7 +687,7 @@ def _constraints(
     for ca, cb in itertools.combinations(components, 2):
         if ca.fused_with(cb):
             continue
-        hits = _clearance(world.segments[ca.name], world.segments[cb.name]) < margin
+        hits = _near(world.segments[ca.name], world.segments[cb.name], margin)
         if np.any(hits):
             differ.setdefault(frozenset((ca.name, cb.name)), Differ(ca.name, cb.name, when(hits)))
 
@@ -673,7 +699,7 @@ def _constraints(
         for other in components:
             if other.name == c.name or other.fused_with(c):
                 continue
-            hits = _clearance(world.segments[other.name], column_fp) < margin
+            hits = _near(world.segments[other.name], column_fp, margin)
             if np.any(hits):
                 below.setdefault(
                     (c.name, other.name),
@@ -688,7 +714,7 @@ def _constraints(
         for c in components:
             if c.attachment is None or c.name == "guide" or not c.fused_with(guide):
                 continue
-            hits = _clearance(carriage, _disc(world.attachments[c.name], column)) < margin
+            hits = _near(carriage, _disc(world.attachments[c.name], column), margin)
             if np.any(hits):
                 below.setdefault(
                     (c.name, "guide"),
@@ -701,7 +727,7 @@ def _constraints(
         for other in components:
             if other.name in pin.components:
                 continue
-            hits = _clearance(world.segments[other.name], pin_fp) < margin
+            hits = _near(world.segments[other.name], pin_fp, margin)
             if np.any(hits):
                 sibling = next((g for g in pin.components if by_name[g].fused_with(other)), None)
                 outside.append(
@@ -722,7 +748,7 @@ def _constraints(
         for other in components:
             if other.name == crank:
                 continue
-            hits = _clearance(world.segments[other.name], hub_fp) < margin
+            hits = _near(world.segments[other.name], hub_fp, margin)
             if np.any(hits):
                 below.setdefault(
                     (other.name, crank),

@@ -203,3 +203,25 @@ def test_the_carriage_keeps_the_guide_above_the_columns_it_passes_over() -> None
     assembly, _ = plan_assembly(design, linkage, params)
     hits = collisions(assembly, check_angles_deg(linkage, 9))
     assert [h for h in hits if "carriage" in h[1:3]] == []
+
+
+def test_a_gap_that_dips_below_the_margin_between_two_samples_is_caught() -> None:
+    """A 50 mm link (5 mm half-width) turning about the origin past a disc of 4.8 mm at
+    (60, 0): at the samples, 2.5 deg either side, they are 0.48 mm apart (above the
+    0.4 mm margin); at 0 deg, between them, 0.2 mm (what verify measures in the continuous
+    motion). The same disc 5 mm further is clear there and is not flagged."""
+    from linkwright.synthesis.layering import _clearance, _disc, _near
+
+    angles = np.radians([-2.5, 2.5])
+    tips = 50.0 * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    link = (np.stack([np.zeros_like(tips), tips], axis=1)[:, None], np.array([5.0]))
+    for centre, caught in (((60.0, 0.0), True), ((65.0, 0.0), False)):
+        disc = _disc(np.repeat(np.array([centre]), 2, axis=0), 4.8)
+        sampled = _clearance(link, disc)
+        assert np.all(sampled > 0.4), sampled
+        dense = np.radians(np.linspace(-2.5, 2.5, 501))
+        ends = 50.0 * np.stack([np.cos(dense), np.sin(dense)], axis=1)
+        swept = (np.stack([np.zeros_like(ends), ends], axis=1)[:, None], np.array([5.0]))
+        truth = _clearance(swept, _disc(np.repeat(np.array([centre]), 501, axis=0), 4.8))
+        assert (truth.min() < 0.4) == caught, truth.min()
+        assert bool(np.any(_near(link, disc, 0.4))) == caught
