@@ -1,13 +1,16 @@
 """Progress on stderr that reads wherever it goes.
 
 On a terminal: one line redrawn in place (what is being done and a bar), cleared before
-the command prints its last line. Anywhere else (a pipe, ``| tee``, a log file, CI): a
-plain line when the work moves to a new step, and at least every few seconds while it
-stays on one, so a long stretch is never silent and a log has no carriage returns.
+the command prints its last line. Anywhere else (a pipe, ``| tee``, a log file, CI): once
+the work has run a few seconds, a plain line when it moves to a new step and at least
+every few seconds while it stays on one, so a long stretch is never silent, a log has no
+carriage returns, and a command that ends (or fails) sooner prints only its own lines.
+The interval is ``LINKWRIGHT_PROGRESS_S`` seconds where that is set.
 """
 
 from __future__ import annotations
 
+import os
 import sys
 import threading
 import time
@@ -16,6 +19,15 @@ from typing import Any, TextIO
 
 # Without a terminal, the longest stretch without a line.
 EVERY_S = 5.0
+
+
+def _interval() -> float:
+    try:
+        return max(0.05, float(os.environ["LINKWRIGHT_PROGRESS_S"]))
+    except (KeyError, ValueError):
+        return EVERY_S
+
+
 _WIDTH = 30  # the bar's characters
 
 
@@ -24,11 +36,11 @@ class Progress:
     (or use it as a context manager: closed on any exit, an error or Ctrl-C included)."""
 
     def __init__(
-        self, stream: TextIO | None = None, every_s: float = EVERY_S, tty: bool | None = None
+        self, stream: TextIO | None = None, every_s: float | None = None, tty: bool | None = None
     ) -> None:
         self.stream = stream or sys.stderr
         self.tty = self.stream.isatty() if tty is None else tty
-        self.every_s = every_s
+        self.every_s = _interval() if every_s is None else every_s
         self.started = time.monotonic()
         self._label = ""
         self._fraction: float | None = None
@@ -51,7 +63,7 @@ class Progress:
             self._label, self._fraction = label, fraction
             if self.tty:
                 self._draw()
-            elif moved:
+            elif moved and time.monotonic() - self.started >= self.every_s:
                 self._line()
 
     def close(self) -> None:

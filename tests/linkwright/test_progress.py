@@ -39,17 +39,25 @@ def test_on_a_terminal_the_bar_is_redrawn_and_cleared_before_the_last_line() -> 
 
 
 def test_elsewhere_a_plain_line_per_step_and_one_at_least_every_interval() -> None:
+    """Not a terminal: nothing in the first interval (a quick command, or a bad input's
+    one line, stays alone), then a line at least every interval and one per new step."""
+    quick = io.StringIO()
+    with Progress(quick, every_s=30.0, tty=False) as bar:
+        bar.update("verify: simulating")
+    assert quick.getvalue() == ""
     stream = io.StringIO()
     with Progress(stream, every_s=0.1, tty=False) as bar:
         bar.update("synth: sampling", 0.25)
         bar.update("synth: sampling", 0.5)  # the same step: no line of its own
         deadline = time.monotonic() + 30.0
-        while stream.getvalue().count("\n") < 3 and time.monotonic() < deadline:
+        while stream.getvalue().count("\n") < 2 and time.monotonic() < deadline:
             time.sleep(0.05)
+        bar.update("synth: defects", 0.75)  # a new step after the first interval: its line
     lines = stream.getvalue().splitlines()
     assert "\r" not in stream.getvalue()
-    assert lines[0].startswith("synth: sampling 25% (")
-    assert len(lines) >= 3 and all(line.startswith("synth: sampling 50% (") for line in lines[1:])
+    assert len(lines) >= 3, lines
+    assert all(line.startswith("synth: sampling 50% (") for line in lines[:-1]), lines
+    assert lines[-1].startswith("synth: defects 75% (")
     count = len(lines)
     time.sleep(0.3)
     assert len(stream.getvalue().splitlines()) == count, "a line after close"
@@ -60,7 +68,8 @@ def test_a_piped_synth_prints_plain_lines_and_a_terminal_one_ends_clean(tmp_path
     pseudo-terminal, where its last line must not be glued onto the bar."""
     design = str(EXAMPLES / "garbage-truck" / "design.json")
     argv = [sys.executable, "-m", "linkwright", "synth", design, "--jobs", "1", "-o"]
-    piped = subprocess.run([*argv, str(tmp_path / "a")], capture_output=True, text=True)
+    env = {**os.environ, "LINKWRIGHT_PROGRESS_S": "0.2"}
+    piped = subprocess.run([*argv, str(tmp_path / "a")], capture_output=True, text=True, env=env)
     assert piped.returncode == 0, piped.stderr
     assert "\r" not in piped.stderr and "sampling" in piped.stderr, piped.stderr
 
