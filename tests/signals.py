@@ -14,7 +14,7 @@ from pathlib import Path
 # (signal, exit status, the end of the one line it prints)
 STOPS = [(signal.SIGINT, 130, "interrupted"), (signal.SIGTERM, 143, "terminated (SIGTERM)")]
 # How long a stopped command may take to exit. On an idle machine it takes well under a
-# second (the README says "a second or two"); on a loaded one (load 8 on 2 cores: a
+# second (docs/exit-status.md says "a second or two"); on a loaded one (load 8 on 2 cores: a
 # quarter of a core each) the same work takes four times as long, and more while the
 # scheduler catches up: the bound is that, not the idle figure. A command that does not
 # hear the signal runs on for its whole work (15 s and more here), far past it.

@@ -1,5 +1,5 @@
 """A signal at any moment of a command's start-up (its imports take seconds on a loaded
-machine): one line, the README's exit status, no traceback (issue 26, item 10: a
+machine): one line, the exit status of docs/exit-status.md, no traceback (issue 26, item 10: a
 KeyboardInterrupt traceback, "ImportError: initialization failed", a bare -15)."""
 
 from __future__ import annotations

@@ -63,7 +63,7 @@ def studio(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Studio]:
     running = start_studio(tmp_path_factory.mktemp("workspace"), "--port", "0")
     yield running
     status, err = stop_studio(running)
-    assert status == 130, err  # Ctrl-C, as for every command (README)
+    assert status == 130, err  # Ctrl-C, as for every command (docs/exit-status.md)
     assert "Traceback" not in err, err
 
 
@@ -657,7 +657,7 @@ def test_sigterm_and_sighup_stop_it_as_every_command_and_an_ignored_sigint_stays
 ) -> None:
     """A studio started with SIGINT ignored (``nohup``, a script's background job) keeps
     serving on Ctrl-C; SIGTERM and SIGHUP stop it with a request half sent, with their
-    exit status and line (README), its worker gone and the request answered."""
+    exit status and line (docs/exit-status.md), its worker gone and the request answered."""
     studio = start_studio(tmp_path / "ws", sigint=signal.SIG_IGN)
     (worker,) = _workers(studio)
     half = _connect(

@@ -199,7 +199,7 @@ def test_ctrl_c_stops_the_run(linkage_dir: Path, servo: VirtualServo, inherited:
     finally:
         signal.signal(signal.SIGINT, previous)
     assert "interrupted (Ctrl-C)" in message and "torque off" in message
-    assert status == [130]  # as the README promises (it was 1)
+    assert status == [130]  # as docs/exit-status.md promises (it was 1)
     assert took_s < STOP_S
     assert servo.read_item("torque_enable") == 0
 
