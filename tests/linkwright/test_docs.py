@@ -38,8 +38,14 @@ _ISSUE = re.compile(r"\bissues?\s+#?\d+", re.IGNORECASE)
 
 
 def doc_files(root: Path) -> list[Path]:
-    """README.md and every Markdown file under docs/."""
-    return [root / "README.md", *sorted((root / "docs").rglob("*.md"))]
+    """README.md, every Markdown file under docs/, and the bundled examples' README (the
+    README links it; it ships in the package)."""
+    examples = root / "linkwright" / "examples" / "README.md"
+    return [
+        root / "README.md",
+        *sorted((root / "docs").rglob("*.md")),
+        *([examples] if examples.is_file() else []),
+    ]
 
 
 def _prose(text: str) -> str:
