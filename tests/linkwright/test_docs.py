@@ -143,6 +143,11 @@ def check_docs(root: Path, files: list[Path]) -> list[str]:
         for number, line in enumerate(text.splitlines(), 1):
             if "../shared" in line:
                 problems.append(f"{name}:{number}: refers to ../shared, outside the repository")
+            elif "DESIGN.md" in line and not (root / "DESIGN.md").is_file():
+                problems.append(
+                    f"{name}:{number}: refers to DESIGN.md, not in the repository "
+                    "(the formats are in docs/formats.md)"
+                )
             for issue in _ISSUE.finditer(line):
                 problems.append(f"{name}:{number}: cites an internal issue ({issue.group(0)!r})")
         for url in _BARE_URL.finditer(_INLINE_LINK.sub("", _prose(text))):
@@ -250,6 +255,7 @@ def test_the_checker_passes_good_links(tmp_path: Path) -> None:
         ("[third](docs/guide/page.md#same-2)", "no heading with the anchor #same-2"),
         ("[design](../shared/DESIGN.md)", "outside the repository"),
         ("the format is in `../shared/DESIGN.md`", "refers to ../shared"),
+        ("a `curve.json` object (DESIGN.md)", "refers to DESIGN.md"),
         ("[out](../../etc/passwd)", "leaves the repository"),
         ("[web](https://example.com/linkwright)", "points outside the repository"),
         ("see https://example.com/paper.pdf", "points outside the repository"),
