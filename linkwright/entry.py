@@ -1,6 +1,6 @@
 """The ``linkwright`` command's first lines: its signals are handled before anything heavy
 is imported, so that Ctrl-C, SIGTERM or SIGHUP at any moment ends it with one line and the
-exit status the README gives (130, 143, 129), never a traceback.
+exit status docs/exit-status.md gives (130, 143, 129), never a traceback.
 
 While the command starts (its imports, which take seconds on a loaded machine, and
 reading its arguments), a signal ends the process at once: nothing is written, locked or

@@ -104,7 +104,7 @@ def latency_timer_warning(port_name: str, sysfs_root: Path = Path("/sys")) -> st
     """A warning when the FTDI latency timer of ``port_name`` is at its 16 ms default.
 
     At 16 ms every status packet waits up to 16 ms in the adapter, which caps a
-    read-write loop near 30 Hz whatever the baud rate; the udev rule in the README
+    read-write loop near 30 Hz whatever the baud rate; the udev rule in docs/guide/drive.md
     sets it to 1 ms. None for ports without a latency timer (ptys, CDC-ACM).
     """
     tty = Path(port_name).resolve().name
@@ -117,7 +117,8 @@ def latency_timer_warning(port_name: str, sysfs_root: Path = Path("/sys")) -> st
         return None
     return (
         f"{port_name}: USB latency timer is {latency_ms} ms (reads {path}); the control loop "
-        f"will be slow. Set it to 1 ms: echo 1 | sudo tee {path} (or the udev rule in the README)"
+        f"will be slow. Set it to 1 ms: echo 1 | sudo tee {path} (or the udev rule in "
+        "docs/guide/drive.md)"
     )
 
 

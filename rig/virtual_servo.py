@@ -89,7 +89,7 @@ class VirtualServo:
 
     Runs in a background thread (`start`/`stop`, or a ``with`` block). Instructions
     from the host are executed byte-exactly as the e-manual describes; see the
-    README for what is simplified. Thread-safe inspection and fault injection:
+    docs/guide/drive.md for what is simplified. Thread-safe inspection and fault injection:
     `read_item`, `crank_angle_deg`, `fault_no_reply`, `fault_corrupt_crc`,
     `fault_overload`, `fault_voltage_drop`.
     """

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 # Upper bounds, so that one number cannot ask for unbounded work or memory: each far beyond
 # any design (the paper's settings are 100,000 samples, 100 particles, 20 iterations, 1 deg
-# steps) and within what this machine kind can run (README, "design.json").
+# steps) and within what this machine kind can run (docs/limits.md).
 MAX_SAMPLES = 10_000_000
 MAX_PARTICLES = 100_000
 MAX_ITERATIONS = 10_000
