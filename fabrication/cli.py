@@ -9,7 +9,12 @@ from typing import Any
 
 from linkwright.flags import renamed
 from linkwright.synthesis.errors import InputError
-from linkwright.synthesis.fab_params import FabParams, ParamError
+from linkwright.synthesis.fab_params import (
+    MAX_MIN_FEATURE_MM,
+    MIN_FEATURE_MM,
+    FabParams,
+    ParamError,
+)
 from linkwright.synthesis.fileio import check_output_folder, folder_lock, wrote_line
 
 # Crank angles the fabrication check may step through: a tenth of a degree over a turn.
@@ -67,6 +72,14 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("--no-servo-hub", action="store_true", help="no Dynamixel horn hub on the crank")
     p.add_argument(
+        "--min-feature",
+        type=float,
+        default=MIN_FEATURE_MM,
+        metavar="MM",
+        help="the narrowest wall or gap the printer makes well: thinner ones are warned about "
+        f"[mm] (default {MIN_FEATURE_MM:g})",
+    )
+    p.add_argument(
         "--check-angles",
         type=int,
         default=5,
@@ -99,6 +112,12 @@ def run(args: argparse.Namespace) -> int:
     from linkwright.fabrication.pipeline import fabricate
 
     params = params_from_args(args)
+    if not 0.0 <= args.min_feature <= MAX_MIN_FEATURE_MM:
+        raise InputError(
+            "--min-feature",
+            None,
+            f"expected 0 (no check) to {MAX_MIN_FEATURE_MM:g} mm, got {args.min_feature:g}",
+        )
     if not 1 <= args.check_angles <= MAX_CHECK_ANGLES:
         raise InputError(
             "--check-angles",
@@ -117,7 +136,9 @@ def run(args: argparse.Namespace) -> int:
         where = args.output or args.out
         check_output_folder(where)
         with folder_lock(args.out):
-            result = fabricate(args.out, params, where, args.check_angles, not args.no_pictures)
+            result = fabricate(
+                args.out, params, where, args.check_angles, not args.no_pictures, args.min_feature
+            )
         record = result.record
     if args.json:
         json.dump(record, sys.stdout, indent=2)

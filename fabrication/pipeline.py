@@ -5,10 +5,10 @@ from __future__ import annotations
 import itertools
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from manifold3d import Manifold
@@ -17,10 +17,14 @@ from numpy.typing import ArrayLike
 from linkwright.fabrication.assembly import Assembly, build_assembly, posed
 from linkwright.synthesis.design import Design
 from linkwright.synthesis.errors import InputError, NoSolutionError
+from linkwright.synthesis.fab_params import MIN_FEATURE_MM
 from linkwright.synthesis.fileio import read_json
 from linkwright.synthesis.linkage import Linkage
 from linkwright.synthesis.stack import STACK_FILE, FabParams, plan_stack, save_stack, stack_for
 from linkwright.synthesis.stage import read_stage
+
+if TYPE_CHECKING:
+    from linkwright.fabrication.export import PrintPart
 
 # Overlap below this volume is the boolean kernel's rounding, not a collision.
 COLLISION_VOLUME_MM3 = 1e-3
@@ -104,6 +108,7 @@ def fabricate(
     out: str | os.PathLike[str] | None = None,
     check_angles: int = 5,
     pictures: bool = True,
+    min_feature_mm: float = MIN_FEATURE_MM,
 ) -> FabricationResult:
     """Parts, assembly, plates, pictures and ``fabrication.json`` for a stage folder.
 
@@ -153,6 +158,9 @@ def fabricate(
     if splits:
         notes = tuple(split.describe(bed) for split in splits)
         assembly = replace(assembly, warnings=(*assembly.warnings, *notes))
+    thin = _thin_feature_warnings(parts, params, min_feature_mm)
+    if thin:
+        assembly = replace(assembly, warnings=(*assembly.warnings, *thin))
     placed = export.layout_plates(parts, bed)
     plates = export.plate_solids(placed, bed)
     files: dict[str, Callable[[Path], None]] = {
@@ -192,6 +200,21 @@ def fabricate(
     written = export.write_outputs(target, files, record)
     record["times_s"]["export"] = round(time.perf_counter() - start, 4)
     return FabricationResult(record, assembly, tuple(written))
+
+
+def _thin_feature_warnings(
+    parts: Sequence[PrintPart], params: FabParams, smallest_mm: float
+) -> list[str]:
+    """A warning per printed part (by its file's name) with a wall or gap thinner than
+    ``smallest_mm``; a snap pin's slot, no longer than the pin's head, is not one."""
+    from linkwright.fabrication.features import thin_features
+
+    head = params.pin_diameter_mm + 2.0 * params.lip_mm + 2.0 * smallest_mm
+    warnings = []
+    for part in {p.file: p for p in parts}.values():
+        for feature in thin_features(part.solid, smallest_mm, head):
+            warnings.append(feature.describe(Path(part.file).name, smallest_mm))
+    return warnings
 
 
 def _verified_stack(folder: Path) -> str | None:

@@ -34,6 +34,11 @@ HORN_SCREW_HEAD_DEPTH_MM = 2.2
 # this is finer than any printer (a million sides ran out of memory building the solids).
 MAX_LENGTH_MM = 1000.0
 MIN_SEGMENTS, MAX_SEGMENTS = 12, 512
+# fabricate's smallest printable feature (--min-feature; 0: no check): a wall or a gap
+# narrower than this is warned about. Nearly four lines of a 0.4 mm nozzle; a slot of
+# 1.8 mm between two bars printed poorly, and narrower ones close up on many printers.
+MIN_FEATURE_MM = 1.5
+MAX_MIN_FEATURE_MM = 20.0
 
 
 class ParamError(ValueError):
