@@ -152,8 +152,8 @@ def assembly_sheet_svg(assembly: Assembly) -> str:
         return f"{(x - x0) * scale + 20:.1f},{(y1 - y) * scale + 40:.1f}"
 
     out = [
-        f'<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="700" '
-        'font-family="sans-serif" font-size="11">',
+        f'<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="HEIGHT" '
+        'font-family="sans-serif" font-size="13">',
         '<rect width="100%" height="100%" fill="white"/>',
         '<text x="20" y="24" font-size="15">Assembly sheet: top view at the first pose</text>',
     ]
@@ -196,13 +196,14 @@ def assembly_sheet_svg(assembly: Assembly) -> str:
             stack.append(f"spacer, then {name} (layer {levels[c]})")
         stack.append("press until the cap clicks" + (" into the carriage" if pin.recessed else ""))
         out.append(
-            f'<text x="{tx}" y="{ty}" font-weight="bold">{k}. pin {html.escape(pin.name)}</text>'
+            f'<text x="{tx}" y="{ty}" font-weight="bold" font-size="14">{k}. pin '
+            f"{html.escape(pin.name)}</text>"
         )
-        ty += 15
+        ty += 18
         for line in stack:
             out.append(f'<text x="{tx + 14}" y="{ty}">{html.escape(line)}</text>')
-            ty += 14
-        ty += 4
+            ty += 17
+        ty += 6
     ty += 10
     out.append(f'<text x="{tx}" y="{ty}" font-size="13">Layers (Eq. 20 heights, mm)</text>')
     ty += 16
@@ -214,12 +215,17 @@ def assembly_sheet_svg(assembly: Assembly) -> str:
             f'<text x="{tx + 16}" y="{ty}">{level}: z {params.level_bottom_mm(level):.1f}-'
             f"{params.level_top_mm(level):.1f}: {html.escape(', '.join(names))}</text>"
         )
-        ty += 14
+        ty += 17
     if assembly.servo_hub:
         ty += 10
         out.append(
-            f'<text x="{tx}" y="{ty}">Servo: bolt the horn (HN12-N101) on the crank hub with '
-            "8 M2 screws from below.</text>"
+            f'<text x="{tx}" y="{ty}">Servo: bolt the horn (HN12-N101) on the crank hub</text>'
+            f'<text x="{tx}" y="{ty + 17}">with 8 M2 screws from below.</text>'
         )
+        ty += 17
     out.append("</svg>")
+    # As tall as the view or the list, whichever is the longer (a K = 3 chain has a dozen
+    # pins).
+    view = (y1 - y0) * scale + 60.0
+    out[0] = out[0].replace('height="HEIGHT"', f'height="{max(view, ty) + 30:.0f}"')
     return "\n".join(out) + "\n"
