@@ -29,8 +29,13 @@ from linkwright.synthesis.errors import InputError
 def write_bytes_atomic(data: bytes, path: str | os.PathLike[str]) -> None:
     """Write ``data`` to ``path`` atomically, creating its folder if needed. A ``path``
     that exists as anything but a regular file (a device such as /dev/null, a folder, a
-    pipe) is bad input: the rename would replace it."""
+    pipe) is bad input: the rename would replace it; so is a symbolic link, whose target
+    a write through it would change and whose rename would replace the user's link."""
     path = Path(path)
+    if path.is_symlink():
+        raise InputError(
+            str(path), None, "is a symbolic link; refusing to replace it or write through it"
+        )
     if path.exists() and not path.is_file():
         raise InputError(str(path), None, "is not a regular file; refusing to replace it")
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -214,6 +214,66 @@ def test_import(data: st.DataObject) -> None:
         run(where, ["import", str(where.work / "bed.xml"), "-o", str(target)])
 
 
+# Where ``import -o`` may be told to write, each made in the working folder: only a new
+# file, or a regular file of the user's, may be written; every other place is exit 2 with
+# nothing changed (the FIFO still a FIFO, the link still a link to the same file).
+PLACES = ("new", "regular", "fifo", "link", "link-to-dir", "input", "input-by-link",
+          "under-a-file", "folder", "dot-dot-input")  # fmt: skip
+
+
+def _make_place(work: Path, kind: str, name: str) -> tuple[str, bool]:
+    """Make an output place of ``kind`` called ``name`` in ``work``; the path to give ``-o``
+    and whether the command may write there."""
+    import os
+
+    (work / "outside.txt").write_text("the user's")
+    if kind == "regular":
+        (work / name).write_text("old")
+    elif kind == "fifo":
+        os.mkfifo(work / name)
+    elif kind == "link":
+        (work / name).symlink_to("outside.txt")
+    elif kind == "link-to-dir":
+        (work / "sub").mkdir()
+        (work / name).symlink_to("sub")
+    elif kind == "input":
+        return str(work / "bed.xml"), False
+    elif kind == "input-by-link":
+        (work / name).symlink_to(".")
+        return str(work / name / "bed.xml"), False
+    elif kind == "under-a-file":
+        (work / name).write_text("a file")
+        return str(work / name / "design.json"), False
+    elif kind == "folder":
+        (work / name).mkdir()
+    elif kind == "dot-dot-input":
+        (work / "sub").mkdir(exist_ok=True)
+        return str(work / "sub" / ".." / "bed.xml"), False
+    return str(work / name), kind in ("new", "regular")
+
+
+@settings(max_examples=budget(20))
+@given(st.sampled_from(PLACES), st.sampled_from(["design.json", "d", "x.xml", ".hidden"]))
+def test_import_writes_only_a_file_it_may(kind: str, name: str) -> None:
+    with place() as where:
+        (where.work / "bed.xml").write_text(BED)
+        target, allowed = _make_place(where.work, kind, name)
+        before = _snapshot(where.root)
+        kinds = {p: (p.is_symlink(), p.is_fifo()) for p in where.work.rglob("*")}
+        stderr = io.StringIO()
+        with redirect_stdout(io.StringIO()), redirect_stderr(stderr):
+            status = cli.main(["import", str(where.work / "bed.xml"), "-o", target])
+        err = stderr.getvalue()
+        assert "Traceback" not in err
+        if allowed:
+            assert status == 0, err
+            assert json.loads(Path(target).read_text())["format"] == "linkwright/design@1"
+            return
+        assert status == 2 and err.startswith("linkwright import: ") and err.count("\n") == 1
+        assert _snapshot(where.root) == before, f"{kind}: changed something"
+        assert {p: (p.is_symlink(), p.is_fifo()) for p in where.work.rglob("*")} == kinds
+
+
 def test_the_property_can_fail(monkeypatch: pytest.MonkeyPatch) -> None:
     """The checks see what they are for: a file written outside OUT, and exit 3."""
     with place() as where:
