@@ -165,6 +165,7 @@ def create_app(workspace: Path, opened: Path | None = None, *, token: str) -> St
                 "version": __version__,
                 "workspace": str(workspace),
                 "examples": bundled_examples(),
+                "example_notes": _example_notes(),
                 "curves": sorted(
                     p.stem for p in _curves_folder().iterdir() if p.suffix in (".json", ".svg")
                 ),
@@ -204,6 +205,7 @@ def create_app(workspace: Path, opened: Path | None = None, *, token: str) -> St
 
         data = await _body(request)
         design: Design = parse_design(_field(data, "design", dict), "design")
+        work.check_for_synth(design)
         return JSONResponse({"design": design.to_json(), "summary": design.summary()})
 
     async def import_xml(request: Request) -> Response:
@@ -325,6 +327,7 @@ def _check_synth(data: dict[str, Any], workspace: Path) -> dict[str, Any]:
     from linkwright.synthesis.limits import MAX_ITERATIONS, MAX_SAMPLES
 
     design = parse_design(_field(data, "design", dict), "design")
+    work.check_for_synth(design)
     return {
         "design": design.to_json(),
         "samples": _number(data, "samples", 1, MAX_SAMPLES, integer=True),
@@ -402,6 +405,20 @@ assert set(_CHECKS) == set(work.JOBS)
 
 
 # Helpers ---------------------------------------------------------------------------------
+
+
+def _example_notes() -> dict[str, str]:
+    """What the page says beside a bundled example it offers: for one without a
+    ``stack.json``, that no linkage for it can be layered yet (its ``linkage.json``, if
+    any, is a hand-made starting point; linkwright/examples/README.md)."""
+    from linkwright.pipeline import EXAMPLES, bundled_examples
+
+    return {
+        name: "no layerable linkage is known for it: synth may find none that can be printed "
+        "(examples/README.md)"
+        for name in bundled_examples()
+        if not (EXAMPLES / name / "stack.json").is_file()
+    }
 
 
 def _curves_folder() -> Path:

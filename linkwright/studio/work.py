@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from linkwright.synthesis.design import Design, parse_design
-from linkwright.synthesis.errors import LinkwrightError
+from linkwright.synthesis.errors import LinkwrightError, NoSolutionError
 from linkwright.synthesis.geometry import wrap_angle
 from linkwright.synthesis.linkage import Linkage, load_linkage
 
@@ -62,6 +62,17 @@ def new_run(workspace: Path, prefix: str) -> Path:
 # Synthesis ---------------------------------------------------------------------------------
 
 
+def check_for_synth(design: Design) -> None:
+    """What `linkwright synth` refuses before it searches, beyond reading the design (which
+    `parse_design` did): a key pose nearer a fixed or another moving body than the printing
+    gap (`check_pose_gaps`, the gap `synthesize` itself uses). The studio's design check and
+    its synth job both call this, so a design the page calls valid is one synth takes."""
+    from linkwright.synthesis.stack import FabParams
+    from linkwright.synthesis.synth.run import check_pose_gaps
+
+    check_pose_gaps(design, FabParams().snapped().gap_mm)
+
+
 def synth(request: dict[str, Any], workspace: Path, emit: Emit) -> dict[str, Any]:
     """``synth`` with its best ``candidates``, each in a folder ``run-N/cI`` of its own
     (``c0`` the winner), as ``linkwright synth`` would write it."""
@@ -82,7 +93,11 @@ def synth(request: dict[str, Any], workspace: Path, emit: Emit) -> dict[str, Any
             },
         )
 
-    result = synthesize(design, progress=progress, candidates=int(request.get("candidates", 4)))
+    try:
+        result = synthesize(design, progress=progress, candidates=int(request.get("candidates", 4)))
+    except NoSolutionError as exc:
+        # The advice names the command line's flag; on the page it is the Samples field.
+        raise NoSolutionError(str(exc).replace("(--samples)", "(the Samples field)")) from None
     run = new_run(workspace, "run")
     progress("writing", 1.0)
     candidates = []
@@ -147,6 +162,10 @@ def candidate_view(workspace: Path, folder: Path, design: Design, index: int) ->
             "min_transmission_deg", float(min(motion["transmission_deg"]))
         ),
         "pose_errors": pose_errors,
+        # How far the joints lie outside their linkage regions, and whether the search had
+        # to enlarge the regions (synthesis/synth/regions.py); None for a bare linkage.
+        "outside_regions": record.get("outside_regions"),
+        "region_enlargement": record.get("region_enlargement"),
         "off": off_reasons(design, record.get("topology", ""), pose_errors),
         "linkage": linkage.to_json(),
         "motion": motion,

@@ -304,6 +304,7 @@ def test_open_a_bundled_example_and_an_original_xml(page: Page, studio: Studio) 
     # Save: a design.json download of what is drawn, with the panel's weights.
     with page.expect_download() as download:
         page.click(tid("save"))
+    assert download.value.suggested_filename == "garbage-truck.json"
     saved = json.loads(Path(download.value.path()).read_text())
     assert saved["format"] == "linkwright/design@1" and saved["name"] == "garbage-truck"
     assert saved["moving_bodies"] == studio_value(page, "design.moving_bodies")
@@ -315,6 +316,10 @@ def test_open_a_bundled_example_and_an_original_xml(page: Page, studio: Studio) 
     )
     page.wait_for_function("window.studio.design.name !== 'garbage-truck'")
     design = studio_value(page, "design")
+    assert design["name"] == "bed"  # as `linkwright import bed.xml` names it
+    with page.expect_download() as download:
+        page.click(tid("save"))
+    assert download.value.suggested_filename == "bed.json"
     assert len(design["fixed_bodies"]) == 1
     assert len(design["moving_bodies"]) == 1
     assert len(design["moving_bodies"][0]["poses"]) == 3
@@ -422,6 +427,13 @@ def test_path_mode_finds_a_four_bar_for_a_bundled_curve(page: Page, studio: Stud
     page.fill(tid("path-scrub"), "10")
     assert studio_value(page, "path.frame") == 10
 
+    # Clear leaves nothing of the run or its curve: the name, the outcome, the best Q.
+    page.click(tid("path-clear"))
+    assert studio_value(page, "path.points") == []
+    expect(page.locator(tid("path-name"))).to_have_value("sketch")
+    for gone in ("path-result", "path-status", "path-progress"):
+        expect(page.locator(tid(gone))).to_be_hidden()
+
 
 def test_a_curve_with_a_task_carries_it_and_shows_each_constraints_slack(
     page: Page, studio: Studio
@@ -486,6 +498,10 @@ def test_a_bad_design_file_shows_its_error_at_its_field(
     )
     error = page.locator(tid("error"))
     expect(error).to_be_visible()
+    # It opened: the title says which field is wrong, not that the file could not be read.
+    expect(page.locator(tid("error-title"))).to_have_text(
+        "The file opened, but moving_bodies[0].poses[2].x is not valid"
+    )
     expect(error).to_contain_text("moving_bodies[0].poses[2].x")
     expect(error).to_contain_text("'a'")
     where = studio_value(page, "error.where")
@@ -654,3 +670,225 @@ def test_a_folder_on_the_command_line_shows_its_candidate(
     finally:
         page.goto("about:blank")  # the page stops asking this server before it goes
         stopped(server)
+
+
+# Truth on screen: stale results, synth's own check, the region warning ---------------------------
+
+
+def open_truck(page: Page, server: Studio) -> None:
+    open_studio(page, server)
+    page.select_option(tid("example"), "garbage-truck")
+    page.wait_for_function("window.studio.design.name === 'garbage-truck'")
+    expect(page.locator(tid("check-status"))).to_have_attribute("data-state", "ok")
+
+
+def set_pose(page: Page, i: int, key: str, value: float) -> None:
+    page.fill(tid(f"pose-{i}-{key}"), str(value))
+    page.press(tid(f"pose-{i}-{key}"), "Tab")
+
+
+def expect_fresh(page: Page, fresh: bool) -> None:
+    """The results, and the verify and fabricate buttons on them, as fresh or out of date."""
+    for card in ("results", "build"):
+        expect(page.locator(tid(card))).to_have_attribute("data-stale", str(not fresh).lower())
+    for note in ("stale", "build-stale", "synth-stale"):
+        expect(page.locator(tid(note))).to_be_visible(visible=not fresh)
+    for button in ("verify", "fabricate"):
+        if fresh:
+            expect(page.locator(tid(button))).to_be_enabled()
+        else:
+            expect(page.locator(tid(button))).to_be_disabled()
+
+
+def test_an_edit_after_synthesis_marks_the_results_out_of_date_and_undo_makes_them_fresh(
+    page: Page, studio: Studio
+) -> None:
+    open_truck(page, studio)
+    set_budget(page)
+    synthesize(page)
+    expect_fresh(page, True)
+
+    # The issue's steps: Edit poses, pose 2 y = 90 (it was 76).
+    page.click(tid("item-moving_bodies[0]"))
+    page.click(tid("edit-poses"))
+    set_pose(page, 1, "y", 90)
+    assert studio_value(page, "design.moving_bodies[0].poses[1].y") == 90
+    expect_fresh(page, False)
+    expect(page.locator(tid("stale"))).to_contain_text("Out of date")
+    expect(page.locator(tid("stale"))).to_contain_text(studio_value(page, "synth.run"))
+    # Undo back to the design it was synthesized from: fresh again; redo: stale again.
+    page.click(tid("undo"))
+    assert studio_value(page, "design.moving_bodies[0].poses[1].y") == 76
+    expect_fresh(page, True)
+    page.click(tid("redo"))
+    expect_fresh(page, False)
+    page.click(tid("undo"))
+    expect_fresh(page, True)
+
+    # A search setting is part of the design synth was given: a weight, the samples.
+    page.fill(tid("weight-size"), "3")
+    page.press(tid("weight-size"), "Tab")
+    expect_fresh(page, False)
+    page.fill(tid("weight-size"), "1")
+    page.press(tid("weight-size"), "Tab")
+    expect_fresh(page, True)
+    page.fill(tid("samples"), str(SAMPLES + 1))
+    page.press(tid("samples"), "Tab")
+    expect_fresh(page, False)
+
+    # Synthesized again, the new results are fresh.
+    synthesize(page)
+    expect_fresh(page, True)
+    # Renaming the design changes no answer: nothing goes stale.
+    page.fill(tid("design-name"), "renamed")
+    page.press(tid("design-name"), "Tab")
+    assert studio_value(page, "design.name") == "renamed"
+    expect_fresh(page, True)
+
+
+def test_a_pose_overlapping_the_fixed_body_is_invalid_with_synths_own_message(
+    page: Page, studio: Studio, console: Console
+) -> None:
+    from linkwright.synthesis.design import parse_design
+    from linkwright.synthesis.errors import InputError
+    from linkwright.synthesis.stack import FabParams
+    from linkwright.synthesis.synth.run import check_pose_gaps
+
+    console.expected_statuses.add(422)
+    open_truck(page, studio)
+    page.click(tid("item-moving_bodies[0]"))
+    # Pose 2 moved 28 mm towards the truck: the container's corner is inside its cab.
+    set_pose(page, 1, "x", 240)
+    check = page.locator(tid("check-status"))
+    expect(check).to_have_attribute("data-state", "bad")
+    design = studio_value(page, "design")
+    with pytest.raises(InputError) as refused:
+        check_pose_gaps(parse_design(design, "design"), FabParams().snapped().gap_mm)
+    assert "overlaps truck" in str(refused.value)
+    expect(check).to_contain_text(str(refused.value))
+    expect(page.locator(tid("error"))).to_contain_text("overlaps truck")
+    expect(page.locator(tid("pose-row-1"))).to_have_class(re.compile(r"\binvalid\b"))
+    # Synthesize refuses it as the check did, before any job runs.
+    page.click(tid("synthesize"))
+    expect(page.locator(tid("job-status"))).to_contain_text("overlaps truck")
+    assert studio_value(page, "job") is None
+    # Back where it was, it checks.
+    set_pose(page, 1, "x", 268)
+    expect(check).to_have_attribute("data-state", "ok")
+
+
+def test_a_linkage_region_far_from_the_answer_is_a_warning_on_the_candidate(
+    page: Page, studio: Studio
+) -> None:
+    design = json.loads((ROOT / "examples" / "garbage-truck" / "design.json").read_text())
+    # The issue's region: a 5 x 5 mm square at (-500, -500), half a metre from the truck.
+    far = [[-500, -500], [-495, -500], [-495, -495], [-500, -495]]
+    design["moving_bodies"][0]["linkage_region"] = far
+    open_studio(page, studio)
+    page.set_input_files(
+        tid("open-design"),
+        files=[{"name": "far.json", "mimeType": "application/json",
+                "buffer": json.dumps(design).encode()}],
+    )  # fmt: skip
+    expect(page.locator(tid("check-status"))).to_have_attribute("data-state", "ok")
+    set_budget(page)
+    candidate = synthesize(page)
+    outside = candidate["outside_regions"]
+    assert outside["largest_mm"] > 400  # its pivots are at the truck
+    warning = page.locator(tid("candidate-0-outside"))
+    expect(warning).to_be_visible()
+    kind = "fixed pivot" if outside["ground"] else "moving joint"
+    expect(warning).to_contain_text(
+        f"{kind} {outside['joint']} is {outside['largest_mm']:.0f} mm outside container's region"
+    )
+    # The synthesis.json written in the candidate's folder says the same.
+    record = json.loads((studio.workspace / candidate["folder"] / "synthesis.json").read_text())
+    assert record["outside_regions"] == outside
+    # The region's hint says what the region is.
+    page.click(tid("item-moving_bodies[0].linkage_region"))
+    hint = page.locator(tid("selection-body"))
+    expect(hint).to_contain_text("sampled in this polygon")
+    expect(hint).to_contain_text("may still leave it")
+    expect(hint).not_to_contain_text("placed inside this polygon")
+
+
+def test_a_region_around_the_answer_gives_no_warning(page: Page, studio: Studio) -> None:
+    open_truck(page, studio)
+    set_budget(page)
+    candidate = synthesize(page)
+    assert candidate["outside_regions"]["joint"] is None, candidate["outside_regions"]
+    expect(page.locator(tid("candidate-0"))).to_be_visible()
+    expect(page.locator(tid("candidate-0-outside"))).to_have_count(0)
+
+
+# Fit and finish ----------------------------------------------------------------------------------
+
+
+def luminance(css: str) -> float:
+    """The relative luminance (0 black, 1 white) of a CSS ``rgb(...)``/``rgba(...)`` colour."""
+    r, g, b = (int(v) / 255 for v in re.findall(r"[\d.]+", css)[:3])
+    return 0.2126 * r + 0.7152 * g + 0.0722 * b
+
+
+@pytest.mark.parametrize(("width", "height"), [(1400, 900), (1000, 700)])
+def test_the_layout_works_at_1000_x_700_and_up(
+    browser: Browser, studio: Studio, console: Console, width: int, height: int
+) -> None:
+    context = browser.new_context(viewport={"width": width, "height": height})
+    page = context.new_page()
+    page.on("console", console.message)
+    page.on("pageerror", console.page_error)
+    try:
+        open_truck(page, studio)
+        # A hovered tab, active or not, is light text on the dark header.
+        for tab in ("mode-path", "mode-motion"):
+            page.hover(tid(tab))
+            colour, background = page.eval_on_selector(
+                tid(tab),
+                "(b) => [getComputedStyle(b).color, getComputedStyle(b).backgroundColor]",
+            )
+            assert luminance(colour) - luminance(background) > 0.5, (tab, colour, background)
+        # Every button of the tool row is on screen: no hidden sideways scroll.
+        row = page.locator(".toolrow")
+        assert row.evaluate("(r) => r.scrollWidth <= r.clientWidth")
+        for button in row.locator("button:visible, select:visible").all():
+            box = button.bounding_box()
+            assert box is not None and box["x"] >= 0 and box["x"] + box["width"] <= width
+        for name in ("snap", "fit", "delete", "undo", "redo"):
+            expect(page.locator(tid(name))).to_be_in_viewport(ratio=1)
+        # After a synthesis, Synthesize is still on screen, with the candidates below it.
+        set_budget(page)
+        synthesize(page)
+        expect(page.locator(tid("synthesize"))).to_be_in_viewport(ratio=1)
+        expect(page.locator(tid("candidate-0"))).to_be_in_viewport()
+    finally:
+        context.close()
+
+
+def test_a_bad_search_field_is_said_not_replaced(page: Page, studio: Studio) -> None:
+    open_truck(page, studio)
+    page.fill(tid("samples"), "-5")
+    page.press(tid("samples"), "Tab")
+    problem = page.locator(tid("params-error"))
+    expect(problem).to_contain_text('Samples must be a whole number of at least 1, got "-5"')
+    expect(page.locator(tid("samples"))).to_have_value("-5")
+    expect(page.locator(tid("samples"))).to_have_class(re.compile(r"\binvalid\b"))
+    page.click(tid("synthesize"))
+    expect(page.locator(tid("notice"))).to_contain_text("Samples must be")
+    assert studio_value(page, "job") is None
+    page.fill(tid("samples"), str(SAMPLES))
+    page.press(tid("samples"), "Tab")
+    expect(problem).to_be_hidden()
+    expect(page.locator(tid("samples"))).not_to_have_class(re.compile(r"\binvalid\b"))
+    assert studio_value(page, "params.samples") == SAMPLES
+
+
+def test_an_example_with_no_layerable_linkage_says_so(page: Page, studio: Studio) -> None:
+    open_studio(page, studio)
+    option = page.locator(f"{tid('example')} option[value='car-roof-3']")
+    expect(option).to_contain_text("no layerable linkage known")
+    expect(page.locator(f"{tid('example')} option[value='garbage-truck']")).to_have_text(
+        "garbage-truck"
+    )
+    page.select_option(tid("example"), "car-roof-3")
+    expect(page.locator(tid("status"))).to_contain_text("no layerable linkage is known")

@@ -100,6 +100,44 @@ def test_design_check_is_the_readers_answer(studio: Studio) -> None:
 
 
 @pytest.mark.parametrize(
+    ("x", "says"),
+    [(240, "container overlaps truck"), (260.2, "container is 0.20 mm from truck")],
+)
+def test_design_check_refuses_what_synth_refuses_with_its_message(
+    studio: Studio, tmp_path: Path, capsys: pytest.CaptureFixture[str], x: float, says: str
+) -> None:
+    """A key pose in the fixed body, or nearer it than the printing gap: `linkwright synth`
+    refuses it (exit 2) before it searches; the check and a synth job refuse it with the
+    same message and name the pose."""
+    near = json.loads(json.dumps(TRUCK))
+    near["moving_bodies"][0]["poses"][1 if x == 240 else 0]["x"] = x
+    (tmp_path / "design.json").write_text(json.dumps(near))
+    assert cli.main(["synth", str(tmp_path / "design.json"), "-o", str(tmp_path / "out")]) == 2
+    refused = capsys.readouterr().err.strip().removeprefix("linkwright synth: ")
+    assert says in refused
+    assert not (tmp_path / "out").exists()
+    field = f"moving_bodies[0].poses[{1 if x == 240 else 0}]"
+    expected = {"message": refused, "source": "design", "field": field}
+    status, answer = studio.call("POST", "/api/design/check", {"design": near})
+    assert (status, answer["error"]) == (422, expected)
+    status, answer = studio.call("POST", "/api/jobs", {"kind": "synth", "design": near, **QUICK})
+    assert (status, answer["error"]) == (422, expected)
+    # 10 mm away, it checks.
+    near["moving_bodies"][0]["poses"][1 if x == 240 else 0]["x"] = x + 30
+    status, answer = studio.call("POST", "/api/design/check", {"design": near})
+    assert status == 200, answer
+
+
+def test_the_examples_without_a_layerable_linkage_say_so(studio: Studio) -> None:
+    status, session = studio.call("GET", "/api/session")
+    assert status == 200
+    notes = session["example_notes"]
+    assert "car-roof-3" in notes and "no layerable linkage" in notes["car-roof-3"]
+    unstacked = {n for n in session["examples"] if not (EXAMPLES / n / "stack.json").is_file()}
+    assert set(notes) == unstacked
+
+
+@pytest.mark.parametrize(
     ("path", "raw", "status", "says"),
     [
         ("/api/design/check", b"{not json", 422, "not JSON"),
@@ -352,6 +390,9 @@ def test_synthesis_gives_synths_linkage_and_cheaper_candidates_first(
                 assert poses[step]["x"] == pytest.approx(achieved["x"], abs=1e-4)
         folder = studio.workspace / c["folder"]
         assert (folder / "stack.json").is_file() == c["layerable"]
+        record = json.loads((folder / "synthesis.json").read_text())
+        assert c["outside_regions"] == record["outside_regions"]
+        assert c["region_enlargement"] == record["region_enlargement"]
         status, svg = studio.fetch(c["files"]["preview.svg"])
         assert status == 200
         assert svg == (folder / "preview.svg").read_bytes()
@@ -406,6 +447,8 @@ def test_no_linkage_is_an_answer_with_its_reason(studio: Studio) -> None:
     assert data["status"] == 1
     assert "no valid linkage" in data["message"]
     assert "transmission" in data["message"]  # the constraint that removed them, and the fix
+    # The advice names the page's field, not the command line's flag.
+    assert "(the Samples field)" in data["message"] and "--samples" not in data["message"]
 
 
 def test_verify_and_fabricate_a_candidate_as_the_commands_do(studio: Studio) -> None:

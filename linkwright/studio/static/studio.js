@@ -141,6 +141,8 @@ const app = {
   undo: [],
   redo: [],
   error: null,
+  paramProblems: [], // why a search field (samples, iterations, seed) does not read
+  paramInvalid: [], // those fields' testids
   check: { state: "idle", summary: "" },
   synth: null,
   candidateIndex: null,
@@ -239,6 +241,33 @@ function redo() {
   app.undo.push(app.snapshot());
   app.design = JSON.parse(app.redo.pop());
   designChanged();
+}
+
+/** JSON with every object's keys sorted: one text for one value, whatever the key order. */
+function canonical(value) {
+  if (Array.isArray(value)) return `[${value.map(canonical).join(",")}]`;
+  if (value && typeof value === "object") {
+    const keys = Object.keys(value).filter((k) => value[k] !== undefined).sort();
+    return `{${keys.map((k) => `${JSON.stringify(k)}:${canonical(value[k])}`).join(",")}}`;
+  }
+  return JSON.stringify(value);
+}
+
+/**
+ * The design as synthesis takes it (the panel's mechanism, weights and search settings
+ * written in), as one text: a result made from another text no longer matches the design.
+ * The name is left out: it names the run, it changes no answer.
+ */
+function fingerprint(design = app.design) {
+  const d = withParams(design, true);
+  delete d.name;
+  return canonical(d);
+}
+
+/** Whether the shown synthesis (and so its candidates' verify and fabricate results) was
+ * made from another design than the one drawn. */
+function stale() {
+  return !!(app.synth && app.synth.fingerprint !== fingerprint());
 }
 
 /** The design as synthesis (or a saved file) gets it: the panel's settings written in. */
@@ -353,13 +382,16 @@ function renderError() {
   const e = app.error;
   box.hidden = !e;
   if (!e) return;
-  $("error-title").textContent = ERROR_TITLES[e.origin] || "Error";
+  // A file that opened but has a field wrong is not a file that could not be opened.
+  const title = e.origin === "open" && e.field ? `The file opened, but ${e.field} is not valid` : ERROR_TITLES[e.origin] || "Error";
+  $("error-title").textContent = title;
   $("error-message").textContent = e.message;
   $("error-field").textContent = describeWhere(e.where);
 }
 
 function markInvalid() {
   document.querySelectorAll(".invalid").forEach((n) => n.classList.remove("invalid"));
+  for (const id of app.paramInvalid) $(id).classList.add("invalid");
   const e = app.error;
   if (!e || !e.field) return;
   document.querySelectorAll("[data-field]").forEach((n) => {
@@ -513,7 +545,10 @@ function renderSelection() {
       el("div", { class: "kv" }, el("span", { text: what }), el("b", { text: `${(poly || []).length} vertices` })),
       el("p", {
         class: "hint",
-        text: kind.type === "region" ? "The linkage's pivots are placed inside this polygon." : "No link may pass through this region.",
+        text:
+          kind.type === "region"
+            ? "The linkage's joints are sampled in this polygon (enlarged 2x, then 3x, when it holds no answer), and the location cost keeps them near it; a linkage may still leave it: each candidate says by how much."
+            : "No link may pass through this region.",
       }),
       el(
         "div",
@@ -699,10 +734,31 @@ function renderButtons() {
   const motionJob = running && MOTION_KINDS.has(app.job.kind);
   $("synthesize").disabled = running;
   $("cancel").disabled = !motionJob;
-  for (const id of ["verify", "fabricate", "report"]) $(id).disabled = running || !app.candidate;
+  const old = stale();
+  for (const id of ["verify", "fabricate", "report"]) $(id).disabled = running || !app.candidate || (old && id !== "report");
+  renderStale(old);
   $("path-run").disabled = running;
   $("path-cancel").disabled = !(running && app.job.kind === "path");
   $("path-delete").disabled = pathEditor.selected === null;
+}
+
+/**
+ * Results made from another design than the one drawn are marked out of date: the
+ * candidates, their pose errors and their verify and fabricate results (whose buttons are
+ * off until a synthesis of this design). Undo back to that design and they are fresh.
+ */
+function renderStale(old = stale()) {
+  for (const id of ["results", "build"]) {
+    $(id).classList.toggle("stale", old);
+    $(id).dataset.stale = String(old);
+  }
+  for (const id of ["stale", "build-stale", "synth-stale"]) $(id).hidden = !old;
+  if (old) {
+    const run = app.synth.run || "this run";
+    $("synth-stale").textContent = `The design has changed since ${run}: its results below are out of date.`;
+    $("stale").textContent = `Out of date: the design has changed since ${run} was synthesized, so these candidates and their pose errors are for the design as it was. Synthesize again (or undo back to it).`;
+    $("build-stale").textContent = "Verify and fabricate are off: the candidate is for an earlier design. Its results below are out of date too.";
+  }
 }
 
 // Tools --------------------------------------------------------------------------------
@@ -799,7 +855,8 @@ async function openDesignObject(raw, label) {
 async function importXml(file) {
   try {
     const text = await readText(file);
-    const answer = await post("/api/import/xml", { xml: text, mm_per_unit: 10 });
+    // The file's name goes along: the design is named after its stem, as the CLI names it.
+    const answer = await post("/api/import/xml", { xml: text, mm_per_unit: 10, name: file.name });
     loadDesign(answer.design);
     status(`imported ${file.name}`);
     await runCheck("open");
@@ -812,7 +869,9 @@ async function openExample(name) {
   try {
     const answer = await get(`/api/examples/${encodeURIComponent(name)}`);
     loadDesign(answer.design);
-    status(`example ${name}`);
+    const note = app.session && app.session.example_notes ? app.session.example_notes[name] : undefined;
+    status(note ? `example ${name}: ${note}` : `example ${name}`);
+    if (note) notify(`${name}: ${note}`);
     await runCheck("open");
   } catch (exc) {
     showError(exc, "open");
@@ -843,6 +902,7 @@ function buildWeights() {
       app.params.weights[key] = Number(slider.value);
       box.value = slider.value;
       markPreset();
+      renderButtons();
     });
     box.addEventListener("change", () => {
       const v = Number(box.value);
@@ -866,6 +926,7 @@ function renderParams() {
   $("iterations").value = String(p.iterations);
   $("seed").value = String(p.seed);
   markPreset();
+  renderButtons();
 }
 
 function markPreset() {
@@ -876,15 +937,36 @@ function markPreset() {
   $("preset-defaults").classList.toggle("active", same(defaultWeights()));
 }
 
+const INTEGER_FIELDS = [
+  ["samples", "Samples", 1],
+  ["iterations", "Iterations", 0],
+  ["seed", "Seed", 0],
+];
+
+/**
+ * The search fields as typed: a whole number at or above its least value goes into the
+ * settings; anything else stays in its field, marked, with the reason under the fields
+ * (and Synthesize refuses until it is fixed). Whether all of them read.
+ */
 function readIntegers() {
-  const read = (id, fallback, min) => {
-    const v = Number($(id).value);
-    return Number.isInteger(v) && v >= min ? v : fallback;
-  };
-  app.params.samples = read("samples", app.params.samples, 1);
-  app.params.iterations = read("iterations", app.params.iterations, 0);
-  app.params.seed = read("seed", app.params.seed, 0);
-  renderParams();
+  const problems = [];
+  app.paramInvalid = [];
+  for (const [id, label, min] of INTEGER_FIELDS) {
+    const text = $(id).value.trim();
+    const v = Number(text);
+    const ok = text !== "" && Number.isInteger(v) && v >= min;
+    if (ok) app.params[id] = v;
+    else problems.push(`${label} must be a whole number of at least ${min}, got ${text === "" ? "nothing" : JSON.stringify(text)}`);
+    if (!ok) app.paramInvalid.push(id);
+    $(id).classList.toggle("invalid", !ok);
+  }
+  app.paramProblems = problems;
+  const box = $("params-error");
+  box.hidden = !problems.length;
+  box.textContent = problems.join("; ");
+  if (!problems.length) renderParams();
+  else renderButtons();
+  return !problems.length;
 }
 
 // Jobs ---------------------------------------------------------------------------------
@@ -1040,13 +1122,22 @@ function finishJob(job, outcome, data) {
 function onResult(job, result) {
   if (!result) return;
   if (job.kind === "synth") {
-    showSynth(result);
-    $("results").scrollIntoView({ block: "start", behavior: "smooth" });
+    showSynth({ ...result, fingerprint: job.fingerprint });
+    revealResults();
   } else if (job.kind === "path") {
     showPathResult(result);
   } else {
     setOutputs(job.candidate, { [job.kind]: result });
   }
+}
+
+/** Scroll the right panel down to the results as far as keeps Synthesize on screen: its
+ * buttons at the top, the candidates below them. */
+function revealResults() {
+  const actions = $("synthesize").parentElement;
+  const panel = actions.closest(".panel");
+  const below = actions.getBoundingClientRect().top - panel.getBoundingClientRect().top - 8;
+  if (below > 0 && $("results").getBoundingClientRect().top > panel.getBoundingClientRect().bottom - 120) panel.scrollTop += below;
 }
 
 async function cancelJob() {
@@ -1061,26 +1152,36 @@ async function cancelJob() {
 }
 
 function synthesize() {
-  readIntegers();
+  if (!readIntegers()) {
+    notify(`Not synthesized: ${app.paramProblems.join("; ")}`);
+    return;
+  }
   const why = incomplete(app.design);
   if (why) {
     notify(`Not a design yet: ${why}`);
     return;
   }
   const design = withParams(app.design, true);
-  startJob({
-    kind: "synth",
-    design,
-    samples: app.params.samples,
-    iterations: app.params.iterations,
-    seed: app.params.seed,
-    candidates: app.params.candidates,
-  });
+  startJob(
+    {
+      kind: "synth",
+      design,
+      samples: app.params.samples,
+      iterations: app.params.iterations,
+      seed: app.params.seed,
+      candidates: app.params.candidates,
+    },
+    { fingerprint: fingerprint() },
+  );
 }
 
 function candidateJob(kind) {
   const c = app.candidate;
   if (!c || !app.synth) return;
+  if (kind !== "report" && stale()) {
+    notify("The design has changed since this candidate was synthesized: synthesize again first");
+    return;
+  }
   startJob({ kind, run: app.synth.run, candidate: c.index }, { candidate: c });
 }
 
@@ -1106,6 +1207,25 @@ function worstError(c) {
     }
   }
   return { mm, deg };
+}
+
+/**
+ * What the candidate's record says of its joints and the linkage regions, one line each:
+ * the farthest joint outside its region (the location cost prices the distance, it does not
+ * forbid it), and the enlargement the search needed to find any candidate.
+ */
+function regionWarnings(c) {
+  const lines = [];
+  const out = c.outside_regions;
+  if (out && out.joint) {
+    const kind = out.ground ? "fixed pivot" : "moving joint";
+    const total = out.distance_mm ? Object.keys(out.distance_mm).length : 0;
+    const others = out.joints_outside > 1 ? ` (${out.joints_outside} of ${total} joints are outside their regions)` : "";
+    lines.push(`${kind} ${out.joint} is ${fmt(out.largest_mm, out.largest_mm >= 10 ? 0 : 1)} mm outside ${out.region}'s region${others}`);
+  }
+  const scale = c.region_enlargement && Number(c.region_enlargement.scale);
+  if (Number.isFinite(scale) && scale > 1) lines.push(`found only with the linkage regions enlarged ${scale}x about their centres`);
+  return lines;
 }
 
 function showSynth(synth, { select = 0 } = {}) {
@@ -1141,6 +1261,13 @@ function showSynth(synth, { select = 0 } = {}) {
           el("span", { text: `worst ${fmt(w.mm, 2)} mm / ${fmt(w.deg, 2)}°` }),
           c.min_transmission_deg !== undefined ? el("span", { text: `μ ≥ ${fmt(c.min_transmission_deg, 0)}°` }) : null,
         ),
+        regionWarnings(c).length
+          ? el(
+              "div",
+              { class: "warn", testid: `candidate-${i}-outside`, title: "The joints are sampled in the linkage regions and the location cost keeps them near; a linkage may still leave them" },
+              regionWarnings(c).map((line) => el("div", { text: `⚠ ${line}` })),
+            )
+          : null,
       ),
     );
   });
@@ -1523,6 +1650,7 @@ function wire() {
   buildWeights();
   $("mechanism").addEventListener("change", (e) => {
     app.params.mechanism = e.target.value;
+    renderButtons();
     scheduleCheck("design");
   });
   for (const [id, key] of [["preset-accuracy", "accuracy"], ["preset-smooth", "smooth"], ["preset-size", "size"]]) {
@@ -1574,7 +1702,13 @@ function wire() {
     pathEditor.setPoints([]);
     app.path.result = null;
     app.path.task = null;
+    // Nothing of the last run or curve stays: its name, its outcome, its best Q.
+    $("path-name").value = "sketch";
     $("path-result").hidden = true;
+    $("path-status").hidden = true;
+    if (!(app.job && app.job.state === "running" && app.job.kind === "path")) $("path-progress").hidden = true;
+    $("path-progress-q").textContent = "–";
+    status("", "path");
     app.pathChanged(true);
   });
   $("path-play").addEventListener("click", () => {
@@ -1654,7 +1788,11 @@ async function init() {
   $("session-info").textContent = `v${session.version ?? "?"} · workspace ${session.workspace ?? "?"}`;
   $("session-info").title = session.workspace ?? "";
   const examples = $("example");
-  for (const name of session.examples || []) examples.append(el("option", { value: name, text: name }));
+  const notes = session.example_notes || {};
+  for (const name of session.examples || []) {
+    const note = notes[name];
+    examples.append(el("option", { value: name, title: note, text: note ? `${name} (no layerable linkage known)` : name }));
+  }
   const curves = $("path-example");
   for (const name of session.curves || []) curves.append(el("option", { value: name, text: name }));
   app.params.weights = defaultWeights();
@@ -1669,7 +1807,8 @@ async function init() {
     app.undo = [];
     status(`opened ${opened.source ?? ""}`);
     if (opened.kind === "folder") {
-      if (opened.synth) showSynth(opened.synth);
+      // The folder's candidate was made from the design it holds, as loaded just now.
+      if (opened.synth) showSynth({ ...opened.synth, fingerprint: fingerprint() });
       const target = app.synth && app.synth.candidates && app.synth.candidates[0];
       if (target) {
         const patch = {};
