@@ -698,6 +698,7 @@ def expect_fresh(page: Page, fresh: bool) -> None:
             expect(page.locator(tid(button))).to_be_enabled()
         else:
             expect(page.locator(tid(button))).to_be_disabled()
+    assert studio_value(page, "stale") is not fresh
 
 
 def test_an_edit_after_synthesis_marks_the_results_out_of_date_and_undo_makes_them_fresh(
@@ -707,6 +708,12 @@ def test_an_edit_after_synthesis_marks_the_results_out_of_date_and_undo_makes_th
     set_budget(page)
     synthesize(page)
     expect_fresh(page, True)
+    page.click(tid("verify"))
+    page.wait_for_function(
+        "window.studio.job.kind === 'verify' && window.studio.job.state !== 'running'",
+        timeout=JOB_TIMEOUT_MS,
+    )
+    expect(page.locator(tid("verify-result"))).to_be_visible()
 
     # The steps: Edit poses, pose 2 y = 90 (it was 76).
     page.click(tid("item-moving_bodies[0]"))
@@ -716,6 +723,9 @@ def test_an_edit_after_synthesis_marks_the_results_out_of_date_and_undo_makes_th
     expect_fresh(page, False)
     expect(page.locator(tid("stale"))).to_contain_text("Out of date")
     expect(page.locator(tid("stale"))).to_contain_text(studio_value(page, "synth.run"))
+    # The verify result on screen is the old candidate's, and says so.
+    expect(page.locator(tid("build-stale"))).to_contain_text("results below are out of date")
+    expect(page.locator(tid("verify-result"))).to_be_visible()
     # Undo back to the design it was synthesized from: fresh again; redo: stale again.
     page.click(tid("undo"))
     assert studio_value(page, "design.moving_bodies[0].poses[1].y") == 76

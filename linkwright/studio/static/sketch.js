@@ -471,7 +471,8 @@ export class Sketch {
       if (animating) {
         const track = motion && motion.bodies ? motion.bodies[b.name] : null;
         const pose = Array.isArray(track) ? track[Math.min(frame, track.length - 1)] : null;
-        if (pose) body(ctx, view, b.polygon, pose, { fill: alpha(c, 0.32), stroke: c, width: 2 });
+        const old = app.stale(); // the result's body, faded with its linkage below
+        if (pose) body(ctx, view, b.polygon, pose, { fill: alpha(c, old ? 0.14 : 0.32), stroke: old ? alpha(c, 0.5) : c, width: 2 });
       } else if (poses[0] && poseOk(poses[0])) {
         const red = bodyErr && (err.pose === null || err.pose === 0 || !poseOk(poses[err.pose]));
         body(ctx, view, b.polygon, poses[0], {
@@ -487,7 +488,13 @@ export class Sketch {
       (d.moving_bodies || []).forEach((b, k) => {
         bodies[b.name] = { polygon: b.polygon, color: bodyColor(k) };
       });
+      // A linkage synthesized for an earlier design is drawn faded, and says so.
+      const old = app.stale();
+      ctx.save();
+      if (old) ctx.globalAlpha = 0.4;
       drawLinkage(ctx, view, candidate.linkage, motion, frame, bodies);
+      ctx.restore();
+      if (old) tag(ctx, "linkage out of date: the design has changed", view.width / 2, 18, "#b35c00");
     }
 
     // Selection: outline and vertex handles.

@@ -25,12 +25,14 @@
  *               names gets class "invalid", as do item-* rows and pose rows)
  *   synthesize  mechanism, weights, weight-<name> (number), weight-<name>-slider,
  *               preset-accuracy, preset-smooth, preset-size, preset-defaults,
- *               samples, iterations, seed, synthesize, cancel,
+ *               samples, iterations, seed, params-error, synthesize, cancel,
  *               progress, progress-bar, progress-stage, progress-elapsed,
  *               progress-stats, progress-samples, progress-iteration, progress-cost,
  *               progress-removed,
  *               job-status (the last job's outcome; class ok | no | bad | cancelled)
- *   results     results, run-name, synth-summary, candidates, candidate-<i> (card),
+ *   results     results (data-stale "true" | "false"), run-name, synth-summary,
+ *               stale (the out-of-date note), synth-stale, build-stale, candidates,
+ *               candidate-<i> (card), candidate-<i>-outside (its region warning),
  *               play, scrub, crank-angle, show-result, pose-errors (table), off (list)
  *   build       build, verify, fabricate, report, verify-result, verdict, failures,
  *               verify-figures, torque-png, clearance-png, animation-gif,
@@ -46,7 +48,10 @@
  *   design      the design object being edited (a design.json)
  *   candidate   the selected candidate (CANDIDATE of the contract) or null
  *   candidateIndex, frame (the animation's crank step index), playing
- *   synth       the last SYNTH result, or null
+ *   synth       the last SYNTH result (with the fingerprint of the design it was made
+ *               from), or null
+ *   stale       whether the design drawn differs from that one (the results are out of
+ *               date: marked, faded, Verify and Fabricate off)
  *   outputs     {verify, fabricate, report} of the selected candidate
  *   job         {id, kind, state, progress (its progress fields so far)} of the last job,
  *               or null
@@ -186,6 +191,9 @@ const app = {
   },
   animating() {
     return !!(this.candidate && this.showResult);
+  },
+  stale() {
+    return stale();
   },
   regionTarget() {
     const k = this.selection.item ? itemKind(this.selection.item) : null;
@@ -757,7 +765,8 @@ function renderStale(old = stale()) {
     const run = app.synth.run || "this run";
     $("synth-stale").textContent = `The design has changed since ${run}: its results below are out of date.`;
     $("stale").textContent = `Out of date: the design has changed since ${run} was synthesized, so these candidates and their pose errors are for the design as it was. Synthesize again (or undo back to it).`;
-    $("build-stale").textContent = "Verify and fabricate are off: the candidate is for an earlier design. Its results below are out of date too.";
+    const shown = Object.keys(outputsOf(app.candidate)).length > 0;
+    $("build-stale").textContent = `Verify and fabricate are off: the candidate is for an earlier design.${shown ? " Its results below are out of date too." : ""}`;
   }
 }
 
@@ -1840,6 +1849,9 @@ window.studio = Object.freeze({
   },
   get synth() {
     return app.synth;
+  },
+  get stale() {
+    return stale();
   },
   get outputs() {
     return outputsOf(app.candidate);
