@@ -850,8 +850,8 @@ def test_the_layout_works_at_1000_x_700_and_up(
     page.on("pageerror", console.page_error)
     try:
         open_truck(page, studio)
-        # A hovered tab, active or not, is light text on the dark header.
-        for tab in ("mode-path", "mode-motion"):
+        # A hovered tab, active or not, or button is light text on the dark header.
+        for tab in ("mode-path", "mode-motion", "save"):
             page.hover(tid(tab))
             colour, background = page.eval_on_selector(
                 tid(tab),

@@ -965,8 +965,10 @@ function readIntegers() {
     const v = Number(text);
     const ok = text !== "" && Number.isInteger(v) && v >= min;
     if (ok) app.params[id] = v;
-    else problems.push(`${label} must be a whole number of at least ${min}, got ${text === "" ? "nothing" : JSON.stringify(text)}`);
-    if (!ok) app.paramInvalid.push(id);
+    else {
+      problems.push(`${label} must be a whole number of at least ${min}, got ${text === "" ? "nothing" : JSON.stringify(text)}`);
+      app.paramInvalid.push(id);
+    }
     $(id).classList.toggle("invalid", !ok);
   }
   app.paramProblems = problems;
@@ -1254,6 +1256,7 @@ function showSynth(synth, { select = 0 } = {}) {
   $("synth-summary").title = synth.summary || "";
   cands.forEach((c, i) => {
     const w = worstError(c);
+    const warnings = regionWarnings(c);
     const cost = c.cost || {};
     list.append(
       el(
@@ -1270,11 +1273,11 @@ function showSynth(synth, { select = 0 } = {}) {
           el("span", { text: `worst ${fmt(w.mm, 2)} mm / ${fmt(w.deg, 2)}°` }),
           c.min_transmission_deg !== undefined ? el("span", { text: `μ ≥ ${fmt(c.min_transmission_deg, 0)}°` }) : null,
         ),
-        regionWarnings(c).length
+        warnings.length
           ? el(
               "div",
               { class: "warn", testid: `candidate-${i}-outside`, title: "The joints are sampled in the linkage regions and the location cost keeps them near; a linkage may still leave them" },
-              regionWarnings(c).map((line) => el("div", { text: `⚠ ${line}` })),
+              warnings.map((line) => el("div", { text: `⚠ ${line}` })),
             )
           : null,
       ),
