@@ -77,6 +77,21 @@ export function polyline(ctx, view, pts, style) {
   polygon(ctx, view, pts, { ...style, closed: false });
 }
 
+/** ``text`` broken at spaces into lines no wider than ``width`` px in the context's font. */
+export function wrapLines(ctx, text, width) {
+  const lines = [];
+  let line = "";
+  for (const word of text.split(" ")) {
+    const next = line ? `${line} ${word}` : word;
+    if (line && ctx.measureText(next).width > width) {
+      lines.push(line);
+      line = word;
+    } else line = next;
+  }
+  if (line) lines.push(line);
+  return lines;
+}
+
 /** A label with a light background at a screen point. */
 export function tag(ctx, text, sx, sy, color = "#1f2937", opts = {}) {
   ctx.font = opts.font || "600 11px system-ui, sans-serif";

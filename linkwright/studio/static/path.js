@@ -1,7 +1,7 @@
 // Path mode's canvas: the control points of a closed centripetal Catmull-Rom curve (the
 // target of path synthesis), and the four-bar found for it animated over its frames.
 
-import { alpha, circle, CRANK_COLOR, groundMark, joint, linkShape, polygon, polyline, tag } from "./draw.js";
+import { alpha, circle, CRANK_COLOR, groundMark, joint, linkShape, polygon, polyline, tag, wrapLines } from "./draw.js";
 import { catmullRomClosed, dist, finitePoint, round, snap } from "./geom.js";
 import { View } from "./view.js";
 
@@ -164,7 +164,8 @@ export class PathEditor {
       ctx.fillStyle = "#868e96";
       ctx.textAlign = "center";
       ctx.textBaseline = "middle";
-      ctx.fillText("Click to place control points of a closed curve, or open an SVG / curve.json", view.width / 2, 28);
+      const hint = "Click to place control points of a closed curve, or open an SVG / curve.json";
+      wrapLines(ctx, hint, view.width - 32).forEach((line, i) => ctx.fillText(line, view.width / 2, 28 + 20 * i));
     }
   }
 

@@ -1,7 +1,7 @@
 // Motion mode's canvas: the sketch (fixed bodies, moving bodies and their key poses,
 // linkage and avoid regions), its tools, and the selected candidate animated over it.
 
-import { bodyColor, alpha, body, circle, drawLinkage, ERROR_COLOR, hatch, polygon, polyline, tag } from "./draw.js";
+import { bodyColor, alpha, body, circle, drawLinkage, ERROR_COLOR, hatch, polygon, polyline, tag, wrapLines } from "./draw.js";
 import {
   DEG,
   areaCentroid,
@@ -557,8 +557,10 @@ export class Sketch {
       ctx.fillStyle = "#868e96";
       ctx.textAlign = "center";
       ctx.textBaseline = "middle";
-      ctx.fillText("Pick Rectangle or Polygon and what it draws, then drag on the grid:", view.width / 2, 30);
-      ctx.fillText("a fixed body, a moving body, its linkage region; then its key poses. Or open a design or an example.", view.width / 2, 50);
+      const text =
+        "Pick Rectangle or Polygon and what it draws, then drag on the grid: a fixed body, a moving body, its linkage region; then its key poses. Or open a design or an example.";
+      // Wrapped to the canvas's width: at 1000 px the canvas is a third of the window.
+      wrapLines(ctx, text, view.width - 32).forEach((line, i) => ctx.fillText(line, view.width / 2, 30 + 20 * i));
     }
 
     // The shape being drawn.
