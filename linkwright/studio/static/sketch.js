@@ -1,7 +1,7 @@
 // Motion mode's canvas: the sketch (fixed bodies, moving bodies and their key poses,
 // linkage and avoid regions), its tools, and the selected candidate animated over it.
 
-import { bodyColor, alpha, body, circle, drawLinkage, ERROR_COLOR, hatch, polygon, polyline, tag } from "./draw.js";
+import { bodyColor, alpha, body, circle, drawLinkage, ERROR_COLOR, hatch, polygon, polyline, tag, wrapLines } from "./draw.js";
 import {
   DEG,
   areaCentroid,
@@ -471,7 +471,8 @@ export class Sketch {
       if (animating) {
         const track = motion && motion.bodies ? motion.bodies[b.name] : null;
         const pose = Array.isArray(track) ? track[Math.min(frame, track.length - 1)] : null;
-        if (pose) body(ctx, view, b.polygon, pose, { fill: alpha(c, 0.32), stroke: c, width: 2 });
+        const old = app.stale(); // the result's body, faded with its linkage below
+        if (pose) body(ctx, view, b.polygon, pose, { fill: alpha(c, old ? 0.14 : 0.32), stroke: old ? alpha(c, 0.5) : c, width: 2 });
       } else if (poses[0] && poseOk(poses[0])) {
         const red = bodyErr && (err.pose === null || err.pose === 0 || !poseOk(poses[err.pose]));
         body(ctx, view, b.polygon, poses[0], {
@@ -487,7 +488,13 @@ export class Sketch {
       (d.moving_bodies || []).forEach((b, k) => {
         bodies[b.name] = { polygon: b.polygon, color: bodyColor(k) };
       });
+      // A linkage synthesized for an earlier design is drawn faded, and says so.
+      const old = app.stale();
+      ctx.save();
+      if (old) ctx.globalAlpha = 0.4;
       drawLinkage(ctx, view, candidate.linkage, motion, frame, bodies);
+      ctx.restore();
+      if (old) tag(ctx, "linkage out of date: the design has changed", view.width / 2, 18, "#b35c00");
     }
 
     // Selection: outline and vertex handles.
@@ -550,8 +557,10 @@ export class Sketch {
       ctx.fillStyle = "#868e96";
       ctx.textAlign = "center";
       ctx.textBaseline = "middle";
-      ctx.fillText("Pick Rectangle or Polygon and what it draws, then drag on the grid:", view.width / 2, 30);
-      ctx.fillText("a fixed body, a moving body, its linkage region; then its key poses. Or open a design or an example.", view.width / 2, 50);
+      const text =
+        "Pick Rectangle or Polygon and what it draws, then drag on the grid: a fixed body, a moving body, its linkage region; then its key poses. Or open a design or an example.";
+      // Wrapped to the canvas's width: at 1000 px the canvas is a third of the window.
+      wrapLines(ctx, text, view.width - 32).forEach((line, i) => ctx.fillText(line, view.width / 2, 30 + 20 * i));
     }
 
     // The shape being drawn.
