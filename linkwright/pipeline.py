@@ -101,10 +101,10 @@ class PipelineProgress:
     """The stage (k of 3), what it is doing, and a bar over the whole run: one line redrawn
     on a terminal, plain lines elsewhere (`linkwright.progress.Progress`)."""
 
-    def __init__(self, stream: TextIO) -> None:
+    def __init__(self, stream: TextIO, tty: bool | None = None) -> None:
         from linkwright.progress import Progress
 
-        self.bar = Progress(stream)
+        self.bar = Progress(stream, tty=tty)
         self.done = 0.0  # weight of the finished stages
         self.stage = ""
         self.best = 0.0  # the bar never moves back within a stage

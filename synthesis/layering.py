@@ -623,21 +623,37 @@ def _near(
     """``(A,)``: at which samples two footprints come nearer than ``margin``, there or
     before the next sample.
 
-    Between two samples the gap can dip below both ends of it: it changes no faster than
-    the footprints move, so over the interval it stays above the mean of the two sampled
-    gaps less half their relative travel (the larger travel of any segment end of each,
-    the chord of a turn of a degree being its arc to 1e-5). A gap verify would measure in
-    the continuous motion is then caught here too, whatever the sweep's step."""
+    Between two samples the gap can dip below both ends of it (verify, which measures the
+    continuous motion, then finds what the sweep missed). It changes no faster than the
+    footprints move, so it can dip below ``margin`` only where the mean of the two sampled
+    gaps less half their relative travel is below it; there, the gap is measured again at
+    a quarter, half and three quarters of the way, the footprints' ends interpolated (a
+    joint moves at most `LayeringSettings.max_step_mm` between samples, so the arc and the
+    chord differ by micrometres)."""
     gap = _clearance(seg_a, seg_b)
     hits = gap < margin
-    if gap.shape[0] > 1:
-        travel = _travel(seg_a[0]) + _travel(seg_b[0])
-        hits[:-1] |= 0.5 * (gap[:-1] + gap[1:] - travel) < margin
+    if gap.shape[0] < 2:
+        return hits
+    (ends_a, r_a), (ends_b, r_b) = seg_a, seg_b
+    travel = _travel(ends_a) + _travel(ends_b)
+    maybe = np.flatnonzero(~hits[:-1] & ~hits[1:] & (0.5 * (gap[:-1] + gap[1:] - travel) < margin))
+    for t in (0.25, 0.5, 0.75):
+        if maybe.size == 0:
+            break
+        between = _clearance(
+            (ends_a[maybe] + t * (ends_a[maybe + 1] - ends_a[maybe]), r_a),
+            (ends_b[maybe] + t * (ends_b[maybe + 1] - ends_b[maybe]), r_b),
+        )
+        dipped = between < margin
+        hits[maybe[dipped]] = True
+        maybe = maybe[~dipped]
     return hits
 
 
 def _travel(ends: FloatArray) -> FloatArray:
     """``(A - 1,)``: how far a footprint's segment ends move, at most, between samples."""
+    if ends.shape[0] < 2:
+        return np.zeros(0)
     step = np.linalg.norm(np.diff(ends, axis=0), axis=-1)
     return step.reshape(step.shape[0], -1).max(axis=1)
 

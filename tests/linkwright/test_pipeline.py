@@ -260,7 +260,7 @@ def test_demo_runs_design_on_the_bundled_example(
 
 def test_progress_moves_forward_over_the_whole_run() -> None:
     stream = io.StringIO()
-    progress = PipelineProgress(stream)
+    progress = PipelineProgress(stream, tty=True)  # drawn as on a terminal
     progress.start("synth")
     for fraction in (0.2, 1.0, 0.1, 0.5):  # two mechanism families, one after the other
         progress.show("synth: sampling", fraction)
@@ -271,7 +271,8 @@ def test_progress_moves_forward_over_the_whole_run() -> None:
     percents = [int(p) for p in re.findall(r"(\d+)%", stream.getvalue())]
     assert percents == sorted(percents) and percents[-1] < 100
     assert "[2/3] verify: simulating" in stream.getvalue()
-    assert stream.getvalue().endswith("\n")
+    # Closed: the bar's line is cleared for the command's last line.
+    assert stream.getvalue().rsplit("\r", 2)[-2].strip() == ""
 
 
 @pytest.mark.alone  # times how soon a two-thread synth stops
