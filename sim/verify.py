@@ -420,7 +420,13 @@ def _simulate(built: BuiltModel, profile: _Profile) -> _Run:
             out.body_xpos[k] = d.xpos
             out.body_angle[k] = np.arctan2(d.xmat[:, 3], d.xmat[:, 0])
             best = np.inf
-            for (g1, g2), key in zip(pairs, keys, strict=True):
+            # The printing gap is judged over the motion as planned, the crank from the
+            # first pose to the last: a servo's position loop runs it a little past a pose
+            # as it stops (0.2 deg), which no linkage is designed for, and which any
+            # contact there still shows. synth's depth ordering sweeps the same range.
+            u = crank_rad / profile.span_rad if profile.span_rad else 0.5
+            judged = pairs if -1e-9 <= u <= 1.0 + 1e-9 else ()
+            for (g1, g2), key in zip(judged, keys, strict=False):
                 dist = mujoco.mj_geomDistance(m, d, g1, g2, _CLEARANCE_MAX_M, fromto)
                 if dist < best:
                     best = dist

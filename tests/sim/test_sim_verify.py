@@ -418,3 +418,18 @@ def test_render_writes_an_animated_gif(tmp_path: Path) -> None:
     # Large enough to read in the report, on a light background (the corners show none of it).
     assert first.shape[:2] == (720, 960)
     assert all(first[y, x].min() > 240 for y in (0, -1) for x in (0, -1)), first[0, 0]
+
+
+def test_the_printing_gap_is_judged_over_the_motion_as_planned() -> None:
+    """The servo runs the crank a little past a pose as it stops; the gap is judged from
+    the first pose to the last (the range synth's depth ordering sweeps), so a sample
+    past either end measures no clearance, and the least clearance lies within it."""
+    linkage = simcases.fourbar()
+    result = verify(simcases.fourbar_design(linkage), linkage, FAST)
+    tr, motion = result.trajectory, result.record["motion"]
+    lo, hi = sorted((motion["crank_first_deg"], motion["crank_last_deg"]))
+    outside = (tr.crank_deg < lo - 1e-6) | (tr.crank_deg > hi + 1e-6)
+    assert np.all(np.isinf(tr.clearance_mm[outside]))
+    assert np.isfinite(tr.clearance_mm[~outside]).any()
+    least = result.record["clearance"]
+    assert least["min_mm"] is not None and lo - 1e-6 <= least["crank_deg"] <= hi + 1e-6
