@@ -627,8 +627,14 @@ def _judge(
 
     # 5. Transmission angle, measured on the simulated pins.
     mu = _transmission_deg(plan, linkage, sim_joints)
-    mu_i = int(np.argmin(mu)) if mu.size else 0
-    mu_min = float(mu[mu_i]) if mu.size else 90.0
+    # Judged, as the printing gap is, over the motion as planned: the servo's stop runs the
+    # crank a tenth of a degree or two past the last pose, where a linkage that synth kept
+    # at 10 deg may dip below it (the dead centre, which is what matters, is checked above).
+    span = profile.span_rad
+    u = np.radians(crank_deg - profile.first_deg) / span if span else np.full(mu.shape, 0.5)
+    judged = np.where((u >= -1e-9) & (u <= 1.0 + 1e-9), mu, np.inf)
+    mu_i = int(np.argmin(judged)) if mu.size else 0
+    mu_min = float(mu[mu_i]) if mu.size and np.isfinite(judged[mu_i]) else 90.0
     if mu_min < design.search.min_transmission_deg:
         failures.append(
             f"the transmission angle falls to {mu_min:.1f} deg at crank {crank_deg[mu_i]:.1f} deg "

@@ -420,7 +420,7 @@ def test_render_writes_an_animated_gif(tmp_path: Path) -> None:
     assert all(first[y, x].min() > 240 for y in (0, -1) for x in (0, -1)), first[0, 0]
 
 
-def test_the_printing_gap_is_judged_over_the_motion_as_planned() -> None:
+def test_the_printing_gap_and_the_transmission_are_judged_over_the_motion_as_planned() -> None:
     """The servo runs the crank a little past a pose as it stops; the gap is judged from
     the first pose to the last (the range synth's depth ordering sweeps), so a sample
     past either end measures no clearance, and the least clearance lies within it."""
@@ -433,3 +433,7 @@ def test_the_printing_gap_is_judged_over_the_motion_as_planned() -> None:
     assert np.isfinite(tr.clearance_mm[~outside]).any()
     least = result.record["clearance"]
     assert least["min_mm"] is not None and lo - 1e-6 <= least["crank_deg"] <= hi + 1e-6
+    # The transmission angle too, though the plot shows it all the way.
+    worst = result.record["transmission"]
+    assert lo - 1e-6 <= worst["crank_deg"] <= hi + 1e-6
+    assert np.isfinite(tr.transmission_deg[outside]).all()
