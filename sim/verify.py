@@ -57,8 +57,6 @@ VERIFY_FORMAT = "linkwright/verify@1"
 # Pass thresholds. A printed pin has ~0.1 mm of play, so a model error below a tenth
 # of that is invisible on the bench.
 LOOP_TOL_MM = 0.01
-# What to try when the linkage itself is at fault: synth's next-best answer.
-_ANOTHER = "try another linkage: synth (or design) again with another --seed"
 POSE_TOL_MM = 0.01
 POSE_TOL_DEG = 0.01
 # Two parts closer than this are touching (mesh contacts report ~1e-9 m at rest).
@@ -294,6 +292,20 @@ class _Profile:
         self.leg_s = max(2.0 * abs(self.span_rad) / peak, 0.05)
         self.duration_s = 3 * _REST_S + 2 * self.leg_s
 
+    def planned(self, crank_rad: Any) -> Any:
+        """Whether a crank angle relative to the first pose [rad] (a float or an array)
+        lies in the motion as planned, from the first pose to the last. The printing gap
+        and the transmission angle are judged there only: a servo's position loop runs the
+        crank a tenth of a degree or two past a pose as it stops, which no linkage is
+        designed for, and which any contact there still shows. synth's depth ordering
+        sweeps the same range."""
+        u = (
+            np.asarray(crank_rad) / self.span_rad
+            if self.span_rad
+            else np.full_like(np.asarray(crank_rad, dtype=float), 0.5)
+        )
+        return (u >= -1e-9) & (u <= 1.0 + 1e-9)
+
     def __call__(self, t: float) -> tuple[float, float, float]:
         """Crank angle relative to the first pose [rad], its rate [rad/s] and its
         acceleration [rad/s^2] at ``t``."""
@@ -420,13 +432,8 @@ def _simulate(built: BuiltModel, profile: _Profile) -> _Run:
             out.body_xpos[k] = d.xpos
             out.body_angle[k] = np.arctan2(d.xmat[:, 3], d.xmat[:, 0])
             best = np.inf
-            # The printing gap is judged over the motion as planned, the crank from the
-            # first pose to the last: a servo's position loop runs it a little past a pose
-            # as it stops (0.2 deg), which no linkage is designed for, and which any
-            # contact there still shows. synth's depth ordering sweeps the same range.
-            u = crank_rad / profile.span_rad if profile.span_rad else 0.5
-            judged = pairs if -1e-9 <= u <= 1.0 + 1e-9 else ()
-            for (g1, g2), key in zip(judged, keys, strict=False):
+            measured = zip(pairs, keys, strict=True) if profile.planned(crank_rad) else ()
+            for (g1, g2), key in measured:  # the gap is judged over the planned motion
                 dist = mujoco.mj_geomDistance(m, d, g1, g2, _CLEARANCE_MAX_M, fromto)
                 if dist < best:
                     best = dist
@@ -459,6 +466,10 @@ def _note_contact(
 
 
 # Judging ---------------------------------------------------------------------------------
+
+
+# What to try when the linkage itself is at fault: synth's next-best answer.
+_ANOTHER = "try another linkage: synth (or design) again with another --seed"
 
 
 def _judge(
@@ -627,12 +638,9 @@ def _judge(
 
     # 5. Transmission angle, measured on the simulated pins.
     mu = _transmission_deg(plan, linkage, sim_joints)
-    # Judged, as the printing gap is, over the motion as planned: the servo's stop runs the
-    # crank a tenth of a degree or two past the last pose, where a linkage that synth kept
-    # at 10 deg may dip below it (the dead centre, which is what matters, is checked above).
-    span = profile.span_rad
-    u = np.radians(crank_deg - profile.first_deg) / span if span else np.full(mu.shape, 0.5)
-    judged = np.where((u >= -1e-9) & (u <= 1.0 + 1e-9), mu, np.inf)
+    # Judged over the motion as planned (`_Profile.planned`; the dead centre, which is what
+    # matters past a pose, is checked above).
+    judged = np.where(profile.planned(run.qpos[:, crank_q]), mu, np.inf)
     mu_i = int(np.argmin(judged)) if mu.size else 0
     mu_min = float(mu[mu_i]) if mu.size and np.isfinite(judged[mu_i]) else 90.0
     if mu_min < design.search.min_transmission_deg:

@@ -652,8 +652,6 @@ def _near(
 
 def _travel(ends: FloatArray) -> FloatArray:
     """``(A - 1,)``: how far a footprint's segment ends move, at most, between samples."""
-    if ends.shape[0] < 2:
-        return np.zeros(0)
     step = np.linalg.norm(np.diff(ends, axis=0), axis=-1)
     return step.reshape(step.shape[0], -1).max(axis=1)
 
