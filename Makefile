@@ -18,10 +18,14 @@ $(STAMP): pyproject.toml setup.py
 	$(BIN)/pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
-# The set-up compiles the synthesis kernels, as a wheel's build does (linkwright.kernels):
-# once per version of their sources, into ~/.cache/linkwright/; a no-op when they are.
+# The set-up builds the synthesis kernels ahead of time, as a wheel's build does
+# (linkwright.kernels), into the checkout (synthesis/synth/_kernels*); then numba's cache
+# (~/.cache/linkwright/), which the in-process tests run. Once per version of their
+# sources: a no-op when they are built.
 kernels: $(STAMP)
+	.ci/system-deps cc
 	$(BIN)/python -m linkwright.kernels
+	$(BIN)/python -m linkwright.kernels --jit-only
 
 demo: kernels
 	.ci/system-deps egl

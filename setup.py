@@ -1,5 +1,6 @@
-"""The wheel's build compiles the synthesis kernels into the package, as a compiled
-extension's build would, so that an install starts warm (`linkwright.kernels`).
+"""The wheel's build compiles the synthesis kernels ahead of time into the package's
+extension module (`linkwright.kernels`), so that an installed linkwright never compiles
+and never starts numba.
 
 Everything else about the distribution is in pyproject.toml.
 """
@@ -7,6 +8,7 @@ Everything else about the distribution is in pyproject.toml.
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -15,25 +17,29 @@ from setuptools import setup
 from setuptools.command.build_py import build_py
 from setuptools.dist import Distribution
 
-COMPILED = Path("linkwright", "synthesis", "synth", "_compiled")
+KERNELS = Path("linkwright", "synthesis", "synth")
 
 
 class BuildWithKernels(build_py):
-    """build_py, then the kernels compiled into the built package (not for an editable
-    install, whose kernels compile into the user's cache: the Makefile's set-up)."""
+    """build_py, then the kernels' extension built into the built package (not for an
+    editable install, whose extension the Makefile's set-up builds in the checkout)."""
 
     def run(self) -> None:
         super().run()
         if getattr(self, "editable_mode", False) or os.environ.get("LINKWRIGHT_SKIP_KERNELS"):
             return
         lib = Path(self.build_lib).resolve()
+        # An older build's numba cache, in a build folder reused since (0.1.0 before the
+        # extension shipped one there): never part of this wheel.
+        shutil.rmtree(lib / KERNELS / "_compiled", ignore_errors=True)
         env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(lib), *sys.path])}
-        command = [sys.executable, "-m", "linkwright.kernels", "--into", str(lib / COMPILED)]
+        command = [sys.executable, "-m", "linkwright.kernels", "--into", str(lib / KERNELS)]
         subprocess.run(command, check=True, env=env, cwd=lib)
 
 
 class CompiledDistribution(Distribution):
-    """The kernels are machine code for this platform and Python: a platform wheel."""
+    """The kernels' extension is machine code for this platform and Python: a platform
+    wheel."""
 
     def has_ext_modules(self) -> bool:
         return True

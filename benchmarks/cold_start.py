@@ -1,9 +1,9 @@
 """First contact (issue 25): a fresh install with an empty kernel cache against a warm one.
 
 Builds linkwright's wheel from this checkout with an empty cache of its own (so the build
-compiles the kernels, as it does on a new machine), installs it into a fresh venv (the
-dependencies come from this checkout's venv, linkwright itself from the wheel), and times,
-as a user meets them, whole commands:
+compiles the kernels and builds their extension, as it does on a new machine), installs it
+into a fresh venv (the dependencies come from this checkout's venv, linkwright itself from
+the wheel), and times, as a user meets them, whole commands:
 
 - the first `linkwright demo` there, with an empty user cache, then a second one (warm);
 - `linkwright --help` (median of ``--repeat``);
@@ -61,6 +61,7 @@ def _timed(
 _NOT_IN_A_CLONE = shutil.ignore_patterns(
     ".git", ".venv", "build", "*.egg-info", "__pycache__", ".mypy_cache", ".ruff_cache",
     ".pytest_cache", ".hypothesis", "linkwright-demo", "linkwright-studio", "_compiled",
+    "_kernels*", ".build-*",
 )  # fmt: skip
 
 
@@ -71,7 +72,7 @@ def _install(tmp: Path) -> tuple[Path, float]:
     shutil.copytree(ROOT, source, symlinks=True, ignore=_NOT_IN_A_CLONE)
     dist = tmp / "dist"
     env = {**os.environ, "XDG_CACHE_HOME": str(tmp / "build-cache")}
-    for name in ("NUMBA_CACHE_DIR", "LINKWRIGHT_KERNEL_CACHE"):
+    for name in ("NUMBA_CACHE_DIR", "LINKWRIGHT_KERNEL_CACHE", "LINKWRIGHT_KERNELS"):
         env.pop(name, None)
     pip = [sys.executable, "-m", "pip"]
     build = ["wheel", "--quiet", "--no-deps", "--no-build-isolation", "--wheel-dir", str(dist)]
@@ -126,7 +127,7 @@ def main() -> None:
         work = tmp / "work"
         work.mkdir()
         env = {**os.environ, "XDG_CACHE_HOME": str(tmp / "user-cache"), "MUJOCO_GL": "egl"}
-        for var in ("NUMBA_CACHE_DIR", "LINKWRIGHT_KERNEL_CACHE"):
+        for var in ("NUMBA_CACHE_DIR", "LINKWRIGHT_KERNEL_CACHE", "LINKWRIGHT_KERNELS"):
             env.pop(var, None)
         cold_s, cold_err = _timed([str(linkwright), "demo", "-o", "cold"], env, work)
         warm_s, _ = _timed([str(linkwright), "demo", "-o", "warm"], env, work)

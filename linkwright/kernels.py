@@ -1,30 +1,44 @@
-"""The compiled synthesis kernels: compiled once, at install or on first use, and said so.
+"""The compiled synthesis kernels: built once, at install, and said so where they are not.
 
-`compile_kernels` runs small syntheses of bundled designs that between them call every
-kernel with the argument types a synthesis uses (a K = 1 multi-bar and slider-crank, the
-K = 2 and K = 3 chains), then marks the cache complete. A wheel's build calls it into the
-package (`linkwright/synthesis/synth/_compiled`, see setup.py); the Makefile's set-up into
-the user's cache. `ensure_kernels` is what the commands call before synthesis: nothing when
-the cache is complete, else one line saying what is compiled, how long it takes and that it
+`build_extension` compiles the kernels ahead of time into the package's extension module
+(`synthesis.synth.jit`): a wheel's build does (setup.py), and so does a checkout's set-up
+(`make kernels`). It first runs small syntheses of bundled designs under numba's
+just-in-time compiler (`compile_kernels`), which between them call every kernel with the
+argument types a synthesis uses (a K = 1 multi-bar and slider-crank, the K = 2 and K = 3
+chains): that both fills numba's cache, for the runs that compile at run time, and tells
+the extension's build each entry point's signatures. A process whose extension fits its
+sources compiles nothing. Where it does not (a checkout whose kernels changed since their
+build), `ensure_kernels` is what the commands call before synthesis: nothing when numba's
+cache is complete, else one line saying what is compiled, how long it takes and that it
 happens once, then the compile.
 
-    python -m linkwright.kernels            # compile into the cache this process uses
+    python -m linkwright.kernels            # build the extension into the package
     python -m linkwright.kernels --into DIR # into DIR (a wheel's build)
+    python -m linkwright.kernels --jit-only # only numba's cache (no C compiler needed)
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import importlib
+import json
 import os
+import shutil
 import sys
+import sysconfig
+import tempfile
 import time
+import warnings
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
-# About how long the compile takes on two cores (measured: 75-95 s on an idle machine of
-# the project's kind, more on a loaded one).
+# About how long numba's compile takes on two cores (measured: 75-95 s on an idle machine
+# of the project's kind, more on a loaded one); the extension's build adds about 40 s.
 COMPILE_ESTIMATE = "about 1.5 minutes on 2 cores"
+# Where the extension and its manifest go by default: the package's own folder.
+PACKAGE_KERNELS = Path(__file__).resolve().parent / "synthesis" / "synth"
 
 # Bundled designs, with samples enough that each meets the particle filter, the polish and
 # the depth check (a few valid candidates), and few enough that the compile dominates.
@@ -49,16 +63,17 @@ def cache_folder() -> Path:
 
 
 def kernels_ready() -> bool:
-    """True if every kernel is compiled in this process's cache (a run starts warm)."""
+    """True if no kernel compiles in this process: the extension fits its sources, or
+    numba's cache is complete (a run starts warm)."""
     from linkwright.synthesis.synth import jit
 
-    return jit.is_complete(jit.CACHE)
+    return jit.ready()
 
 
 def compile_notice() -> str:
     return (
-        f"compiling the synthesis kernels ({COMPILE_ESTIMATE}); this happens once per "
-        f"install, into {cache_folder()}"
+        f"compiling the synthesis kernels ({COMPILE_ESTIMATE}); this happens once for "
+        f"these sources, into {cache_folder()} (`make kernels` builds them ahead of time)"
     )
 
 
@@ -116,25 +131,165 @@ def ensure_kernels(say: Say | None = _say_on_stderr) -> bool:
     return True
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m linkwright.kernels", description=__doc__)
-    parser.add_argument("--into", type=Path, help="the cache folder (default: the user's)")
-    args = parser.parse_args(argv)
-    if args.into is not None:
-        # Read by synthesis.synth.jit when it is first imported, below.
-        os.environ["LINKWRIGHT_KERNEL_CACHE"] = str(args.into.resolve())
+def extension_file(folder: Path) -> Path:
+    """The extension module's file in ``folder``, for this Python."""
+    from linkwright.synthesis.synth.jit import EXTENSION
+
+    return folder / f"{EXTENSION}{sysconfig.get_config_var('EXT_SUFFIX')}"
+
+
+def extension_fits(folder: Path) -> bool:
+    """True if ``folder`` holds the extension built from these sources for this Python."""
     from linkwright.synthesis.synth import jit
 
-    # A wheel built where these very sources were compiled already (a checkout's `make`)
-    # takes that cache: the same sources, numba and Python compile to the same code.
-    if jit.adopt_packaged(jit.CACHE, packaged=jit.default_root()):
-        print(f"the kernels were compiled in {jit.default_root()}: copied")
-    if kernels_ready():
-        print(f"the kernels are compiled in {cache_folder()}")
+    manifest = jit.read_manifest(folder / jit.EXTENSION_MANIFEST.name)
+    return (
+        manifest is not None
+        and manifest.get("sources") == jit.SOURCES
+        and extension_file(folder).is_file()
+    )
+
+
+def _signatures() -> dict[str, list[Any]]:
+    """Each entry point's numba signatures, as this process's syntheses compiled them."""
+    from linkwright.synthesis.synth import jit
+
+    found = {}
+    for name in jit.ENTRY_POINTS:
+        module, function = name.rsplit(".", 1)
+        dispatcher = getattr(importlib.import_module(f"{jit.__package__}.{module}"), function)
+        signatures = list(dispatcher.nopython_signatures)
+        if not signatures:
+            raise SystemExit(
+                f"python -m linkwright.kernels: no synthesis of the build's workload called "
+                f"{name}: extend WORKLOAD in {__name__} so one does"
+            )
+        found[name] = signatures
+    return found
+
+
+def _export(signatures: dict[str, list[Any]], build: Path) -> dict[str, list[str]]:
+    """Compile every entry point, and every kernel it calls, into the extension in
+    ``build``; the exported symbols of each entry point."""
+    from linkwright.synthesis.synth import jit
+
+    with warnings.catch_warnings():
+        # numba.pycc is "pending deprecation" in favour of a successor not yet released;
+        # until then it is numba's one ahead-of-time compiler (pyproject holds numba's
+        # minor release).
+        warnings.simplefilter("ignore")
+        from numba.pycc import CC
+        from numba.pycc import compiler as pycc_compiler
+
+    class ReleasingTheGil(pycc_compiler.Flags):
+        """pycc's flags, and the GIL released around each call as the kernels' nogil=True
+        does: `synthesis.synth.threads` splits a batch over threads, one per core."""
+
+        def __init__(self, *args: Any, **kwargs: Any) -> None:
+            super().__init__(*args, **kwargs)
+            self.release_gil = True  # type: ignore[assignment]
+
+    cc = CC(jit.EXTENSION)
+    cc.output_dir = str(build)
+    cc.target_cpu = ""  # numba's generic CPU of the architecture: the wheel runs on any
+    exports: dict[str, list[str]] = {}
+    for name, sigs in signatures.items():
+        module, function = name.rsplit(".", 1)
+        dispatcher = getattr(importlib.import_module(f"{jit.__package__}.{module}"), function)
+        for k, signature in enumerate(sigs):
+            symbol = f"{name.replace('.', '__')}__{k}"
+            cc.export(symbol, signature)(dispatcher.py_func)
+            exports.setdefault(name, []).append(symbol)
+    plain = pycc_compiler.Flags
+    setattr(pycc_compiler, "Flags", ReleasingTheGil)  # noqa: B010  (read by pycc's compile)
+    try:
+        cc.compile()
+    finally:
+        setattr(pycc_compiler, "Flags", plain)  # noqa: B010
+    return exports
+
+
+def build_extension(into: Path, say: Say | None = None) -> float:
+    """Build the kernels ahead of time into ``into``: numba's compile of the workload (from
+    its cache when complete), then the extension; the manifest last, so that a build cut
+    short leaves nothing that fits. The seconds it took. Runs with numba's decorators
+    (LINKWRIGHT_KERNELS=jit, set before `synthesis.synth.jit` is first imported)."""
+    import numba
+
+    from linkwright.synthesis.fileio import write_bytes_atomic
+    from linkwright.synthesis.synth import jit
+
+    if jit.AHEAD_OF_TIME:
+        raise RuntimeError("build_extension needs numba's decorators: set LINKWRIGHT_KERNELS=jit")
+    start = time.perf_counter()
+    if not jit.is_complete(jit.CACHE):
+        compile_kernels(say)
+    else:
+        _compile_workload(None, start)  # loads from the cache: gives the signatures
+    if say is not None:
+        say(f"  numba's kernels ready: {time.perf_counter() - start:.0f} s; building the extension")
+    signatures = _signatures()
+    into.mkdir(parents=True, exist_ok=True)
+    (into / jit.EXTENSION_MANIFEST.name).unlink(missing_ok=True)
+    with tempfile.TemporaryDirectory(dir=into, prefix=".build-") as name:
+        build = Path(name)
+        exports = _export(signatures, build)
+        extension_file(build).replace(extension_file(into))
+    seconds = time.perf_counter() - start
+    manifest = {
+        "sources": jit.SOURCES,
+        "numba": numba.__version__,
+        "python": sysconfig.get_config_var("EXT_SUFFIX"),
+        "build_s": round(seconds, 1),
+        "exports": exports,
+    }
+    write_bytes_atomic(json.dumps(manifest, indent=1).encode(), into / jit.EXTENSION_MANIFEST.name)
+    return seconds
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m linkwright.kernels", description=__doc__)
+    parser.add_argument(
+        "--into", type=Path, help="the extension's folder (default: the package's own)"
+    )
+    parser.add_argument(
+        "--jit-only", action="store_true", help="compile numba's cache only, no extension"
+    )
+    args = parser.parse_args(argv)
+    into = (args.into or PACKAGE_KERNELS).resolve()
+    # Read by synthesis.synth.jit when it is first imported, below: the build runs the
+    # workload through numba's decorators.
+    os.environ["LINKWRIGHT_KERNELS"] = "jit"
+    if args.jit_only:
+        if kernels_ready():
+            print(f"numba's kernels are compiled in {cache_folder()}")
+            return 0
+        print(compile_notice(), flush=True)
+        seconds = compile_kernels(say=lambda line: print(line, flush=True))
+        print(f"compiled in {seconds:.0f} s into {cache_folder()}")
         return 0
-    print(compile_notice(), flush=True)
-    seconds = compile_kernels(say=lambda line: print(line, flush=True))
-    print(f"compiled in {seconds:.0f} s into {cache_folder()}")
+    if extension_fits(into):
+        print(f"the kernels are built: {extension_file(into)}")
+        return 0
+    compiler = (sysconfig.get_config_var("CC") or "cc").split()[0]
+    if shutil.which(compiler) is None:
+        raise SystemExit(
+            f"python -m linkwright.kernels: no C compiler ({compiler}) to build the kernels' "
+            "extension with: install gcc (`.ci/system-deps cc` does, as root)"
+        )
+    headers = Path(sysconfig.get_paths()["include"]) / "Python.h"
+    if not headers.is_file():
+        raise SystemExit(
+            f"python -m linkwright.kernels: no {headers} to build the kernels' extension "
+            f"with: install this Python's development headers (Debian: python3-dev)"
+        )
+    print(
+        f"building the synthesis kernels ahead of time ({COMPILE_ESTIMATE} and 40 s more); "
+        f"into {into}",
+        flush=True,
+    )
+    seconds = build_extension(into, say=lambda line: print(line, flush=True))
+    print(f"built in {seconds:.0f} s: {extension_file(into)}")
     return 0
 
 

@@ -303,7 +303,7 @@ def synthesize(
     design = replace(design, search=search)
     jobs = max(1, jobs or default_jobs())
     check_pose_gaps(design, FabParams().snapped().gap_mm)
-    if cold_start_hook is not None and not jit.is_complete(jit.CACHE):
+    if cold_start_hook is not None and not jit.ready():
         cold_start_hook()
         start = time.perf_counter()  # the run's times are the run's, not the compile's
     families = families_for(design)
@@ -544,14 +544,12 @@ def build_linkage(problem: Problem, family: Family, best: Scored) -> Linkage:
 
 
 def _versions() -> dict[str, str]:
-    import numba
-
     from linkwright import __version__
 
     return {
         "linkwright": __version__,
         "numpy": np.__version__,
-        "numba": numba.__version__,
+        "numba": jit.numba_version(),
         "python": platform.python_version(),
     }
 

@@ -544,7 +544,8 @@ def test_a_bad_file_on_the_command_line_is_exit_2(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_a_worker_that_must_compile_says_so_until_it_is_ready(tmp_path: Path) -> None:
-    """A cache whose kernels are all there but the mark of a complete one: the worker runs
+    """Kernels compiled at run time, from a cache whose kernels are all there but the mark
+    of a complete one: the worker runs
     the compile (here only loads), and /api/worker and the session say what it does until
     it is warm, and the terminal says it too."""
     from linkwright.synthesis.synth import jit
@@ -553,7 +554,8 @@ def test_a_worker_that_must_compile_says_so_until_it_is_ready(tmp_path: Path) ->
     cache = tmp_path / "cache"
     shutil.copytree(jit.CACHE, cache)
     (cache / jit.MANIFEST).unlink()
-    server = start_studio(tmp_path / "w", env={"LINKWRIGHT_KERNEL_CACHE": str(cache)})
+    env = {"LINKWRIGHT_KERNELS": "jit", "LINKWRIGHT_KERNEL_CACHE": str(cache)}
+    server = start_studio(tmp_path / "w", env=env)
     try:
         seen = []
         deadline = time.monotonic() + 300.0  # the compile's loads, at load 8 on 2 cores

@@ -1,7 +1,7 @@
 """The wheel is whole: built from this checkout, installed in a fresh venv outside it, it
-puts `linkwright` alone at the top of site-packages, carries its compiled kernels (so the
-first `linkwright demo` there, with an empty cache, compiles nothing and writes nothing into
-site-packages), and runs on the examples it carries."""
+puts `linkwright` alone at the top of site-packages, carries its kernels compiled ahead of
+time (so the first `linkwright demo` there, with an empty cache, compiles nothing, starts no
+numba and writes nothing into site-packages), and runs on the examples it carries."""
 
 from __future__ import annotations
 
@@ -18,6 +18,19 @@ _LIST_FILES = (
     "from importlib.metadata import distribution; "
     "print(*(f.as_posix() for f in distribution('linkwright').files))"
 )
+
+
+# A synthesis in the installed linkwright: its kernels are the extension's, and numba is
+# never imported.
+_NO_NUMBA = """
+import sys
+from linkwright.kernels import EXAMPLES
+from linkwright.synthesis.design import load_design
+from linkwright.synthesis.synth import jit
+from linkwright.synthesis.synth.run import synthesize
+synthesize(load_design(EXAMPLES / "folding-table" / "design.json"), samples=1000, jobs=2)
+print(jit.AHEAD_OF_TIME, "numba" in sys.modules)
+"""
 
 
 def _tree(folder: Path) -> dict[str, tuple[int, int]]:
@@ -53,10 +66,15 @@ def test_the_installed_wheel_runs_the_demo(tmp_path: Path) -> None:
     work = tmp_path / "elsewhere"
     work.mkdir()
 
-    # An empty cache of this test's own: the wheel's compiled kernels are copied into it.
+    # An empty cache of this test's own: nothing is compiled into it.
     cache = tmp_path / "cache"
     env = {**os.environ, "XDG_CACHE_HOME": str(cache)}
-    for name in ("NUMBA_CACHE_DIR", "LINKWRIGHT_KERNEL_CACHE", "NUMBA_CPU_NAME"):
+    for name in (
+        "NUMBA_CACHE_DIR",
+        "LINKWRIGHT_KERNEL_CACHE",
+        "NUMBA_CPU_NAME",
+        "LINKWRIGHT_KERNELS",
+    ):
         env.pop(name, None)
 
     def linkwright(*argv: str) -> subprocess.CompletedProcess[str]:
@@ -83,7 +101,10 @@ def test_the_installed_wheel_runs_the_demo(tmp_path: Path) -> None:
     ).stdout.split()
     top = {f.split("/")[0] for f in files if not f.startswith("..")}
     assert top == {"linkwright", "linkwright-0.1.0.dist-info"}, top
-    assert "linkwright/synthesis/synth/_compiled/manifest.json" in files
+    suffix = sysconfig.get_config_var("EXT_SUFFIX")
+    assert f"linkwright/synthesis/synth/_kernels{suffix}" in files
+    assert "linkwright/synthesis/synth/_kernels.json" in files
+    assert not [f for f in files if "/_compiled/" in f or "/.build-" in f]
     for generic in ("synthesis", "sim", "rig", "fabrication"):
         found = subprocess.run(
             [str(python), "-c", f"import {generic}"], cwd=work, capture_output=True, text=True
@@ -103,10 +124,15 @@ def test_the_installed_wheel_runs_the_demo(tmp_path: Path) -> None:
     )
     demo = linkwright("demo", "-o", "demo", "--samples", "300", "--jobs", "1", "--no-render")
     assert demo.returncode == 0, demo.stderr
-    # Warm from the first run: the kernels came with the wheel, and site-packages is only
-    # read (it may be read-only).
+    # Warm from the first run: the kernels came with the wheel, compiled, and site-packages
+    # is only read (it may be read-only).
     assert "compiling" not in demo.stderr, demo.stderr
-    assert list(cache.glob("linkwright/numba-*/manifest.json")), list(cache.rglob("*"))[:5]
+    assert not list(cache.glob("linkwright/numba-*")), list(cache.rglob("*"))[:5]
     assert _tree(installed) == before
+    started = subprocess.run(
+        [str(python), "-c", _NO_NUMBA], cwd=work, env=env, capture_output=True, text=True
+    )
+    assert started.returncode == 0, started.stderr
+    assert started.stdout.split() == ["True", "False"], started.stderr
     assert (work / "demo" / "report.html").is_file()
     assert (work / "demo" / "linkage.json").is_file()

@@ -1,6 +1,7 @@
-"""The compiled kernels' cache (`synthesis.synth.jit`, `linkwright.kernels`): what the
-set-up compiles covers every synthesis, a wheel's compiled kernels are adopted whole and
-only when they fit, and a cold command says it compiles before it does."""
+"""numba's cache of the kernels (`synthesis.synth.jit`, `linkwright.kernels`), for the
+runs that compile at run time (LINKWRIGHT_KERNELS=jit, or a checkout whose kernels changed
+since their extension was built): what the set-up compiles covers every synthesis, and a
+cold command says it compiles before it does."""
 
 from __future__ import annotations
 
@@ -52,33 +53,16 @@ def _complete_cache(tmp_path: Path) -> Path:
 
 @pytest.mark.slow
 def test_the_compiled_kernels_cover_every_bundled_design(tmp_path: Path) -> None:
-    env = {**os.environ, "LINKWRIGHT_KERNEL_CACHE": str(_complete_cache(tmp_path))}
+    env = {
+        **os.environ,
+        "LINKWRIGHT_KERNELS": "jit",
+        "LINKWRIGHT_KERNEL_CACHE": str(_complete_cache(tmp_path)),
+    }
     ran = subprocess.run(
         [sys.executable, "-c", _COUNT_COMPILES], env=env, capture_output=True, text=True
     )
     assert ran.returncode == 0, ran.stderr
     assert json.loads(ran.stdout.splitlines()[-1]) == []
-
-
-def test_a_packaged_cache_is_adopted_whole_and_only_when_it_fits(tmp_path: Path) -> None:
-    packaged = tmp_path / "packaged"
-    (packaged / "sweep").mkdir(parents=True)
-    (packaged / "sweep" / "kernel-1.py311.nbi").write_bytes(b"index")
-    (packaged / "sweep" / "kernel-1.py311.1.nbc").write_bytes(b"code")
-    manifest = {**jit.expected_manifest(), "numba": "0.0.1"}  # another numba's
-    (packaged / jit.MANIFEST).write_text(json.dumps(manifest))
-    root = tmp_path / "user"
-    assert not jit.adopt_packaged(root, packaged)
-    assert not root.exists()
-
-    (packaged / jit.MANIFEST).write_text(json.dumps(jit.expected_manifest()))
-    assert jit.adopt_packaged(root, packaged)
-    assert (root / "sweep" / "kernel-1.py311.1.nbc").read_bytes() == b"code"
-    assert jit.is_complete(root)
-    # Complete already: left alone.
-    (root / "sweep" / "kernel-1.py311.1.nbc").write_bytes(b"mine")
-    assert not jit.adopt_packaged(root, packaged)
-    assert (root / "sweep" / "kernel-1.py311.1.nbc").read_bytes() == b"mine"
 
 
 def test_a_manifest_of_other_sources_is_not_complete(tmp_path: Path) -> None:
@@ -96,7 +80,7 @@ def test_a_cold_synth_says_it_compiles_once_and_a_bad_design_is_told_first(
     # Every kernel is in the cache but the mark of a complete one: the "compile" loads them.
     cache = _complete_cache(tmp_path)
     (cache / jit.MANIFEST).unlink()
-    env = {**os.environ, "LINKWRIGHT_KERNEL_CACHE": str(cache)}
+    env = {**os.environ, "LINKWRIGHT_KERNELS": "jit", "LINKWRIGHT_KERNEL_CACHE": str(cache)}
     linkwright = [sys.executable, "-m", "linkwright"]
     bad = tmp_path / "bad.json"
     bad.write_text('{"format": "linkwright/design@1"}')
