@@ -1,6 +1,7 @@
 """The studio's jobs as the server sees them: one running at a time in the worker, each
 with the log of its events for the page's event stream (replayed from the start, so a
-page that connects late misses nothing)."""
+page that connects late misses nothing). A live job (the page's quick synthesis while a
+pose or a region is dragged) replaces the live job running before it."""
 
 from __future__ import annotations
 
@@ -11,11 +12,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from linkwright.studio.worker import Message, Worker, log
+from linkwright.studio.worker import FINAL, SOFT_CANCEL, Message, Worker, log
 from linkwright.synthesis.fileio import finite_json
 
-FINAL = ("done", "failed", "cancelled")
 _KEEPALIVE_S = 15.0
+# How long a job cancelled in place (`worker.SOFT_CANCEL`) may take to stop before its
+# worker is killed: its reports come a few hundredths of a second apart, and a kill costs
+# the next job the worker's warm-up (a second or two).
+SOFT_CANCEL_S = 2.0
 
 
 class BusyError(Exception):
@@ -26,6 +30,8 @@ class BusyError(Exception):
 class Job:
     id: str
     kind: str
+    request: dict[str, Any] = field(default_factory=dict, repr=False)  # as checked
+    live: bool = False  # a live job: the next live job replaces it
     state: str = "running"  # running, done, failed, cancelled
     events: list[tuple[str, dict[str, Any]]] = field(default_factory=list)
     changed: asyncio.Event = field(default_factory=asyncio.Event)
@@ -40,7 +46,12 @@ class Job:
         self.changed = asyncio.Event()
 
     def status(self) -> dict[str, Any]:
-        out: dict[str, Any] = {"job": self.id, "kind": self.kind, "state": self.state}
+        out: dict[str, Any] = {
+            "job": self.id,
+            "kind": self.kind,
+            "live": self.live,
+            "state": self.state,
+        }
         progress = [d for e, d in self.events if e == "progress"]
         out["progress"] = progress[-1] if progress else None
         for event, data in self.events:
@@ -82,6 +93,7 @@ class Board:
         self.ready = False  # the worker has loaded the kernels
         self.compiling: str | None = None  # what the worker is compiling, said once
         self._stopped = False  # for good: the studio is stopping
+        self._watchdogs: set[asyncio.Task[None]] = set()
 
     def start(self) -> None:
         self._loop = asyncio.get_running_loop()
@@ -119,16 +131,20 @@ class Board:
         if job.state != "running" and self.running is job:
             self.running = None
 
-    async def submit(self, kind: str, request: dict[str, Any]) -> Job:
+    async def submit(self, kind: str, request: dict[str, Any], live: bool = False) -> Job:
+        """Start a job; a ``live`` one cancels a live job that runs (any other job that
+        runs is a `BusyError`)."""
         if self._stopped:
             raise BusyError("the studio is stopping")
+        if self.running is not None and live and self.running.live:
+            await self.cancel(self.running)
         if self.running is not None:
             raise BusyError(
                 f"job {self.running.id} ({self.running.kind}) is running: wait for it or "
                 "cancel it first; the studio runs one job at a time"
             )
         assert self._worker is not None
-        job = Job(f"j{next(self._ids)}", kind)
+        job = Job(f"j{next(self._ids)}", kind, request, live)
         self.jobs[job.id] = job
         self.running = job
         # A big design could fill the pipe while the worker warms up: off the event loop.
@@ -136,11 +152,34 @@ class Board:
         return job
 
     async def cancel(self, job: Job) -> None:
+        """End ``job`` now as far as its clients see: a synth stops in place in the warm
+        worker (killed after `SOFT_CANCEL_S` if it has not), anything else is killed."""
         if job.state != "running":
             return
         job.add("cancelled", {})
         self.running = None
+        worker = self._worker
+        if job.kind in SOFT_CANCEL and worker is not None and worker.process.is_alive():
+            worker.cancel(job.id)
+            watchdog = asyncio.get_running_loop().create_task(self._stop_or_kill(job, worker))
+            self._watchdogs.add(watchdog)
+            watchdog.add_done_callback(self._watchdogs.discard)
+        else:
+            await asyncio.to_thread(self._restart)
+
+    async def _stop_or_kill(self, job: Job, worker: Worker) -> None:
+        """Kill ``worker`` if it still runs ``job`` after `SOFT_CANCEL_S`, and send the job
+        that waited behind it to the fresh worker."""
+        await asyncio.sleep(SOFT_CANCEL_S)
+        if self._stopped or self._worker is not worker or not worker.holds(job.id):
+            return
+        log(f"job {job.id} did not stop within {SOFT_CANCEL_S:g} s of its cancel")
         await asyncio.to_thread(self._restart)
+        waiting = self.running
+        if waiting is not None and self._worker is not None:
+            await asyncio.to_thread(
+                self._worker.submit, waiting.id, waiting.kind, waiting.request, self.workspace
+            )
 
     def _restart(self) -> None:
         self.ready = False

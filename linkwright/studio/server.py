@@ -39,10 +39,16 @@ MAX_BODY_BYTES = 8 * 1024 * 1024
 _DRAIN_BYTES = 64 * 1024 * 1024
 # The page's budget for a first answer: on garbage-truck, under a second once warm.
 FIRST_ANSWER = {"samples": 4000, "iterations": 10}
+# The live loop's quick run, while a pose or a region is dragged: chosen so that each
+# bundled one-body example shows a new candidate within 1.5 s of the mouse's release on
+# two busy cores (benchmarks/studio.py --live, benchmarks/RESULTS.md). One candidate: the
+# three more cost as much again as the search (picked apart and written), and the first
+# answer's budget with one candidate missed the target at a load of 6.
+LIVE_BUDGET = {"samples": 2000, "iterations": 5, "candidates": 1}
 MAX_CANDIDATES = 8
 # What a path job may ask for: the CLI's own bounds, with a studio's patience.
 MAX_PATH_SECONDS = 600.0
-_RUN = re.compile(r"(run|path)-\d{1,9}|opened")
+_RUN = re.compile(r"(run|live|path)-\d{1,9}|opened")
 OPENED_RUN = "opened"  # the run that is the folder named on the command line
 
 Handler = Callable[[Request], Awaitable[Response]]
@@ -171,6 +177,7 @@ def create_app(workspace: Path, opened: Path | None = None, *, token: str) -> St
                 ),
                 "defaults": {"weights": asdict(Weights()), "search": asdict(SearchSettings())},
                 "first_answer": FIRST_ANSWER,
+                "live": LIVE_BUDGET,
                 # False while the worker loads the compiled kernels (a second or two): a job
                 # sent meanwhile waits for it. worker_compiling says what it compiles, when
                 # an install did not (once: about a minute and a half).
@@ -246,7 +253,7 @@ def create_app(workspace: Path, opened: Path | None = None, *, token: str) -> St
             )
         checked = _CHECKS[kind](data, workspace)
         try:
-            job = await board.submit(kind, checked)
+            job = await board.submit(kind, checked, live=bool(checked.get("live")))
         except BusyError as exc:
             raise RequestError(409, str(exc), "jobs") from None
         return JSONResponse({"job": job.id, "kind": kind}, status_code=202)
@@ -334,6 +341,8 @@ def _check_synth(data: dict[str, Any], workspace: Path) -> dict[str, Any]:
         "iterations": _number(data, "iterations", 0, MAX_ITERATIONS, integer=True),
         "seed": _number(data, "seed", 0, MAX_SEED, integer=True),
         "candidates": _number(data, "candidates", 1, MAX_CANDIDATES, integer=True) or 4,
+        # A live job replaces the live job running before it, and is written as live-N.
+        "live": data.get("live") is not None and _field(data, "live", bool),
     }
 
 

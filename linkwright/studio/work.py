@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import shutil
 import threading
 import time
 from collections.abc import Callable
@@ -35,6 +36,11 @@ POSE_TOLERANCE_DEG = 0.5
 # Four-bar path frames the page animates, and points of the drawn coupler curve.
 PATH_FRAMES = 72
 COUPLER_POINTS = 360
+# Live runs (live-N) the workspace keeps: the newest few, for the page that still shows
+# one, and any whose candidate was verified, fabricated or reported. A drag writes one a
+# second or so; the rest are deleted as each new one is written.
+LIVE_KEEP = 3
+_WORKED_ON = ("verify.json", "fabrication.json", "report.html")
 
 
 def file_url(workspace: Path, path: Path) -> str:
@@ -75,7 +81,8 @@ def check_for_synth(design: Design) -> None:
 
 def synth(request: dict[str, Any], workspace: Path, emit: Emit) -> dict[str, Any]:
     """``synth`` with its best ``candidates``, each in a folder ``run-N/cI`` of its own
-    (``c0`` the winner), as ``linkwright synth`` would write it."""
+    (``c0`` the winner), as ``linkwright synth`` would write it; ``live-N`` for a live
+    request (`LIVE_KEEP`)."""
     from linkwright.synthesis.stage import write_synth
     from linkwright.synthesis.synth.run import synthesize
 
@@ -98,13 +105,20 @@ def synth(request: dict[str, Any], workspace: Path, emit: Emit) -> dict[str, Any
     except NoSolutionError as exc:
         # The advice names the command line's flag; on the page it is the Samples field.
         raise NoSolutionError(str(exc).replace("(--samples)", "(the Samples field)")) from None
-    run = new_run(workspace, "run")
-    progress("writing", 1.0)
+    live = bool(request.get("live"))
+    run = new_run(workspace, "live" if live else "run")
     candidates = []
-    for i in range(len(result.candidates)):
-        folder = run / f"c{i}"
-        write_synth(design, result.for_candidate(i), folder, design.search.step_deg)
-        candidates.append(candidate_view(workspace, folder, design, i))
+    try:
+        for i in range(len(result.candidates)):
+            progress("writing", (i + 1) / len(result.candidates))  # a cancel stops here too
+            folder = run / f"c{i}"
+            write_synth(design, result.for_candidate(i), folder, design.search.step_deg)
+            candidates.append(candidate_view(workspace, folder, design, i))
+    except BaseException:
+        shutil.rmtree(run, ignore_errors=True)  # no half-written run is left
+        raise
+    if live:
+        prune_live_runs(workspace)
     return {
         "run": run.name,
         "design": design.to_json(),
@@ -113,6 +127,15 @@ def synth(request: dict[str, Any], workspace: Path, emit: Emit) -> dict[str, Any
         "candidates": candidates,
         "seconds": time.perf_counter() - start,
     }
+
+
+def prune_live_runs(workspace: Path) -> None:
+    """Delete the live runs older than the newest `LIVE_KEEP` that nobody worked on."""
+    runs = [p for p in workspace.glob("live-*") if p.name[5:].isdigit() and p.is_dir()]
+    runs.sort(key=lambda p: int(p.name[5:]))
+    for run in runs[:-LIVE_KEEP]:
+        if not any(any(run.glob(f"c*/{name}")) for name in _WORKED_ON):
+            shutil.rmtree(run, ignore_errors=True)
 
 
 def _searched(design: Design, request: dict[str, Any]) -> Design:

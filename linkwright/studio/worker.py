@@ -1,11 +1,14 @@
 """The studio's worker: one warm process that runs the jobs, one at a time, so that no
-synthesis ever runs in the server's event loop and a cancel is a kill.
+synthesis ever runs in the server's event loop and a cancel always stops the work.
 
 The process is spawned (not forked from a server with threads), loads the compiled
-kernels before its first job (`work.warm_up`), and leads a process group of its own: a
-cancel kills the group, path synthesis's portfolio processes with it, and a fresh worker
-starts warming at once. Messages go over two one-way pipes, each with one writer, so a
-killed worker can leave no lock held: the reader sees the pipe close.
+kernels before its first job (`work.warm_up`), and leads a process group of its own. A
+synth job is cancelled in place: its next progress report raises (`Worker.cancel`), and
+the warm worker takes the next job at once, as the live loop needs. Any other job, or a
+synth that does not stop soon enough, is killed with its group (path synthesis's
+portfolio processes with it), and a fresh worker starts warming at once. Messages go over
+two one-way pipes, each with one writer, so a killed worker can leave no lock held: the
+reader sees the pipe close.
 """
 
 from __future__ import annotations
@@ -21,16 +24,27 @@ from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
 
-# (job id, event, data): event is "progress", "done", "failed"; ("", "compiling", {"notice":
-# text}) before a compile of the kernels (once after an install, if it did not compile
-# them), ("", "ready", {}) once warm.
+# (job id, event, data): event is "progress", "done", "failed", "cancelled"; ("",
+# "compiling", {"notice": text}) before a compile of the kernels (once after an install, if
+# it did not compile them), ("", "ready", {}) once warm.
 Message = tuple[str, str, dict[str, Any]]
+FINAL = ("done", "failed", "cancelled")
+# The jobs that stop in place when cancelled: synthesis reports progress every block of
+# samples and every filter iteration (a few hundredths of a second apart), and its
+# callbacks run in the worker's main thread. Path synthesis's come from a clock thread.
+SOFT_CANCEL = frozenset({"synth"})
 _PARENT_CHECK_S = 1.0
 
 
-def _serve(requests: Connection, events: Connection, parent: int) -> None:
+class _Cancelled(BaseException):
+    """Raised in a job's progress report once the job is cancelled: a BaseException, as
+    KeyboardInterrupt is, so that no ``except Exception`` on the way swallows it."""
+
+
+def _serve(requests: Connection, events: Connection, parent: int, cancelled: Any) -> None:
     """The worker process: warm up, then run each job it is sent until the pipe closes
-    or the server is gone."""
+    or the server is gone. ``cancelled`` (shared memory) holds the serial number of the
+    last job cancelled: that job, and every one before it, stops at its next report."""
     os.setsid()  # a process group of its own: Ctrl-C in the terminal reaches the server only
     from linkwright.studio import work
     from linkwright.synthesis.errors import LinkwrightError
@@ -58,15 +72,25 @@ def _serve(requests: Connection, events: Connection, parent: int) -> None:
                 return  # the server died without stopping us
             continue
         try:
-            job, kind, request, workspace = requests.recv()
+            job, serial, kind, request, workspace = requests.recv()
         except EOFError:
             return
+        if serial <= cancelled.value:
+            send((job, "cancelled", {}))  # cancelled while it waited in the pipe
+            continue
 
-        def emit(event: str, data: dict[str, Any], job: str = job) -> None:
+        def emit(
+            event: str, data: dict[str, Any], job: str = job, serial: int = serial, kind: str = kind
+        ) -> None:
+            if event == "progress" and kind in SOFT_CANCEL and serial <= cancelled.value:
+                raise _Cancelled
             send((job, event, data))
 
         try:
             result = work.JOBS[kind](request, Path(workspace), emit)
+        except _Cancelled:
+            send((job, "cancelled", {}))
+            continue
         except LinkwrightError as exc:
             emit("failed", {"message": str(exc), "status": exc.exit_status})
         except Exception as exc:
@@ -96,9 +120,12 @@ class Worker:
         self._on_message = on_message
         requests_in, self._requests = ctx.Pipe(duplex=False)
         self._events, events_out = ctx.Pipe(duplex=False)
+        # One writer (this process), one reader: an aligned 64-bit store needs no lock.
+        self._cancelled = ctx.RawValue("q", 0)
+        self._serials: dict[str, int] = {}
         self.process = ctx.Process(
             target=_serve,
-            args=(requests_in, events_out, os.getpid()),
+            args=(requests_in, events_out, os.getpid(), self._cancelled),
             name="linkwright-studio-worker",
             # Not daemonic: path synthesis starts processes of its own, which a daemonic
             # process may not. `kill` stops it; a worker whose server died stops itself.
@@ -106,15 +133,32 @@ class Worker:
         self.process.start()
         requests_in.close()
         events_out.close()
-        self.job: str | None = None  # the job it runs
+        # The jobs sent and not yet ended, in order: a cancelled synth may still be
+        # finishing its report when the next job is sent behind it.
+        self.pending: list[str] = []
+        self._lock = threading.Lock()
         self._stopping = False
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
 
     def submit(self, job: str, kind: str, request: dict[str, Any], workspace: Path) -> None:
         """Send a job (blocks while the pipe is full: call it off the event loop)."""
-        self.job = job
-        self._requests.send((job, kind, request, str(workspace)))
+        with self._lock:
+            serial = self._serials[job] = len(self._serials) + 1
+            self.pending.append(job)
+        self._requests.send((job, serial, kind, request, str(workspace)))
+
+    def cancel(self, job: str) -> None:
+        """Stop ``job`` (and any job sent before it) at its next progress report; a job
+        of a kind not in `SOFT_CANCEL` goes on until `kill`."""
+        serial = self._serials.get(job)
+        if serial is not None and serial > self._cancelled.value:
+            self._cancelled.value = serial
+
+    def holds(self, job: str) -> bool:
+        """Whether ``job`` was sent and has not ended."""
+        with self._lock:
+            return job in self.pending
 
     def _read(self) -> None:
         while True:
@@ -122,12 +166,16 @@ class Worker:
                 message: Message = self._events.recv()
             except (EOFError, OSError):
                 break
-            if message[1] in ("done", "failed"):
-                self.job = None
+            if message[1] in FINAL:
+                with self._lock:
+                    if message[0] in self.pending:
+                        self.pending.remove(message[0])
             self._on_message(message)
-        if not self._stopping and self.job is not None:
+        with self._lock:
+            last = self.pending[-1] if self.pending else None
+        if not self._stopping and last is not None:
             self.process.join(timeout=1.0)
-            self._on_message((self.job, "died", {"exitcode": self.process.exitcode}))
+            self._on_message((last, "died", {"exitcode": self.process.exitcode}))
 
     def kill(self) -> None:
         """Stop the worker and everything it started, now."""

@@ -717,7 +717,8 @@ def test_an_edit_after_synthesis_marks_the_results_out_of_date_and_undo_makes_th
 
     # The issue's steps: Edit poses, pose 2 y = 90 (it was 76).
     page.click(tid("item-moving_bodies[0]"))
-    page.click(tid("edit-poses"))
+    # Live (one body): the pose handles and inputs stay on the candidate, no Edit poses.
+    expect(page.locator(tid("edit-poses"))).to_have_count(0)
     set_pose(page, 1, "y", 90)
     assert studio_value(page, "design.moving_bodies[0].poses[1].y") == 90
     expect_fresh(page, False)
@@ -829,6 +830,127 @@ def test_a_region_around_the_answer_gives_no_warning(page: Page, studio: Studio)
     assert candidate["outside_regions"]["joint"] is None, candidate["outside_regions"]
     expect(page.locator(tid("candidate-0"))).to_be_visible()
     expect(page.locator(tid("candidate-0-outside"))).to_have_count(0)
+
+
+# Live synthesis: the candidate follows a drag ---------------------------------------------------
+
+
+def wait_for_live_answer(page: Page) -> dict[str, Any]:
+    """The live run's answer to the design as it is now: the synth result shown."""
+    page.wait_for_function(
+        "() => { const s = window.studio, l = s.live; return l.shown !== null"
+        " && l.shown > l.released && !s.stale && s.candidate !== null; }",
+        timeout=JOB_TIMEOUT_MS,
+    )
+    synth: dict[str, Any] = studio_value(page, "synth")
+    return synth
+
+
+def test_live_dragging_a_pose_handle_resynthesizes_and_cancels_the_run_before(
+    page: Page, studio: Studio
+) -> None:
+    open_truck(page, studio)
+    # One moving body: Live is on, and says it is a quick run.
+    expect(page.locator(tid("live"))).to_be_checked()
+    budget = studio_value(page, "session.live")
+    expect(page.locator(tid("live-budget"))).to_contain_text(
+        f"quick run ({budget['samples']:,} samples, {budget['iterations']} iterations)"
+    )
+    page.click(tid("item-moving_bodies[0]"))
+    pose = studio_value(page, "design.moving_bodies[0].poses[1]")
+
+    # A live job of a big budget runs (as if from an earlier drag): the drag's own replace it.
+    big = {"kind": "synth", "live": True, "design": studio_value(page, "design"),
+           "samples": 2_000_000}  # fmt: skip
+    status, answer = studio.call("POST", "/api/jobs", big)
+    assert status == 202
+    handle = page.evaluate("window.studio.poseHandles(0, 1)")["position"]
+    target = to_client(page, pose["x"] + 6, pose["y"] - 4)
+    # Resting halfway for longer than the debounce: a quick run starts mid-drag.
+    start = (handle["x"], handle["y"])
+    middle = ((start[0] + target[0]) / 2, (start[1] + target[1]) / 2)
+    page.mouse.move(*start)
+    page.mouse.down()
+    page.mouse.move(*middle, steps=6)
+    page.wait_for_function("window.studio.job && window.studio.job.live", timeout=10_000)
+    mid_drag = studio_value(page, "job.id")
+    page.mouse.move(*target, steps=6)
+    page.mouse.up()
+    synth = wait_for_live_answer(page)
+
+    dragged = studio_value(page, "design.moving_bodies[0].poses[1]")
+    assert (dragged["x"], dragged["y"]) == (pose["x"] + 6, pose["y"] - 4)
+    assert synth["live"] and re.fullmatch(r"live-\d+", synth["run"])
+    # The answer is for the design as released: its pose is the dragged one.
+    assert synth["design"]["moving_bodies"][0]["poses"][1] == dragged
+    assert len(synth["candidates"]) == budget["candidates"]
+    final = studio_value(page, "job.id")
+    assert final != mid_drag
+    # Each request cancelled the one before: the big job, then the mid-drag one (unless
+    # it was done before the release came).
+    for job in (answer["job"], mid_drag):
+        status, state = studio.call("GET", f"/api/jobs/{job}")
+        assert state["state"] in (("cancelled",) if job == answer["job"] else ("cancelled", "done"))
+    expect(page.locator(tid("quick-note"))).to_contain_text("quick run")
+    expect(page.locator(tid("quick-note"))).to_contain_text("Synthesize runs the full budget")
+    expect_fresh(page, True)
+    assert studio_value(page, "playing") is True
+    assert_animates(page)
+
+    # The pose handles stay on the candidate: a second drag, straight, follows too.
+    handle = page.evaluate("window.studio.poseHandles(0, 1)")["position"]
+    drag(page, (handle["x"], handle["y"]), to_client(page, dragged["x"] - 6, dragged["y"] + 4))
+    synth = wait_for_live_answer(page)
+    assert synth["design"]["moving_bodies"][0]["poses"][1] == pose
+
+    # A full-budget run is one click away, while a live one runs too.
+    set_budget(page)
+    candidate = synthesize(page)
+    assert studio_value(page, "job.live") is False
+    assert not studio_value(page, "synth").get("live")
+    expect(page.locator(tid("quick-note"))).to_be_hidden()
+    assert candidate["index"] == 0
+
+
+def test_live_dragging_a_region_corner_resynthesizes_and_live_off_only_marks_stale(
+    page: Page, studio: Studio
+) -> None:
+    open_truck(page, studio)
+    page.click(tid("item-moving_bodies[0].linkage_region"))
+    region = studio_value(page, "design.moving_bodies[0].linkage_region")
+    corner = max(region, key=lambda p: p[0] + p[1])  # the upper right
+    index = region.index(corner)
+    drag(page, to_client(page, *corner), to_client(page, corner[0] + 10, corner[1] + 10))
+    synth = wait_for_live_answer(page)
+    moved = synth["design"]["moving_bodies"][0]["linkage_region"][index]
+    assert moved == [corner[0] + 10, corner[1] + 10]
+
+    # Live off: a drag only marks the results out of date.
+    page.click(tid("live"))
+    expect(page.locator(tid("live"))).not_to_be_checked()
+    job = studio_value(page, "job.id")
+    drag(page, to_client(page, *moved), to_client(page, *corner))
+    page.wait_for_timeout(800)  # past the debounce: no job
+    assert studio_value(page, "job.id") == job
+    expect_fresh(page, False)
+    # And the candidate hides the pose handles again, until Edit poses.
+    page.click(tid("item-moving_bodies[0]"))
+    expect(page.locator(tid("edit-poses"))).to_be_visible()
+    # On again, a typed value is an edit like any: marked, not re-synthesized.
+    page.click(tid("live"))
+    page.click(tid("item-moving_bodies[0]"))
+    set_pose(page, 1, "y", 80)
+    page.wait_for_timeout(800)
+    assert studio_value(page, "job.id") == job
+    expect_fresh(page, False)
+
+
+def test_live_is_off_by_default_for_more_than_one_body(page: Page, studio: Studio) -> None:
+    open_studio(page, studio)
+    page.select_option(tid("example"), "wall-bed")
+    page.wait_for_function("window.studio.design.name === 'wall-bed'")
+    expect(page.locator(tid("live"))).not_to_be_checked()
+    assert studio_value(page, "live.on") is False
 
 
 # Fit and finish ----------------------------------------------------------------------------------

@@ -1,7 +1,8 @@
 """The studio's server over real HTTP (`linkwright studio` in a subprocess): its answers
 cross-checked against the commands and readers it wraps, its bad-request answers, its
-session token, one job at a time, a cancel that kills the worker, and a clean Ctrl-C
-within 2 s whatever its clients hold open."""
+session token, one job at a time, a cancel that stops a synthesis in the warm worker and
+kills it for anything else, live jobs that replace each other, and a clean Ctrl-C within 2 s
+whatever its clients hold open."""
 
 from __future__ import annotations
 
@@ -415,29 +416,90 @@ def test_progress_reports_samples_rejections_and_the_filter(studio: Studio) -> N
     assert list(studio.events(answer["job"])) == events
 
 
-def test_one_job_at_a_time_and_a_cancel_kills_the_worker(studio: Studio) -> None:
-    wall_bed = json.loads((EXAMPLES / "wall-bed" / "design.json").read_text())
-    status, answer = studio.call(
-        "POST", "/api/jobs", {"kind": "synth", "design": wall_bed, "samples": 2_000_000}
-    )
-    assert status == 202
-    job = answer["job"]
-    for event, _ in studio.events(job):
+def _running(studio: Studio, body: dict[str, object]) -> str:
+    """Start a job and wait for its first progress report; its id."""
+    status, answer = studio.call("POST", "/api/jobs", body)
+    assert status == 202, answer
+    for event, _ in studio.events(answer["job"]):
         if event == "progress":
-            break
+            return str(answer["job"])
+    raise AssertionError(f"job {answer['job']} ended before its first progress report")
+
+
+def _cancel(studio: Studio, job: str) -> None:
+    status, answer = studio.call("POST", f"/api/jobs/{job}/cancel")
+    assert (status, answer["state"]) == (200, "cancelled")
+    assert [e for e, _ in studio.events(job)][-1] == "cancelled"
+
+
+def test_one_job_at_a_time_and_a_cancelled_synth_stops_in_the_warm_worker(studio: Studio) -> None:
+    wall_bed = json.loads((EXAMPLES / "wall-bed" / "design.json").read_text())
+    job = _running(studio, {"kind": "synth", "design": wall_bed, "samples": 2_000_000})
     status, busy = studio.call("POST", "/api/jobs", {"kind": "synth", "design": TRUCK, **QUICK})
     assert status == 409
     assert job in busy["error"]["message"]
     before = _workers(studio)
     assert len(before) == 1
-    status, answer = studio.call("POST", f"/api/jobs/{job}/cancel")
-    assert (status, answer["state"]) == (200, "cancelled")
-    assert [e for e, _ in studio.events(job)][-1] == "cancelled"
-    time.sleep(0.5)
-    after = _workers(studio)
-    assert before.isdisjoint(after)  # killed, and a fresh one started
+    _cancel(studio, job)
+    # The next job runs at once in the same worker: it stopped at its next report.
+    started = time.monotonic()
     event, data = studio.run({"kind": "synth", "design": TRUCK, **QUICK})
     assert event == "done", data
+    assert _workers(studio) == before
+    # 2,000,000 samples of wall-bed take minutes: the cancelled job did not run on first.
+    assert time.monotonic() - started < 60
+
+
+def test_a_cancelled_path_job_kills_the_worker(studio: Studio) -> None:
+    curve = json.loads((EXAMPLES / "curves" / "kidney.json").read_text())
+    job = _running(studio, {"kind": "path", "curve": curve, "time_limit_s": 300})
+    before = _workers(studio)
+    _cancel(studio, job)
+    time.sleep(0.5)
+    assert before.isdisjoint(_workers(studio))  # killed, and a fresh one started
+    event, data = studio.run({"kind": "synth", "design": TRUCK, **QUICK})
+    assert event == "done", data
+
+
+LIVE = {"kind": "synth", "live": True, "design": TRUCK, "candidates": 1}
+
+
+def test_a_live_job_replaces_the_live_job_before_it_and_no_other(studio: Studio) -> None:
+    first = _running(studio, {**LIVE, "samples": 2_000_000})
+    status, second = studio.call("POST", "/api/jobs", {**LIVE, "samples": 1000, "iterations": 2})
+    assert status == 202
+    assert [e for e, _ in studio.events(first)][-1] == "cancelled"
+    events = list(studio.events(second["job"]))
+    assert events[-1][0] == "done", events[-1]
+    result = events[-1][1]["result"]
+    assert re.fullmatch(r"live-\d+", result["run"])
+    assert len(result["candidates"]) == 1
+    status, job = studio.call("GET", f"/api/jobs/{second['job']}")
+    assert job["live"] is True
+    # Its candidate is one verify takes, as any run's.
+    event, data = studio.run({"kind": "report", "run": result["run"], "candidate": 0})
+    assert event == "done", data
+
+    # A job that is not live is not replaced: the live one is refused as any other.
+    full = _running(studio, {"kind": "synth", "design": TRUCK, "samples": 2_000_000})
+    status, refused = studio.call("POST", "/api/jobs", {**LIVE, "samples": 1000})
+    assert status == 409 and full in refused["error"]["message"]
+    _cancel(studio, full)
+
+
+def test_the_workspace_keeps_the_newest_live_runs_and_those_worked_on(studio: Studio) -> None:
+    from linkwright.studio.work import LIVE_KEEP
+
+    runs = []
+    for seed in range(LIVE_KEEP + 2):
+        event, data = studio.run({**LIVE, "samples": 1000, "iterations": 1, "seed": seed})
+        assert event == "done", data
+        runs.append(data["result"]["run"])
+        if seed == 0:  # worked on: its report was written
+            event, _ = studio.run({"kind": "report", "run": runs[0], "candidate": 0})
+            assert event == "done"
+    kept = [r for r in runs if (studio.workspace / r).is_dir()]
+    assert kept == [runs[0], *runs[-LIVE_KEEP:]]
 
 
 def test_no_linkage_is_an_answer_with_its_reason(studio: Studio) -> None:

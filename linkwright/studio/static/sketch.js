@@ -67,7 +67,7 @@ export class Sketch {
     const sel = this.app.selection;
     const k = this.selectedBodyIndex();
 
-    if (k !== null && !this.app.animating()) {
+    if (k !== null && this.app.handlesShown()) {
       const b = d.moving_bodies[k];
       const poses = b.poses || [];
       for (let i = poses.length - 1; i >= 0; i--) {
@@ -172,9 +172,9 @@ export class Sketch {
     }
     const item = hit.kind === "item" || hit.kind === "vertex" ? hit.item : `moving_bodies[${hit.body}]`;
     app.select(item, hit.pose ?? 0);
-    if (app.animating() && hit.kind === "item" && itemKind(item).type === "moving") {
-      // While a candidate animates, a click on a body selects it; editing its poses
-      // waits until the sketch is shown again.
+    if (!app.handlesShown() && hit.kind === "item" && itemKind(item).type === "moving") {
+      // While a candidate animates (and Live is off), a click on a body selects it;
+      // editing its poses waits until the sketch is shown again.
       return;
     }
     const d = app.design;
@@ -253,7 +253,14 @@ export class Sketch {
         drag.poly.map((p) => [round(num(p[0]) + sx, 6), round(num(p[1]) + sy, 6)]),
       );
     }
-    app.dragging();
+    app.dragging(this.reshapesMotion(drag));
+  }
+
+  /** Whether a drag moves what the live loop re-synthesizes for: a key pose (its handles,
+   * or the body dragged at a pose) or a linkage region (a corner, or the whole region). */
+  reshapesMotion(drag) {
+    const type = itemKind(drag.item).type;
+    return type === "region" || (type === "moving" && drag.hit.kind !== "vertex");
   }
 
   up() {
@@ -279,7 +286,10 @@ export class Sketch {
     if (this.drag) {
       const drag = this.drag;
       this.drag = null;
-      if (drag.moved) this.app.commitFrom(drag.before);
+      if (drag.moved) {
+        this.app.commitFrom(drag.before);
+        this.app.released(this.reshapesMotion(drag));
+      }
     }
   }
 
@@ -494,7 +504,8 @@ export class Sketch {
       if (old) ctx.globalAlpha = 0.4;
       drawLinkage(ctx, view, candidate.linkage, motion, frame, bodies);
       ctx.restore();
-      if (old) tag(ctx, "linkage out of date: the design has changed", view.width / 2, 18, "#b35c00");
+      if (old && app.liveCatchingUp()) tag(ctx, "Live: a quick run for the design as it is now…", view.width / 2, 18, "#1971c2");
+      else if (old) tag(ctx, "linkage out of date: the design has changed", view.width / 2, 18, "#b35c00");
     }
 
     // Selection: outline and vertex handles.
@@ -518,7 +529,7 @@ export class Sketch {
       const poses = Array.isArray(b.poses) ? b.poses : [];
       const c = bodyColor(k);
       const bodyErr = isErr(`moving_bodies[${k}]`);
-      if (animating) {
+      if (animating && !(app.handlesShown() && selectedBody === k)) {
         poses.forEach((pose, i) => {
           if (!poseOk(pose)) return;
           const [sx, sy] = view.toScreen([num(pose.x), num(pose.y)]);

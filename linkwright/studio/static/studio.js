@@ -26,11 +26,13 @@
  *   synthesize  mechanism, weights, weight-<name> (number), weight-<name>-slider,
  *               preset-accuracy, preset-smooth, preset-size, preset-defaults,
  *               samples, iterations, seed, params-error, synthesize, cancel,
+ *               live (checkbox), live-budget,
  *               progress, progress-bar, progress-stage, progress-elapsed,
  *               progress-stats, progress-samples, progress-iteration, progress-cost,
  *               progress-removed,
  *               job-status (the last job's outcome; class ok | no | bad | cancelled)
- *   results     results (data-stale "true" | "false"), run-name, synth-summary,
+ *   results     results (data-stale "true" | "false"), run-name, quick-note (a live
+ *               run's), synth-summary,
  *               stale (the out-of-date note), synth-stale, build-stale, candidates,
  *               candidate-<i> (card), candidate-<i>-outside (its region warning),
  *               play, scrub, crank-angle, show-result, pose-errors (table), off (list)
@@ -53,8 +55,11 @@
  *   stale       whether the design drawn differs from that one (the results are out of
  *               date: marked, faded, Verify and Fabricate off)
  *   outputs     {verify, fabricate, report} of the selected candidate
- *   job         {id, kind, state, progress (its progress fields so far)} of the last job,
- *               or null
+ *   job         {id, kind, live, state, progress (its progress fields so far)} of the
+ *               last job, or null
+ *   live        {on, budget: {samples, iterations, candidates}, released, shown, run}:
+ *               whether Live is on, its quick budget, and the performance.now() [ms] of
+ *               the last live drag's release and of its candidate's arrival on screen
  *   mode        "motion" | "path"
  *   selection   {item: field path | null, pose}
  *   error       {message, field, origin, where: {item, pose, key}} | null
@@ -89,6 +94,9 @@ const PRESETS = {
 };
 const MOTION_KINDS = new Set(["synth", "verify", "fabricate", "report"]);
 const STEPS_PER_S = 30;
+// The live loop: a quick run this long after the mouse last moved in a drag of a pose or a
+// region, and at once on its release; each cancels the one before (docs/studio-api.md).
+const LIVE_DEBOUNCE_MS = 150;
 
 function el(tag, attrs = {}, ...children) {
   const node = document.createElement(tag);
@@ -161,6 +169,13 @@ const app = {
   job: null,
   params: { mechanism: "auto", weights: { ...PAPER_WEIGHTS }, samples: 2000, iterations: 5, seed: 0, candidates: 4 },
   path: { result: null, frame: 0, phase: 0, playing: false, task: null },
+  // Live: null follows the design (on for one moving body), true or false as toggled.
+  live: null,
+  liveSent: null, // the fingerprint of the design the last live run was asked for
+  livePosting: false, // a live job's POST is on its way: the next one waits for it
+  liveAgain: false, // and is sent when it has answered
+  liveDeferred: false, // a job that is not live runs: the live run waits for its end
+  liveTimes: { released: null, shown: null, run: null }, // performance.now() ms
 
   // Used by the sketch --------------------------------------------------------------
   snapshot() {
@@ -181,9 +196,22 @@ const app = {
     this.redo = [];
     designChanged();
   },
-  dragging() {
+  dragging(reshapes) {
     sketch.render();
     renderSelection();
+    if (reshapes) scheduleLive(LIVE_DEBOUNCE_MS);
+  },
+  released(reshapes) {
+    if (!reshapes || !liveOn()) return;
+    app.liveTimes = { released: performance.now(), shown: null, run: null };
+    scheduleLive(0);
+  },
+  handlesShown() {
+    // Pose handles stay on a candidate in live mode: dragging them is what it is for.
+    return !this.animating() || liveOn();
+  },
+  liveCatchingUp() {
+    return liveOn() && (app.liveSent === fingerprint() || !!liveTimer) && stale();
   },
   select(item, pose = 0) {
     this.selection = { item, pose };
@@ -438,6 +466,7 @@ function status(text, mode = app.mode) {
 // Panels ---------------------------------------------------------------------------------
 
 function refresh() {
+  renderLive();
   renderDesignPanel();
   renderItems();
   renderSelection();
@@ -570,7 +599,7 @@ function renderSelection() {
   // A moving body and its key poses.
   const k = kind.body;
   const b = d.moving_bodies[k];
-  if (app.animating()) {
+  if (!app.handlesShown()) {
     host.append(
       el(
         "div",
@@ -740,7 +769,8 @@ function renderButtons() {
   $("delete").disabled = !app.selection.item;
   const running = !!(app.job && app.job.state === "running");
   const motionJob = running && MOTION_KINDS.has(app.job.kind);
-  $("synthesize").disabled = running;
+  // A live run gives way to a full one: Synthesize cancels it.
+  $("synthesize").disabled = running && !app.job.live;
   $("cancel").disabled = !motionJob;
   const old = stale();
   for (const id of ["verify", "fabricate", "report"]) $(id).disabled = running || !app.candidate || (old && id !== "report");
@@ -814,6 +844,8 @@ function loadDesign(raw, { keepResults = false } = {}) {
   const before = app.snapshot();
   app.design = forEditor(raw);
   app.selection = { item: null, pose: 0 };
+  app.live = null; // Live follows the new design's bodies until toggled
+  app.liveSent = null;
   if (!keepResults) clearResults();
   app.params.mechanism = ["auto", "multibar", "slider_crank"].includes(raw.mechanism) ? raw.mechanism : "auto";
   const weights = raw.weights && typeof raw.weights === "object" ? raw.weights : {};
@@ -980,27 +1012,106 @@ function readIntegers() {
   return !problems.length;
 }
 
+// The live loop --------------------------------------------------------------------------
+
+/** Whether Live is on: as toggled, or for a design of one moving body. */
+function liveOn() {
+  return app.live ?? app.design.moving_bodies.length === 1;
+}
+
+function liveBudget() {
+  const b = (app.session && app.session.live) || {};
+  return { samples: b.samples ?? 2000, iterations: b.iterations ?? 5, candidates: b.candidates ?? 4 };
+}
+
+let liveTimer = null;
+
+function scheduleLive(delay) {
+  if (!liveOn() || app.mode !== "motion") return;
+  clearTimeout(liveTimer);
+  liveTimer = setTimeout(() => {
+    liveTimer = null;
+    sendLive();
+  }, delay);
+}
+
+/**
+ * Ask for a quick run of the design as drawn, unless one was asked for it already. It
+ * replaces a live job that runs (the server cancels that one); a full Synthesize, a
+ * verify or a path run is left to finish, and the live run follows it.
+ */
+async function sendLive() {
+  if (!liveOn() || incomplete(app.design) || app.paramProblems.length || app.check.state === "bad") return;
+  const fp = fingerprint();
+  if (app.liveSent === fp) return;
+  if (app.livePosting) {
+    app.liveAgain = true;
+    return;
+  }
+  if (app.job && app.job.state === "running" && !app.job.live) {
+    app.liveDeferred = true;
+    return;
+  }
+  app.liveSent = fp;
+  app.livePosting = true;
+  const budget = liveBudget();
+  const body = { kind: "synth", live: true, design: withParams(app.design, true), ...budget, seed: app.params.seed };
+  try {
+    await startJob(body, { fingerprint: fp, live: true, budget }, { replace: true, quiet: true });
+  } finally {
+    app.livePosting = false;
+  }
+  if (app.liveAgain) {
+    app.liveAgain = false;
+    sendLive();
+  }
+}
+
+function renderLive() {
+  const b = liveBudget();
+  $("live").checked = liveOn();
+  $("live-budget").textContent = `a quick run (${fmtCount(b.samples)} samples, ${b.iterations} iterations) while a pose or a region is dragged`;
+}
+
 // Jobs ---------------------------------------------------------------------------------
 
-async function startJob(body, extra = {}) {
-  if (app.job && app.job.state === "running") {
-    notify(`job ${app.job.id} (${app.job.kind}) is still running`);
+/**
+ * Start a job and follow it. ``replace``: a live job may run (the server cancels it for
+ * this one); ``quiet``: a refusal is not shown (the live loop's: the design check says
+ * what is wrong with the design, and a job that is not live will be followed by it).
+ */
+async function startJob(body, extra = {}, { replace = false, quiet = false } = {}) {
+  const before = app.job;
+  if (before && before.state === "running" && !(replace && before.live)) {
+    notify(`job ${before.id} (${before.kind}) is still running`);
     return;
   }
   const kind = body.kind;
   const isPath = kind === "path";
   const statusBox = $(isPath ? "path-status" : "job-status");
-  statusBox.hidden = true;
-  clearError("job");
+  if (!quiet) {
+    statusBox.hidden = true;
+    clearError("job");
+  }
   let answer;
   try {
     answer = await post("/api/jobs", body);
   } catch (exc) {
+    if (quiet) {
+      app.liveSent = null;
+      if (exc instanceof ApiError && exc.status === 409) app.liveDeferred = true;
+      return;
+    }
     showError(exc, "job");
     statusBox.hidden = false;
     statusBox.className = "job-status bad";
     statusBox.textContent = exc.message;
     return;
+  }
+  if (before && before.state === "running" && before.live) {
+    // The server cancelled it for this one: its stream will say so, to nobody.
+    before.state = "cancelled";
+    before.follower?.close();
   }
   const job = { id: answer.job, kind, state: "running", started: performance.now(), progress: null, ...extra };
   app.job = job;
@@ -1011,7 +1122,7 @@ async function startJob(body, extra = {}) {
     progress: (p) => {
       // Each stage reports its own fields: keep the last known value of every one.
       job.progress = { ...(job.progress || {}), ...p };
-      showProgress(kind, job.progress);
+      if (job === app.job) showProgress(kind, job.progress);
     },
     done: (result) => finishJob(job, "done", result),
     failed: (f) => finishJob(job, "failed", f),
@@ -1082,8 +1193,9 @@ function showProgress(kind, p) {
   if (!synth) return;
   $("progress-samples").textContent =
     p.samples !== undefined ? `${fmtCount(p.samples)}${p.valid !== undefined ? ` · ${fmtCount(p.valid)} ok` : ""}` : "–";
-  $("progress-samples").title = `${fmtCount(p.samples)} of ${fmtCount(app.params.samples)} drawn; ${fmtCount(p.valid)} valid`;
-  $("progress-iteration").textContent = p.iteration !== undefined ? `${p.iteration} / ${app.params.iterations}` : "–";
+  const budget = (app.job && app.job.budget) || app.params; // a live run's is its own
+  $("progress-samples").title = `${fmtCount(p.samples)} of ${fmtCount(budget.samples)} drawn; ${fmtCount(p.valid)} valid`;
+  $("progress-iteration").textContent = p.iteration !== undefined ? `${p.iteration} / ${budget.iterations}` : "–";
   $("progress-cost").textContent = p.best_cost !== undefined && p.best_cost !== null ? fmtCost(p.best_cost) : "–";
   const removed = $("progress-removed");
   removed.replaceChildren();
@@ -1096,6 +1208,7 @@ function showProgress(kind, p) {
 
 function finishJob(job, outcome, data) {
   job.state = outcome === "done" ? "done" : outcome;
+  if (job !== app.job) return; // replaced by the live job after it
   const isPath = job.kind === "path";
   const statusBox = $(isPath ? "path-status" : "job-status");
   const elapsed = (performance.now() - job.started) / 1000;
@@ -1107,7 +1220,9 @@ function finishJob(job, outcome, data) {
     $(`${prefix}-bar`).style.width = "100%";
     $(`${prefix}-stage`).textContent = `${job.kind} · done`;
     statusBox.className = "job-status ok";
-    statusBox.textContent = `${job.kind} done in ${fmt(elapsed, 1)} s`;
+    statusBox.textContent = job.live
+      ? `Live: quick run done in ${fmt(elapsed, 1)} s; Synthesize runs the full budget`
+      : `${job.kind} done in ${fmt(elapsed, 1)} s`;
     onResult(job, data);
   } else if (outcome === "failed") {
     const f = data || {};
@@ -1128,11 +1243,20 @@ function finishJob(job, outcome, data) {
     statusBox.textContent = `${job.kind} cancelled after ${fmt(elapsed, 1)} s`;
   }
   renderButtons();
+  if (job.live && outcome !== "done") app.liveSent = null; // no answer for that design yet
+  if (app.liveDeferred && !job.live) {
+    app.liveDeferred = false;
+    scheduleLive(0);
+  }
 }
 
 function onResult(job, result) {
   if (!result) return;
-  if (job.kind === "synth") {
+  if (job.kind === "synth" && job.live) {
+    // The candidate follows the drag: the view and the animation's place stay as they are.
+    showSynth({ ...result, fingerprint: job.fingerprint, live: true }, { keepView: true });
+    app.liveTimes = { ...app.liveTimes, shown: performance.now(), run: result.run };
+  } else if (job.kind === "synth") {
     showSynth({ ...result, fingerprint: job.fingerprint });
     revealResults();
   } else if (job.kind === "path") {
@@ -1162,7 +1286,10 @@ async function cancelJob() {
   }
 }
 
-function synthesize() {
+async function synthesize() {
+  clearTimeout(liveTimer);
+  liveTimer = null;
+  if (app.job && app.job.state === "running" && app.job.live) await cancelJob();
   if (!readIntegers()) {
     notify(`Not synthesized: ${app.paramProblems.join("; ")}`);
     return;
@@ -1173,6 +1300,7 @@ function synthesize() {
     return;
   }
   const design = withParams(app.design, true);
+  app.liveSent = fingerprint(); // this run answers for the design as it is
   startJob(
     {
       kind: "synth",
@@ -1239,13 +1367,20 @@ function regionWarnings(c) {
   return lines;
 }
 
-function showSynth(synth, { select = 0 } = {}) {
+function showSynth(synth, { select = 0, keepView = false } = {}) {
   app.synth = synth;
   const list = $("candidates");
   list.replaceChildren();
   const cands = Array.isArray(synth.candidates) ? synth.candidates : [];
   $("results").hidden = false;
   $("run-name").textContent = synth.run || "";
+  const quick = $("quick-note");
+  quick.hidden = !synth.live;
+  if (synth.live) {
+    const b = liveBudget();
+    const full = `${fmtCount(app.params.samples)} samples, ${app.params.iterations} iterations`;
+    quick.textContent = `Live: a quick run (${fmtCount(b.samples)} samples, ${b.iterations} iterations). Synthesize runs the full budget (${full}).`;
+  }
   const rec = synth.record || {};
   const counts = rec.counts || {};
   const times = rec.times_s || {};
@@ -1285,7 +1420,14 @@ function showSynth(synth, { select = 0 } = {}) {
   });
   if (!cands.length) list.append(el("p", { class: "hint", text: "No candidates." }));
   $("build").hidden = !cands.length;
-  if (cands.length) selectCandidate(Math.min(select, cands.length - 1), true, true);
+  if (cands.length && keepView) {
+    const frame = app.frame;
+    const playing = app.candidate ? app.playing : true;
+    selectCandidate(Math.min(select, cands.length - 1), playing, false);
+    app.frame = Math.min(frame, Number($("scrub").max));
+    app.phase = app.frame;
+    renderFrameControls();
+  } else if (cands.length) selectCandidate(Math.min(select, cands.length - 1), true, true);
   else {
     app.candidate = null;
     app.candidateIndex = null;
@@ -1677,6 +1819,12 @@ function wire() {
   });
   for (const id of ["samples", "iterations", "seed"]) $(id).addEventListener("change", readIntegers);
   $("synthesize").addEventListener("click", synthesize);
+  $("live").addEventListener("change", (e) => {
+    app.live = e.target.checked;
+    if (!app.live) clearTimeout(liveTimer);
+    selectionKey = "";
+    refresh();
+  });
   $("cancel").addEventListener("click", cancelJob);
   $("path-cancel").addEventListener("click", cancelJob);
   for (const kind of ["verify", "fabricate", "report"]) $(kind).addEventListener("click", () => candidateJob(kind));
@@ -1860,7 +2008,10 @@ window.studio = Object.freeze({
     return outputsOf(app.candidate);
   },
   get job() {
-    return app.job ? { id: app.job.id, kind: app.job.kind, state: app.job.state, progress: app.job.progress } : null;
+    return app.job ? { id: app.job.id, kind: app.job.kind, live: !!app.job.live, state: app.job.state, progress: app.job.progress } : null;
+  },
+  get live() {
+    return { on: liveOn(), budget: liveBudget(), ...app.liveTimes };
   },
   get mode() {
     return app.mode;
