@@ -190,9 +190,65 @@ def candidate_view(workspace: Path, folder: Path, design: Design, index: int) ->
         "outside_regions": record.get("outside_regions"),
         "region_enlargement": record.get("region_enlargement"),
         "off": off_reasons(design, record.get("topology", ""), pose_errors),
+        "dimensions": dimensions(linkage, motion["crank_deg"], motion["transmission_deg"]),
         "linkage": linkage.to_json(),
         "motion": motion,
         "files": files,
+    }
+
+
+def dimensions(
+    linkage: Linkage, crank_deg: list[float], transmission_deg: list[float]
+) -> dict[str, Any]:
+    """The page's dimensions panel: the joints at the first pose, each link's lengths (every
+    pair of its joints), the crank and how far it turns over ``crank_deg`` (the motion's
+    steps), the range of the worst loop's transmission angle over them (90 ideal, 0 a dead
+    centre) and each loop's Grashof type (`grashof.loops`). Lengths in mm, angles in deg."""
+    from itertools import combinations
+
+    from linkwright.synthesis.grashof import loops
+
+    xy = {j.name: j.xy for j in linkage.joints}
+
+    def mm(a: str, b: str) -> float:
+        return round(math.dist(xy[a], xy[b]), 4)
+
+    crank = linkage.crank
+    slider = linkage.slider
+    return {
+        "joints": [
+            {
+                "name": j.name,
+                "x_mm": round(float(j.xy[0]), 4),
+                "y_mm": round(float(j.xy[1]), 4),
+                "ground": j.ground,
+            }
+            for j in linkage.joints
+        ],
+        "links": [
+            {
+                "name": link.name,
+                "body": link.body,
+                "lengths_mm": [[a, b, mm(a, b)] for a, b in combinations(link.joints, 2)],
+            }
+            for link in linkage.links
+        ],
+        "slider": None
+        if slider is None
+        else {"joint": slider.joint, "stroke_mm": [round(v, 4) for v in slider.stroke_mm]},
+        "crank": {
+            "link": linkage.crank_link.name,
+            "ground": crank.ground,
+            "tip": crank.tip,
+            "length_mm": mm(crank.ground, crank.tip),
+            "from_deg": round(float(crank_deg[0]), 4),
+            "to_deg": round(float(crank_deg[-1]), 4),
+        },
+        "transmission_deg": {
+            "min": round(float(min(transmission_deg)), 4),
+            "max": round(float(max(transmission_deg)), 4),
+        },
+        "loops": [loop.to_json() for loop in loops(linkage)],
     }
 
 
@@ -365,6 +421,7 @@ def report(request: dict[str, Any], workspace: Path, emit: Emit) -> dict[str, An
 def path(request: dict[str, Any], workspace: Path, emit: Emit) -> dict[str, Any]:
     """``linkwright path`` of the request's curve, its progress the best Q so far and the
     time spent against the time limit."""
+    from linkwright.synthesis.kinematics import compile_plan, solve
     from linkwright.synthesis.path.curve import parse_curve
     from linkwright.synthesis.path.portfolio import PathSettings, synthesize
     from linkwright.synthesis.path.stage import synthesis_deadline, write_path
@@ -417,6 +474,9 @@ def path(request: dict[str, Any], workspace: Path, emit: Emit) -> dict[str, Any]
     fb = result.fourbar
     angles = np.linspace(0.0, 2.0 * np.pi, PATH_FRAMES, endpoint=False)
     points = fb.points(angles)
+    linkage = fb.to_linkage()
+    conf = solve(compile_plan(linkage), linkage.xy, angles)
+    turn = np.degrees(conf.worst_transmission_rad()[0][conf.valid[0]])
     return {
         "run": run.name,
         "Q": fb.Q,
@@ -429,6 +489,8 @@ def path(request: dict[str, Any], workspace: Path, emit: Emit) -> dict[str, Any]
             "B": np.round(fb.B, 4).tolist(),
             **{k: np.round(getattr(points, k)[0], 4).tolist() for k in ("C", "D", "E")},
         },
+        # The four-bar as the one Linkage model (A q0, B r0, C p1, D q1) over a whole turn.
+        "dimensions": dimensions(linkage, np.degrees(angles).tolist(), turn.tolist()),
         "bound": fb.bound,
         "bound_text": fb.bound_text(),
         "task": fb.task,

@@ -19,6 +19,9 @@ from typing import Any
 import pytest
 from playwright.sync_api import Browser, ConsoleMessage, Page, expect, sync_playwright
 
+from linkwright.synthesis.grashof import loops
+from linkwright.synthesis.linkage import parse_linkage
+from linkwright.synthesis.path.fourbar import parse_fourbar
 from tests.conftest import debian_tool
 from tests.linkwright.studio import Studio, start_studio, stop_studio
 from tests.synthesis.test_design_xml import BED  # the tool's bed.xml, cut down
@@ -423,6 +426,13 @@ def test_path_mode_finds_a_four_bar_for_a_bundled_curve(page: Page, studio: Stud
     result = studio_value(page, "path.result")
     assert float(page.inner_text(tid("path-q"))) == pytest.approx(result["Q"], abs=1e-3)
     assert len(result["frames"]["C"]) > 1
+    # Its Grashof type and transmission angle, as the library reads the four-bar.
+    (loop,) = loops(parse_fourbar(result["fourbar"], "fourbar").to_linkage())
+    expect(page.locator(tid("path-grashof"))).to_contain_text(loop.text)
+    turn = result["dimensions"]["transmission_deg"]
+    expect(page.locator(tid("path-transmission"))).to_contain_text(
+        f"{turn['min']:.1f}° – {turn['max']:.1f}°"
+    )
     assert_animates(page, "path-canvas")
     page.fill(tid("path-scrub"), "10")
     assert studio_value(page, "path.frame") == 10
@@ -951,6 +961,108 @@ def test_live_is_off_by_default_for_more_than_one_body(page: Page, studio: Studi
     page.wait_for_function("window.studio.design.name === 'wall-bed'")
     expect(page.locator(tid("live"))).not_to_be_checked()
     assert studio_value(page, "live.on") is False
+
+
+# Reading the answer: dimensions, traces, the key poses on the slider, the crank ----------------
+
+
+def canvas_pixels(page: Page, x: float, y: float, radius: int) -> list[tuple[int, int, int]]:
+    """The page's pixels (r, g, b) within ``radius`` px of the page point (x, y)."""
+    from io import BytesIO
+
+    from PIL import Image
+
+    png = page.screenshot(clip={"x": x - radius, "y": y - radius,
+                                "width": 2 * radius, "height": 2 * radius})  # fmt: skip
+    image = Image.open(BytesIO(png)).convert("RGB")
+    return [image.getpixel((i, j)) for i in range(image.width) for j in range(image.height)]
+
+
+def near(colour: tuple[int, int, int], hex_colour: str, tolerance: int = 40) -> bool:
+    want = [int(hex_colour[i : i + 2], 16) for i in (1, 3, 5)]
+    return all(abs(a - b) <= tolerance for a, b in zip(colour, want, strict=True))
+
+
+def test_the_dimensions_traces_key_poses_and_crank_of_a_four_bar(
+    page: Page, studio: Studio
+) -> None:
+    open_truck(page, studio)
+    set_budget(page)
+    candidate = synthesize(page)
+    linkage = parse_linkage(candidate["linkage"], "linkage")
+    motion = candidate["motion"]
+
+    # The dimensions, as the library reads the linkage.
+    expect(page.locator(tid("dimensions"))).to_be_visible()
+    (loop,) = loops(linkage)
+    expect(page.locator(tid("dim-loop-0"))).to_contain_text(loop.text)
+    expect(page.locator(tid("dim-loop-0"))).to_contain_text("on the ground, input crank")
+    crank = math.dist(*(linkage.joints[linkage.joint_index(n)].xy for n in ("q0", "p1")))
+    sweep = motion["crank_deg"][-1] - motion["crank_deg"][0]
+    expect(page.locator(tid("dim-crank"))).to_contain_text(f"q0–p1, {crank:.2f} mm")
+    expect(page.locator(tid("dim-crank"))).to_contain_text(f"{abs(sweep):.1f}°")
+    turn = motion["transmission_deg"]
+    expect(page.locator(tid("dim-transmission"))).to_contain_text(
+        f"{min(turn):.1f}° – {max(turn):.1f}°"
+    )
+    pairs = sum(len(link.joints) * (len(link.joints) - 1) // 2 for link in linkage.links)
+    expect(page.locator(f"{tid('dim-links')} tbody tr")).to_have_count(pairs)
+    expect(page.locator(f"{tid('dim-joints')} tbody tr")).to_have_count(len(linkage.joints))
+
+    # Each key pose's instant under the slider: a click stops the motion at that pose.
+    poses = candidate["linkage"]["pose_angles_deg"]
+    expect(page.locator(f"{tid('scrub-poses')} button")).to_have_count(len(poses))
+    for i, angle in enumerate(poses):
+        page.click(tid(f"scrub-pose-{i}"))
+        frame = studio_value(page, "frame")
+        assert studio_value(page, "playing") is False
+        assert motion["crank_deg"][frame] == pytest.approx(angle, abs=1e-6)
+        expect(page.locator(tid("crank-angle"))).to_have_text(f"{angle:.1f}°")
+        # There the body is where the linkage reaches key pose i.
+        reached = candidate["linkage"]["achieved_poses"]["container"][i]
+        assert motion["bodies"]["container"][frame]["x"] == pytest.approx(reached["x"], abs=1e-4)
+
+    # The traces: the canvas without them differs, and with them again is as it was.
+    canvas = page.locator(tid("canvas"))
+    page.wait_for_timeout(100)
+    traced = canvas.screenshot()
+    page.click(tid("show-traces"))
+    assert canvas.screenshot() != traced
+    page.click(tid("show-traces"))
+    page.wait_for_timeout(100)
+    assert canvas.screenshot() == traced
+
+    # The driven crank: its ground pivot ringed in the crank's colour.
+    q0 = motion["joints"]["q0"][studio_value(page, "frame")]
+    x, y = to_client(page, *q0)
+    ring = [c for c in canvas_pixels(page, x, y, 9) if near(c, "#b35c00")]
+    assert len(ring) > 40, len(ring)
+
+
+def test_a_six_bar_lists_both_loops_and_draws_each_body_in_one_colour(
+    page: Page, studio: Studio
+) -> None:
+    open_studio(page, studio)
+    page.select_option(tid("example"), "wall-bed")
+    page.wait_for_function("window.studio.design.name === 'wall-bed'")
+    expect(page.locator(tid("check-status"))).to_have_attribute("data-state", "ok")
+    set_budget(page)
+    candidate = synthesize(page)
+    linkage = parse_linkage(candidate["linkage"], "linkage")
+    found = loops(linkage)
+    assert len(found) == 2
+    for i, loop in enumerate(found):
+        expect(page.locator(tid(f"dim-loop-{i}"))).to_contain_text(loop.text)
+    expect(page.locator(tid("dim-loop-1"))).to_contain_text("on bed, input rocker1")
+    # The bed's ternary link is drawn in the bed's colour, over the bed: one rigid part.
+    page.click(tid("scrub-pose-0"))
+    page.click(tid("show-traces"))
+    frame = studio_value(page, "frame")
+    bed = [candidate["motion"]["joints"][n][frame] for n in ("p1", "q1", "r1")]
+    centre = to_client(page, sum(p[0] for p in bed) / 3, sum(p[1] for p in bed) / 3)
+    pixels = canvas_pixels(page, *centre, 3)
+    blue = [c for c in pixels if c[2] > c[0] + 60 and c[2] > c[1] + 30]  # the bed's #2563eb
+    assert len(blue) > len(pixels) / 2, pixels[:5]
 
 
 # Fit and finish ----------------------------------------------------------------------------------

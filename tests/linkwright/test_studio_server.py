@@ -389,6 +389,17 @@ def test_synthesis_gives_synths_linkage_and_cheaper_candidates_first(
             for i, step in enumerate(reached):
                 achieved = linkage["achieved_poses"][body][i]
                 assert poses[step]["x"] == pytest.approx(achieved["x"], abs=1e-4)
+        # Its dimensions are its linkage's and its motion's.
+        dims = c["dimensions"]
+        assert dims["transmission_deg"] == {
+            "min": pytest.approx(min(motion["transmission_deg"]), abs=1e-4),
+            "max": pytest.approx(max(motion["transmission_deg"]), abs=1e-4),
+        }
+        assert dims["crank"]["from_deg"] == pytest.approx(motion["crank_deg"][0], abs=1e-4)
+        for link in dims["links"]:
+            for a, b, mm in link["lengths_mm"]:
+                ends = (np.array(linkage["joints"][n]["xy"]) for n in (a, b))
+                assert mm == pytest.approx(float(np.hypot(*(next(ends) - next(ends)))), abs=1e-3)
         folder = studio.workspace / c["folder"]
         assert (folder / "stack.json").is_file() == c["layerable"]
         record = json.loads((folder / "synthesis.json").read_text())

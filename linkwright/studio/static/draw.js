@@ -1,10 +1,11 @@
 // Canvas drawing primitives shared by the two modes: polygons, hatching, joints, ground
 // marks, and a linkage drawn from one crank step of its motion.json.
 
-import { finitePoint, placed, poseOk } from "./geom.js";
+import { finitePoint, placed, pointInPolygon, poseOk, segmentDistance } from "./geom.js";
 
 export const BODY_COLORS = ["#2563eb", "#d9480f", "#0f9d58", "#7c3aed", "#c2255c", "#0b7285", "#a16207", "#475569"];
-export const LINK_COLORS = ["#4263eb", "#f08c00", "#2f9e44", "#ae3ec9", "#e8590c", "#1098ad", "#c92a2a", "#5c7cfa"];
+// Links that carry no body: colours apart from the bodies' (a body's link is its colour).
+export const LINK_COLORS = ["#2f9e44", "#ae3ec9", "#1098ad", "#5c940d", "#862e9c", "#495057"];
 export const CRANK_COLOR = "#f59f00";
 export const ERROR_COLOR = "#e03131";
 
@@ -197,9 +198,58 @@ export function linkShape(ctx, pts, color, width, opts = {}) {
   ctx.lineCap = "butt";
 }
 
+/** The point of a polygon's outline nearest ``p`` (all in screen px). */
+function nearestOnOutline(p, poly) {
+  let best = null;
+  let bestD = Infinity;
+  for (let i = 0; i < poly.length; i++) {
+    const a = poly[i];
+    const b = poly[(i + 1) % poly.length];
+    const { d, t } = segmentDistance(p, a, b);
+    if (d < bestD) {
+      bestD = d;
+      best = [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])];
+    }
+  }
+  return best;
+}
+
+/**
+ * The crank: an arc about its ground pivot from the first pose's angle to the last, an
+ * arrowhead at the end, in the crank's colour, and the word "crank" by it. Angles are
+ * world degrees (y up), the pivot a screen point.
+ */
+function crankSweep(ctx, pivot, radius, fromDeg, toDeg) {
+  const [gx, gy] = pivot;
+  const a0 = (-fromDeg * Math.PI) / 180;
+  const a1 = (-toDeg * Math.PI) / 180;
+  const ccw = toDeg >= fromDeg; // counter-clockwise in the world: the other way on screen
+  ctx.beginPath();
+  ctx.arc(gx, gy, radius, a0, a1, ccw);
+  ctx.strokeStyle = "#b35c00";
+  ctx.lineWidth = 2;
+  ctx.setLineDash([]);
+  ctx.stroke();
+  const tip = [gx + radius * Math.cos(a1), gy + radius * Math.sin(a1)];
+  const tangent = ccw ? [Math.sin(a1), -Math.cos(a1)] : [-Math.sin(a1), Math.cos(a1)];
+  const normal = [-tangent[1], tangent[0]];
+  ctx.beginPath();
+  ctx.moveTo(tip[0] + 7 * tangent[0], tip[1] + 7 * tangent[1]);
+  ctx.lineTo(tip[0] + 4 * normal[0], tip[1] + 4 * normal[1]);
+  ctx.lineTo(tip[0] - 4 * normal[0], tip[1] - 4 * normal[1]);
+  ctx.closePath();
+  ctx.fillStyle = "#b35c00";
+  ctx.fill();
+  const mid = (a0 + a1) / 2 + (Math.abs(a1 - a0) > Math.PI && !ccw ? Math.PI : 0);
+  tag(ctx, "crank", gx + (radius + 16) * Math.cos(mid), gy + (radius + 16) * Math.sin(mid), "#b35c00");
+}
+
 /**
  * The linkage at crank step `step` of `motion`: every link through its joints, the crank
- * highlighted, ground pivots marked, the slider's rail. Bodies are drawn by the caller.
+ * highlighted with its sweep, ground pivots marked, the slider's rail. A link that carries
+ * a body is drawn in the body's colour and braced to its outline, so that the body and its
+ * link read as one rigid part (a six-bar's ternary body too). Bodies are drawn by the
+ * caller.
  */
 export function drawLinkage(ctx, view, linkage, motion, step, bodies = {}) {
   if (!linkage || !motion || !motion.joints) return;
@@ -234,43 +284,37 @@ export function drawLinkage(ctx, view, linkage, motion, step, bodies = {}) {
   }
 
   const links = Array.isArray(linkage.links) ? linkage.links : [];
-  // A link that carries a body is rigidly joined to it: dashed ties to the body's centre.
-  for (const link of links) {
-    const b = link.body ? bodies[link.body] : null;
-    const track = link.body && motion.bodies ? motion.bodies[link.body] : null;
-    const pose = Array.isArray(track) ? track[Math.min(step, track.length - 1)] : null;
-    if (!b || !poseOk(pose)) continue;
-    const pts = placed(b.polygon, pose);
-    if (!pts.length) continue;
-    const c = view.toScreen([pts.reduce((a, p) => a + p[0], 0) / pts.length, pts.reduce((a, p) => a + p[1], 0) / pts.length]);
-    ctx.setLineDash([5, 4]);
-    ctx.lineWidth = 2;
-    ctx.strokeStyle = alpha(b.color || "#495057", 0.8);
-    ctx.beginPath();
-    for (const name of link.joints || []) {
-      if (!at[name]) continue;
-      ctx.moveTo(at[name][0], at[name][1]);
-      ctx.lineTo(c[0], c[1]);
-    }
-    ctx.stroke();
-    ctx.setLineDash([]);
-    circle(ctx, c[0], c[1], 3, b.color || "#495057", null);
-  }
-  links.forEach((link, i) => {
+  let other = 0;
+  links.forEach((link) => {
     const names = Array.isArray(link.joints) ? link.joints : [];
     const pts = names.map((n) => at[n]).filter(Boolean);
     const isCrank = names.includes(crank.ground) && names.includes(crank.tip) && names.length === 2;
     if (isCrank) return; // drawn last, on top
-    linkShape(ctx, pts, LINK_COLORS[i % LINK_COLORS.length], width);
+    const b = link.body ? bodies[link.body] : null;
+    const track = link.body && motion.bodies ? motion.bodies[link.body] : null;
+    const pose = Array.isArray(track) ? track[Math.min(step, track.length - 1)] : null;
+    if (!b || !poseOk(pose)) {
+      linkShape(ctx, pts, LINK_COLORS[other++ % LINK_COLORS.length], width);
+      return;
+    }
+    // The body's link: its joints' plate and a brace from each joint outside the body to
+    // the body's outline, all in the body's colour.
+    const outline = placed(b.polygon, pose).map((p) => view.toScreen(p));
+    const color = b.color || "#495057";
+    for (const p of pts) {
+      if (outline.length < 3 || pointInPolygon(p, outline)) continue;
+      const q = nearestOnOutline(p, outline);
+      if (q) linkShape(ctx, [p, q], color, width * 0.8, { alpha: 0.7 });
+    }
+    linkShape(ctx, pts, color, width, { alpha: 0.7 });
   });
   if (at[crank.ground] && at[crank.tip]) {
     linkShape(ctx, [at[crank.ground], at[crank.tip]], CRANK_COLOR, width + 2, {
       alpha: 0.9,
       outline: "rgba(120, 70, 0, 0.35)",
     });
-    // The crank's sweep direction, a small arc about its ground pivot.
-    const [gx, gy] = at[crank.ground];
-    circle(ctx, gx, gy, width + 7, null, alpha(CRANK_COLOR, 0.55), 1.5);
+    const angles = Array.isArray(motion.crank_deg) ? motion.crank_deg : [];
+    if (angles.length > 1) crankSweep(ctx, at[crank.ground], width + 18, angles[0], angles[angles.length - 1]);
   }
 
   for (const [name, j] of Object.entries(joints)) {
@@ -288,7 +332,27 @@ export function drawLinkage(ctx, view, linkage, motion, step, bodies = {}) {
   }
   for (const [name, p] of Object.entries(at)) {
     const ground = joints[name] && joints[name].ground;
-    joint(ctx, p[0], p[1], ground ? 5 : 4.5, name === crank.tip ? "#b35c00" : "#212529");
+    // The crank's two joints in its colour: the driven one (the servo's) the larger.
+    const driven = name === crank.ground;
+    const color = driven || name === crank.tip ? "#b35c00" : "#212529";
+    if (driven) circle(ctx, p[0], p[1], 7, "#fff4e6", "#b35c00", 3);
+    else joint(ctx, p[0], p[1], ground ? 5 : 4.5, color);
+  }
+}
+
+/** The paths of the moving joints (thin, dashed) and of each body's frame origin (its
+ * colour) over the whole motion, under the linkage. */
+export function drawTraces(ctx, view, linkage, motion, bodies = {}) {
+  if (!linkage || !motion) return;
+  const joints = linkage.joints || {};
+  for (const [name, track] of Object.entries(motion.joints || {})) {
+    if ((joints[name] && joints[name].ground) || !Array.isArray(track)) continue;
+    polyline(ctx, view, track.filter(finitePoint), { stroke: "rgba(73, 80, 87, 0.55)", width: 1.2, dash: [4, 3] });
+  }
+  for (const [name, track] of Object.entries(motion.bodies || {})) {
+    if (!Array.isArray(track)) continue;
+    const color = (bodies[name] && bodies[name].color) || "#495057";
+    polyline(ctx, view, track.filter(poseOk).map((p) => [p.x, p.y]), { stroke: alpha(color, 0.8), width: 1.8 });
   }
 }
 

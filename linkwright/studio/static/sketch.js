@@ -1,7 +1,7 @@
 // Motion mode's canvas: the sketch (fixed bodies, moving bodies and their key poses,
 // linkage and avoid regions), its tools, and the selected candidate animated over it.
 
-import { bodyColor, alpha, body, circle, drawLinkage, ERROR_COLOR, hatch, polygon, polyline, tag, wrapLines } from "./draw.js";
+import { bodyColor, alpha, body, circle, drawLinkage, drawTraces, ERROR_COLOR, hatch, polygon, polyline, tag, wrapLines } from "./draw.js";
 import {
   DEG,
   areaCentroid,
@@ -502,6 +502,7 @@ export class Sketch {
       const old = app.stale();
       ctx.save();
       if (old) ctx.globalAlpha = 0.4;
+      if (app.showTraces) drawTraces(ctx, view, candidate.linkage, motion, bodies);
       drawLinkage(ctx, view, candidate.linkage, motion, frame, bodies);
       ctx.restore();
       if (old && app.liveCatchingUp()) tag(ctx, "Live: a quick run for the design as it is now…", view.width / 2, 18, "#1971c2");

@@ -35,7 +35,11 @@
  *               run's), synth-summary,
  *               stale (the out-of-date note), synth-stale, build-stale, candidates,
  *               candidate-<i> (card), candidate-<i>-outside (its region warning),
- *               play, scrub, crank-angle, show-result, pose-errors (table), off (list)
+ *               play, scrub, scrub-poses, scrub-pose-<i> (key pose i's instant: a
+ *               button under the slider), crank-angle, show-result, show-traces,
+ *               pose-errors (table), off (list)
+ *   dimensions  dimensions (card), dim-label, dim-crank, dim-transmission, dim-grashof
+ *               (list; dim-loop-<i> per loop), dim-links, dim-joints (tables)
  *   build       build, verify, fabricate, report, verify-result, verdict, failures,
  *               verify-figures, torque-png, clearance-png, animation-gif,
  *               fabricate-result, parts, part-<i>, part-stl-<i>, fabricate-files,
@@ -44,7 +48,8 @@
  *               path-run, path-cancel, path-progress, path-progress-bar,
  *               path-progress-stage, path-progress-elapsed, path-progress-q, path-status,
  *               path-result, path-run-name, path-q, path-bound, path-play, path-scrub,
- *               path-angle, path-fourbar, path-files
+ *               path-angle, path-fourbar (rows path-grashof, path-transmission),
+ *               path-files
  *
  * window.studio (read-only, for tests and the console; getters return live objects):
  *   design      the design object being edited (a design.json)
@@ -165,6 +170,7 @@ const app = {
   direction: 1,
   playing: false,
   showResult: true,
+  showTraces: true,
   outputs: new Map(), // candidate folder -> {verify, fabricate, report}
   job: null,
   params: { mechanism: "auto", weights: { ...PAPER_WEIGHTS }, samples: 2000, iterations: 5, seed: 0, candidates: 4 },
@@ -1334,6 +1340,7 @@ function clearResults() {
   app.frame = 0;
   $("results").hidden = true;
   $("build").hidden = true;
+  $("dimensions").hidden = true;
 }
 
 function worstError(c) {
@@ -1450,7 +1457,9 @@ function selectCandidate(i, play = true, refit = false) {
   const steps = c.motion && Array.isArray(c.motion.crank_deg) ? c.motion.crank_deg.length : 1;
   $("scrub").max = String(Math.max(0, steps - 1));
   renderFrameControls();
+  renderScrubPoses(c);
   renderPoseErrors(c);
+  renderDimensions(c);
   renderOutputs();
   selectionKey = "";
   refresh();
@@ -1470,6 +1479,93 @@ function renderPoseErrors(c) {
   const off = $("off");
   off.replaceChildren();
   for (const reason of Array.isArray(c.off) ? c.off : []) off.append(el("li", { text: reason }));
+}
+
+/** The crank step of each key pose: the motion passes exactly through its pose angles. */
+function poseFrames(c) {
+  const angles = (c.linkage && c.linkage.pose_angles_deg) || [];
+  const crank = (c.motion && c.motion.crank_deg) || [];
+  return angles.map((a) => {
+    let best = 0;
+    crank.forEach((v, i) => {
+      if (Math.abs(v - a) < Math.abs(crank[best] - a)) best = i;
+    });
+    return best;
+  });
+}
+
+/** The key poses' instants marked under the scrub slider; a click goes to one. */
+function renderScrubPoses(c) {
+  const host = $("scrub-poses");
+  host.replaceChildren();
+  const steps = c.motion && Array.isArray(c.motion.crank_deg) ? c.motion.crank_deg.length : 0;
+  if (steps < 2) return;
+  const body = Object.keys(c.pose_errors || {})[0];
+  const k = Math.max(0, app.design.moving_bodies.findIndex((b) => b.name === body));
+  poseFrames(c).forEach((frame, i) => {
+    const button = el("button", {
+      type: "button",
+      testid: `scrub-pose-${i}`,
+      title: `key pose ${i + 1}: crank at ${fmt(c.motion.crank_deg[frame], 1)}°`,
+      text: `${i + 1}`,
+      onclick: () => showFrame(frame),
+    });
+    button.style.left = `${(100 * frame) / (steps - 1)}%`;
+    button.style.background = bodyColor(k);
+    host.append(button);
+  });
+}
+
+/** Stop the animation at crank step ``frame``. */
+function showFrame(frame) {
+  app.playing = false;
+  app.frame = frame;
+  app.phase = frame;
+  renderFrameControls();
+  sketch.render();
+}
+
+const LOOP_FRAME = (loop) => (loop.frame === "ground" ? "on the ground" : `on ${loop.frame}`);
+
+/** The dimensions panel: the crank, the transmission angle's range, each loop's Grashof
+ * type, every link's lengths and the joints at the first pose (work.dimensions). */
+function renderDimensions(c) {
+  const d = c && c.dimensions;
+  $("dimensions").hidden = !d;
+  if (!d) return;
+  $("dim-label").textContent = c.label || "";
+  const crank = d.crank;
+  const sweep = crank.to_deg - crank.from_deg;
+  $("dim-crank").textContent =
+    `Crank (driven by the servo at ${crank.ground}): ${crank.ground}–${crank.tip}, ${fmt(crank.length_mm, 2)} mm; ` +
+    `turns ${sweep >= 0 ? "counter-clockwise" : "clockwise"} ${fmt(Math.abs(sweep), 1)}°, from ${fmt(crank.from_deg, 1)}° at the first pose to ${fmt(crank.to_deg, 1)}° at the last.`;
+  $("dim-transmission").textContent = `Transmission angle ${fmt(d.transmission_deg.min, 1)}° – ${fmt(d.transmission_deg.max, 1)}° over the motion (the worst loop's, from a dead centre: 90° is ideal).`;
+  const loops = $("dim-grashof");
+  loops.replaceChildren();
+  (d.loops || []).forEach((loop, i) => {
+    const turns = ["crank-rocker", "double-crank", "crank-slider"].includes(loop.type);
+    loops.append(
+      el(
+        "li",
+        { class: turns ? "turns" : "rocks", testid: `dim-loop-${i}`, title: Object.entries(loop.lengths_mm).map(([k, v]) => `${k} ${fmt(v, 2)} mm`).join(", ") },
+        `Loop ${i + 1} (${loop.joints.filter((j, n, a) => a.indexOf(j) === n).join("–")}, ${LOOP_FRAME(loop)}, input ${loop.input}): ${loop.text}`,
+      ),
+    );
+  });
+  const links = $("dim-links").querySelector("tbody");
+  links.replaceChildren();
+  for (const link of d.links) {
+    link.lengths_mm.forEach(([a, b, mm], i) => {
+      const name = i === 0 ? `${link.name}${link.name === crank.link && link.name !== "crank" ? " (crank)" : ""}` : "";
+      links.append(el("tr", {}, el("td", { text: name }), el("td", { text: `${a}–${b}` }), el("td", { class: "mm", text: fmt(mm, 2) })));
+    });
+  }
+  const joints = $("dim-joints").querySelector("tbody");
+  joints.replaceChildren();
+  for (const j of d.joints) {
+    const kind = j.ground ? "fixed" : d.slider && d.slider.joint === j.name ? "slides" : "";
+    joints.append(el("tr", {}, el("td", { text: j.name }), el("td", { class: "mm", text: fmt(j.x_mm, 2) }), el("td", { class: "mm", text: fmt(j.y_mm, 2) }), el("td", { text: kind })));
+  }
 }
 
 function renderFrameControls() {
@@ -1660,7 +1756,13 @@ function showPathResult(result) {
     ["method", fb.method ?? "–"],
     ["time", `${fmt(fb.time_s, 2)} s`],
   ];
-  for (const [k, v] of rows) tbody.append(el("tr", {}, el("td", { text: k }), el("td", { text: String(v) })));
+  const dims = result.dimensions;
+  if (dims) {
+    const loop = (dims.loops || [])[0];
+    if (loop) rows.push(["Grashof", loop.text, "path-grashof"]);
+    rows.push(["transmission", `${fmt(dims.transmission_deg.min, 1)}° – ${fmt(dims.transmission_deg.max, 1)}° over a turn`, "path-transmission"]);
+  }
+  for (const [k, v, testid] of rows) tbody.append(el("tr", { testid }, el("td", { text: k }), el("td", { text: String(v) })));
   const files = $("path-files");
   files.replaceChildren();
   for (const [name, url] of Object.entries(result.files || {})) {
@@ -1835,11 +1937,9 @@ function wire() {
     app.phase = app.frame;
     renderFrameControls();
   });
-  $("scrub").addEventListener("input", (e) => {
-    app.playing = false;
-    app.frame = Number(e.target.value);
-    app.phase = app.frame;
-    renderFrameControls();
+  $("scrub").addEventListener("input", (e) => showFrame(Number(e.target.value)));
+  $("show-traces").addEventListener("change", (e) => {
+    app.showTraces = e.target.checked;
     sketch.render();
   });
   $("show-result").addEventListener("change", (e) => {
@@ -1997,6 +2097,9 @@ window.studio = Object.freeze({
   },
   get playing() {
     return app.playing;
+  },
+  get showTraces() {
+    return app.showTraces;
   },
   get synth() {
     return app.synth;
