@@ -32,6 +32,7 @@ class Job:
     kind: str
     request: dict[str, Any] = field(default_factory=dict, repr=False)  # as checked
     live: bool = False  # a live job: the next live job replaces it
+    worker: Worker | None = field(default=None, repr=False)  # the worker it was sent to
     state: str = "running"  # running, done, failed, cancelled
     events: list[tuple[str, dict[str, Any]]] = field(default_factory=list)
     changed: asyncio.Event = field(default_factory=asyncio.Event)
@@ -144,7 +145,7 @@ class Board:
                 "cancel it first; the studio runs one job at a time"
             )
         assert self._worker is not None
-        job = Job(f"j{next(self._ids)}", kind, request, live)
+        job = Job(f"j{next(self._ids)}", kind, request, live, self._worker)
         self.jobs[job.id] = job
         self.running = job
         # A big design could fill the pipe while the worker warms up: off the event loop.
@@ -175,10 +176,11 @@ class Board:
             return
         log(f"job {job.id} did not stop within {SOFT_CANCEL_S:g} s of its cancel")
         await asyncio.to_thread(self._restart)
-        waiting = self.running
-        if waiting is not None and self._worker is not None:
+        waiting, fresh = self.running, self._worker
+        if waiting is not None and waiting.worker is worker and fresh is not None:
+            waiting.worker = fresh
             await asyncio.to_thread(
-                self._worker.submit, waiting.id, waiting.kind, waiting.request, self.workspace
+                fresh.submit, waiting.id, waiting.kind, waiting.request, self.workspace
             )
 
     def _restart(self) -> None:
