@@ -1101,12 +1101,92 @@ def test_the_layout_works_at_1000_x_700_and_up(
         for name in ("snap", "fit", "delete", "undo", "redo"):
             expect(page.locator(tid(name))).to_be_in_viewport(ratio=1)
         # After a synthesis, Synthesize is still on screen, with the candidates below it.
+        # The canvas keeps half of a narrow window; the header's controls are on screen.
+        canvas = page.locator(tid("canvas")).bounding_box()
+        assert canvas is not None and canvas["width"] >= 0.45 * width, canvas
+        for name in ("example", "save", "help-open"):
+            expect(page.locator(tid(name))).to_be_in_viewport(ratio=1)
+        expect(page.locator(tid("live"))).to_be_in_viewport(ratio=1)
         set_budget(page)
         synthesize(page)
         expect(page.locator(tid("synthesize"))).to_be_in_viewport(ratio=1)
         expect(page.locator(tid("candidate-0"))).to_be_in_viewport()
+        # The answer's panels can be scrolled to, whole, and the keyboard help fits.
+        for card in ("dimensions", "build"):
+            page.locator(tid(card)).scroll_into_view_if_needed()
+            box = page.locator(tid(card)).bounding_box()
+            assert box is not None and box["x"] >= 0 and box["x"] + box["width"] <= width
+        page.keyboard.press("?")
+        expect(page.locator(f"{tid('help')} .help-box")).to_be_in_viewport(ratio=1)
     finally:
         context.close()
+
+
+def test_the_keyboard_help_opens_with_a_question_mark_and_closes(
+    page: Page, studio: Studio
+) -> None:
+    open_truck(page, studio)
+    help_box = page.locator(tid("help"))
+    expect(help_box).to_be_hidden()
+    page.keyboard.press("?")
+    expect(help_box).to_be_visible()
+    expect(help_box).to_contain_text("Nudge the selection by the snap step")
+    # While it is open no other shortcut acts: R would pick the rectangle tool.
+    page.keyboard.press("r")
+    expect(page.locator(tid("tool-rect"))).not_to_have_class(re.compile(r"\bactive\b"))
+    page.keyboard.press("Escape")
+    expect(help_box).to_be_hidden()
+    page.click(tid("help-open"))
+    expect(help_box).to_be_visible()
+    page.mouse.click(5, 5)  # beside the box
+    expect(help_box).to_be_hidden()
+    # Typed into a field, ? is a character.
+    page.fill(tid("design-name"), "what?")
+    expect(help_box).to_be_hidden()
+
+
+def test_arrow_keys_nudge_the_selection_and_live_follows(page: Page, studio: Studio) -> None:
+    open_truck(page, studio)
+    page.click(tid("item-moving_bodies[0]"))
+    page.click(tid("pose-row-2"))
+    pose = studio_value(page, "design.moving_bodies[0].poses[2]")
+    page.locator(tid("canvas")).focus()
+    page.keyboard.press("ArrowRight")  # one snap step: 1 mm
+    page.keyboard.press("Shift+ArrowUp")  # ten
+    moved = studio_value(page, "design.moving_bodies[0].poses[2]")
+    assert (moved["x"], moved["y"]) == (pose["x"] + 1, pose["y"] + 10)
+    # Live (one body): a nudged pose is re-synthesized as a dragged one is.
+    synth = wait_for_live_answer(page)
+    assert synth["design"]["moving_bodies"][0]["poses"][2] == moved
+    # Each press is an edit of its own.
+    page.keyboard.press("Control+z")
+    page.keyboard.press("Control+z")
+    assert studio_value(page, "design.moving_bodies[0].poses[2]") == pose
+    # A region moves whole; with snap at 5 mm, by 5 mm a press.
+    page.select_option(tid("snap"), "5")
+    page.click(tid("item-moving_bodies[0].linkage_region"))
+    region = studio_value(page, "design.moving_bodies[0].linkage_region")
+    page.locator(tid("canvas")).focus()
+    page.keyboard.press("ArrowLeft")
+    page.keyboard.press("ArrowDown")
+    assert studio_value(page, "design.moving_bodies[0].linkage_region") == [
+        [x - 5, y - 5] for x, y in region
+    ]
+    # A field keeps its arrows: the caret moves, the pose does not.
+    page.click(tid("item-moving_bodies[0]"))
+    before = studio_value(page, "design.moving_bodies[0].poses[0]")
+    page.click(tid("pose-0-x"))
+    page.keyboard.press("ArrowLeft")
+    assert studio_value(page, "design.moving_bodies[0].poses[0]") == before
+
+    # Path mode: the selected control point.
+    page.click(tid("mode-path"))
+    page.select_option(tid("path-example"), "kidney")
+    page.wait_for_function("window.studio.path.points.length === 12")
+    first = studio_value(page, "path.points")[0]
+    page.mouse.click(*path_client(page, *first))
+    page.keyboard.press("ArrowDown")
+    assert studio_value(page, "path.points")[0] == pytest.approx([first[0], first[1] - 5])
 
 
 def test_a_bad_search_field_is_said_not_replaced(page: Page, studio: Studio) -> None:

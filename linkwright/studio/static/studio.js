@@ -8,7 +8,9 @@
  * data-testid of the controls and results (tests find elements by these):
  *   header      mode-motion, mode-path, open-design (file input), open-xml (file input),
  *               example (select), save, session-info,
- *               path-open-svg (file input), path-open-curve (file input), path-example
+ *               path-open-svg (file input), path-open-curve (file input), path-example,
+ *               help-open (the keyboard help; also the ? key), help (its dialog),
+ *               help-close
  *   tool row    tool-select, tool-pan, tool-rect, tool-polygon,
  *               kind-fixed, kind-moving, kind-region, kind-avoid, snap (select),
  *               fit, delete, undo, redo, path-delete, path-clear
@@ -82,7 +84,7 @@
 import { ApiError, download, followJob, get, post, readText } from "./api.js";
 import { bodyColor } from "./draw.js";
 import { fieldFromMessage, locateField, num, poseOk, resampleClosed, round } from "./geom.js";
-import { deleteItem, designPoints, editable, emptyDesign, exists, forEditor, incomplete, itemKind, items } from "./model.js";
+import { deleteItem, designPoints, editable, emptyDesign, exists, forEditor, getPolygon, incomplete, itemKind, items, setPolygon } from "./model.js";
 import { PathEditor } from "./path.js";
 import { Sketch } from "./sketch.js";
 import { isTyping } from "./view.js";
@@ -1984,10 +1986,68 @@ function wire() {
     pathEditor.render();
   });
 
+  $("help-open").addEventListener("click", () => showHelp(!helpShown()));
+  $("help-close").addEventListener("click", () => showHelp(false));
+  $("help").addEventListener("click", (e) => {
+    if (e.target === $("help")) showHelp(false); // a click beside the box
+  });
   window.addEventListener("keydown", onKey);
 }
 
+const ARROWS = { ArrowLeft: [-1, 0], ArrowRight: [1, 0], ArrowUp: [0, 1], ArrowDown: [0, -1] };
+
+function helpShown() {
+  return !$("help").hidden;
+}
+
+function showHelp(shown) {
+  $("help").hidden = !shown;
+  if (shown) $("help-close").focus();
+  else $("canvas").focus({ preventScroll: true });
+}
+
+/**
+ * Move the selection by (dx, dy) mm: the selected key pose of a moving body, a polygon, or
+ * path mode's selected point; one undoable edit each. A key pose or a linkage region
+ * nudged is re-synthesized by Live as a drag is. Whether anything moved.
+ */
+function nudge(dx, dy) {
+  if (app.mode === "path") {
+    const i = pathEditor.selected;
+    if (i === null || !pathEditor.points[i]) return false;
+    const p = pathEditor.points[i];
+    pathEditor.points[i] = [round(p[0] + dx, 6), round(p[1] + dy, 6)];
+    app.pathChanged(true);
+    return true;
+  }
+  const item = app.selection.item;
+  const kind = item && exists(app.design, item) ? itemKind(item) : null;
+  if (!kind) return false;
+  if (kind.type === "moving") {
+    const pose = app.design.moving_bodies[kind.body].poses[app.selection.pose];
+    if (!poseOk(pose)) return false;
+    app.commit(() => {
+      pose.x = round(num(pose.x) + dx, 6);
+      pose.y = round(num(pose.y) + dy, 6);
+    });
+  } else {
+    app.commit((d) => setPolygon(d, item, getPolygon(d, item).map((q) => [round(num(q[0]) + dx, 6), round(num(q[1]) + dy, 6)])));
+  }
+  if (kind.type === "moving" || kind.type === "region") {
+    app.liveTimes = { released: performance.now(), shown: null, run: null };
+    scheduleLive(LIVE_DEBOUNCE_MS);
+  }
+  return true;
+}
+
 function onKey(e) {
+  if (helpShown()) {
+    if (e.key === "Escape" || e.key === "?") {
+      e.preventDefault();
+      showHelp(false);
+    }
+    return;
+  }
   if (isTyping(e.target)) {
     if (e.key === "Escape") e.target.blur();
     return;
@@ -2005,6 +2065,17 @@ function onKey(e) {
     return;
   }
   if (mod || e.altKey) return;
+  if (e.key === "?") {
+    e.preventDefault();
+    showHelp(true);
+    return;
+  }
+  if (ARROWS[e.key] && !(e.target && e.target.type === "range")) {
+    const step = (app.snap > 0 ? app.snap : 1) * (e.shiftKey ? 10 : 1);
+    const [sx, sy] = ARROWS[e.key];
+    if (nudge(sx * step, sy * step)) e.preventDefault();
+    return;
+  }
   if (e.key === "Delete" || e.key === "Backspace") {
     e.preventDefault();
     if (app.mode === "path") pathEditor.remove(pathEditor.selected);
