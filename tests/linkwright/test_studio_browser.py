@@ -19,6 +19,9 @@ from typing import Any
 import pytest
 from playwright.sync_api import Browser, ConsoleMessage, Page, expect, sync_playwright
 
+from linkwright.synthesis.grashof import loops
+from linkwright.synthesis.linkage import parse_linkage
+from linkwright.synthesis.path.fourbar import parse_fourbar
 from tests.conftest import debian_tool
 from tests.linkwright.studio import Studio, start_studio, stop_studio
 from tests.synthesis.test_design_xml import BED  # the tool's bed.xml, cut down
@@ -423,6 +426,13 @@ def test_path_mode_finds_a_four_bar_for_a_bundled_curve(page: Page, studio: Stud
     result = studio_value(page, "path.result")
     assert float(page.inner_text(tid("path-q"))) == pytest.approx(result["Q"], abs=1e-3)
     assert len(result["frames"]["C"]) > 1
+    # Its Grashof type and transmission angle, as the library reads the four-bar.
+    (loop,) = loops(parse_fourbar(result["fourbar"], "fourbar").to_linkage())
+    expect(page.locator(tid("path-grashof"))).to_contain_text(loop.text)
+    turn = result["dimensions"]["transmission_deg"]
+    expect(page.locator(tid("path-transmission"))).to_contain_text(
+        f"{turn['min']:.1f}° – {turn['max']:.1f}°"
+    )
     assert_animates(page, "path-canvas")
     page.fill(tid("path-scrub"), "10")
     assert studio_value(page, "path.frame") == 10
@@ -717,7 +727,8 @@ def test_an_edit_after_synthesis_marks_the_results_out_of_date_and_undo_makes_th
 
     # The issue's steps: Edit poses, pose 2 y = 90 (it was 76).
     page.click(tid("item-moving_bodies[0]"))
-    page.click(tid("edit-poses"))
+    # Live (one body): the pose handles and inputs stay on the candidate, no Edit poses.
+    expect(page.locator(tid("edit-poses"))).to_have_count(0)
     set_pose(page, 1, "y", 90)
     assert studio_value(page, "design.moving_bodies[0].poses[1].y") == 90
     expect_fresh(page, False)
@@ -831,6 +842,229 @@ def test_a_region_around_the_answer_gives_no_warning(page: Page, studio: Studio)
     expect(page.locator(tid("candidate-0-outside"))).to_have_count(0)
 
 
+# Live synthesis: the candidate follows a drag ---------------------------------------------------
+
+
+def wait_for_live_answer(page: Page) -> dict[str, Any]:
+    """The live run's answer to the design as it is now: the synth result shown."""
+    page.wait_for_function(
+        "() => { const s = window.studio, l = s.live; return l.shown !== null"
+        " && l.shown > l.released && !s.stale && s.candidate !== null; }",
+        timeout=JOB_TIMEOUT_MS,
+    )
+    synth: dict[str, Any] = studio_value(page, "synth")
+    return synth
+
+
+def test_live_dragging_a_pose_handle_resynthesizes_and_cancels_the_run_before(
+    page: Page, studio: Studio
+) -> None:
+    open_truck(page, studio)
+    # One moving body: Live is on, and says it is a quick run.
+    expect(page.locator(tid("live"))).to_be_checked()
+    budget = studio_value(page, "session.live")
+    expect(page.locator(tid("live-budget"))).to_contain_text(
+        f"quick run ({budget['samples']:,} samples, {budget['iterations']} iterations)"
+    )
+    page.click(tid("item-moving_bodies[0]"))
+    pose = studio_value(page, "design.moving_bodies[0].poses[1]")
+
+    # A live job of a big budget runs (as if from an earlier drag): the drag's own replace it.
+    big = {"kind": "synth", "live": True, "design": studio_value(page, "design"),
+           "samples": 2_000_000}  # fmt: skip
+    status, answer = studio.call("POST", "/api/jobs", big)
+    assert status == 202
+    handle = page.evaluate("window.studio.poseHandles(0, 1)")["position"]
+    target = to_client(page, pose["x"] + 6, pose["y"] - 4)
+    # Resting halfway for longer than the debounce: a quick run starts mid-drag.
+    start = (handle["x"], handle["y"])
+    middle = ((start[0] + target[0]) / 2, (start[1] + target[1]) / 2)
+    page.mouse.move(*start)
+    page.mouse.down()
+    page.mouse.move(*middle, steps=6)
+    page.wait_for_function("window.studio.job && window.studio.job.live", timeout=10_000)
+    mid_drag = studio_value(page, "job.id")
+    page.mouse.move(*target, steps=6)
+    page.mouse.up()
+    synth = wait_for_live_answer(page)
+
+    dragged = studio_value(page, "design.moving_bodies[0].poses[1]")
+    assert (dragged["x"], dragged["y"]) == (pose["x"] + 6, pose["y"] - 4)
+    assert synth["live"] and re.fullmatch(r"live-\d+", synth["run"])
+    # The answer is for the design as released: its pose is the dragged one.
+    assert synth["design"]["moving_bodies"][0]["poses"][1] == dragged
+    assert len(synth["candidates"]) == budget["candidates"]
+    final = studio_value(page, "job.id")
+    assert final != mid_drag
+    # Each request cancelled the one before: the big job, then the mid-drag one (unless
+    # it was done before the release came).
+    for job in (answer["job"], mid_drag):
+        status, state = studio.call("GET", f"/api/jobs/{job}")
+        assert state["state"] in (("cancelled",) if job == answer["job"] else ("cancelled", "done"))
+    expect(page.locator(tid("quick-note"))).to_contain_text("quick run")
+    expect(page.locator(tid("quick-note"))).to_contain_text("Synthesize runs the full budget")
+    expect_fresh(page, True)
+    assert studio_value(page, "playing") is True
+    assert_animates(page)
+
+    # The pose handles stay on the candidate: a second drag, straight, follows too.
+    handle = page.evaluate("window.studio.poseHandles(0, 1)")["position"]
+    drag(page, (handle["x"], handle["y"]), to_client(page, dragged["x"] - 6, dragged["y"] + 4))
+    synth = wait_for_live_answer(page)
+    assert synth["design"]["moving_bodies"][0]["poses"][1] == pose
+
+    # A full-budget run is one click away, while a live one runs too.
+    set_budget(page)
+    candidate = synthesize(page)
+    assert studio_value(page, "job.live") is False
+    assert not studio_value(page, "synth").get("live")
+    expect(page.locator(tid("quick-note"))).to_be_hidden()
+    assert candidate["index"] == 0
+
+
+def test_live_dragging_a_region_corner_resynthesizes_and_live_off_only_marks_stale(
+    page: Page, studio: Studio
+) -> None:
+    open_truck(page, studio)
+    page.click(tid("item-moving_bodies[0].linkage_region"))
+    region = studio_value(page, "design.moving_bodies[0].linkage_region")
+    corner = max(region, key=lambda p: p[0] + p[1])  # the upper right
+    index = region.index(corner)
+    drag(page, to_client(page, *corner), to_client(page, corner[0] + 10, corner[1] + 10))
+    synth = wait_for_live_answer(page)
+    moved = synth["design"]["moving_bodies"][0]["linkage_region"][index]
+    assert moved == [corner[0] + 10, corner[1] + 10]
+
+    # Live off: a drag only marks the results out of date.
+    page.click(tid("live"))
+    expect(page.locator(tid("live"))).not_to_be_checked()
+    job = studio_value(page, "job.id")
+    drag(page, to_client(page, *moved), to_client(page, *corner))
+    page.wait_for_timeout(800)  # past the debounce: no job
+    assert studio_value(page, "job.id") == job
+    expect_fresh(page, False)
+    # And the candidate hides the pose handles again, until Edit poses.
+    page.click(tid("item-moving_bodies[0]"))
+    expect(page.locator(tid("edit-poses"))).to_be_visible()
+    # On again, a typed value is an edit like any: marked, not re-synthesized.
+    page.click(tid("live"))
+    page.click(tid("item-moving_bodies[0]"))
+    set_pose(page, 1, "y", 80)
+    page.wait_for_timeout(800)
+    assert studio_value(page, "job.id") == job
+    expect_fresh(page, False)
+
+
+def test_live_is_off_by_default_for_more_than_one_body(page: Page, studio: Studio) -> None:
+    open_studio(page, studio)
+    page.select_option(tid("example"), "wall-bed")
+    page.wait_for_function("window.studio.design.name === 'wall-bed'")
+    expect(page.locator(tid("live"))).not_to_be_checked()
+    assert studio_value(page, "live.on") is False
+
+
+# Reading the answer: dimensions, traces, the key poses on the slider, the crank ----------------
+
+
+def canvas_pixels(page: Page, x: float, y: float, radius: int) -> list[tuple[int, int, int]]:
+    """The page's pixels (r, g, b) within ``radius`` px of the page point (x, y)."""
+    from io import BytesIO
+
+    from PIL import Image
+
+    png = page.screenshot(clip={"x": x - radius, "y": y - radius,
+                                "width": 2 * radius, "height": 2 * radius})  # fmt: skip
+    image = Image.open(BytesIO(png)).convert("RGB")
+    return [image.getpixel((i, j)) for i in range(image.width) for j in range(image.height)]
+
+
+def near(colour: tuple[int, int, int], hex_colour: str, tolerance: int = 40) -> bool:
+    want = [int(hex_colour[i : i + 2], 16) for i in (1, 3, 5)]
+    return all(abs(a - b) <= tolerance for a, b in zip(colour, want, strict=True))
+
+
+def test_the_dimensions_traces_key_poses_and_crank_of_a_four_bar(
+    page: Page, studio: Studio
+) -> None:
+    open_truck(page, studio)
+    set_budget(page)
+    candidate = synthesize(page)
+    linkage = parse_linkage(candidate["linkage"], "linkage")
+    motion = candidate["motion"]
+
+    # The dimensions, as the library reads the linkage.
+    expect(page.locator(tid("dimensions"))).to_be_visible()
+    (loop,) = loops(linkage)
+    expect(page.locator(tid("dim-loop-0"))).to_contain_text(loop.text)
+    expect(page.locator(tid("dim-loop-0"))).to_contain_text("on the ground, input crank")
+    crank = math.dist(*(linkage.joints[linkage.joint_index(n)].xy for n in ("q0", "p1")))
+    sweep = motion["crank_deg"][-1] - motion["crank_deg"][0]
+    expect(page.locator(tid("dim-crank"))).to_contain_text(f"q0–p1, {crank:.2f} mm")
+    expect(page.locator(tid("dim-crank"))).to_contain_text(f"{abs(sweep):.1f}°")
+    turn = motion["transmission_deg"]
+    expect(page.locator(tid("dim-transmission"))).to_contain_text(
+        f"{min(turn):.1f}° – {max(turn):.1f}°"
+    )
+    pairs = sum(len(link.joints) * (len(link.joints) - 1) // 2 for link in linkage.links)
+    expect(page.locator(f"{tid('dim-links')} tbody tr")).to_have_count(pairs)
+    expect(page.locator(f"{tid('dim-joints')} tbody tr")).to_have_count(len(linkage.joints))
+
+    # Each key pose's instant under the slider: a click stops the motion at that pose.
+    poses = candidate["linkage"]["pose_angles_deg"]
+    expect(page.locator(f"{tid('scrub-poses')} button")).to_have_count(len(poses))
+    for i, angle in enumerate(poses):
+        page.click(tid(f"scrub-pose-{i}"))
+        frame = studio_value(page, "frame")
+        assert studio_value(page, "playing") is False
+        assert motion["crank_deg"][frame] == pytest.approx(angle, abs=1e-6)
+        expect(page.locator(tid("crank-angle"))).to_have_text(f"{angle:.1f}°")
+        # There the body is where the linkage reaches key pose i.
+        reached = candidate["linkage"]["achieved_poses"]["container"][i]
+        assert motion["bodies"]["container"][frame]["x"] == pytest.approx(reached["x"], abs=1e-4)
+
+    # The traces: the canvas without them differs, and with them again is as it was.
+    canvas = page.locator(tid("canvas"))
+    page.wait_for_timeout(100)
+    traced = canvas.screenshot()
+    page.click(tid("show-traces"))
+    assert canvas.screenshot() != traced
+    page.click(tid("show-traces"))
+    page.wait_for_timeout(100)
+    assert canvas.screenshot() == traced
+
+    # The driven crank: its ground pivot ringed in the crank's colour.
+    q0 = motion["joints"]["q0"][studio_value(page, "frame")]
+    x, y = to_client(page, *q0)
+    ring = [c for c in canvas_pixels(page, x, y, 9) if near(c, "#b35c00")]
+    assert len(ring) > 40, len(ring)
+
+
+def test_a_six_bar_lists_both_loops_and_draws_each_body_in_one_colour(
+    page: Page, studio: Studio
+) -> None:
+    open_studio(page, studio)
+    page.select_option(tid("example"), "wall-bed")
+    page.wait_for_function("window.studio.design.name === 'wall-bed'")
+    expect(page.locator(tid("check-status"))).to_have_attribute("data-state", "ok")
+    set_budget(page)
+    candidate = synthesize(page)
+    linkage = parse_linkage(candidate["linkage"], "linkage")
+    found = loops(linkage)
+    assert len(found) == 2
+    for i, loop in enumerate(found):
+        expect(page.locator(tid(f"dim-loop-{i}"))).to_contain_text(loop.text)
+    expect(page.locator(tid("dim-loop-1"))).to_contain_text("on bed, input rocker1")
+    # The bed's ternary link is drawn in the bed's colour, over the bed: one rigid part.
+    page.click(tid("scrub-pose-0"))
+    page.click(tid("show-traces"))
+    frame = studio_value(page, "frame")
+    bed = [candidate["motion"]["joints"][n][frame] for n in ("p1", "q1", "r1")]
+    centre = to_client(page, sum(p[0] for p in bed) / 3, sum(p[1] for p in bed) / 3)
+    pixels = canvas_pixels(page, *centre, 3)
+    blue = [c for c in pixels if c[2] > c[0] + 60 and c[2] > c[1] + 30]  # the bed's #2563eb
+    assert len(blue) > len(pixels) / 2, pixels[:5]
+
+
 # Fit and finish ----------------------------------------------------------------------------------
 
 
@@ -867,12 +1101,92 @@ def test_the_layout_works_at_1000_x_700_and_up(
         for name in ("snap", "fit", "delete", "undo", "redo"):
             expect(page.locator(tid(name))).to_be_in_viewport(ratio=1)
         # After a synthesis, Synthesize is still on screen, with the candidates below it.
+        # The canvas keeps half of a narrow window; the header's controls are on screen.
+        canvas = page.locator(tid("canvas")).bounding_box()
+        assert canvas is not None and canvas["width"] >= 0.45 * width, canvas
+        for name in ("example", "save", "help-open"):
+            expect(page.locator(tid(name))).to_be_in_viewport(ratio=1)
+        expect(page.locator(tid("live"))).to_be_in_viewport(ratio=1)
         set_budget(page)
         synthesize(page)
         expect(page.locator(tid("synthesize"))).to_be_in_viewport(ratio=1)
         expect(page.locator(tid("candidate-0"))).to_be_in_viewport()
+        # The answer's panels can be scrolled to, whole, and the keyboard help fits.
+        for card in ("dimensions", "build"):
+            page.locator(tid(card)).scroll_into_view_if_needed()
+            box = page.locator(tid(card)).bounding_box()
+            assert box is not None and box["x"] >= 0 and box["x"] + box["width"] <= width
+        page.keyboard.press("?")
+        expect(page.locator(f"{tid('help')} .help-box")).to_be_in_viewport(ratio=1)
     finally:
         context.close()
+
+
+def test_the_keyboard_help_opens_with_a_question_mark_and_closes(
+    page: Page, studio: Studio
+) -> None:
+    open_truck(page, studio)
+    help_box = page.locator(tid("help"))
+    expect(help_box).to_be_hidden()
+    page.keyboard.press("?")
+    expect(help_box).to_be_visible()
+    expect(help_box).to_contain_text("Nudge the selection by the snap step")
+    # While it is open no other shortcut acts: R would pick the rectangle tool.
+    page.keyboard.press("r")
+    expect(page.locator(tid("tool-rect"))).not_to_have_class(re.compile(r"\bactive\b"))
+    page.keyboard.press("Escape")
+    expect(help_box).to_be_hidden()
+    page.click(tid("help-open"))
+    expect(help_box).to_be_visible()
+    page.mouse.click(5, 5)  # beside the box
+    expect(help_box).to_be_hidden()
+    # Typed into a field, ? is a character.
+    page.fill(tid("design-name"), "what?")
+    expect(help_box).to_be_hidden()
+
+
+def test_arrow_keys_nudge_the_selection_and_live_follows(page: Page, studio: Studio) -> None:
+    open_truck(page, studio)
+    page.click(tid("item-moving_bodies[0]"))
+    page.click(tid("pose-row-2"))
+    pose = studio_value(page, "design.moving_bodies[0].poses[2]")
+    page.locator(tid("canvas")).focus()
+    page.keyboard.press("ArrowRight")  # one snap step: 1 mm
+    page.keyboard.press("Shift+ArrowUp")  # ten
+    moved = studio_value(page, "design.moving_bodies[0].poses[2]")
+    assert (moved["x"], moved["y"]) == (pose["x"] + 1, pose["y"] + 10)
+    # Live (one body): a nudged pose is re-synthesized as a dragged one is.
+    synth = wait_for_live_answer(page)
+    assert synth["design"]["moving_bodies"][0]["poses"][2] == moved
+    # Each press is an edit of its own.
+    page.keyboard.press("Control+z")
+    page.keyboard.press("Control+z")
+    assert studio_value(page, "design.moving_bodies[0].poses[2]") == pose
+    # A region moves whole; with snap at 5 mm, by 5 mm a press.
+    page.select_option(tid("snap"), "5")
+    page.click(tid("item-moving_bodies[0].linkage_region"))
+    region = studio_value(page, "design.moving_bodies[0].linkage_region")
+    page.locator(tid("canvas")).focus()
+    page.keyboard.press("ArrowLeft")
+    page.keyboard.press("ArrowDown")
+    assert studio_value(page, "design.moving_bodies[0].linkage_region") == [
+        [x - 5, y - 5] for x, y in region
+    ]
+    # A field keeps its arrows: the caret moves, the pose does not.
+    page.click(tid("item-moving_bodies[0]"))
+    before = studio_value(page, "design.moving_bodies[0].poses[0]")
+    page.click(tid("pose-0-x"))
+    page.keyboard.press("ArrowLeft")
+    assert studio_value(page, "design.moving_bodies[0].poses[0]") == before
+
+    # Path mode: the selected control point.
+    page.click(tid("mode-path"))
+    page.select_option(tid("path-example"), "kidney")
+    page.wait_for_function("window.studio.path.points.length === 12")
+    first = studio_value(page, "path.points")[0]
+    page.mouse.click(*path_client(page, *first))
+    page.keyboard.press("ArrowDown")
+    assert studio_value(page, "path.points")[0] == pytest.approx([first[0], first[1] - 5])
 
 
 def test_a_bad_search_field_is_said_not_replaced(page: Page, studio: Studio) -> None:
