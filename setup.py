@@ -33,7 +33,10 @@ class BuildWithKernels(build_py):
         # extension shipped one there): never part of this wheel.
         shutil.rmtree(lib / KERNELS / "_compiled", ignore_errors=True)
         env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(lib), *sys.path])}
+        # A checkout whose set-up built the extension from these very sources gives it.
+        checkout = Path(__file__).resolve().parent / "synthesis" / "synth"
         command = [sys.executable, "-m", "linkwright.kernels", "--into", str(lib / KERNELS)]
+        command += ["--from", str(checkout)]
         subprocess.run(command, check=True, env=env, cwd=lib)
 
 

@@ -14,6 +14,7 @@ happens once, then the compile.
 
     python -m linkwright.kernels            # build the extension into the package
     python -m linkwright.kernels --into DIR # into DIR (a wheel's build)
+    python -m linkwright.kernels --into DIR --from SRC # copied from SRC where it fits
     python -m linkwright.kernels --jit-only # only numba's cache (no C compiler needed)
 """
 
@@ -139,15 +140,38 @@ def extension_file(folder: Path) -> Path:
 
 
 def extension_fits(folder: Path) -> bool:
-    """True if ``folder`` holds the extension built from these sources for this Python."""
+    """True if ``folder`` holds the extension built from these sources, by this numba, for
+    this Python."""
+    from importlib.metadata import version
+
     from linkwright.synthesis.synth import jit
 
     manifest = jit.read_manifest(folder / jit.EXTENSION_MANIFEST.name)
     return (
         manifest is not None
         and manifest.get("sources") == jit.SOURCES
+        and manifest.get("numba") == version("numba")
+        and manifest.get("python") == sysconfig.get_config_var("EXT_SUFFIX")
         and extension_file(folder).is_file()
     )
+
+
+def copy_extension(source: Path, into: Path) -> bool:
+    """Copy the extension in ``source`` into ``into`` if it fits (the same sources, numba
+    and Python build the same code: a wheel built in a checkout whose set-up built them),
+    the manifest last. Returns whether it copied."""
+    from linkwright.synthesis.fileio import write_bytes_atomic
+    from linkwright.synthesis.synth import jit
+
+    if source.resolve() == into.resolve() or not extension_fits(source):
+        return False
+    into.mkdir(parents=True, exist_ok=True)
+    manifest = jit.EXTENSION_MANIFEST.name
+    (into / manifest).unlink(missing_ok=True)
+    write_bytes_atomic(extension_file(source).read_bytes(), extension_file(into))
+    extension_file(into).chmod(0o755)
+    write_bytes_atomic((source / manifest).read_bytes(), into / manifest)
+    return True
 
 
 def _signatures() -> dict[str, list[Any]]:
@@ -253,6 +277,12 @@ def main(argv: list[str] | None = None) -> int:
         "--into", type=Path, help="the extension's folder (default: the package's own)"
     )
     parser.add_argument(
+        "--from",
+        dest="source",
+        type=Path,
+        help="a folder whose extension, if it fits these sources, is copied instead of built",
+    )
+    parser.add_argument(
         "--jit-only", action="store_true", help="compile numba's cache only, no extension"
     )
     args = parser.parse_args(argv)
@@ -270,6 +300,9 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if extension_fits(into):
         print(f"the kernels are built: {extension_file(into)}")
+        return 0
+    if args.source is not None and copy_extension(args.source, into):
+        print(f"the kernels were built in {args.source}: copied")
         return 0
     compiler = (sysconfig.get_config_var("CC") or "cc").split()[0]
     if shutil.which(compiler) is None:

@@ -137,3 +137,20 @@ def test_several_signatures_of_an_entry_point_go_to_the_one_that_takes_the_argum
     assert (call(1), call(1.5), call.__name__) == ("int", "float", "m.f")
     with pytest.raises(TypeError, match="not a float"):
         call("x")
+
+
+def test_a_build_takes_the_checkouts_extension_only_where_it_fits(tmp_path: Path) -> None:
+    into = tmp_path / "wheel"
+    assert kernels.copy_extension(kernels.PACKAGE_KERNELS, into)
+    assert kernels.extension_fits(into)
+    assert kernels.extension_file(into).read_bytes() == (
+        kernels.extension_file(kernels.PACKAGE_KERNELS).read_bytes()
+    )
+    other = tmp_path / "other"
+    assert kernels.copy_extension(into, other)
+    manifest = json.loads((other / "_kernels.json").read_text())
+    (other / "_kernels.json").write_text(json.dumps({**manifest, "numba": "0.0.1"}))
+    elsewhere = tmp_path / "elsewhere"
+    assert not kernels.extension_fits(other)
+    assert not kernels.copy_extension(other, elsewhere)
+    assert not elsewhere.exists()
