@@ -92,7 +92,7 @@ def pin(
     """
     n = params.segments
     r = params.pin_radius_mm
-    catch = params.hole_radius_mm + params.lip_mm
+    catch = params.cap_radius_mm
     tip = max(r - params.lip_mm, 0.5 * r)
     shaft = cylinder(centre, r, z_base_mm, z_cap_mm + FUSE_MM, n)
     cap = Manifold.cylinder(cap_mm, catch, tip, n).translate(

@@ -37,6 +37,8 @@ from linkwright.synthesis.linkage import Linkage
 from linkwright.synthesis.stack import Stack, column_outlines, linkage_digest, plan_stack
 
 WORLD = "world"
+# The MuJoCo body of the servo-horn hub on the crank.
+HUB = "servo-hub"
 
 # PLA as printed: 1.24 g/cm^3 (the filament makers' figure) = 1240 kg/m^3.
 PLA_DENSITY_KG_M3 = 1240.0
@@ -181,7 +183,8 @@ class _Builder:
                     for c in self.stack.components
                     if c.kind == "connector" and c.frame is not None
                 ]
-                for part in members_parts(members) + moving_connectors:
+                hub = [HUB] if HUB in self.bodies else []
+                for part in members_parts(members) + moving_connectors + hub:
                     if self._owner(part) != moving.name:
                         self.spec.add_exclude(bodyname1=name, bodyname2=part)
                         self.unchecked |= {(name, part), (part, name)}
@@ -422,10 +425,15 @@ class _Builder:
                     self.bodies[part], part, f"{c.name}:column", label, column, zc, colour, "link"
                 )
             if c.kind == "link" and c.frame == crank and stack.servo_hub:
+                # A body of its own fused to the crank, as a connector is to its body: the
+                # parts on the crank's tip pin pass through the crank's holes, not the hub's.
+                self.bodies[HUB] = self.bodies[part].add_body(name=HUB)
+                self.origin_mm[HUB] = self.origin_mm[part]
+                self._exclude(HUB, part)
                 hub = self._xy(self.linkage.crank.ground)
                 top = z[1]
                 self._add_cylinder(
-                    part,
+                    HUB,
                     "servo-hub",
                     label,
                     hub,
@@ -450,7 +458,7 @@ class _Builder:
                 f"pin:{pin.name}:cap",
                 label,
                 xy,
-                prm.hole_radius_mm + prm.lip_mm,
+                prm.cap_radius_mm,
                 (h.cap_z, h.cap_z + h.cap_mm),
                 gold,
             )
@@ -464,8 +472,11 @@ class _Builder:
                     zz,
                     (0.9, 0.9, 0.9, 1.0),
                 )
-            # The parts on one pin pass through each other's holes: never a contact.
+            # The parts on one pin pass through each other's holes: never a contact. The
+            # hub's bore holds the cap of the crank's ground pin.
             on = {holder[c] for c in pin.components} | {owner}
+            if HUB in self.bodies and self.linkage.crank.ground in pin.joints:
+                on.add(HUB)
             if self.linkage.slider is not None and any(
                 j == self.linkage.slider.joint for j in pin.joints
             ):
@@ -543,6 +554,8 @@ class _Builder:
         connector = next((c for c in self.stack.components if c.name == part), None)
         if connector is not None:  # printed with its body: that body's own
             return connector.body
+        if part == HUB:  # the crank's
+            part = self.linkage.crank_link.name
         if part == "slider":
             assert self.linkage.slider is not None
             joints: tuple[str, ...] = (self.linkage.slider.joint,)

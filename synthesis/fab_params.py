@@ -104,12 +104,12 @@ class FabParams:
                 f"clearance_mm ({self.clearance_mm}) must be smaller than gap_mm "
                 f"({self.gap_mm}): the snap cap's axial play sits in the gap",
             )
-        if self.hole_radius_mm + self.lip_mm + 0.8 > 0.5 * self.link_width_mm:
+        if self.cap_radius_mm + 0.8 > 0.5 * self.link_width_mm:
             raise fail(
                 "link_width_mm",
                 f"link_width_mm ({self.link_width_mm}) leaves no wall around a "
                 f"{self.pin_diameter_mm} mm pin with its cap; use at least "
-                f"{2 * (self.hole_radius_mm + self.lip_mm + 0.8):.1f}",
+                f"{2 * (self.cap_radius_mm + 0.8):.1f}",
             )
         if self.split_width_mm >= self.pin_diameter_mm - 1.0:
             raise fail(
@@ -160,6 +160,11 @@ class FabParams:
         return self.cap_height_mm + 0.5 * self.gap_mm - self.clearance_mm
 
     @property
+    def cap_radius_mm(self) -> float:
+        """A snap cap's catch, the widest of it: the hole radius plus the lip."""
+        return self.hole_radius_mm + self.lip_mm
+
+    @property
     def spacer_outer_radius_mm(self) -> float:
         return 0.5 * self.link_width_mm - 0.4
 
@@ -205,6 +210,7 @@ class FabParams:
             joint_radius_mm=0.5 * self.link_width_mm,
             connector_inset_mm=0.5 * self.link_width_mm,
             hub_radius_mm=self.hub_radius_mm if self.servo_hub else 0.0,
+            cap_radius_mm=self.cap_radius_mm,
             guide_width_mm=self.guide_width_mm,
             carriage_length_mm=self.carriage_length_mm,
             carriage_width_mm=self.carriage_flange_width_mm,

@@ -44,6 +44,7 @@ class LayeringSettings:
     connector_inset_mm: the paper's epsilon: attachment points lie this far inside the body.
     hub_radius_mm: the servo-horn hub on the crank's ground pin (0: no hub); everything
         that passes under it must sit below the crank.
+    cap_radius_mm: a snap cap's catch, on the top face of its pin's top plate.
     guide_width_mm, carriage_length_mm, carriage_width_mm: the slider guide plate, and the
         carriage in it (its widest part, the flange over the slot).
     margin_mm: footprints closer than this count as overlapping (printing tolerance).
@@ -55,6 +56,7 @@ class LayeringSettings:
     joint_radius_mm: float = 5.0
     connector_inset_mm: float = 5.0
     hub_radius_mm: float = 0.0
+    cap_radius_mm: float = 2.6
     guide_width_mm: float = 18.0
     carriage_length_mm: float = 14.0
     carriage_width_mm: float = 12.6
@@ -66,7 +68,13 @@ class LayeringSettings:
         for name in ("link_width_mm", "joint_radius_mm", "max_step_mm"):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
-        for name in ("connector_inset_mm", "hub_radius_mm", "margin_mm", "merge_tol_mm"):
+        for name in (
+            "connector_inset_mm",
+            "hub_radius_mm",
+            "cap_radius_mm",
+            "margin_mm",
+            "merge_tol_mm",
+        ):
             if not getattr(self, name) >= 0.0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
 
@@ -679,11 +687,8 @@ def _constraints(
     margin = settings.margin_mm
     column = 0.5 * settings.link_width_mm
 
-    def when(hits: np.ndarray) -> str:
-        first = int(np.argmax(hits))
-        if first == 0:
-            return "overlap at the first pose"
-        return f"overlap at crank {crank_deg[first]:.1f} deg"
+    def when(hits: NDArray[np.bool_]) -> str:
+        return _when(hits, crank_deg)
 
     # A pin rises from its connector (the anchor), so the connector is lowest on it.
     for pin in pins:
@@ -754,24 +759,63 @@ def _constraints(
                     )
                 )
 
-    # The servo hub stands on the crank over its ground pin: whatever passes under it is lower.
     if settings.hub_radius_mm > 0:
-        crank = f"link:{linkage.crank_link.name}"
-        hub = world.pins[next(p.name for p in pins if linkage.crank.ground in p.joints)][:1]
-        hub_fp = _disc(np.repeat(hub, len(crank_deg), axis=0), settings.hub_radius_mm)
-        for other in components:
-            if other.name == crank:
-                continue
-            hits = _near(world.segments[other.name], hub_fp, margin)
-            if np.any(hits):
-                below.setdefault(
-                    (other.name, crank),
-                    Below(other.name, crank, f"passes under the servo hub, {when(hits)}"),
-                )
+        for con in _hub_constraints(linkage, components, pins, crank_deg, world, settings):
+            below.setdefault((con.lower, con.upper), con)
 
     ordered = {frozenset(k) for k in below}
     kept = [d for key, d in differ.items() if key not in ordered]
     return (*below.values(), *kept, *outside)
+
+
+def _hub_constraints(
+    linkage: Linkage,
+    components: tuple[Component, ...],
+    pins: tuple[Pin, ...],
+    crank_deg: FloatArray,
+    world: _World,
+    settings: LayeringSettings,
+) -> list[Below]:
+    """The servo hub stands on the crank over its ground pin: whatever passes under it lies
+    below the crank. So the crank tops its other pins, whose snap caps stand on its top
+    face; a cap in the hub (a short crank) asks the crank to lie below another plate on that
+    pin, which, as near, passes under the hub: no ordering has room for the hub then, and
+    `synthesis.stack.plan_stack` plans the stack without it, saying why."""
+    margin = settings.margin_mm
+    crank = f"link:{linkage.crank_link.name}"
+    hub = world.pins[next(p.name for p in pins if linkage.crank.ground in p.joints)][:1]
+    hub_fp = _disc(np.repeat(hub, len(crank_deg), axis=0), settings.hub_radius_mm)
+    out = []
+    for other in components:
+        if other.name == crank:
+            continue
+        hits = _near(world.segments[other.name], hub_fp, margin)
+        if np.any(hits):
+            out.append(
+                Below(other.name, crank, f"passes under the servo hub, {_when(hits, crank_deg)}")
+            )
+    for pin in pins:
+        if crank not in pin.components or linkage.crank.ground in pin.joints:
+            continue
+        at = world.pins[pin.name]
+        if not np.any(_near(_disc(at, settings.cap_radius_mm), hub_fp, margin)):
+            continue
+        from_hub = float(np.hypot(*(at[0] - hub[0])))
+        clear = settings.hub_radius_mm + settings.cap_radius_mm + margin
+        reason = (
+            f"pin {pin.name}'s snap cap would stand in the servo hub: {from_hub:.2f} mm "
+            f"from the crank's pivot, the hub needs {clear:.2f}"
+        )
+        out.extend(Below(crank, name, reason) for name in pin.components if name != crank)
+    return out
+
+
+def _when(hits: NDArray[np.bool_], crank_deg: FloatArray) -> str:
+    """Where a sweep's ``(A,)`` ``hits`` begin, for a constraint's reason."""
+    first = int(np.argmax(hits))
+    if first == 0:
+        return "overlap at the first pose"
+    return f"overlap at crank {crank_deg[first]:.1f} deg"
 
 
 def _carriage_footprint(

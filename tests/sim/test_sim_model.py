@@ -147,7 +147,15 @@ def test_exclusions_are_exactly_the_parts_on_one_pin() -> None:
     for owner in ("bed", "floor"):  # the connectors printed with one body
         fused = [c.name for c in comps.values() if c.body == owner]
         expected |= {frozenset(pair) for pair in itertools.combinations(fused, 2)}
+    # The servo hub, a body of its own printed on the crank: with the crank, and with the
+    # parts on the crank's ground pin, whose cap stands in its bore; not with the tip pin's.
+    assert built.stack.servo_hub
+    ground = next(p for p in built.stack.pins if linkage.crank.ground in p.joints)
+    expected |= {frozenset(("servo-hub", body(c))) for c in ground.components}
     assert names == expected
+    tip = next(p for p in built.stack.pins if linkage.crank.tip in p.joints)
+    tip_parts = {body(c) for c in tip.components} - {"crank"}
+    assert tip_parts and all(frozenset(("servo-hub", b)) not in names for b in tip_parts)
     assert frozenset(("fixed:floor", "crank")) not in names  # the crank can hit the floor
     assert frozenset(("fixed:floor", "bed")) not in names
     # MuJoCo's parent filter is off, so nothing else is silently skipped.

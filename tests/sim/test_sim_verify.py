@@ -437,3 +437,28 @@ def test_the_printing_gap_and_the_transmission_are_judged_over_the_motion_as_pla
     worst = result.record["transmission"]
     assert lo - 1e-6 <= worst["crank_deg"] <= hi + 1e-6
     assert np.isfinite(tr.transmission_deg[outside]).all()
+
+
+@pytest.mark.parametrize("crank_mm", [12.0, 15.0])
+def test_the_servo_hub_is_judged_against_the_parts_on_the_cranks_tip_pin(crank_mm: float) -> None:
+    """The crank and the plate share the crank's tip pin, so the model never lets them
+    collide; the hub is a body of its own on the crank, so it is judged against the tip
+    pin's snap cap. Its ring (10.75 mm) and the cap (2.6 mm) meet 1.35 mm deep on a 12 mm
+    crank, as fabricate's solids do (synth's stack leaves the hub off there), and stand
+    1.65 mm apart on a 15 mm one."""
+    from tests.conftest import plate_problem
+
+    xy = {"q0": [0.0, 0.0], "r0": [100.0, 0.0], "p1": [0.0, crank_mm], "q1": [110.0, 90.0]}
+    design, linkage = plate_problem(xy, [120.0, 150.0])
+    stack = replace(plan_stack(design, linkage), servo_hub=True)
+    result = verify(design, linkage, FAST, stack)
+    hub = stack.params.hub_radius_mm - 0.5 + stack.params.cap_radius_mm
+    if crank_mm < hub:
+        (contact,) = result.record["contacts"]
+        assert contact["pair"] == ["crank", "pin p1"]
+        assert contact["depth_mm"] == pytest.approx(hub - crank_mm, abs=0.02)
+        assert not result.passed
+    else:
+        assert result.passed, result.failures
+        assert result.record["clearance"]["below_gap"] == []
+        assert result.record["clearance"]["min_mm"] == pytest.approx(crank_mm - hub, abs=0.02)

@@ -182,3 +182,29 @@ def test_a_crank_with_no_room_for_the_hub_is_stacked_without_it_naming_why() -> 
 
     assert radii(plan_stack(design, linkage, hubless=other)) == radii(stack)
     assert radii(stack) != [r for c in other.components for r in (s.radius_mm for s in c.segments)]
+
+
+@pytest.mark.parametrize("crank_mm", [12.0, 15.0])
+def test_the_crank_tips_cap_never_stands_in_the_servo_hub(crank_mm: float) -> None:
+    """The crank tops its tip pin, so that pin's snap cap stands on the crank's top face:
+    inside the hub's ring (10.75 mm) when the crank is short. Such a crank (the bulldozer's
+    seed 2 was 11.6 mm) is stacked without the hub, saying why and what length it needs; a
+    crank long enough keeps it. Either way fabricate's solids do not meet."""
+    from linkwright.fabrication.assembly import build_assembly
+    from linkwright.fabrication.pipeline import check_angles_deg, collisions
+
+    first = 90.0
+    xy = {"q0": [0.0, 0.0], "r0": [100.0, 0.0], "p1": [0.0, crank_mm], "q1": [110.0, 90.0]}
+    design, linkage = plate_problem(xy, [first + 30.0, first + 60.0])
+    stack = plan_stack(design, linkage)
+    room = crank_mm >= FabParams().hub_radius_mm + FabParams().cap_radius_mm + FabParams().gap_mm
+    assert stack.servo_hub is room
+    hub_warnings = [w for w in stack.warnings if "servo-horn hub" in w]
+    if room:
+        assert hub_warnings == []
+    else:
+        (warning,) = hub_warnings
+        assert "pin p1's snap cap would stand in the servo hub: 12.00 mm" in warning
+        assert "the hub needs 14.25" in warning
+    assembly = build_assembly(design, linkage, stack)
+    assert collisions(assembly, check_angles_deg(linkage, 5)) == []
