@@ -459,7 +459,8 @@ def _verification(run: ReportInput) -> str:
         ("loop closure", f"{record['loop_closure']['max_mm']:.2g} mm"),
         (
             "pose error",
-            f"{record['pose_error']['max_mm']:.2g} mm / {record['pose_error']['max_deg']:.2g} deg",
+            f"{record['pose_error']['max_mm']:.2g} mm at the pins / "
+            f"{record['pose_error']['max_deg']:.2g} deg",
         ),
         (
             "peak crank torque",

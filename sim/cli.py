@@ -135,7 +135,8 @@ def _summary(record: dict[str, Any], out: Path) -> str:
     lines = [
         f"{record['design']}: {'passed' if record['passed'] else 'FAILED'}",
         f"  loop closure {_g(record['loop_closure']['max_mm'])} mm, pose error "
-        f"{_g(record['pose_error']['max_mm'])} mm / {_g(record['pose_error']['max_deg'])} deg",
+        f"{_g(record['pose_error']['max_mm'])} mm at the pins / "
+        f"{_g(record['pose_error']['max_deg'])} deg",
         f"  peak crank torque {torque['peak_Nm']:.3f} N m (allowed {torque['allowed_Nm']:.2f}), "
         f"inverse dynamics within {100 * (torque['inverse_agreement'] or 0):.2g}%",
         f"  least clearance {'n/a' if clearance is None else f'{clearance:.2f} mm'}, "

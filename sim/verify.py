@@ -55,10 +55,9 @@ from linkwright.synthesis.stage import read_stage
 VERIFY_FORMAT = "linkwright/verify@1"
 
 # Pass thresholds. A printed pin has ~0.1 mm of play, so a model error below a tenth
-# of that is invisible on the bench.
+# of that is invisible on the bench; a body's is measured at its pins (`_pose_errors`).
 LOOP_TOL_MM = 0.01
 POSE_TOL_MM = 0.01
-POSE_TOL_DEG = 0.01
 # Two parts closer than this are touching (mesh contacts report ~1e-9 m at rest).
 CONTACT_TOL_MM = 0.05
 # The servo has lost the planned motion when it lags by more than this.
@@ -527,10 +526,10 @@ def _judge(
         )
 
     pose_mm, pose_deg = _pose_errors(design, linkage, plan, built, run, kin_joints, valid)
-    if valid.any() and (pose_mm > POSE_TOL_MM or pose_deg > POSE_TOL_DEG):
+    if valid.any() and pose_mm > POSE_TOL_MM:
         failures.append(
-            f"the bodies stray from the kinematics by {pose_mm:.3f} mm and {pose_deg:.3f} deg "
-            f"(allowed {POSE_TOL_MM} mm and {POSE_TOL_DEG} deg)"
+            f"the bodies stray from the kinematics by {pose_mm:.3f} mm at their pins "
+            f"(turned {pose_deg:.3f} deg; allowed {POSE_TOL_MM} mm); {_ANOTHER}"
         )
     if not valid.all():
         i = int(np.flatnonzero(~valid)[0])
@@ -696,7 +695,6 @@ def _judge(
             "max_deg": _round(pose_deg),
             "joint_max_mm": _round(joint_err_max),
             "tolerance_mm": POSE_TOL_MM,
-            "tolerance_deg": POSE_TOL_DEG,
         },
         "contacts": [c.to_json() for c in contacts],
         "clearance": clearance,
@@ -869,7 +867,14 @@ def _pose_errors(
     kin_joints: FloatArray,
     valid: NDArray[np.bool_],
 ) -> tuple[float, float]:
-    """Largest position [mm] and angle [deg] error of the moving bodies against kinematics."""
+    """How far the moving bodies stray from the kinematics: the largest distance [mm]
+    between where MuJoCo's and our kinematics' poses put a body's pins (its carrying link's
+    joints), and the largest angle [deg] between the poses.
+
+    The pins are where a body is held, so there its stray is comparable with a printed
+    pin's play whatever the body's size or where its frame's origin lies; the angle is that
+    distance over the pins' spacing (dump_truck's body1 at seed 2, pins 8.06 mm apart, turned
+    0.0107 deg for 1.5 um at a pin)."""
     if not valid.any():
         return math.nan, math.nan
     m = built.model
@@ -882,18 +887,38 @@ def _pose_errors(
         link = carriers[name].name
         body = m.body(link).id
         origin0 = linkage.xy[linkage.joint_index(_tree_pin(built, link))]
-        phi = run.body_angle[:, body]
-        c, s = np.cos(phi), np.sin(phi)
-        rel = first[b, :2] - origin0
-        origin = m_to_mm(run.body_xpos[:, body, :2])
-        x = origin[:, 0] + c * rel[0] - s * rel[1]
-        y = origin[:, 1] + s * rel[0] + c * rel[1]
-        theta = first[b, 2] + phi
-        err_mm = np.hypot(x - kin[:, b, 0], y - kin[:, b, 1])[valid]
-        err_deg = np.degrees(np.abs(wrap_angle(theta - kin[:, b, 2])))[valid]
-        worst_mm = max(worst_mm, float(err_mm.max()))
-        worst_deg = max(worst_deg, float(err_deg.max()))
+        phi = run.body_angle[:, body]  # (T,) MuJoCo's turn of the link from its first pose
+        origin = m_to_mm(run.body_xpos[:, body, :2])  # (T, 2) where its tree pin is
+        # The pins in the body's own frame (its first pose), placed by either pose.
+        c0, s0 = math.cos(first[b, 2]), math.sin(first[b, 2])
+        world0 = linkage.xy[[linkage.joint_index(j) for j in carriers[name].joints]]
+        d0 = world0 - first[b, :2]
+        local = np.stack([c0 * d0[:, 0] + s0 * d0[:, 1], -s0 * d0[:, 0] + c0 * d0[:, 1]], -1)
+        sim_pose = np.column_stack(
+            [
+                origin + _rotate(first[b, :2] - origin0, phi),
+                first[b, 2] + phi,
+            ]
+        )
+        err_mm = np.hypot(*(_place(sim_pose, local) - _place(kin[:, b], local)).T)  # (P, T)
+        err_deg = np.degrees(np.abs(wrap_angle(sim_pose[:, 2] - kin[:, b, 2])))
+        worst_mm = max(worst_mm, float(err_mm[:, valid].max()))
+        worst_deg = max(worst_deg, float(err_deg[valid].max()))
     return worst_mm, worst_deg
+
+
+def _rotate(v: FloatArray, angle: FloatArray) -> FloatArray:
+    """``(2,)`` vector ``v`` turned by each of ``(T,)`` angles [rad]: ``(T, 2)``."""
+    c, s = np.cos(angle), np.sin(angle)
+    return np.stack([c * v[0] - s * v[1], s * v[0] + c * v[1]], axis=-1)
+
+
+def _place(poses: FloatArray, local: FloatArray) -> FloatArray:
+    """``(P, 2)`` body-frame points placed by ``(T, 3)`` poses: ``(T, P, 2)``."""
+    c, s = np.cos(poses[:, None, 2]), np.sin(poses[:, None, 2])
+    x = poses[:, None, 0] + c * local[:, 0] - s * local[:, 1]
+    y = poses[:, None, 1] + s * local[:, 0] + c * local[:, 1]
+    return np.stack([x, y], axis=-1)
 
 
 def _tree_pin(built: BuiltModel, part: str) -> str:

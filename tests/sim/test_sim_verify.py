@@ -462,3 +462,86 @@ def test_the_servo_hub_is_judged_against_the_parts_on_the_cranks_tip_pin(crank_m
         assert result.passed, result.failures
         assert result.record["clearance"]["below_gap"] == []
         assert result.record["clearance"]["min_mm"] == pytest.approx(crank_mm - hub, abs=0.02)
+
+
+def _turned_run(design: Design, linkage: Linkage, turn_rad: float) -> tuple[Any, ...]:
+    """The model, and a run of it along our kinematics (MuJoCo's own forward kinematics of
+    the tree, at five crank angles) with the bed's link turned ``turn_rad`` about its tree
+    pin: the arguments of `_pose_errors`."""
+    from linkwright.sim.model import build_model
+    from linkwright.sim.verify import _Run
+
+    built = build_model(design, linkage)
+    plan = compile_plan(linkage)
+    crank = np.radians(np.linspace(90.0, 150.0, 5))
+    kin = solve(plan, linkage.xy, crank).joints[0]
+    q = _tree_qpos(linkage, plan, built, kin)
+    m = built.model
+    hinge = next(tj for tj in built.tree if tj.child == "bed")
+    q[:, m.joint(hinge.name).qposadr[0]] += turn_rad
+    d = mujoco.MjData(m)
+    xpos, angle = [], []
+    for row in q:
+        d.qpos[:] = row
+        mujoco.mj_kinematics(m, d)
+        xpos.append(d.xpos.copy())
+        angle.append(np.arctan2(d.xmat[:, 3], d.xmat[:, 0]))
+    t = len(crank)
+    run = _Run(
+        time_s=np.zeros(t),
+        qpos=q,
+        qvel=np.zeros_like(q),
+        qacc=np.zeros_like(q),
+        ref_rad=np.zeros(t),
+        torque_nm=np.zeros(t),
+        site_xpos=np.zeros((t, m.nsite, 3)),
+        body_xpos=np.array(xpos),
+        body_angle=np.array(angle),
+        clearance_m=np.full(t, np.inf),
+        clearance_pair=np.full((t, 2), -1),
+        contacts={},
+    )
+    return design, linkage, plan, built, run, kin, np.ones(t, dtype=bool)
+
+
+@pytest.mark.parametrize("origin_mm", [0.0, 500.0])
+def test_a_bodys_stray_is_measured_at_its_pins_wherever_its_frame_lies(origin_mm: float) -> None:
+    """A body turned by 1e-4 rad about one of its two pins, 76.2 mm apart, strays by 2 x
+    76.2 sin(0.5e-4) = 7.6 um at the other, and that is the figure, whether the design draws
+    the body's frame on it or 500 mm away (where the frame's origin moves 50 um); the angle
+    is reported as it is. dump_truck at seed 2 was failed for 0.011 deg, which on its body's
+    pins 8.06 mm apart was 1.5 um: a tenth of a printed pin's play is 10 um at the pins."""
+    from linkwright.sim.verify import _pose_errors
+
+    linkage = simcases.fourbar()
+    bed = (np.asarray(simcases.BED) - [origin_mm, 0.0]).tolist()
+    first = replace(simcases.BED_POSE, x_mm=simcases.BED_POSE.x_mm + origin_mm)
+    design = simcases.design_for(linkage, "bed", bed, first, {"floor": simcases.FLOOR})
+    spacing = float(np.hypot(*(linkage.xy[linkage.joint_index("q1")] - linkage.xy[2])))
+    assert spacing == pytest.approx(76.16, abs=0.01)
+    turn = 1e-4
+    stray_mm, stray_deg = _pose_errors(*_turned_run(design, linkage, turn))
+    assert stray_mm == pytest.approx(2 * spacing * np.sin(0.5 * turn), rel=1e-6)
+    assert stray_deg == pytest.approx(np.degrees(turn), rel=1e-6)
+    assert _pose_errors(*_turned_run(design, linkage, 0.0))[0] < 1e-9
+
+
+def test_the_bodies_stray_by_the_loop_closures_give_which_the_timestep_sets(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """What verify measures as the bodies' stray is MuJoCo's: a loop closure is a stiff
+    spring whose time constant is two timesteps, so halving the timestep quarters it (the
+    four-bar's 0.075 um to 0.019 um; dump_truck's at seed 2, 1.5 um to 0.38 um and 0.094 um
+    at a quarter). A model that disagreed with the kinematics would not converge so."""
+    import linkwright.sim.model as model
+
+    strays = []
+    for dt in (model.TIMESTEP_S, 0.5 * model.TIMESTEP_S):
+        monkeypatch.setattr(model, "TIMESTEP_S", dt)
+        monkeypatch.setattr(model, "LOOP_SOLREF", (2 * dt, 1.0))
+        linkage = simcases.fourbar()
+        result = verify(simcases.fourbar_design(linkage), linkage, FAST)
+        assert result.passed, result.failures
+        strays.append(result.record["pose_error"]["max_mm"])
+    assert 0.0 < strays[0] < 1e-3
+    assert strays[1] == pytest.approx(strays[0] / 4, rel=0.15)
