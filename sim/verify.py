@@ -497,7 +497,7 @@ def _judge(
         failures.append(
             f"the crank is driven past a dead centre: the loop at joint {dead['joint']} locks "
             f"at crank {dead['crank_deg']:.1f} deg, but the motion asks for "
-            f"{dead['requested_deg']:.1f} deg"
+            f"{dead['requested_deg']:.1f} deg; {_ANOTHER}"
         )
 
     # 2. Our kinematics at the simulated crank angles, to compare the bodies with.
@@ -522,7 +522,8 @@ def _judge(
         i = int(np.argmax(loop_err))
         failures.append(
             f"a loop opens by {loop_max:.3f} mm at crank {crank_deg[i]:.1f} deg "
-            f"(allowed {LOOP_TOL_MM} mm)"
+            f"(allowed {LOOP_TOL_MM} mm): the joints give under the load there; try a lower "
+            f"--speed-rpm or a lighter --payload, or {_ANOTHER}"
         )
 
     pose_mm, pose_deg = _pose_errors(design, linkage, plan, built, run, kin_joints, valid)
@@ -535,7 +536,7 @@ def _judge(
         i = int(np.flatnonzero(~valid)[0])
         failures.append(
             f"the simulated crank reaches {crank_deg[i]:.1f} deg, where the linkage cannot be "
-            f"assembled"
+            f"assembled; try a lower --speed-rpm (less overshoot), or {_ANOTHER}"
         )
 
     lag = np.abs(crank_deg - ref_deg)
