@@ -271,6 +271,17 @@ def build_extension(into: Path, say: Say | None = None) -> float:
     return seconds
 
 
+def _missing_toolchain() -> str | None:
+    """What the extension's build lacks here (a C compiler, Python's headers), or None."""
+    compiler = (sysconfig.get_config_var("CC") or "cc").split()[0]
+    if shutil.which(compiler) is None:
+        return f"no C compiler ({compiler}) to build the kernels' extension: install gcc"
+    headers = Path(sysconfig.get_paths()["include"]) / "Python.h"
+    if not headers.is_file():
+        return f"no {headers}: install this Python's development headers (Debian: python3-dev)"
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m linkwright.kernels", description=__doc__)
     parser.add_argument(
@@ -304,18 +315,15 @@ def main(argv: list[str] | None = None) -> int:
     if args.source is not None and copy_extension(args.source, into):
         print(f"the kernels were built in {args.source}: copied")
         return 0
-    compiler = (sysconfig.get_config_var("CC") or "cc").split()[0]
-    if shutil.which(compiler) is None:
-        raise SystemExit(
-            f"python -m linkwright.kernels: no C compiler ({compiler}) to build the kernels' "
-            "extension with: install gcc (`.ci/system-deps cc` does, as root)"
+    missing = _missing_toolchain()
+    if missing is not None:
+        # Not fatal: without the extension the first synthesis compiles with numba, once.
+        print(
+            f"python -m linkwright.kernels: {missing}; the kernels are left to numba, which "
+            f"compiles them on the first synthesis ({COMPILE_ESTIMATE}, once)",
+            file=sys.stderr,
         )
-    headers = Path(sysconfig.get_paths()["include"]) / "Python.h"
-    if not headers.is_file():
-        raise SystemExit(
-            f"python -m linkwright.kernels: no {headers} to build the kernels' extension "
-            f"with: install this Python's development headers (Debian: python3-dev)"
-        )
+        return 0
     print(
         f"building the synthesis kernels ahead of time ({COMPILE_ESTIMATE} and 40 s more); "
         f"into {into}",

@@ -154,3 +154,15 @@ def test_a_build_takes_the_checkouts_extension_only_where_it_fits(tmp_path: Path
     assert not kernels.extension_fits(other)
     assert not kernels.copy_extension(other, elsewhere)
     assert not elsewhere.exists()
+
+
+def test_without_a_c_compiler_the_build_leaves_the_kernels_to_numba(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.setenv(jit.MODE_VARIABLE, "jit")  # main sets it; restored after the test
+    monkeypatch.setenv("PATH", str(tmp_path / "no-bin"))
+    assert kernels.main(["--into", str(tmp_path / "wheel")]) == 0
+    err = capsys.readouterr().err
+    assert "no C compiler" in err and "install gcc" in err
+    assert "compiles them on the first synthesis" in err
+    assert not (tmp_path / "wheel").exists()
