@@ -55,10 +55,16 @@ def test_home_here_zeroes_the_present_position(servo: VirtualServo) -> None:
         while abs(dxl.read("present_position") - 3000) > 20 or dxl.read("moving"):
             assert time.monotonic() < deadline
         dxl.set_torque(False)
-        time.sleep(0.05)
+        before = dxl.read("present_position")
         offset = dxl.home_here()
         assert offset == servo.read_item("homing_offset")
-        assert abs(dxl.read_state().position_deg) < 0.5
+        # The zero is where the shaft was when homed. Freed, the horn still coasts (the
+        # virtual servo's physics runs in wall time, so how far it gets between two reads
+        # depends on the machine's load): the shaft at the home lies between the reading
+        # before it and the one after, which the new offset shifts.
+        after = dxl.read("present_position") - offset
+        assert min(before, after) <= -offset <= max(before, after)
+        assert abs(before - after) < 200  # a few degrees at most: the horn had reached 3000
 
 
 def test_hardware_error_is_cleared_by_reboot(servo: VirtualServo) -> None:
