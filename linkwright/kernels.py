@@ -174,8 +174,9 @@ def copy_extension(source: Path, into: Path) -> bool:
     return True
 
 
-def _signatures() -> dict[str, list[Any]]:
-    """Each entry point's numba signatures, as this process's syntheses compiled them."""
+def _signatures() -> dict[str, tuple[Callable[..., Any], list[Any]]]:
+    """Each entry point's Python function and its numba signatures, as this process's
+    syntheses compiled them."""
     from linkwright.synthesis.synth import jit
 
     found = {}
@@ -188,11 +189,13 @@ def _signatures() -> dict[str, list[Any]]:
                 f"python -m linkwright.kernels: no synthesis of the build's workload called "
                 f"{name}: extend WORKLOAD in {__name__} so one does"
             )
-        found[name] = signatures
+        found[name] = (dispatcher.py_func, signatures)
     return found
 
 
-def _export(signatures: dict[str, list[Any]], build: Path) -> dict[str, list[str]]:
+def _export(
+    signatures: dict[str, tuple[Callable[..., Any], list[Any]]], build: Path
+) -> dict[str, list[str]]:
     """Compile every entry point, and every kernel it calls, into the extension in
     ``build``; the exported symbols of each entry point."""
     from linkwright.synthesis.synth import jit
@@ -217,12 +220,10 @@ def _export(signatures: dict[str, list[Any]], build: Path) -> dict[str, list[str
     cc.output_dir = str(build)
     cc.target_cpu = ""  # numba's generic CPU of the architecture: the wheel runs on any
     exports: dict[str, list[str]] = {}
-    for name, sigs in signatures.items():
-        module, function = name.rsplit(".", 1)
-        dispatcher = getattr(importlib.import_module(f"{jit.__package__}.{module}"), function)
+    for name, (py_func, sigs) in signatures.items():
         for k, signature in enumerate(sigs):
             symbol = f"{name.replace('.', '__')}__{k}"
-            cc.export(symbol, signature)(dispatcher.py_func)
+            cc.export(symbol, signature)(py_func)
             exports.setdefault(name, []).append(symbol)
     plain = pycc_compiler.Flags
     setattr(pycc_compiler, "Flags", ReleasingTheGil)  # noqa: B010  (read by pycc's compile)
