@@ -24,8 +24,9 @@ class Evaluation:
 
     failed: ``(S,) int`` index into `CONSTRAINTS` of the constraint a candidate failed, -1
         when it passed all.
-    pose_angles_rad: ``(S, N)`` crank angle at each pose (unwrapped atan2 of the crank with
-        the candidate's poses applied to its tip).
+    pose_angles_rad: ``(S, N)`` crank angle at each pose: where the linkage meets the input
+        pose best, near the unwrapped atan2 of the crank with the candidate's own poses
+        applied to its tip (`accuracy.best_pose_angles`).
     costs: ``(S, 4)`` E_acc, E_smooth, E_loc, E_size (NaN where failed); total: ``(S,)``
         Eq. 14 (inf where failed).
     pose_error: ``(S, K, N, 2)`` the bodies' frame origin error [mm] and angle error [rad]

@@ -200,7 +200,25 @@ def _residuals(
 
 
 @leaf
-def _solve_spd(
+def normal_equations(jac: FloatArray, res: FloatArray, hess: FloatArray, grad: FloatArray) -> None:
+    """The Gauss-Newton system of residuals ``res (M,)`` with Jacobian ``jac (M, V)``:
+    ``hess (V, V)`` = J^T J and ``grad (V,)`` = -J^T r."""
+    n_res, n_vars = jac.shape
+    for a in range(n_vars):
+        g = 0.0
+        for r in range(n_res):
+            g += jac[r, a] * res[r]
+        grad[a] = -g
+        for b in range(a + 1):
+            h = 0.0
+            for r in range(n_res):
+                h += jac[r, a] * jac[r, b]
+            hess[a, b] = h
+            hess[b, a] = h
+
+
+@leaf
+def solve_spd(
     a: FloatArray, b: FloatArray, out: FloatArray, low: FloatArray, y: FloatArray
 ) -> bool:
     """Solve a x = b for a small symmetric positive definite ``a (V, V)`` by Cholesky;
@@ -306,19 +324,10 @@ def _levenberg_marquardt(
     hess_scale /= n_vars
     lam = 1e-3 * hess_scale + 1e-12
     for _ in range(iterations):
+        normal_equations(jac, res, hess, grad)
         for a in range(n_vars):
-            g = 0.0
-            for r in range(n_res):
-                g += jac[r, a] * res[r]
-            grad[a] = -g
-            for b in range(a + 1):
-                h = 0.0
-                for r in range(n_res):
-                    h += jac[r, a] * jac[r, b]
-                hess[a, b] = h
-                hess[b, a] = h
             hess[a, a] += lam
-        if not _solve_spd(hess, grad, step, low, y):
+        if not solve_spd(hess, grad, step, low, y):
             lam *= 4.0
             continue
         for v in range(n_vars):

@@ -28,6 +28,7 @@ from linkwright.synthesis.layering import LayeringProblem, NoLayeringError, laye
 from linkwright.synthesis.linkage import Linkage, MechanismName
 from linkwright.synthesis.stack import FabParams, Stack, hubless_settings, plan_stack
 from linkwright.synthesis.synth import jit
+from linkwright.synthesis.synth.accuracy import fit_to_poses
 from linkwright.synthesis.synth.evaluate import evaluate
 from linkwright.synthesis.synth.mechanisms import MECHANISMS, Family
 from linkwright.synthesis.synth.pfo import ELITE, Scored, particle_filter
@@ -214,6 +215,9 @@ def _search_family(
 
 # How far the polish moves each elite's poses from its own to the input ones (`_polish`).
 POLISH_STEPS = (0.5, 0.75, 1.0)
+# An elite is fitted to the input poses by E_acc's measure where the fit to them by E_rigid
+# leaves more than this (length changes of 1e-6 d: exact).
+RIGID_MET = 1e-12
 
 
 def _polish(problem: Problem, family: Family, elite: Scored, checks: Any, jobs: int) -> Scored:
@@ -233,16 +237,26 @@ def _polish(problem: Problem, family: Family, elite: Scored, checks: Any, jobs: 
     refits = []
     for t in POLISH_STEPS:
         toward = np.ascontiguousarray(own + t * (poses - own))
-        refits.append(
-            fit(problem, family, Candidates(elite.cand.xy, toward, elite.cand.phi), jobs)[0]
-        )
+        refit, rigid = fit(problem, family, Candidates(elite.cand.xy, toward, elite.cand.phi), jobs)
+        refits.append(refit)
     if family.staged:
         # From the elite's own joints and from each staged refit's: the isolated exact
         # rockers have small basins, and the refits start nearer some of them.
         starts = [elite.cand, *refits]
-        for start in starts:
+        for n, start in enumerate(starts):
             exact = Candidates(start.xy, poses, start.phi)
-            refits.append(fit(problem, family, exact, jobs, whole=True)[0])
+            refit, whole = fit(problem, family, exact, jobs, whole=True)
+            refits.append(refit)
+            rigid = whole if n == 0 else rigid
+    # Where even the fit all the way to the input poses leaves E_rigid (more poses than the
+    # type meets, or none of its exact answers near), the least E_rigid is not the least
+    # pose error: the elite is fitted to the input poses by E_acc's own measure, and every
+    # linkage on the way is tried.
+    missed = np.flatnonzero(rigid > RIGID_MET)
+    start, angles = elite.cand.take(missed), elite.pose_angles_rad[missed]
+    xy, phi, _ = fit_to_poses(problem.scene, family.arrays, start.xy, start.phi, angles, jobs)
+    fitted = np.ascontiguousarray(np.broadcast_to(problem.poses, (len(xy), *own.shape[1:])))
+    refits.append(Candidates(xy, fitted, phi))
     refit = Candidates.concat(refits)
     ev = evaluate(problem, family, refit, checks, jobs)
     return Scored.concat([elite, Scored.from_evaluation(refit, ev)]).ranked(ELITE)

@@ -24,6 +24,14 @@ from linkwright.synthesis.synth.threads import run_chunks
 # Rounds of redrawing a perturbation that makes bodies collide before the candidate falls
 # back to the input poses (which the user drew, so collisions there are the user's intent).
 PERTURB_ROUNDS = 8
+# With more poses than EXACT_POSES, this share of the samples is fitted to the input poses
+# themselves. A dyad fitted to three poses meets them from any start, so perturbed poses only
+# vary the candidates; fitted to more, a dyad meets them only near isolated answers (five
+# poses) or not at all, and fits to poses moved by sigma * d pass the hard constraints
+# rarely: 1 to 70 of 10,000 on designs of four to six poses (benchmarks/RESULTS.md), where
+# the unperturbed fits of a problem read off a four-bar pass by the hundreds.
+EXACT_POSES = 3
+UNPERTURBED = 0.25
 
 
 @dataclass(frozen=True, eq=False)
@@ -131,7 +139,9 @@ def perturbed_poses(
 
     Positions get Gaussian noise of sigma * d. The paper gives no rule for the angle; here
     the body turns about its centroid by an angle of deviation sigma * d / extent, so its
-    farthest vertex moves by about sigma * d too, as much as the translation moves it.
+    farthest vertex moves by about sigma * d too, as much as the translation moves it. With
+    more than `EXACT_POSES` poses, a share `UNPERTURBED` of the samples keeps the input
+    poses.
     """
     poses = problem.poses
     k_bodies, n_poses = poses.shape[0], poses.shape[1]
@@ -149,6 +159,10 @@ def perturbed_poses(
         _perturb_batch(poses, shift[lo:hi], turn[lo:hi], scene, out[lo:hi], redrawn[lo:hi])
 
     run_chunks(work, n, jobs)
+    if n_poses > EXACT_POSES:
+        plain = rng.random(n) < UNPERTURBED
+        out[plain] = poses
+        redrawn[plain] = 0
     return out, int(redrawn.sum())
 
 

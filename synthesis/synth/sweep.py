@@ -2,9 +2,10 @@
 Sec. 5-6), one candidate at a time with an exit at its first failure, batched over candidates
 on every core.
 
-`kinematic_batch` runs the cheap checks (degenerate joints, order, circuit, branch) and the
-kinematic sweep from the first pose to the last (assembly, reach, transmission angle) and
-scores the survivors by Eq. 10-14; `collision_batch` sweeps them again for collisions: moving
+`kinematic_batch` runs the cheap checks (degenerate joints, order, circuit, branch, reach),
+chooses the crank angle at which the linkage meets each pose best (`accuracy`), sweeps from
+the first pose to the last (assembly, transmission angle) and scores the survivors by Eq.
+10-14; `collision_batch` sweeps them again for collisions: moving
 bodies against the fixed bodies and each other, links against the avoid regions. Between
 two crank steps the test is continuous: a step whose ends are not far enough apart for
 everything that moves in it is bisected.
@@ -18,6 +19,12 @@ import numpy as np
 
 from linkwright.synthesis.geometry import FloatArray
 from linkwright.synthesis.synth import defects
+from linkwright.synthesis.synth.accuracy import (
+    Placement,
+    best_pose_angles,
+    n_terms,
+    pose_residuals,
+)
 from linkwright.synthesis.synth.defects import carry, loop_defect, order_ok, pose_angles
 from linkwright.synthesis.synth.geom import (
     field_lower_bound,
@@ -88,10 +95,11 @@ def kinematic_pass(
     """Every check but collision, and the soft costs, for one candidate.
 
     xy ``(J, 2)``, phi: its joints and guide angle; targets ``(K, N, 3)`` the poses it was
-    fitted to. Fills angles ``(N,)`` (the crank at each pose), and for a candidate that
-    passes costs ``(4,)``, pose_error ``(K, N, 2)`` (origin mm, angle rad against the input
-    poses) and stroke ``(2,)``. Returns the failed constraint (-1: none) and the worst
-    transmission angle of the sweep.
+    fitted to. Fills angles ``(N,)`` (the crank angle at each pose: where the linkage meets
+    the input pose best near where its crank tip is carried, `accuracy.best_pose_angles`),
+    and for a candidate that passes costs ``(4,)``, pose_error ``(K, N, 2)`` (origin mm,
+    angle rad against the input poses) and stroke ``(2,)``. Returns the failed constraint
+    (-1: none) and the worst transmission angle of the sweep.
     """
     n_poses, n_joints = targets.shape[1], xy.shape[0]
     if _degenerate(xy, phi, checks.shortest_mm):
@@ -110,6 +118,14 @@ def kinematic_pass(
 
     consts = prepare(fam.steps, xy, ux, uy)
     joints = xy.copy()
+    failed = _reach(xy, consts, carried, angles, fam, scene, checks, joints)
+    if failed >= 0:
+        return failed, 0.0
+    wanted = np.empty((n_poses, n_joints, 2))
+    carry(xy, scene.poses, fam.joint_body, wanted)
+    at = Placement(xy, consts, wanted, joints, np.empty((scene.poses.shape[0], 4)))
+    terms = np.empty(n_terms(fam, scene))
+    best_pose_angles(at, fam, scene, checks, angles, np.empty(n_poses), terms)
     at_poses = np.empty((n_poses, n_joints, 2))
     moving = fam.moving
     n_moving = moving.size
@@ -140,24 +156,45 @@ def kinematic_pass(
                 s = (joints[sj, 0] - xy[sj, 0]) * ux + (joints[sj, 1] - xy[sj, 1]) * uy
                 lo, hi = min(lo, s), max(hi, s)
             prev[:, :] = joints
-        for q in range(n_moving):
-            j = moving[q]
-            limit = checks.reach_d * scene.d[fam.joint_body[j]]
-            err = math.hypot(
-                joints[j, 0] - carried[i + 1, j, 0], joints[j, 1] - carried[i + 1, j, 1]
-            )
-            if not err <= limit:
-                return REACH, worst
         at_poses[i + 1] = joints
     stroke[0], stroke[1] = lo, hi
-    _soft_costs(xy, at_poses, arc, fam, scene, checks, stroke, costs, pose_error)
+    _soft_costs(xy, at_poses, wanted, arc, fam, scene, checks, stroke, costs, pose_error, terms)
     return -1, worst
+
+
+@leaf
+def _reach(
+    xy: FloatArray,
+    consts: FloatArray,
+    carried: FloatArray,
+    angles: FloatArray,
+    fam: FamilyArrays,
+    scene: Scene,
+    checks: Checks,
+    joints: FloatArray,
+) -> int:
+    """-1, or `REACH` where at a pose angle (``angles (N,)``, where the crank tip is carried
+    to) some moving joint lies farther than ``checks.reach_d`` d from where the candidate's
+    own poses carry it (``carried (N, J, 2)``): the linkage is on another branch; `ASSEMBLY`
+    where a loop does not close there. ``joints (J, 2)`` is scratch (its ground joints set).
+    """
+    for n in range(1, angles.size):
+        ok, _ = place(fam.steps, consts, angles[n], joints, False)
+        if not ok:
+            return ASSEMBLY
+        for q in range(fam.moving.size):
+            j = fam.moving[q]
+            off = math.hypot(joints[j, 0] - carried[n, j, 0], joints[j, 1] - carried[n, j, 1])
+            if not off <= checks.reach_d * scene.d[fam.joint_body[j]]:
+                return REACH
+    return -1
 
 
 @jit
 def _soft_costs(
     xy: FloatArray,
     at_poses: FloatArray,
+    wanted: FloatArray,
     arc: FloatArray,
     fam: FamilyArrays,
     scene: Scene,
@@ -165,14 +202,16 @@ def _soft_costs(
     stroke: FloatArray,
     costs: FloatArray,
     pose_error: FloatArray,
+    terms: FloatArray,
 ) -> None:
     """Eq. 10-13 (lengths in d / checks.units, E_acc's in d / checks.accuracy_units), and
     the pose errors.
 
     - E_acc: mean over poses, moving joints and the bodies' outline vertices of
-      |j^i - j_hat^i|^2 / d^2, j^i carried by the input poses, j_hat^i where the linkage puts
-      it; d of the joint's body. Eq. 10 measures the moving joints only, but joints bunched
-      near one edge of a body can sit right while its far end swings wide of its pose.
+      |j^i - j_hat^i|^2 / d^2, j^i carried by the input poses (``wanted (N, J, 2)``), j_hat^i
+      where the linkage puts it (`accuracy.pose_residuals`, into ``terms``); d of the
+      joint's body. Eq. 10 measures the moving joints only, but joints bunched near one edge
+      of a body can sit right while its far end swings wide of its pose.
     - E_smooth: mean over moving joints and pose intervals of (path length) / (distance
       between its ends), both of the simulated path: >= 1, and 1 for straight moves.
     - E_loc: mean over all joints of their distance from their region / d.
@@ -182,33 +221,17 @@ def _soft_costs(
     poses, d = scene.poses, scene.d
     n_poses, n_joints = at_poses.shape[0], at_poses.shape[1]
     n_bodies = poses.shape[0]
-    wanted = np.empty((n_poses, n_joints, 2))
-    carry(xy, poses, fam.joint_body, wanted)
-    total, count = 0.0, 0
-    for n in range(n_poses):
-        for q in range(fam.moving.size):
-            j = fam.moving[q]
-            dj = d[fam.joint_body[j]]
-            ex, ey = at_poses[n, j, 0] - wanted[n, j, 0], at_poses[n, j, 1] - wanted[n, j, 1]
-            total += (ex * ex + ey * ey) / (dj * dj)
-            count += 1
     frame = np.empty((n_bodies, 4))
-    bodies = scene.bodies
+    total = 0.0
+    count = n_poses * (fam.moving.size + scene.bodies.xy.shape[0])
     for n in range(n_poses):
         body_poses(at_poses[n], xy, fam.body_ref, poses[:, 0], frame)
+        total += pose_residuals(at_poses[n], wanted[n], frame, fam, scene, n, terms)
         for k in range(n_bodies):
             x, y, c, s = frame[k, 0], frame[k, 1], frame[k, 2], frame[k, 3]
-            xi, yi, ti = poses[k, n, 0], poses[k, n, 1], poses[k, n, 2]
-            ci, si = math.cos(ti), math.sin(ti)
-            pose_error[k, n, 0] = math.hypot(x - xi, y - yi)
-            turn = math.atan2(s, c) - ti
+            pose_error[k, n, 0] = math.hypot(x - poses[k, n, 0], y - poses[k, n, 1])
+            turn = math.atan2(s, c) - poses[k, n, 2]
             pose_error[k, n, 1] = (turn + math.pi) % (2.0 * math.pi) - math.pi
-            for v in range(bodies.start[k], bodies.start[k + 1]):
-                px, py = bodies.xy[v, 0], bodies.xy[v, 1]
-                ex = (x + c * px - s * py) - (xi + ci * px - si * py)
-                ey = (y + s * px + c * py) - (yi + si * px + ci * py)
-                total += (ex * ex + ey * ey) / (d[k] * d[k])
-                count += 1
     ua = checks.accuracy_units
     costs[0] = total / count * ua * ua
     u = checks.units

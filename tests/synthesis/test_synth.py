@@ -13,8 +13,9 @@ import numpy as np
 import pytest
 import shapely
 
+from benchmarks.many_poses import known_problem
 from linkwright.cli import main
-from linkwright.synthesis.design import Design, load_design, parse_design
+from linkwright.synthesis.design import Design, Weights, load_design, parse_design
 from linkwright.synthesis.errors import NoSolutionError
 from linkwright.synthesis.kinematics import body_poses, compile_plan, slider_direction, solve
 from linkwright.synthesis.layering import layering_problem, violations
@@ -481,11 +482,15 @@ ACCURACY_ONLY = {"accuracy": 1.0, "smoothness": 0.0, "location": 0.0, "size": 0.
 # The paper's settings are 100,000 samples; these problems get 2,048, and 20,000 where a
 # ternary rocker is isolated (K = 3, or K = 2 through four poses): at 2,048 the winner of
 # those misses by 0.6-1.2 mm and up to 1.7 deg (seeds 5, 6, 10), at 20,000 by nothing.
+# Before issue 28's item 4, seed 14's five poses were missed by 1.8 mm / 6.1 deg, and for
+# seed 11's six no valid linkage was found.
 @pytest.mark.parametrize(
     ("seed", "k_bodies", "n_poses", "samples"),
     [
         (3, 1, 4, 2048),
         (8, 1, 5, 2048),
+        (14, 1, 5, 2048),
+        (11, 1, 6, 2048),
         (4, 2, 3, 2048),
         (9, 2, 3, 2048),
         (10, 2, 4, 20000),
@@ -511,6 +516,24 @@ def test_accuracy_only_meets_every_pose_of_an_exact_problem(
     for k, body in enumerate(design.moving_bodies):
         got = np.array([[e["position_mm"], e["angle_deg"]] for e in reported[body.name]])
         np.testing.assert_allclose(got, errors[k], atol=0.05)
+
+
+# Poses read off a 4R four-bar or an RRRP slider-crank that carries a 80-140 mm body, four
+# to six of them (benchmarks/many_poses.py's exact set, fewer samples): before issue 28's
+# item 4 the six-pose four-bar's winner missed by 0.62 mm / 0.32 deg.
+@pytest.mark.parametrize("kind", ["fourbar", "slider_crank"])
+@pytest.mark.parametrize("n_poses", [4, 5, 6])
+def test_accuracy_only_meets_more_poses_than_three_of_a_known_mechanism(
+    kind: str, n_poses: int
+) -> None:
+    """A problem with an exact answer, four to six poses, the paper's Fig. 11a weights:
+    every pose within 0.5 mm and 0.5 deg, as the Newton solver finds the answer."""
+    design, _ = known_problem(kind, 0, n_poses)
+    search = replace(design.search, samples=4096, iterations=5, particles=50)
+    design = replace(design, search=search, weights=Weights(**ACCURACY_ONLY))
+    result = synthesize(design, jobs=2)
+    errors = _recheck(design, result.linkage)
+    assert errors[..., 0].max() < 0.5 and errors[..., 1].max() < 0.5, errors
 
 
 def test_a_linkage_that_misses_a_key_pose_is_no_answer() -> None:
