@@ -321,6 +321,7 @@ def run_one(design: Design, seed: int, args: argparse.Namespace) -> dict[str, An
     return {
         "seconds": time.perf_counter() - start,
         "mechanism": result.record["mechanism"],
+        "valid": result.record["counts"]["valid"],
         "mm": [e["position_mm"] for e in errors],
         "deg": [e["angle_deg"] for e in errors],
         "cpp_mm": cpp_mm.tolist(),

@@ -24,13 +24,18 @@ from linkwright.synthesis.synth.polygons import inner_point
 # those weights strike between E_acc (squared) and E_loc, E_size (linear) for any drawing's
 # units; with plain "lengths / d" a pose error costs ~25 times less against a link's length.
 SCENE_UNITS_PER_D = 5.0
-# E_acc alone is measured in units of d / 50. It is squared and the other terms are linear,
-# so the unit sets the pose error at which a shorter link and a truer pose break even:
-# about (unit of E_acc)^2 / (unit of the others) times the number of poses per erroneous
-# one. In d / 5 that is several tenths of d (the old winners missed poses by 5-20 mm and
-# 5-20 deg on 50 mm bodies); in d / 50 it is under 1% of d, so a linkage that can meet the
-# poses does, and one that cannot comes as close as the other costs allow.
-ACCURACY_UNITS_PER_D = 50.0
+# E_acc alone is measured in units of d / 100. It is squared and the other terms are
+# linear, so the unit sets the pose error at which a shorter link and a truer pose break
+# even: about (unit of E_acc)^2 / (unit of the others) times the number of poses per
+# erroneous one. In d / 5 that is several tenths of d (the old winners missed poses by 5-20
+# mm and 5-20 deg on 50 mm bodies). d / 50 held while E_acc was measured where the crank tip
+# is carried, which overstates a linkage that does not meet its poses; measured where it
+# stops (`accuracy.best_pose_angles`), the winners of 11 of 18 problems of four to six
+# poses with an exact answer missed some pose by more than 0.5 mm (up to 2.7 mm) for
+# shorter links, and the three-pose excavator's by 0.14 mm (benchmarks/RESULTS.md). In
+# d / 100 a linkage that can meet the poses does, and one that cannot comes as close as the
+# other costs allow.
+ACCURACY_UNITS_PER_D = 100.0
 # Two pins closer than fabrication's keep-out radius of a pin (with its spacers and cap)
 # cannot both be built; the depth ordering judges the rest.
 PIN_SPACING_MM = LayeringSettings().joint_radius_mm

@@ -216,8 +216,10 @@ def _search_family(
 # How far the polish moves each elite's poses from its own to the input ones (`_polish`).
 POLISH_STEPS = (0.5, 0.75, 1.0)
 # An elite is fitted to the input poses by E_acc's measure where the fit to them by E_rigid
-# leaves more than this (length changes of 1e-6 d: exact).
+# leaves more than RIGID_MET (length changes of 1e-6 d: exact); the cheapest POSE_FIT_STARTS
+# of those are.
 RIGID_MET = 1e-12
+POSE_FIT_STARTS = 32
 
 
 def _polish(problem: Problem, family: Family, elite: Scored, checks: Any, jobs: int) -> Scored:
@@ -250,9 +252,9 @@ def _polish(problem: Problem, family: Family, elite: Scored, checks: Any, jobs: 
             rigid = whole if n == 0 else rigid
     # Where even the fit all the way to the input poses leaves E_rigid (more poses than the
     # type meets, or none of its exact answers near), the least E_rigid is not the least
-    # pose error: the elite is fitted to the input poses by E_acc's own measure, and every
-    # linkage on the way is tried.
-    missed = np.flatnonzero(rigid > RIGID_MET)
+    # pose error: the cheapest such elites are fitted to the input poses by E_acc's own
+    # measure, and every linkage on the way is tried.
+    missed = np.flatnonzero(rigid > RIGID_MET)[:POSE_FIT_STARTS]
     start, angles = elite.cand.take(missed), elite.pose_angles_rad[missed]
     xy, phi, _ = fit_to_poses(problem.scene, family.arrays, start.xy, start.phi, angles, jobs)
     fitted = np.ascontiguousarray(np.broadcast_to(problem.poses, (len(xy), *own.shape[1:])))
