@@ -33,8 +33,9 @@ SCENE_UNITS_PER_D = 5.0
 # stops (`accuracy.best_pose_angles`), the winners of 11 of 18 problems of four to six
 # poses with an exact answer missed some pose by more than 0.5 mm (up to 2.7 mm) for
 # shorter links, and the three-pose excavator's by 0.14 mm (benchmarks/RESULTS.md). In
-# d / 100 a linkage that can meet the poses does, and one that cannot comes as close as the
-# other costs allow.
+# d / 100 4 of the 18 do, by at most 1.3 mm (as many as before the stops moved), the
+# excavator none: a linkage that can meet the poses mostly does, and one that cannot comes
+# as close as the other costs allow.
 ACCURACY_UNITS_PER_D = 100.0
 # Two pins closer than fabrication's keep-out radius of a pin (with its spacers and cap)
 # cannot both be built; the depth ordering judges the rest.

@@ -25,11 +25,12 @@ from linkwright.synthesis.synth.threads import run_chunks
 # back to the input poses (which the user drew, so collisions there are the user's intent).
 PERTURB_ROUNDS = 8
 # With more poses than EXACT_POSES, this share of the samples is fitted to the input poses
-# themselves. A dyad fitted to three poses meets them from any start, so perturbed poses only
-# vary the candidates; fitted to more, a dyad meets them only near isolated answers (five
-# poses) or not at all, and fits to poses moved by sigma * d pass the hard constraints
-# rarely: 1 to 70 of 10,000 on designs of four to six poses (benchmarks/RESULTS.md), where
-# the unperturbed fits of a problem read off a four-bar pass by the hundreds.
+# themselves. Three poses leave each dyad a plane of exact answers, and the perturbed poses
+# vary the candidates; with more, the answers thin out (a curve for four poses, isolated
+# points for five, none for six), and linkages fitted to poses moved by sigma * d seldom
+# pass the hard constraints: a median of 21 to 24 of 10,000, as few as 1, on the original
+# designs with poses added (benchmarks/RESULTS.md), where unperturbed fits to poses read off
+# a four-bar pass by the thousand.
 EXACT_POSES = 3
 UNPERTURBED = 0.25
 
