@@ -49,6 +49,7 @@ _PACKAGE = Path(__file__).resolve().parent
 # these (every kernel they call is compiled into them). A kernel called from Python that is
 # missing here raises `NotExportedError` in a command, which the suite's commands would meet.
 ENTRY_POINTS = (
+    "accuracy.fit_to_poses_batch",
     "fit.fit_batch",
     "geom._fill_field",
     "polygons.points_in_polygon",

@@ -24,6 +24,15 @@ from linkwright.synthesis.synth.threads import run_chunks
 # Rounds of redrawing a perturbation that makes bodies collide before the candidate falls
 # back to the input poses (which the user drew, so collisions there are the user's intent).
 PERTURB_ROUNDS = 8
+# With more poses than EXACT_POSES, this share of the samples is fitted to the input poses
+# themselves. Three poses leave each dyad a plane of exact answers, and the perturbed poses
+# vary the candidates; with more, the answers thin out (a curve for four poses, isolated
+# points for five, none for six), and linkages fitted to poses moved by sigma * d seldom
+# pass the hard constraints: a median of 21 to 24 of 10,000, as few as 1, on the original
+# designs with poses added (benchmarks/RESULTS.md), where unperturbed fits to poses read off
+# a four-bar pass by the thousand.
+EXACT_POSES = 3
+UNPERTURBED = 0.25
 
 
 @dataclass(frozen=True, eq=False)
@@ -131,7 +140,9 @@ def perturbed_poses(
 
     Positions get Gaussian noise of sigma * d. The paper gives no rule for the angle; here
     the body turns about its centroid by an angle of deviation sigma * d / extent, so its
-    farthest vertex moves by about sigma * d too, as much as the translation moves it.
+    farthest vertex moves by about sigma * d too, as much as the translation moves it. With
+    more than `EXACT_POSES` poses, a share `UNPERTURBED` of the samples keeps the input
+    poses.
     """
     poses = problem.poses
     k_bodies, n_poses = poses.shape[0], poses.shape[1]
@@ -149,6 +160,10 @@ def perturbed_poses(
         _perturb_batch(poses, shift[lo:hi], turn[lo:hi], scene, out[lo:hi], redrawn[lo:hi])
 
     run_chunks(work, n, jobs)
+    if n_poses > EXACT_POSES:
+        plain = rng.random(n) < UNPERTURBED
+        out[plain] = poses
+        redrawn[plain] = 0
     return out, int(redrawn.sum())
 
 
