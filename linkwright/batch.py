@@ -20,6 +20,7 @@ import math
 import os
 import shutil
 import sys
+import threading
 import time
 import traceback
 from collections.abc import Callable, Iterable, Sequence
@@ -35,6 +36,16 @@ RESULTS = "results.jsonl"
 SUMMARY = "summary.md"
 WEIGHTS = ("accuracy", "smoothness", "location", "size")
 MAX_BATCH = 100_000  # jobs in one batch: a grid must not ask for unbounded work
+# How long the batch waits while the cluster has no worker before it stops (--no-workers-timeout;
+# Dask's scheduler setting of that name, which a cluster of the user's own may not set), and
+# how often it looks.
+NO_WORKERS_TIMEOUT_S = 300.0
+WORKER_POLL_S = 1.0
+
+
+class NoWorkersError(LinkwrightError):
+    """The cluster had no worker for --no-workers-timeout seconds: the jobs not yet run
+    were cancelled (they have no row, and a rerun runs them)."""
 
 
 @dataclass(frozen=True)
@@ -313,7 +324,8 @@ _RUNNERS: dict[str, Callable[[Job, Path, float], dict[str, Any]]] = {
 
 
 def finished_rows(out: Path) -> list[dict[str, Any]]:
-    """The rows of an earlier run of this batch (a cut last line, from a kill, is dropped)."""
+    """The rows of an earlier run of this batch (a cut last line, from a kill, is dropped).
+    A lost job's row (`lost_row`) is among them; `run_batch` runs that job again."""
     path = out / RESULTS
     rows = []
     if path.is_file():
@@ -340,13 +352,18 @@ def run_batch(
     scheduler: str | None = None,
     workers: int | None = None,
     progress: Callable[[int, int, dict[str, Any]], None] | None = None,
+    no_workers_timeout_s: float = NO_WORKERS_TIMEOUT_S,
 ) -> BatchResult:
     """Run the jobs not yet in ``out/results.jsonl`` on Dask, appending a row as each
-    ends; then write ``out/summary.md``."""
-    from distributed import Client, LocalCluster, as_completed
+    ends; then write ``out/summary.md``. The jobs an earlier run lost (their workers died)
+    run again. With no worker in the cluster for ``no_workers_timeout_s`` (0: wait for one
+    however long), the jobs not yet run are cancelled, the summary of those that did is
+    written, and `NoWorkersError` says so."""
+    from distributed import CancelledError, Client, LocalCluster, as_completed
 
     out.mkdir(parents=True, exist_ok=True)
-    kept = finished_rows(out)
+    # A lost job's row goes: its job runs again, and its new row takes the place.
+    kept = [row for row in finished_rows(out) if not row.get("lost")]
     if (out / RESULTS).is_file():
         # A batch killed mid-line left half a row: the file keeps the whole ones only, so
         # the rows appended now start on a line of their own.
@@ -368,6 +385,7 @@ def run_batch(
                 silence_logs=40,
             )
         client = Client(cluster if cluster is not None else scheduler)
+        watch = None
         try:
             # A job whose worker is lost is run again on another by the scheduler itself,
             # until it has lost `distributed.scheduler.allowed-failures` + 1 workers (3 by
@@ -378,11 +396,17 @@ def run_batch(
                 ): job
                 for job in todo
             }
+            if no_workers_timeout_s > 0:
+                watch = _WorkerWatch(client, list(futures), no_workers_timeout_s)
             with (out / RESULTS).open("a") as results:
                 for future in as_completed(futures):
                     job = futures[future]
                     try:
                         row = future.result()
+                    except CancelledError:
+                        if watch is not None and watch.starved.is_set():
+                            continue  # not run: no row, so that a rerun runs it
+                        raise
                     except Exception as exc:  # the workers died under it
                         row = lost_row(job, exc, out)
                     row = finite_json(row)  # an unbounded figure is null, not a crash
@@ -394,13 +418,56 @@ def run_batch(
                     if progress is not None:
                         progress(done, len(jobs), row)
         finally:
+            if watch is not None:
+                watch.stop()
             client.close()
             if cluster is not None:
                 cluster.close()
     order = {job.key: i for i, job in enumerate(jobs)}
     rows.sort(key=lambda r: order.get(r["job"], len(order)))
     write_text_atomic(summary_table(rows), out / SUMMARY)
+    if todo and watch is not None and watch.starved.is_set():
+        not_run = len(jobs) - len(rows)
+        raise NoWorkersError(
+            f"no Dask worker in the cluster{f' at {scheduler}' if scheduler else ''} for "
+            f"{no_workers_timeout_s:g} s (--no-workers-timeout): {not_run} of {len(jobs)} "
+            f"jobs not run; the {len(rows)} finished are rows in {out / RESULTS}; run the "
+            "same command again once workers are back, and it runs the rest"
+        )
     return BatchResult(rows, len(todo), len(jobs) - len(todo))
+
+
+class _WorkerWatch:
+    """A thread that looks at the cluster's workers every `WORKER_POLL_S`: once it has had
+    none for ``timeout_s`` seconds in a row, it sets ``starved`` and cancels the futures
+    not yet done (their jobs never started, or their workers are gone)."""
+
+    def __init__(self, client: Any, futures: list[Any], timeout_s: float) -> None:
+        self.starved = threading.Event()
+        self._done = threading.Event()
+        self._client, self._futures, self._timeout_s = client, futures, timeout_s
+        self._thread = threading.Thread(target=self._watch, name="batch-workers", daemon=True)
+        self._thread.start()
+
+    def _watch(self) -> None:
+        since: float | None = None
+        while not self._done.wait(WORKER_POLL_S):
+            try:
+                workers = len(self._client.nthreads())
+            except Exception:  # a poll that fails (the scheduler busy) is no verdict
+                continue
+            if workers:
+                since = None
+                continue
+            since = time.monotonic() if since is None else since
+            if time.monotonic() - since >= self._timeout_s:
+                self.starved.set()
+                self._client.cancel([f for f in self._futures if not f.done()])
+                return
+
+    def stop(self) -> None:
+        self._done.set()
+        self._thread.join()
 
 
 def lost_row(job: Job, exc: Exception, out: Path) -> dict[str, Any]:
@@ -424,6 +491,7 @@ def lost_row(job: Job, exc: Exception, out: Path) -> dict[str, Any]:
         "kind": job.kind,
         "input": job.source,
         "status": "error",
+        "lost": True,  # a rerun of the batch runs the job again
         "exit": 3,
         "reason": f"{why}: {type(exc).__name__}: {exc}",
         "folder": str(Path("jobs") / job.key),
@@ -517,6 +585,14 @@ def register(sub: Any) -> None:
     common.add_argument("--workers", type=int, help="local cluster's workers (default: cores)")
     common.add_argument("--jobs", type=int, default=1, help="threads/processes per job (default 1)")
     common.add_argument("--json", action="store_true", help="print the rows on stdout")
+    common.add_argument(
+        "--no-workers-timeout",
+        type=float,
+        default=NO_WORKERS_TIMEOUT_S,
+        metavar="S",
+        help="stop when the cluster has had no worker for S seconds; the jobs not run "
+        f"have no row, and a rerun runs them (default {NO_WORKERS_TIMEOUT_S:g}; 0: wait)",
+    )
 
     path = kinds.add_parser("path", parents=[common], help="path synthesis over curves")
     path.add_argument("folder", type=Path, help="folder of curve.json / .svg files")
@@ -553,6 +629,7 @@ def _common(args: argparse.Namespace) -> None:
 
     check_option("--workers", args.workers, 1, MAX_JOBS)
     check_option("--jobs", args.jobs, 1, MAX_JOBS)
+    check_option("--no-workers-timeout", args.no_workers_timeout, 0.0, 1e6)
     check_output_folder(args.out)
 
 
@@ -607,7 +684,7 @@ def _run(args: argparse.Namespace, jobs: list[Job]) -> int:
             f"[{done}/{total}] {row['job']}: {row['status']}; {what}", file=sys.stderr, flush=True
         )
 
-    result = run_batch(jobs, args.out, args.scheduler, args.workers, show)
+    result = run_batch(jobs, args.out, args.scheduler, args.workers, show, args.no_workers_timeout)
     if args.json:
         for row in result.rows:
             print(json.dumps(row))

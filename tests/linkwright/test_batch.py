@@ -26,6 +26,7 @@ from linkwright.batch import (
     RESULTS,
     SUMMARY,
     Job,
+    NoWorkersError,
     finished_rows,
     lost_row,
     path_jobs,
@@ -130,6 +131,7 @@ def test_a_synth_grid_gives_each_jobs_synthesis(
         (["synth", "examples/garbage-truck/design.json", "--weight", "size=-1"], "[0, 1e6]"),
         (["path", "examples/curves", "--method", "magic"], "--method"),
         (["path", "no/such/folder"], "no such folder"),
+        (["path", "examples/curves", "--no-workers-timeout", "-1"], "--no-workers-timeout"),
     ],
 )
 def test_bad_batch_options_are_exit_2(
@@ -216,16 +218,23 @@ class _DaskCluster:
         try:
             self._start(["scheduler", "--host", "127.0.0.1", "--port", str(port),
                          "--no-dashboard"], "scheduler", env)  # fmt: skip
-            worker = ["worker", self.address, "--nworkers", "1", "--nthreads", "1"]
-            for i in range(workers):
-                self._start([*worker, "--no-dashboard", "--host", "127.0.0.1"], f"worker{i}", env)
-            from distributed import Client
-
-            with Client(self.address, timeout=120) as client:
-                client.wait_for_workers(workers, timeout=180)  # minutes of margin under load
+            self.env = env
+            self.add_workers(workers)
         except BaseException:
             self.close()
             raise
+
+    def add_workers(self, n: int) -> None:
+        """Start ``n`` more workers, and wait until the scheduler has them all."""
+        from distributed import Client
+
+        worker = ["worker", self.address, "--nworkers", "1", "--nthreads", "1"]
+        with Client(self.address, timeout=120) as client:
+            before = len(client.nthreads())
+            for _ in range(n):
+                name = f"worker{len(self.groups) - 1}"
+                self._start([*worker, "--no-dashboard", "--host", "127.0.0.1"], name, self.env)
+            client.wait_for_workers(before + n, timeout=180)  # minutes of margin under load
 
     def _start(self, argv: list[str], name: str, env: dict[str, str]) -> None:
         with (self.logs / f"{name}.log").open("w") as log:
@@ -413,6 +422,60 @@ def test_a_job_whose_worker_is_lost_past_the_schedulers_allowance_is_a_row_with_
     assert (out / rows["short"]["folder"] / "linkage.json").is_file()
     assert sorted(r["job"] for r in finished_rows(out)) == ["long", "short"]
     assert "1 error, 1 ok" in (out / SUMMARY).read_text()
+
+    # Run again: the lost job runs again (here with a budget the worker left finishes), its
+    # new row takes the lost one's place; the finished one is not run again.
+    short_files = _stamp(out / rows["short"]["folder"])
+    jobs[0] = Job("long", "synth", source, {"samples": 1500, "jobs": 1, "seed": 0})
+    again = run_batch(jobs, out, cluster.address)
+    assert (again.ran, again.skipped) == (1, 1)
+    assert [r["job"] for r in finished_rows(out)] == ["short", "long"]
+    assert {r["job"]: r["status"] for r in again.rows} == {"long": "ok", "short": "ok"}
+    assert _stamp(out / rows["short"]["folder"]) == short_files
+    assert "2 ok" in (out / SUMMARY).read_text()
+
+
+def test_a_batch_whose_cluster_has_no_worker_left_stops_and_a_rerun_runs_the_rest(
+    tmp_path: Path,
+    dask_cluster: Callable[..., _DaskCluster],
+    four_bar_problem: Callable[[list[float]], tuple[Design, Linkage]],
+) -> None:
+    """The one worker of a cluster killed under a job (its nanny too) of a batch resumed
+    after its first job: with no worker for --no-workers-timeout the batch stops with a
+    message naming the jobs not run, instead of waiting for ever; the finished job is a row
+    and in the summary, the others have none. With a worker back, the same batch runs them
+    and not the finished one."""
+    cluster = dask_cluster(workers=1)
+    design, _ = four_bar_problem([100.0, 150.0])
+    save_design(design, tmp_path / "plate.json")
+    source = str(tmp_path / "plate.json")
+    small = {"samples": 1500, "jobs": 1, "seed": 0}
+    jobs = [
+        Job("first", "synth", source, small),
+        Job("long", "synth", source, {**small, "samples": 400_000}),
+        Job("last", "synth", source, small),
+    ]
+    out = tmp_path / "out"
+    run_batch(jobs[:1], out, cluster.address)  # a batch that got as far as its first job
+    killer, killed = cluster.kill_worker_under("long")
+    with pytest.raises(NoWorkersError) as stopped:
+        run_batch(jobs, out, cluster.address, no_workers_timeout_s=2.0)
+    killer.join(timeout=60)
+    assert "worker" in killed, killed
+    message = str(stopped.value)
+    assert "no Dask worker" in message and "2 of 3 jobs not run" in message, message
+    assert cluster.address in message and "--no-workers-timeout" in message
+    assert [r["job"] for r in finished_rows(out)] == ["first"]
+    assert "1 jobs (1 ok)" in (out / SUMMARY).read_text()
+
+    cluster.add_workers(1)
+    jobs[1] = Job("long", "synth", source, small)
+    first_files = _stamp(out / "jobs" / "first")
+    again = run_batch(jobs, out, cluster.address, no_workers_timeout_s=2.0)
+    assert (again.ran, again.skipped) == (2, 1)
+    assert _stamp(out / "jobs" / "first") == first_files
+    assert sorted(r["job"] for r in finished_rows(out)) == ["first", "last", "long"]
+    assert all(r["status"] == "ok" for r in again.rows), again.rows
 
 
 def test_a_job_run_again_clears_what_its_lost_attempt_left(tmp_path: Path) -> None:
