@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 from pathlib import Path
 from typing import Any
 
@@ -67,9 +68,7 @@ def register(subparsers: Any) -> None:
     i.add_argument(
         "design", type=Path, metavar="DESIGN.xml", help="the original tool's design file"
     )
-    i.add_argument(
-        "-o", "--out", type=Path, required=True, metavar="DESIGN.json", help="the file to write"
-    )
+    i.add_argument("-o", "--out", required=True, metavar="DESIGN.json", help="the file to write")
     i.add_argument(
         "--mm-per-unit",
         type=float,
@@ -159,9 +158,9 @@ def _import(args: argparse.Namespace) -> int:
     scale: float = args.mm_per_unit
     if not (math.isfinite(scale) and scale > 0.0):
         raise InputError("--mm-per-unit", None, f"must be a finite number > 0, got {scale:g}")
-    out: Path = args.out
-    if out.is_dir():
-        raise InputError("-o", None, f"{out} is a folder; give the design.json file to write")
+    out = Path(args.out)  # read as text: Path drops the trailing "/" that names a folder
+    if out.is_dir() or args.out.endswith(("/", os.sep)):
+        raise InputError("-o", None, f"{args.out} is a folder; give the design.json file to write")
     if out.exists() and args.design.exists() and out.samefile(args.design):
         raise InputError("-o", None, f"{out} is the input file; give another file to write")
     above = next((p for p in out.absolute().parents if p.exists()), None)

@@ -161,7 +161,8 @@ def test_import_replaces_no_device_nor_its_input_and_names_a_bad_place(
 ) -> None:
     """-o /dev/null (run as root it became a regular file), -o the input itself (it was
     overwritten with JSON) and -o under a regular file (exit 3) are exit 2, naming what is
-    wrong, and nothing is replaced (issue 26, items 1 and 11)."""
+    wrong, and nothing is replaced (issue 26, items 1 and 11); so is -o NAME/, which names a
+    folder (a file NAME was written)."""
     import stat
 
     xml = tmp_path / "bed.xml"
@@ -172,6 +173,7 @@ def test_import_replaces_no_device_nor_its_input_and_names_a_bad_place(
         "/dev/null": "is not a regular file",
         str(xml): "is the input file",
         str(tmp_path / "file" / "x.json"): "is a file, not a folder",
+        f"{tmp_path / 'new.json'}/": "is a folder",  # NAME/ names a folder
     }
     for out, said in cases.items():
         assert cli.main(["import", str(xml), "-o", out]) == 2, out
@@ -179,6 +181,7 @@ def test_import_replaces_no_device_nor_its_input_and_names_a_bad_place(
     assert stat.S_ISCHR(Path("/dev/null").stat().st_mode)
     assert xml.read_text() == before
     assert (tmp_path / "file").read_text() == "mine"
+    assert not (tmp_path / "new.json").exists()
     assert cli.main(["import", str(xml), "-o", str(tmp_path / "bed.json")]) == 0
 
 
