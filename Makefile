@@ -47,11 +47,12 @@ types: $(STAMP)
 
 # Both cores: the suite in two worker processes (pytest-xdist; a test file's tests stay in
 # one worker, so its module fixtures are made once), then the tests marked `alone`, which
-# need the machine to themselves, one at a time.
+# need the machine to themselves, one at a time. Each names its slowest tests, for the
+# suite's time budget.
 unit: kernels
 	.ci/system-deps egl chromium slicer
-	$(BIN)/pytest -q -n 2 --dist loadfile -m "not alone"
-	$(BIN)/pytest -q -m alone || [ $$? -eq 5 ]  # 5: no test is marked alone
+	$(BIN)/pytest -q -n 2 --dist loadfile -m "not alone" --durations 15
+	$(BIN)/pytest -q -m alone --durations 5 || [ $$? -eq 5 ]  # 5: no test is marked alone
 
 # The fuzzing suite's long profile (tests/fuzz/conftest.py); `unit` runs its short one.
 fuzz: kernels
