@@ -308,7 +308,7 @@ def synthesize(
 
     samples, seed override ``design.search``; jobs is the number of threads (default: all
     cores). The result does not depend on jobs. ``candidates`` > 0 also returns that many
-    of the cheapest distinct linkages that meet the poses, the winner first.
+    of the cheapest distinct linkages (`DISTINCT_D`) that meet the poses, the winner first.
     """
     start = time.perf_counter()
     search = design.search
@@ -341,7 +341,9 @@ def synthesize(
     if candidates > 0:
         own = _candidate_record(problem, family, run, run.best, layerable)
         winner = Candidate(linkage, own, stack)
-        others = _candidates(design, problem, families, runs, linkage, candidates - 1)
+        others = _candidates(
+            design, problem, families, runs, (run.topology, linkage), candidates - 1
+        )
         chosen = (winner, *others)
     return SynthesisResult(linkage, record, runs, stack, chosen)
 
@@ -381,34 +383,62 @@ def _stack_summary(stack: Stack | None) -> dict[str, Any] | None:
     return None if stack is None else {"layers": stack.n_layers, "servo_hub": stack.servo_hub}
 
 
+# Two candidates are distinct when their mechanism types or topologies differ, or when some
+# joint of one stands at least DISTINCT_D * d from the same joint of the other at the first
+# pose (d: the shorter side of a body's bounding box, the least over the bodies). A tenth of
+# d is about a pin's width on the bundled designs (the wall bed's d is 50 mm: 5 mm); linkages
+# nearer than that look and move alike, so the next of them tells a designer nothing new.
+DISTINCT_D = 0.1
+
+
 def _candidates(
     design: Design,
     problem: Problem,
     families: list[Family],
     runs: tuple[FamilyRun, ...],
-    winner: Linkage,
+    winner: tuple[str, Linkage],
     n: int,
 ) -> list[Candidate]:
-    """Up to ``n`` elite linkages after the winner, in cost order, that meet every key pose
-    (`POSE_MISS_EXTENT`) and differ from the winner and each other by more than 0.1 mm in
-    some joint."""
-    seen = [winner]
-    out: list[Candidate] = []
-    for run, pick in _elites_by_cost(runs):
-        if len(out) >= n:
-            break
-        linkage = build_linkage(problem, _family_of(families, run), pick)
-        if np.max(_pose_miss(problem, linkage)) > POSE_MISS_EXTENT:
-            continue
-        if any(_same_joints(linkage, other) for other in seen):
-            continue
-        seen.append(linkage)
+    """Up to ``n`` elite linkages besides the ``winner`` (its topology and linkage) that
+    meet every key pose (`POSE_MISS_EXTENT`) and are distinct (`DISTINCT_D`) from it and
+    from each other, cheapest first. Each topology the winner's is not sends its cheapest
+    first; the rest of the places go to the cheapest distinct linkages of any topology."""
+    apart_mm = DISTINCT_D * float(np.min(problem.d_mm))
+    seen: list[tuple[str, Linkage]] = [winner]
+    picked: list[tuple[float, FamilyRun, Scored, Linkage]] = []
+    elites = _elites_by_cost(runs)
+    for other_topologies in (True, False):
+        for run, pick in elites:
+            if len(picked) >= n:
+                break
+            shown = {topology for topology, _ in seen}
+            if other_topologies and run.topology in shown:
+                continue
+            linkage = build_linkage(problem, _family_of(families, run), pick)
+            if any(_alike(run.topology, linkage, *other, apart_mm) for other in seen):
+                continue
+            if np.max(_pose_miss(problem, linkage)) > POSE_MISS_EXTENT:
+                continue
+            seen.append((run.topology, linkage))
+            picked.append((float(pick.total[0]), run, pick, linkage))
+    out = []
+    for _, run, pick, linkage in sorted(picked, key=lambda entry: entry[0]):
         swept = layerable_sweep(design, linkage, hubless_settings())
         stack = _planned_stack(design, linkage, swept) if swept is not None else None
         family = _family_of(families, run)
         record = _candidate_record(problem, family, run, pick, stack is not None)
         out.append(Candidate(linkage, record, stack))
     return out
+
+
+def _alike(
+    topology: str, linkage: Linkage, other_topology: str, other: Linkage, apart_mm: float
+) -> bool:
+    """Whether two linkages are one to a designer: the same topology and mechanism, and no
+    joint of one ``apart_mm`` or more from the same joint of the other."""
+    if topology != other_topology or linkage.joint_names != other.joint_names:
+        return False
+    return bool(np.max(np.linalg.norm(linkage.xy - other.xy, axis=-1)) < apart_mm)
 
 
 def _elites_by_cost(runs: tuple[FamilyRun, ...]) -> list[tuple[FamilyRun, Scored]]:
@@ -441,10 +471,6 @@ def _planned_stack(
         return plan_stack(design, linkage, hubless=hubless)
     except NoLayeringError:
         return None
-
-
-def _same_joints(a: Linkage, b: Linkage, tol_mm: float = 0.1) -> bool:
-    return a.joint_names == b.joint_names and bool(np.max(np.abs(a.xy - b.xy)) <= tol_mm)
 
 
 def _candidate_record(

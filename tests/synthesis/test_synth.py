@@ -5,6 +5,7 @@ and 0.5 deg, determinism, the CLI."""
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -26,7 +27,14 @@ from linkwright.synthesis.synth.evaluate import evaluate
 from linkwright.synthesis.synth.fit import piece_residuals, rigidity_residuals
 from linkwright.synthesis.synth.mechanisms import MECHANISMS
 from linkwright.synthesis.synth.problem import make_problem
-from linkwright.synthesis.synth.run import _pick_layerable, build_linkage, families_for, synthesize
+from linkwright.synthesis.synth.run import (
+    DISTINCT_D,
+    _elites_by_cost,
+    _pick_layerable,
+    build_linkage,
+    families_for,
+    synthesize,
+)
 from linkwright.synthesis.synth.sampling import Candidates, fit
 from linkwright.synthesis.synth.sweep import CONSTRAINTS
 from tests.signals import STOP_BOUND_S, STOPS, stop_after
@@ -434,11 +442,50 @@ def test_candidates_are_the_winner_then_cheaper_distinct_answers_each_checked() 
     for i, c in enumerate(result.candidates):
         _recheck(design, c.linkage)
         for other in result.candidates[:i]:
-            assert np.max(np.abs(c.linkage.xy - other.linkage.xy)) > 0.1
+            assert _joints_apart_d(design, c.linkage, other.linkage) >= DISTINCT_D
         record = result.for_candidate(i).record
         assert record["cost"] == c.record["cost"]
         assert record["layerable"] == (c.stack is not None)
     assert synthesize(design, jobs=2).candidates == ()
+
+
+def _joints_apart_d(design: Design, a: Linkage, b: Linkage) -> float:
+    """How far apart two linkages' nearest-to-alike joints are, in units of d (the least d
+    of the design's bodies): the largest distance between same-named joints at the first
+    pose; infinite for linkages of different joints."""
+    if a.joint_names != b.joint_names:
+        return math.inf
+    d_mm = float(np.min(make_problem(design).d_mm))
+    return float(np.max(np.linalg.norm(a.xy - b.xy, axis=-1))) / d_mm
+
+
+def test_the_wall_beds_candidates_are_distinct_linkages_not_one_four_times() -> None:
+    """The wall bed's elite clusters round its winner: before `DISTINCT_D` its four
+    candidates were one linkage (0.07 apart in cost, 0.1 mm in link length). Now each
+    topology that meets the poses is shown, and no two candidates of one topology stand
+    less than a tenth of d apart in every joint, though the elite holds such pairs."""
+    design = load_design(Path(__file__).parents[2] / "examples" / "wall-bed" / "design.json")
+    result = synthesize(design, samples=20_000, jobs=2, candidates=5)
+    shown = result.candidates
+    assert len(shown) == 5
+    for i, c in enumerate(shown):
+        _recheck(design, c.linkage)
+        for other in shown[:i]:
+            assert _joints_apart_d(design, c.linkage, other.linkage) >= DISTINCT_D
+    # Every topology whose elite holds a linkage that meets the poses is among them.
+    assert {c.record["topology"] for c in shown} == {"chain", "series"}
+    # The test can fail: the elite does hold pairs of near-duplicates (more than 0.1 mm
+    # apart, the old rule, and less than a tenth of d) that only this rule keeps apart.
+    problem = make_problem(design)
+    families = {f.topology: f for f in families_for(design)}
+    elite = [
+        build_linkage(problem, families[run.topology], pick)
+        for run, pick in _elites_by_cost(result.runs)[:16]
+        if run.topology == "chain"
+    ]
+    old_rule = 0.1 / float(np.min(problem.d_mm))
+    apart = [_joints_apart_d(design, a, b) for i, a in enumerate(elite) for b in elite[:i]]
+    assert any(old_rule < x < DISTINCT_D for x in apart), apart
 
 
 @pytest.mark.parametrize(("seed", "k_bodies"), [(3, 2), (6, 3)])
