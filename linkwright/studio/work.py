@@ -103,8 +103,13 @@ def synth(request: dict[str, Any], workspace: Path, emit: Emit) -> dict[str, Any
     try:
         result = synthesize(design, progress=progress, candidates=int(request.get("candidates", 4)))
     except NoSolutionError as exc:
-        # The advice names the command line's flag; on the page it is the Samples field.
-        raise NoSolutionError(str(exc).replace("(--samples)", "(the Samples field)")) from None
+        # The advice names the command line's flag and the design's field; on the page they
+        # are the Samples and the Min. transmission angle fields.
+        message = str(exc).replace("(--samples)", "(the Samples field)")
+        message = message.replace(
+            "a lower search.min_transmission_deg", "a lower Min. transmission angle"
+        )
+        raise NoSolutionError(message) from None
     live = bool(request.get("live"))
     run = new_run(workspace, "live" if live else "run")
     candidates = []

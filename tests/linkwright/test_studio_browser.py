@@ -1074,7 +1074,7 @@ def luminance(css: str) -> float:
     return 0.2126 * r + 0.7152 * g + 0.0722 * b
 
 
-@pytest.mark.parametrize(("width", "height"), [(1400, 900), (1000, 700)])
+@pytest.mark.parametrize(("width", "height"), [(1920, 1080), (1400, 900), (1000, 700)])
 def test_the_layout_works_at_1000_x_700_and_up(
     browser: Browser, studio: Studio, console: Console, width: int, height: int
 ) -> None:
@@ -1106,6 +1106,20 @@ def test_the_layout_works_at_1000_x_700_and_up(
         assert canvas is not None and canvas["width"] >= 0.45 * width, canvas
         for name in ("example", "save", "help-open"):
             expect(page.locator(tid(name))).to_be_in_viewport(ratio=1)
+        # The header's every control is inside the window, and its text is whole: the
+        # version shows, unclipped (the workspace gives way below 1280 px).
+        header = page.locator(".topbar")
+        for control in header.locator("button:visible, select:visible, label.btn:visible").all():
+            box = control.bounding_box()
+            assert box is not None and box["x"] >= 0 and box["x"] + box["width"] <= width
+        version = page.locator(f"{tid('session-info')} .version")
+        expect(version).to_have_text(re.compile(r"^v\d"))
+        expect(version).to_be_in_viewport(ratio=1)
+        assert version.evaluate("(v) => v.scrollWidth <= v.clientWidth + 1")
+        assert page.locator(f"{tid('session-info')} .where").is_visible() == (width >= 1280)
+        for name in ("samples", "candidate-count", "min-transmission"):
+            box = page.locator(tid(name)).bounding_box()
+            assert box is not None and box["x"] + box["width"] <= width
         expect(page.locator(tid("live"))).to_be_in_viewport(ratio=1)
         set_budget(page)
         synthesize(page)
@@ -1216,3 +1230,109 @@ def test_an_example_with_no_layerable_linkage_says_so(page: Page, studio: Studio
     )
     page.select_option(tid("example"), "car-roof-3")
     expect(page.locator(tid("status"))).to_contain_text("no layerable linkage is known")
+
+
+# Candidates worth browsing -----------------------------------------------------------------------
+
+
+def listed_cards(page: Page) -> list[int]:
+    """The candidates' indices (their places as synthesized) in the order the list shows."""
+    names = page.eval_on_selector_all(
+        f"{tid('candidates')} .cand", "(cards) => cards.map((c) => c.dataset.testid)"
+    )
+    return [int(re.fullmatch(r"candidate-(\d+)", name).group(1)) for name in names]  # type: ignore[union-attr]
+
+
+def shown_number(page: Page, testid: str) -> float:
+    """The first number in an element's text, as shown (``links 47.5 mm``: 47.5)."""
+    found = re.search(r"-?\d[\d,]*(?:\.\d+)?", page.inner_text(tid(testid)))
+    assert found is not None, page.inner_text(tid(testid))
+    return float(found.group(0).replace(",", ""))
+
+
+def test_the_candidate_count_sets_how_many_are_listed(page: Page, studio: Studio) -> None:
+    open_truck(page, studio)
+    set_budget(page)
+    for count in (1, 3, 6):
+        page.fill(tid("candidate-count"), str(count))
+        page.press(tid("candidate-count"), "Tab")
+        assert studio_value(page, "params.candidates") == count
+        synthesize(page)
+        assert len(studio_value(page, "synth.candidates")) == count
+        expect(page.locator(f"{tid('candidates')} .cand")).to_have_count(count)
+        assert sorted(listed_cards(page)) == list(range(count))
+    # The count is no part of the design: the results stay fresh, and a count the server
+    # would refuse is said under the fields.
+    page.fill(tid("candidate-count"), "9")
+    page.press(tid("candidate-count"), "Tab")
+    expect(page.locator(tid("params-error"))).to_contain_text(
+        'Candidates must be a whole number from 1 to 8, got "9"'
+    )
+    assert studio_value(page, "params.candidates") == 6
+    assert studio_value(page, "stale") is False
+
+
+def test_sorting_orders_the_candidates_by_the_values_shown(page: Page, studio: Studio) -> None:
+    open_truck(page, studio)
+    set_budget(page)
+    page.fill(tid("candidate-count"), "6")
+    page.press(tid("candidate-count"), "Tab")
+    synthesize(page)
+    count = len(studio_value(page, "synth.candidates"))
+    assert count >= 4
+    orders = {}
+    for sort, value, descending in (
+        ("size", "size", False),
+        ("transmission", "transmission", True),
+        ("cost", "cost", False),
+    ):
+        page.select_option(tid("candidate-sort"), sort)
+        order = listed_cards(page)
+        assert sorted(order) == list(range(count))
+        assert order == studio_value(page, "listed")
+        shown = [shown_number(page, f"candidate-{i}-{value}") for i in order]
+        assert shown == sorted(shown, reverse=descending), (sort, shown)
+        orders[sort] = order
+    # The orders are the values' own, not the list as synthesized (on the truck at seed 0
+    # the cheapest candidate has the least transmission angle).
+    assert orders["cost"] != orders["transmission"]
+    # Sorting keeps the selection: the selected card stays marked wherever it goes.
+    page.select_option(tid("candidate-sort"), "transmission")
+    last = listed_cards(page)[-1]
+    page.click(tid(f"candidate-{last}"))
+    assert studio_value(page, "candidateIndex") == last
+    page.select_option(tid("candidate-sort"), "size")
+    expect(page.locator(tid(f"candidate-{last}"))).to_have_class(re.compile(r"\bselected\b"))
+
+
+def test_the_minimum_transmission_angle_reaches_synthesis(
+    page: Page, studio: Studio, console: Console
+) -> None:
+    """At synth's default of 10 deg the truck's quick candidates reach down to 10.3 deg; set
+    to 30 deg, every candidate keeps to it: by its record and by its own motion."""
+    console.expected_statuses.add(422)  # the design check's answer to 95 deg
+    open_truck(page, studio)
+    set_budget(page)
+    expect(page.locator(tid("min-transmission"))).to_have_value("10")
+    synthesize(page)
+    low = min(c["min_transmission_deg"] for c in studio_value(page, "synth.candidates"))
+    assert low < 30
+    page.fill(tid("min-transmission"), "30")
+    page.press(tid("min-transmission"), "Tab")
+    assert studio_value(page, "design.search.min_transmission_deg") == 30
+    expect_fresh(page, False)  # a design setting: the results no longer match
+    synthesize(page)
+    candidates = studio_value(page, "synth.candidates")
+    assert candidates
+    for i, c in enumerate(candidates):
+        assert c["min_transmission_deg"] >= 30
+        # Synth checks the angle at its crank steps; the motion samples its own.
+        assert min(c["motion"]["transmission_deg"]) >= 30 - 0.5
+        assert shown_number(page, f"candidate-{i}-transmission") >= 30
+    # Saved with the design, undone as any edit, and a value out of range is marked.
+    page.click(tid("undo"))
+    expect(page.locator(tid("min-transmission"))).to_have_value("10")
+    page.fill(tid("min-transmission"), "95")
+    page.press(tid("min-transmission"), "Tab")
+    expect(page.locator(tid("check-status"))).to_have_attribute("data-state", "bad")
+    expect(page.locator(tid("min-transmission"))).to_have_class(re.compile(r"\binvalid\b"))

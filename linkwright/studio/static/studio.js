@@ -27,7 +27,9 @@
  *               names gets class "invalid", as do item-* rows and pose rows)
  *   synthesize  mechanism, weights, weight-<name> (number), weight-<name>-slider,
  *               preset-accuracy, preset-smooth, preset-size, preset-defaults,
- *               samples, iterations, seed, params-error, synthesize, cancel,
+ *               samples, iterations, seed, candidate-count (how many candidates),
+ *               min-transmission (the design's search.min_transmission_deg),
+ *               params-error, synthesize, cancel,
  *               live (checkbox), live-budget,
  *               progress, progress-bar, progress-stage, progress-elapsed,
  *               progress-stats, progress-samples, progress-iteration, progress-cost,
@@ -35,8 +37,10 @@
  *               job-status (the last job's outcome; class ok | no | bad | cancelled)
  *   results     results (data-stale "true" | "false"), run-name, quick-note (a live
  *               run's), synth-summary,
- *               stale (the out-of-date note), synth-stale, build-stale, candidates,
- *               candidate-<i> (card), candidate-<i>-outside (its region warning),
+ *               stale (the out-of-date note), synth-stale, build-stale,
+ *               candidate-sort (select: cost | size | transmission), candidates,
+ *               candidate-<i> (card; i its place as synthesized, whatever the sort),
+ *               candidate-<i>-outside (its region warning),
  *               play, scrub, scrub-poses, scrub-pose-<i> (key pose i's instant: a
  *               button under the slider), crank-angle, show-result, show-traces,
  *               pose-errors (table), off (list)
@@ -72,7 +76,10 @@
  *   error       {message, field, origin, where: {item, pose, key}} | null
  *   check       {state: idle | pending | incomplete | ok | bad, summary}
  *   session     GET /api/session's answer
- *   params      the synthesis panel's {mechanism, weights, samples, iterations, seed}
+ *   params      the synthesis panel's {mechanism, weights, samples, iterations, seed,
+ *               candidates}
+ *   candidateSort   the list's order: "cost" | "size" | "transmission"
+ *   listed      the candidates' indices in the order listed
  *   path        {points (control points), curve (the curve.json sent), result (PATH),
  *               frame, playing}
  *   toClient(x, y), pathToClient(x, y)   page coordinates of a world point (mm)
@@ -167,6 +174,7 @@ const app = {
   synth: null,
   candidateIndex: null,
   candidate: null,
+  candidateSort: "cost",
   frame: 0,
   phase: 0,
   direction: 1,
@@ -488,6 +496,32 @@ function refresh() {
 function renderDesignPanel() {
   const name = $("design-name");
   if (document.activeElement !== name) name.value = app.design.name ?? "";
+  const mu = $("min-transmission");
+  if (document.activeElement !== mu) mu.value = String(minTransmission());
+}
+
+/** The design's least transmission angle [deg]: its own, or synth's default. */
+function minTransmission() {
+  const own = app.design.search && app.design.search.min_transmission_deg;
+  if (own !== undefined && own !== null) return own;
+  const defaults = app.session && app.session.defaults && app.session.defaults.search;
+  return defaults ? defaults.min_transmission_deg : 10;
+}
+
+/**
+ * The typed least transmission angle goes into the design (an edit: undone, saved, and the
+ * results made from the old value out of date); a blank field takes synth's default. The
+ * design check judges the value, so an angle out of range is marked as any bad field is.
+ */
+function setMinTransmission(text) {
+  const v = Number(text.trim());
+  app.commit((d) => {
+    const search = { ...(d.search || {}) };
+    if (text.trim() === "") delete search.min_transmission_deg;
+    else search.min_transmission_deg = Number.isFinite(v) ? v : text.trim();
+    if (Object.keys(search).length) d.search = search;
+    else delete d.search;
+  });
 }
 
 function renderCheck() {
@@ -974,6 +1008,7 @@ function renderParams() {
   $("samples").value = String(p.samples);
   $("iterations").value = String(p.iterations);
   $("seed").value = String(p.seed);
+  $("candidate-count").value = String(p.candidates);
   markPreset();
   renderButtons();
 }
@@ -986,10 +1021,14 @@ function markPreset() {
   $("preset-defaults").classList.toggle("active", same(defaultWeights()));
 }
 
+// The server takes 1 to MAX_CANDIDATES (linkwright/studio/server.py) candidates.
+const MAX_CANDIDATES = 8;
+// [testid, key of app.params, label, least value, largest value].
 const INTEGER_FIELDS = [
-  ["samples", "Samples", 1],
-  ["iterations", "Iterations", 0],
-  ["seed", "Seed", 0],
+  ["samples", "samples", "Samples", 1, Infinity],
+  ["iterations", "iterations", "Iterations", 0, Infinity],
+  ["seed", "seed", "Seed", 0, Infinity],
+  ["candidate-count", "candidates", "Candidates", 1, MAX_CANDIDATES],
 ];
 
 /**
@@ -1000,13 +1039,14 @@ const INTEGER_FIELDS = [
 function readIntegers() {
   const problems = [];
   app.paramInvalid = [];
-  for (const [id, label, min] of INTEGER_FIELDS) {
+  for (const [id, key, label, min, max] of INTEGER_FIELDS) {
     const text = $(id).value.trim();
     const v = Number(text);
-    const ok = text !== "" && Number.isInteger(v) && v >= min;
-    if (ok) app.params[id] = v;
+    const ok = text !== "" && Number.isInteger(v) && v >= min && v <= max;
+    if (ok) app.params[key] = v;
     else {
-      problems.push(`${label} must be a whole number of at least ${min}, got ${text === "" ? "nothing" : JSON.stringify(text)}`);
+      const range = max === Infinity ? `of at least ${min}` : `from ${min} to ${max}`;
+      problems.push(`${label} must be a whole number ${range}, got ${text === "" ? "nothing" : JSON.stringify(text)}`);
       app.paramInvalid.push(id);
     }
     $(id).classList.toggle("invalid", !ok);
@@ -1376,10 +1416,66 @@ function regionWarnings(c) {
   return lines;
 }
 
-function showSynth(synth, { select = 0, keepView = false } = {}) {
-  app.synth = synth;
+// The list's orders: each a key to sort by, smallest first, and its words on the card.
+const SORTS = {
+  cost: (c) => num(c.cost && c.cost.total),
+  size: (c) => num(c.mean_link_mm),
+  transmission: (c) => -num(c.min_transmission_deg),
+};
+
+/** The candidates' indices in the order the list shows them (equal keys: as synthesized). */
+function listed() {
+  const cands = (app.synth && app.synth.candidates) || [];
+  const key = SORTS[app.candidateSort] || SORTS.cost;
+  const value = (c) => (Number.isFinite(key(c)) ? key(c) : Infinity);
+  return cands.map((c, i) => i).sort((a, b) => value(cands[a]) - value(cands[b]) || a - b);
+}
+
+/** The candidates' cards, in the sort's order, the selected one marked. */
+function listCandidates() {
   const list = $("candidates");
   list.replaceChildren();
+  const cands = (app.synth && app.synth.candidates) || [];
+  $("candidate-sort").value = app.candidateSort;
+  for (const i of listed()) list.append(candidateCard(cands[i], i));
+  if (!cands.length) list.append(el("p", { class: "hint", text: "No candidates." }));
+  document.querySelectorAll(".cand").forEach((n) => n.classList.toggle("selected", n.dataset.testid === `candidate-${app.candidateIndex}`));
+}
+
+/** Candidate ``i``'s card: its place as synthesized, topology, cost, link length, whether
+ * it layers, its worst pose error, its least transmission angle, its region warnings. */
+function candidateCard(c, i) {
+  const w = worstError(c);
+  const warnings = regionWarnings(c);
+  const cost = c.cost || {};
+  return el(
+    "div",
+    { class: "cand", testid: `candidate-${i}`, role: "button", tabindex: "0", onclick: () => selectCandidate(i), onkeydown: (e) => e.key === "Enter" && selectCandidate(i) },
+    el("div", { class: "rank", text: `${i + 1}` }),
+    el("div", { class: "title" }, `${c.label || c.topology || "?"} `, el("small", { text: c.mechanism || "" })),
+    el("div", { class: "cost", testid: `candidate-${i}-cost`, title: `accuracy ${fmtCost(cost.accuracy)}, smoothness ${fmtCost(cost.smoothness)}, location ${fmtCost(cost.location)}, size ${fmtCost(cost.size)}`, text: fmtCost(cost.total) }),
+    el(
+      "div",
+      { class: "meta" },
+      el("span", { testid: `candidate-${i}-size`, title: "the mean link length", text: `links ${fmt(c.mean_link_mm, 1)} mm` }),
+      el("span", { class: c.layerable ? "yes" : "no", text: c.layerable ? "layerable" : "not layerable" }),
+      el("span", { text: `worst ${fmt(w.mm, 2)} mm / ${fmt(w.deg, 2)}°` }),
+      c.min_transmission_deg !== undefined
+        ? el("span", { testid: `candidate-${i}-transmission`, title: "the least transmission angle between the first and the last pose", text: `μ ≥ ${fmt(c.min_transmission_deg, 1)}°` })
+        : null,
+    ),
+    warnings.length
+      ? el(
+          "div",
+          { class: "warn", testid: `candidate-${i}-outside`, title: "The joints are sampled in the linkage regions and the location cost keeps them near; a linkage may still leave them" },
+          warnings.map((line) => el("div", { text: `⚠ ${line}` })),
+        )
+      : null,
+  );
+}
+
+function showSynth(synth, { select = 0, keepView = false } = {}) {
+  app.synth = synth;
   const cands = Array.isArray(synth.candidates) ? synth.candidates : [];
   $("results").hidden = false;
   $("run-name").textContent = synth.run || "";
@@ -1398,36 +1494,7 @@ function showSynth(synth, { select = 0, keepView = false } = {}) {
   if (times.total !== undefined) bits.push(`${fmt(times.total, 1)} s`);
   $("synth-summary").textContent = bits.length ? bits.join(" · ") : synth.summary || "";
   $("synth-summary").title = synth.summary || "";
-  cands.forEach((c, i) => {
-    const w = worstError(c);
-    const warnings = regionWarnings(c);
-    const cost = c.cost || {};
-    list.append(
-      el(
-        "div",
-        { class: "cand", testid: `candidate-${i}`, role: "button", tabindex: "0", onclick: () => selectCandidate(i), onkeydown: (e) => e.key === "Enter" && selectCandidate(i) },
-        el("div", { class: "rank", text: `${i + 1}` }),
-        el("div", { class: "title" }, `${c.label || c.topology || "?"} `, el("small", { text: c.mechanism || "" })),
-        el("div", { class: "cost", title: `accuracy ${fmtCost(cost.accuracy)}, smoothness ${fmtCost(cost.smoothness)}, location ${fmtCost(cost.location)}, size ${fmtCost(cost.size)}`, text: fmtCost(cost.total) }),
-        el(
-          "div",
-          { class: "meta" },
-          el("span", { text: `links ${fmt(c.mean_link_mm, 1)} mm` }),
-          el("span", { class: c.layerable ? "yes" : "no", text: c.layerable ? "layerable" : "not layerable" }),
-          el("span", { text: `worst ${fmt(w.mm, 2)} mm / ${fmt(w.deg, 2)}°` }),
-          c.min_transmission_deg !== undefined ? el("span", { text: `μ ≥ ${fmt(c.min_transmission_deg, 0)}°` }) : null,
-        ),
-        warnings.length
-          ? el(
-              "div",
-              { class: "warn", testid: `candidate-${i}-outside`, title: "The joints are sampled in the linkage regions and the location cost keeps them near; a linkage may still leave them" },
-              warnings.map((line) => el("div", { text: `⚠ ${line}` })),
-            )
-          : null,
-      ),
-    );
-  });
-  if (!cands.length) list.append(el("p", { class: "hint", text: "No candidates." }));
+  listCandidates();
   $("build").hidden = !cands.length;
   if (cands.length && keepView) {
     const frame = app.frame;
@@ -1921,7 +1988,12 @@ function wire() {
     app.params.weights = defaultWeights();
     renderParams();
   });
-  for (const id of ["samples", "iterations", "seed"]) $(id).addEventListener("change", readIntegers);
+  for (const id of ["samples", "iterations", "seed", "candidate-count"]) $(id).addEventListener("change", readIntegers);
+  $("min-transmission").addEventListener("change", (e) => setMinTransmission(e.target.value));
+  $("candidate-sort").addEventListener("change", (e) => {
+    app.candidateSort = e.target.value;
+    if (app.synth) listCandidates();
+  });
   $("synthesize").addEventListener("click", synthesize);
   $("live").addEventListener("change", (e) => {
     app.live = e.target.checked;
@@ -2116,8 +2188,9 @@ async function init() {
   }
   app.session = session;
   if (!session.worker_ready) watchWorker();
-  $("session-info").textContent = `v${session.version ?? "?"} · workspace ${session.workspace ?? "?"}`;
-  $("session-info").title = session.workspace ?? "";
+  // The version always shows; the workspace gives way in a narrow window (its tooltip keeps it).
+  $("session-info").replaceChildren(el("span", { class: "version", text: `v${session.version ?? "?"}` }), el("span", { class: "where", text: `· workspace ${session.workspace ?? "?"}` }));
+  $("session-info").title = `linkwright ${session.version ?? "?"}, workspace ${session.workspace ?? "?"}`;
   const examples = $("example");
   const notes = session.example_notes || {};
   for (const name of session.examples || []) {
@@ -2162,6 +2235,12 @@ window.studio = Object.freeze({
   },
   get candidateIndex() {
     return app.candidateIndex;
+  },
+  get candidateSort() {
+    return app.candidateSort;
+  },
+  get listed() {
+    return listed();
   },
   get frame() {
     return app.frame;
