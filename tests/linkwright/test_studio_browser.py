@@ -1124,7 +1124,7 @@ def test_the_layout_works_at_1000_x_700_and_up(
         set_budget(page)
         synthesize(page)
         expect(page.locator(tid("synthesize"))).to_be_in_viewport(ratio=1)
-        expect(page.locator(tid("candidate-0"))).to_be_in_viewport()
+        expect(page.locator(tid("candidate-0"))).to_be_in_viewport(ratio=1)
         # The answer's panels can be scrolled to, whole, and the keyboard help fits.
         for card in ("dimensions", "build"):
             page.locator(tid(card)).scroll_into_view_if_needed()

@@ -1314,13 +1314,18 @@ function onResult(job, result) {
   }
 }
 
-/** Scroll the right panel down to the results as far as keeps Synthesize on screen: its
- * buttons at the top, the candidates below them. */
+/** Scroll the right panel down until the first candidate's card is whole on screen, but
+ * never so far that Synthesize's buttons leave the top: the answer and the button that
+ * asks again stay in view together. */
 function revealResults() {
   const actions = $("synthesize").parentElement;
   const panel = actions.closest(".panel");
-  const below = actions.getBoundingClientRect().top - panel.getBoundingClientRect().top - 8;
-  if (below > 0 && $("results").getBoundingClientRect().top > panel.getBoundingClientRect().bottom - 120) panel.scrollTop += below;
+  const first = $("candidates").firstElementChild;
+  if (!first) return;
+  const frame = panel.getBoundingClientRect();
+  const needed = first.getBoundingClientRect().bottom - frame.bottom + 8;
+  const room = actions.getBoundingClientRect().top - frame.top - 8;
+  if (needed > 0 && room > 0) panel.scrollTop += Math.min(needed, room);
 }
 
 async function cancelJob() {
