@@ -450,9 +450,9 @@ def test_candidates_are_the_winner_then_cheaper_distinct_answers_each_checked() 
 
 
 def _joints_apart_d(design: Design, a: Linkage, b: Linkage) -> float:
-    """How far apart two linkages' nearest-to-alike joints are, in units of d (the least d
-    of the design's bodies): the largest distance between same-named joints at the first
-    pose; infinite for linkages of different joints."""
+    """How far apart two linkages are in units of d (the least d of the design's bodies):
+    the largest distance between same-named joints at the first pose; infinite for
+    linkages of different joints."""
     if a.joint_names != b.joint_names:
         return math.inf
     d_mm = float(np.min(make_problem(design).d_mm))
