@@ -13,7 +13,7 @@ from __future__ import annotations
 import os
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from linkwright.synthesis.design import Design, load_design, save_design
 from linkwright.synthesis.errors import InputError
@@ -21,7 +21,7 @@ from linkwright.synthesis.fileio import write_json_atomic, write_stage, write_te
 from linkwright.synthesis.linkage import Linkage, load_linkage, save_linkage
 from linkwright.synthesis.motion import Motion, simulate_motion
 from linkwright.synthesis.render import motion_svg
-from linkwright.synthesis.stack import save_stack
+from linkwright.synthesis.stack import Stack, save_stack
 
 if TYPE_CHECKING:  # the synthesis itself (numba kernels) only when it is run
     from linkwright.synthesis.synth.run import SynthesisResult
@@ -59,19 +59,40 @@ def write_synth(design: Design, result: SynthesisResult, out: Path, step_deg: fl
     """Write synth's files into ``out``, all or none: the design as used, the linkage, the
     record, the motion and the pictures. The folder's other files (the user's, a later
     stage's, the bench's logs) stay."""
+    return _write_synth_files(design, result.linkage, result.stack, result.record, out, step_deg)
+
+
+def write_edited(
+    design: Design, linkage: Linkage, stack: Stack | None, out: Path, step_deg: float
+) -> list[str]:
+    """Write synth's files for a linkage whose joints a person moved (the studio's edited
+    candidate) into ``out``, all or none: no run made it, so there is no
+    ``synthesis.json`` (an earlier one goes); ``stack`` None for one without a depth
+    ordering. Verify and fabricate take the folder as they take synth's."""
+    return _write_synth_files(design, linkage, stack, None, out, step_deg)
+
+
+def _write_synth_files(
+    design: Design,
+    linkage: Linkage,
+    stack: Stack | None,
+    record: dict[str, Any] | None,
+    out: Path,
+    step_deg: float,
+) -> list[str]:
     from linkwright.synthesis.synth.preview import preview_svg
 
-    motion = simulate_motion(design, result.linkage, step_deg)
+    motion = simulate_motion(design, linkage, step_deg)
     writers: dict[str, Callable[[Path], None]] = {
         "design.json": lambda p: save_design(design, p),
-        "linkage.json": lambda p: save_linkage(result.linkage, p),
+        "linkage.json": lambda p: save_linkage(linkage, p),
         # The depth stack that verify simulates and fabricate prints; none for a linkage
         # without a depth ordering (an earlier run's goes).
-        "stack.json": lambda p: None if result.stack is None else save_stack(result.stack, p),
-        "synthesis.json": lambda p: write_json_atomic(result.record, p),
-        "preview.svg": lambda p: write_text_atomic(preview_svg(design, result.linkage, motion), p),
+        "stack.json": lambda p: None if stack is None else save_stack(stack, p),
+        "synthesis.json": lambda p: None if record is None else write_json_atomic(record, p),
+        "preview.svg": lambda p: write_text_atomic(preview_svg(design, linkage, motion), p),
         "motion.json": lambda p: write_json_atomic(motion.to_json(), p),
-        "animation.svg": lambda p: write_text_atomic(motion_svg(design, result.linkage, motion), p),
+        "animation.svg": lambda p: write_text_atomic(motion_svg(design, linkage, motion), p),
     }
     assert tuple(writers) == SYNTH_FILES
     return write_stage(Path(out), writers)

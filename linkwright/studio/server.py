@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from starlette.applications import Starlette
+from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException
 from starlette.middleware import Middleware
 from starlette.requests import ClientDisconnect, Request
@@ -31,8 +32,16 @@ from linkwright import __version__
 from linkwright.studio import work
 from linkwright.studio.guard import Guard
 from linkwright.studio.jobs import Board, BusyError, Job
-from linkwright.synthesis.design import MAX_SEED, SearchSettings, Weights, parse_design, read_design
-from linkwright.synthesis.errors import InputError
+from linkwright.synthesis.design import (
+    MAX_SEED,
+    Design,
+    SearchSettings,
+    Weights,
+    parse_design,
+    read_design,
+)
+from linkwright.synthesis.errors import InputError, NoSolutionError
+from linkwright.synthesis.linkage import Linkage
 
 STATIC = Path(__file__).resolve().parent / "static"
 MAX_BODY_BYTES = 8 * 1024 * 1024
@@ -48,7 +57,7 @@ LIVE_BUDGET = {"samples": 2000, "iterations": 5, "candidates": 1}
 MAX_CANDIDATES = 8
 # What a path job may ask for: the CLI's own bounds, with a studio's patience.
 MAX_PATH_SECONDS = 600.0
-_RUN = re.compile(r"(run|live|path)-\d{1,9}|opened")
+_RUN = re.compile(r"(run|live|path|edit)-\d{1,9}|opened")
 OPENED_RUN = "opened"  # the run that is the folder named on the command line
 
 Handler = Callable[[Request], Awaitable[Response]]
@@ -208,12 +217,27 @@ def create_app(workspace: Path, opened: Path | None = None, *, token: str) -> St
         return JSONResponse({"curve": load_curve(found[0]).to_json()})
 
     async def check_design(request: Request) -> Response:
-        from linkwright.synthesis.design import Design
-
         data = await _body(request)
         design: Design = parse_design(_field(data, "design", dict), "design")
         work.check_for_synth(design)
         return JSONResponse({"design": design.to_json(), "summary": design.summary()})
+
+    async def evaluate_linkage(request: Request) -> Response:
+        design, linkage = _design_and_linkage(await _body(request))
+        view = await run_in_threadpool(work.edited_view, design, linkage)
+        return JSONResponse({"evaluation": view})
+
+    async def save_linkage(request: Request) -> Response:
+        data = await _body(request)
+        design, linkage = _design_and_linkage(data)
+        source = data.get("from") if isinstance(data.get("from"), str) else None
+        try:
+            candidate = await run_in_threadpool(
+                work.save_edited, workspace, design, linkage, source
+            )
+        except NoSolutionError as exc:
+            raise RequestError(422, str(exc), "linkage") from None
+        return JSONResponse({"run": candidate["folder"].split("/")[0], "candidate": candidate})
 
     async def import_xml(request: Request) -> Response:
         from linkwright.synthesis.design_xml import DEFAULT_MM_PER_UNIT, load_xml_design
@@ -301,6 +325,8 @@ def create_app(workspace: Path, opened: Path | None = None, *, token: str) -> St
         Route("/api/examples/{name}", _guarded(example)),
         Route("/api/curves/{name}", _guarded(curve)),
         Route("/api/design/check", _guarded(check_design), methods=["POST"]),
+        Route("/api/linkage/evaluate", _guarded(evaluate_linkage), methods=["POST"]),
+        Route("/api/linkage/save", _guarded(save_linkage), methods=["POST"]),
         Route("/api/import/xml", _guarded(import_xml), methods=["POST"]),
         Route("/api/curve/check", _guarded(check_curve), methods=["POST"]),
         Route("/api/import/svg", _guarded(import_svg), methods=["POST"]),
@@ -344,6 +370,17 @@ def _check_synth(data: dict[str, Any], workspace: Path) -> dict[str, Any]:
         # A live job replaces the live job running before it, and is written as live-N.
         "live": data.get("live") is not None and _field(data, "live", bool),
     }
+
+
+def _design_and_linkage(data: dict[str, Any]) -> tuple[Design, Linkage]:
+    """The request's design and linkage, read as the commands read the files; the linkage
+    must carry the design's moving bodies."""
+    from linkwright.synthesis.linkage import parse_linkage
+
+    design = parse_design(_field(data, "design", dict), "design")
+    linkage = parse_linkage(_field(data, "linkage", dict), "linkage")
+    linkage.check_against_design([b.name for b in design.moving_bodies])
+    return design, linkage
 
 
 def _check_candidate(data: dict[str, Any], workspace: Path) -> dict[str, Any]:

@@ -19,7 +19,7 @@ import time
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -27,6 +27,9 @@ from linkwright.synthesis.design import Design, parse_design
 from linkwright.synthesis.errors import LinkwrightError, NoSolutionError
 from linkwright.synthesis.geometry import wrap_angle
 from linkwright.synthesis.linkage import Linkage, load_linkage
+
+if TYPE_CHECKING:  # the kernels load when a job or a linkage is assessed, not on import
+    from linkwright.synthesis.assess import Assessment
 
 Emit = Callable[[str, dict[str, Any]], None]
 
@@ -324,6 +327,100 @@ def _exact_poses(topology: str, n_bodies: int) -> int | None:
     if topology == "chain" and n_bodies == 1:
         return 5
     return 4 if topology == "slider-crank" else None
+
+
+# A linkage whose joints were moved --------------------------------------------------------
+
+
+def edited_view(design: Design, linkage: Linkage) -> dict[str, Any]:
+    """What the page shows of ``linkage`` (a candidate whose joints were dragged) for
+    ``design``: synthesis's verdict on it (`synthesis.assess`), its motion through the key
+    poses and the pose errors there, or, for one that does not move through them, the
+    linkage standing at the first pose and why (``failed``, ``failure``)."""
+    from linkwright.synthesis.assess import assess
+    from linkwright.synthesis.motion import simulate_motion
+
+    verdict = assess(design, linkage)
+    shown = verdict.matched or linkage
+    if verdict.motion is not None:
+        motion = verdict.motion.to_json()
+    else:
+        # Standing at its first crank angle, where its own joints assemble it.
+        first = [linkage.first_crank_angle_deg] * design.n_poses
+        standing = replace(linkage, pose_angles_deg=np.array(first))
+        motion = simulate_motion(design, standing, design.search.step_deg).to_json()
+    pose_errors = achieved_errors(design, verdict.matched) if verdict.matched else {}
+    topology = verdict.family.topology
+    return {
+        "mechanism": verdict.family.name,
+        "topology": topology,
+        "label": label(topology, shown),
+        "moves": verdict.matched is not None,
+        **_verdict(design, verdict),
+        "min_transmission_deg": verdict.min_transmission_deg,
+        "pose_errors": pose_errors,
+        "off": off_reasons(design, topology, pose_errors),
+        "dimensions": dimensions(shown, motion["crank_deg"], motion["transmission_deg"]),
+        "linkage": shown.to_json(),
+        "motion": motion,
+    }
+
+
+def _verdict(design: Design, verdict: Assessment) -> dict[str, Any]:
+    """The assessment's parts that a saved edited candidate keeps too."""
+    from linkwright.synthesis.assess import FAILURE
+
+    failure = None if verdict.failed is None else FAILURE[verdict.failed]
+    if verdict.failed == "transmission":
+        failure = (
+            f"{failure} ({verdict.min_transmission_deg:.1f}° against "
+            f"{design.search.min_transmission_deg:g}°)"
+        )
+    return {
+        "failed": verdict.failed,
+        "failure": failure,
+        "checks": verdict.checks,
+        "cost": verdict.cost,
+        "mean_link_mm": verdict.mean_link_mm,
+        "outside_regions": verdict.outside_regions,
+    }
+
+
+def save_edited(
+    workspace: Path, design: Design, linkage: Linkage, source: str | None
+) -> dict[str, Any]:
+    """Write ``linkage`` (dragged from the candidate in folder ``source``) as candidate 0
+    of a new run ``edit-N``, with its depth stack planned as synth plans one (none, and
+    ``no_layering`` says why, when no collision-free ordering exists), so that verify and
+    fabricate take it; the page's candidate for it, marked ``edited``. `NoSolutionError`
+    for a linkage that does not move through the key poses."""
+    from linkwright.synthesis.assess import assess
+    from linkwright.synthesis.layering import NoLayeringError
+    from linkwright.synthesis.stack import plan_stack
+    from linkwright.synthesis.stage import write_edited
+
+    verdict = assess(design, linkage)
+    if verdict.matched is None:
+        why = _verdict(design, verdict)["failure"]
+        raise NoSolutionError(f"the edited linkage does not move through the key poses: {why}")
+    no_layering = None
+    try:
+        stack = plan_stack(design, verdict.matched)
+    except NoLayeringError as exc:
+        stack, no_layering = None, str(exc)
+    folder = new_run(workspace, "edit") / "c0"
+    try:
+        write_edited(design, verdict.matched, stack, folder, design.search.step_deg)
+    except BaseException:
+        shutil.rmtree(folder.parent, ignore_errors=True)  # no half-written run is left
+        raise
+    return {
+        **candidate_view(workspace, folder, design, 0),
+        **_verdict(design, verdict),
+        "layerable": stack is not None,
+        "no_layering": no_layering,
+        "edited": {"from": source},
+    }
 
 
 # Verify, fabricate, report -----------------------------------------------------------------
