@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import math
 import re
+import shutil
 import subprocess
 import sys
 from collections.abc import Iterator
@@ -16,6 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 from playwright.sync_api import Browser, ConsoleMessage, Page, expect, sync_playwright
 
@@ -1063,6 +1065,185 @@ def test_a_six_bar_lists_both_loops_and_draws_each_body_in_one_colour(
     pixels = canvas_pixels(page, *centre, 3)
     blue = [c for c in pixels if c[2] > c[0] + 60 and c[2] > c[1] + 30]  # the bed's #2563eb
     assert len(blue) > len(pixels) / 2, pixels[:5]
+
+
+# The linkage in your hands -----------------------------------------------------------------------
+
+
+@pytest.fixture
+def opened_example(tmp_path: Path) -> Any:
+    """A studio showing a copy of a bundled example's folder (design, linkage, stack) as
+    its candidate, as ``linkwright studio FOLDER`` shows it; stopped after the test (and so
+    after the page, which a test asks for after this)."""
+    servers: list[Studio] = []
+
+    def start(name: str) -> Studio:
+        folder = tmp_path / name
+        shutil.copytree(ROOT / "examples" / name, folder)
+        servers.append(start_studio(tmp_path / "workspace", str(folder)))
+        return servers[-1]
+
+    yield start
+    for server in servers:
+        stopped(server)
+
+
+def pose_error_rows(page: Page) -> list[list[float]]:
+    """The pose error table as shown: (mm, deg) per key pose."""
+    rows = page.locator(f"{tid('pose-errors')} tbody tr")
+    return [
+        [float(rows.nth(i).locator("td").nth(k).inner_text()) for k in (2, 3)]
+        for i in range(rows.count())
+    ]
+
+
+def test_dragging_a_joint_re_simulates_the_linkage_and_its_save_is_a_candidate_verify_takes(
+    opened_example: Any, page: Page
+) -> None:
+    from linkwright.synthesis.assess import assess
+    from linkwright.synthesis.design import parse_design
+    from tests.linkwright.test_studio_linkage import _errors_by_kinematics
+
+    server = opened_example("garbage-truck")
+    open_studio(page, server)
+    page.wait_for_function("window.studio.candidate !== null")
+    shown = pose_error_rows(page)
+    before = studio_value(page, "candidate")
+    design = studio_value(page, "synth.design")
+
+    # r0, the rocker's ground pivot, dragged 3 mm to the right with the mouse.
+    handle = page.evaluate("window.studio.jointHandle('r0')")
+    scale = studio_value(page, "scale")
+    drag(page, (handle["x"], handle["y"]), (handle["x"] + 3.0 * scale, handle["y"]))
+    page.wait_for_function(
+        "window.studio.edit && window.studio.edit.answer && !window.studio.edit.pending"
+    )
+    edit = studio_value(page, "edit")
+    moved = edit["linkage"]
+    x0 = before["linkage"]["joints"]["r0"]["xy"][0]
+    assert moved["joints"]["r0"]["xy"][0] == pytest.approx(x0 + 3.0, abs=1.5 / scale)
+    assert moved["joints"]["q0"] == before["linkage"]["joints"]["q0"]
+    expect(page.locator(tid("joint-edit"))).to_be_visible()
+    expect(page.locator(tid("edit-check-circuit"))).to_have_attribute("data-state", "ok")
+
+    # The page shows what synthesis and our kinematics say of the same edited linkage.
+    verdict = assess(parse_design(design, "design"), parse_linkage(moved, "linkage"))
+    assert verdict.matched is not None and verdict.motion is not None
+    errors = _errors_by_kinematics(design, verdict.matched.to_json())
+    rows = pose_error_rows(page)
+    assert np.allclose(rows, errors, atol=1.5e-3), (rows, errors)
+    assert rows != shown  # the errors followed the drag
+    turn = verdict.motion.transmission_deg
+    expect(page.locator(tid("dim-transmission"))).to_contain_text(
+        f"{min(turn):.1f}° – {max(turn):.1f}°"
+    )
+    assert studio_value(page, "candidate.dimensions.transmission_deg.min") != pytest.approx(
+        before["dimensions"]["transmission_deg"]["min"], abs=1e-3
+    )
+    failed = verdict.failed
+    state = page.locator(tid("edit-state"))
+    expect(state).to_contain_text("✗" if failed else "✓")
+    # The motion follows: the animation's frames are the edited linkage's.
+    track = studio_value(page, "candidate.motion.joints.r0")
+    assert track[0] == pytest.approx(moved["joints"]["r0"]["xy"], abs=1e-6)
+    expect(page.locator(tid("verify"))).to_be_disabled()  # not until it is saved
+
+    # Saved, it is a candidate of its own, marked edited, that Verify takes.
+    page.click(tid("edit-save"))
+    expect(page.locator(tid("candidate-1-edited"))).to_be_visible()
+    expect(page.locator(tid("joint-edit"))).to_be_hidden()
+    saved = studio_value(page, "candidate")
+    assert saved["folder"].startswith("edit-") and saved["edited"]["from"] == "opened/c0"
+    assert np.allclose(pose_error_rows(page), rows, atol=1e-9)
+    page.click(tid("verify"))
+    expect(page.locator(tid("verify-result"))).to_be_visible(timeout=JOB_TIMEOUT_MS)
+    job = studio_value(page, "job")
+    assert (job["kind"], job["state"]) == ("verify", "done"), page.inner_text(tid("job-status"))
+    verified = json.loads((server.workspace / saved["folder"] / "verify.json").read_text())
+    expect(page.locator(tid("verdict"))).to_contain_text(
+        "Passed" if verified["passed"] else "Failed"
+    )
+
+    # An edit of the design marks it out of date with the rest (Live off, so that no quick
+    # run replaces them).
+    page.uncheck(tid("live"))
+    page.click(tid("item-moving_bodies[0]"))
+    set_pose(page, 1, "y", float(design["moving_bodies"][0]["poses"][1]["y"]) + 5)
+    expect_fresh(page, False)
+    expect(page.locator(tid("candidate-1-edited"))).to_be_visible()
+    expect(page.locator(tid("verify"))).to_be_disabled()
+    assert page.evaluate("window.studio.jointHandle('r0')") is None  # nor dragged again
+
+
+def test_a_joint_dragged_until_the_loop_opens_says_so_and_stands_at_the_first_pose(
+    opened_example: Any, page: Page
+) -> None:
+    server = opened_example("garbage-truck")
+    open_studio(page, server)
+    page.wait_for_function("window.studio.candidate !== null")
+    # q0, the crank's pivot, 40 mm to the left: the loop cannot close between the poses.
+    handle = page.evaluate("window.studio.jointHandle('q0')")
+    scale = studio_value(page, "scale")
+    drag(page, (handle["x"], handle["y"]), (handle["x"] - 40.0 * scale, handle["y"]))
+    page.wait_for_function(
+        "window.studio.edit && window.studio.edit.answer && !window.studio.edit.pending"
+    )
+    assert studio_value(page, "edit.answer.failed") == "assembly"
+    expect(page.locator(tid("edit-state"))).to_contain_text("cannot be assembled")
+    expect(page.locator(tid("edit-check-assembly"))).to_have_attribute("data-state", "failed")
+    expect(page.locator(tid("edit-check-collision"))).to_have_attribute("data-state", "unchecked")
+    expect(page.locator(tid("edit-save"))).to_be_disabled()
+    assert len(studio_value(page, "candidate.motion.crank_deg")) == 1
+    # Revert: the candidate as it was.
+    page.click(tid("edit-revert"))
+    expect(page.locator(tid("joint-edit"))).to_be_hidden()
+    assert studio_value(page, "candidate.folder") == "opened/c0"
+
+
+def test_a_six_bars_ternary_links_are_each_one_filled_plate(
+    opened_example: Any, page: Page, tmp_path: Path
+) -> None:
+    server = opened_example("wall-bed")
+    open_studio(page, server)
+    page.wait_for_function("window.studio.candidate !== null")
+    page.click(tid("scrub-pose-0"))
+    shot = tmp_path / "six-bar.png"
+    page.locator(tid("canvas")).screenshot(path=str(shot))
+    assert shot.stat().st_size > 0
+    # The page's own link drawing on a canvas of its own: a ternary is one plate of one
+    # colour from its middle to just inside each edge (three translucent bars over a fill
+    # would darken a band along each edge), and it reaches half a bar's width past them.
+    found = page.evaluate(
+        """async () => {
+          const { linkShape } = await import("/static/draw.js");
+          const canvas = document.createElement("canvas");
+          canvas.width = canvas.height = 200;
+          const ctx = canvas.getContext("2d", { willReadFrequently: true });
+          const corners = [[40, 40], [160, 60], [90, 160]];
+          linkShape(ctx, corners, "#2f9e44", 14);
+          const px = ([x, y]) =>
+            Array.from(ctx.getImageData(Math.round(x), Math.round(y), 1, 1).data);
+          const middle = [0, 1].map((k) => corners.reduce((a, c) => a + c[k], 0) / 3);
+          const toward = (p, q, d) => {
+            const n = Math.hypot(q[0] - p[0], q[1] - p[1]);
+            return [p[0] + ((q[0] - p[0]) * d) / n, p[1] + ((q[1] - p[1]) * d) / n];
+          };
+          const edges = corners.map((c, i) => {
+            const o = corners[(i + 1) % 3];
+            return [(c[0] + o[0]) / 2, (c[1] + o[1]) / 2];
+          });
+          return {
+            middle: px(middle),
+            inside: edges.map((e) => px(toward(e, middle, 3))),
+            past: edges.map((e) => px(toward(e, middle, -5))),
+            beyond: edges.map((e) => px(toward(e, middle, -12))),
+          };
+        }"""
+    )
+    for colour in found["inside"] + found["past"]:
+        assert np.max(np.abs(np.subtract(colour, found["middle"]))) <= 2, found
+    assert found["middle"][3] > 100  # drawn, translucent
+    assert all(colour[3] == 0 for colour in found["beyond"]), found
 
 
 # Fit and finish ----------------------------------------------------------------------------------

@@ -13,8 +13,9 @@ export class ApiError extends Error {
   }
 }
 
-export async function request(method, url, body) {
-  const options = { method, headers: { Accept: "application/json" } };
+/** One JSON request; ``signal`` (an AbortSignal) withdraws it, as a newer one replaces it. */
+export async function request(method, url, body, signal = undefined) {
+  const options = { method, headers: { Accept: "application/json" }, signal };
   if (body !== undefined) {
     options.headers["Content-Type"] = "application/json";
     options.body = JSON.stringify(body);
@@ -40,7 +41,7 @@ export async function request(method, url, body) {
 }
 
 export const get = (url) => request("GET", url);
-export const post = (url, body) => request("POST", url, body ?? {});
+export const post = (url, body, signal = undefined) => request("POST", url, body ?? {}, signal);
 
 /**
  * Follow job `id`'s event stream. `on` has progress(data), done(result), failed({message,

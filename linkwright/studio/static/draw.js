@@ -174,28 +174,56 @@ function hull(points) {
   return lower.concat(upper);
 }
 
-/** A rigid link through screen points: a thick translucent bar or a rounded plate. */
+/**
+ * The outline of a convex polygon (screen points, in hull order) grown by ``r`` px: its
+ * edges pushed out, joined by arcs round its corners. Two points make a bar with round
+ * ends. One path, so that one fill draws the whole part at one opacity.
+ */
+function roundedHull(ctx, shape, r) {
+  const n = shape.length;
+  // Screen y is down: the hull's turn sets which side of each edge is outside.
+  let area = 0;
+  for (let i = 0; i < n; i++) {
+    const [x0, y0] = shape[i];
+    const [x1, y1] = shape[(i + 1) % n];
+    area += x0 * y1 - x1 * y0;
+  }
+  const turn = n > 2 && area < 0 ? -1 : 1;
+  const normal = (a, b) => {
+    const dx = b[0] - a[0];
+    const dy = b[1] - a[1];
+    const len = Math.hypot(dx, dy) || 1;
+    return Math.atan2((-turn * dx) / len, (turn * dy) / len);
+  };
+  ctx.beginPath();
+  if (n === 1) ctx.arc(shape[0][0], shape[0][1], r, 0, 2 * Math.PI);
+  for (let i = 0; n > 1 && i < n; i++) {
+    const p = shape[i];
+    ctx.arc(p[0], p[1], r, normal(shape[(i + n - 1) % n], p), normal(p, shape[(i + 1) % n]), turn < 0);
+  }
+  ctx.closePath();
+}
+
+/**
+ * A rigid link through screen points: a bar for two joints, and for more one filled plate
+ * round all of them (their hull, grown by half the bar's width), filled once, so that a
+ * ternary reads as one rigid part and not as three bars; ``opts.outline`` a halo under it,
+ * ``opts.edge`` a thin line round it.
+ */
 export function linkShape(ctx, pts, color, width, opts = {}) {
   if (pts.length < 2) return;
   const shape = pts.length === 2 ? pts : hull(pts);
-  ctx.beginPath();
-  shape.forEach(([x, y], i) => (i ? ctx.lineTo(x, y) : ctx.moveTo(x, y)));
-  if (shape.length > 2) ctx.closePath();
-  ctx.lineJoin = "round";
-  ctx.lineCap = "round";
   if (opts.outline) {
-    ctx.lineWidth = width + 4;
-    ctx.strokeStyle = opts.outline;
-    ctx.stroke();
-  }
-  ctx.lineWidth = width;
-  ctx.strokeStyle = alpha(color, opts.alpha ?? 0.55);
-  ctx.stroke();
-  if (shape.length > 2) {
-    ctx.fillStyle = alpha(color, opts.alpha ?? 0.55);
+    roundedHull(ctx, shape, width / 2 + 2);
+    ctx.fillStyle = opts.outline;
     ctx.fill();
   }
-  ctx.lineCap = "butt";
+  roundedHull(ctx, shape, width / 2);
+  ctx.fillStyle = alpha(color, opts.alpha ?? 0.55);
+  ctx.fill();
+  ctx.lineWidth = 1;
+  ctx.strokeStyle = alpha(color, 0.9);
+  ctx.stroke();
 }
 
 /** The point of a polygon's outline nearest ``p`` (all in screen px). */
@@ -297,16 +325,18 @@ export function drawLinkage(ctx, view, linkage, motion, step, bodies = {}) {
       linkShape(ctx, pts, LINK_COLORS[other++ % LINK_COLORS.length], width);
       return;
     }
-    // The body's link: its joints' plate and a brace from each joint outside the body to
-    // the body's outline, all in the body's colour.
+    // The body's link: one plate in the body's colour round its joints and, for each
+    // joint outside the body, the nearest point of the body's outline, so that the body
+    // and its joints read as one rigid part.
     const outline = placed(b.polygon, pose).map((p) => view.toScreen(p));
     const color = b.color || "#495057";
+    const plate = pts.slice();
     for (const p of pts) {
       if (outline.length < 3 || pointInPolygon(p, outline)) continue;
       const q = nearestOnOutline(p, outline);
-      if (q) linkShape(ctx, [p, q], color, width * 0.8, { alpha: 0.7 });
+      if (q) plate.push(q);
     }
-    linkShape(ctx, pts, color, width, { alpha: 0.7 });
+    linkShape(ctx, plate, color, width, { alpha: 0.7 });
   });
   if (at[crank.ground] && at[crank.tip]) {
     linkShape(ctx, [at[crank.ground], at[crank.tip]], CRANK_COLOR, width + 2, {

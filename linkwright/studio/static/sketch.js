@@ -79,6 +79,13 @@ export class Sketch {
         if (dist(w, [num(poses[i].x), num(poses[i].y)]) <= tol * 1.3) return { kind: "pose", body: k, pose: i };
       }
     }
+    // The shown linkage's joints (and a slider's guide end): the nearest within reach.
+    let joint = null;
+    for (const h of this.app.jointHandles()) {
+      const gap = dist(w, h.at);
+      if (gap <= tol && (!joint || gap < joint.gap)) joint = { kind: h.kind, joint: h.name, gap };
+    }
+    if (joint) return joint;
     if (sel.item && exists(d, sel.item)) {
       const verts = this.worldVertices(sel.item, sel.pose);
       for (let i = 0; i < verts.length; i++) {
@@ -170,6 +177,14 @@ export class Sketch {
       app.select(null, 0);
       return;
     }
+    if (hit.kind === "joint" || hit.kind === "guide") {
+      // A drag moves the joint where it stands at the first key pose, by the mouse's
+      // travel (not snapped: the grid is the sketch's, not the linkage's).
+      const linkage = app.beginJointEdit();
+      const from = hit.kind === "joint" ? linkage.joints[hit.joint].xy.slice() : null;
+      this.drag = { hit, start: w, moved: false, joint: true, from };
+      return;
+    }
     const item = hit.kind === "item" || hit.kind === "vertex" ? hit.item : `moving_bodies[${hit.body}]`;
     app.select(item, hit.pose ?? 0);
     if (!app.handlesShown() && hit.kind === "item" && itemKind(item).type === "moving") {
@@ -215,9 +230,15 @@ export class Sketch {
       return;
     }
     const drag = this.drag;
+    if (!drag.moved && dist(this.view.toScreen(w), this.view.toScreen(drag.start)) < 3) return;
+    if (drag.joint) {
+      drag.moved = true;
+      if (drag.hit.kind === "guide") app.turnGuide(w);
+      else app.moveJoint(drag.hit.joint, [drag.from[0] + w[0] - drag.start[0], drag.from[1] + w[1] - drag.start[1]]);
+      return;
+    }
     const d = app.design;
     const kind = itemKind(drag.item);
-    if (!drag.moved && dist(this.view.toScreen(w), this.view.toScreen(drag.start)) < 3) return;
     drag.moved = true;
     const step = e.altKey ? 0 : app.snap;
     const dx = w[0] - drag.start[0];
@@ -286,6 +307,10 @@ export class Sketch {
     if (this.drag) {
       const drag = this.drag;
       this.drag = null;
+      if (drag.joint) {
+        if (drag.moved) this.app.releaseJoint();
+        return;
+      }
       if (drag.moved) {
         this.app.commitFrom(drag.before);
         this.app.released(this.reshapesMotion(drag));
@@ -313,7 +338,7 @@ export class Sketch {
     else if (tool === "pan") cursor = "grab";
     else {
       const hit = this.hitTest(w);
-      if (hit) cursor = hit.kind === "rotate" ? "alias" : hit.kind === "vertex" ? "pointer" : "move";
+      if (hit) cursor = hit.kind === "rotate" ? "alias" : hit.kind === "vertex" ? "pointer" : hit.kind === "joint" || hit.kind === "guide" ? "grab" : "move";
     }
     this.view.canvas.style.cursor = cursor;
   }
@@ -505,6 +530,20 @@ export class Sketch {
       if (app.showTraces) drawTraces(ctx, view, candidate.linkage, motion, bodies);
       drawLinkage(ctx, view, candidate.linkage, motion, frame, bodies);
       ctx.restore();
+      // Where a drag takes hold of the linkage: a ring round each joint, the one being
+      // dragged filled where the mouse has it.
+      for (const h of app.jointHandles()) {
+        const [sx, sy] = view.toScreen(h.at);
+        const held = app.edit && app.edit.dragging === h.name;
+        if (h.kind === "guide") {
+          ctx.fillStyle = held ? SELECT : "#ffffff";
+          ctx.strokeStyle = SELECT;
+          ctx.lineWidth = 1.5;
+          ctx.fillRect(sx - 4.5, sy - 4.5, 9, 9);
+          ctx.strokeRect(sx - 4.5, sy - 4.5, 9, 9);
+        } else if (held) circle(ctx, sx, sy, 6, alpha(SELECT, 0.85), SELECT, 2);
+        else circle(ctx, sx, sy, 10, null, alpha(SELECT, 0.45), 1.2);
+      }
       if (old && app.liveCatchingUp()) tag(ctx, "Live: a quick run for the design as it is now…", view.width / 2, 18, "#1971c2");
       else if (old) tag(ctx, "linkage out of date: the design has changed", view.width / 2, 18, "#b35c00");
     }

@@ -40,6 +40,12 @@
  *               play, scrub, scrub-poses, scrub-pose-<i> (key pose i's instant: a
  *               button under the slider), crank-angle, show-result, show-traces,
  *               pose-errors (table), off (list)
+ *   joint edit  joint-edit (card, shown while a dragged linkage is not yet saved),
+ *               edit-source, edit-state (its verdict; data-pending "true" while a
+ *               re-simulation is on its way), edit-checks (edit-check-<constraint>, each
+ *               with data-state ok | failed | unchecked), edit-save, edit-revert;
+ *               a saved one's card has candidate-<i>-edited and, without a depth
+ *               ordering, candidate-<i>-layering
  *   dimensions  dimensions (card), dim-label, dim-crank, dim-transmission, dim-grashof
  *               (list; dim-loop-<i> per loop), dim-links, dim-joints (tables)
  *   build       build, verify, fabricate, report, verify-result, verdict, failures,
@@ -64,6 +70,12 @@
  *   outputs     {verify, fabricate, report} of the selected candidate
  *   job         {id, kind, live, state, progress (its progress fields so far)} of the
  *               last job, or null
+ *   edit        the joint edit in progress: {source (the candidate dragged), linkage
+ *               (its joints as moved, at the first pose), answer (POST
+ *               /api/linkage/evaluate's evaluation of it, or null), error, pending,
+ *               sent (evaluations asked for)} | null
+ *   jointHandle(name)   page coordinates of the shown linkage's joint ``name`` (or
+ *                       "guide": the end of a slider's guide), where a drag takes it
  *   live        {on, budget: {samples, iterations, candidates}, released, shown, run}:
  *               whether Live is on, its quick budget, and the performance.now() [ms] of
  *               the last live drag's release and of its candidate's arrival on screen
@@ -104,6 +116,21 @@ const STEPS_PER_S = 30;
 // The live loop: a quick run this long after the mouse last moved in a drag of a pose or a
 // region, and at once on its release; each cancels the one before (docs/studio-api.md).
 const LIVE_DEBOUNCE_MS = 150;
+// A joint drag asks for its linkage's evaluation this long after the mouse last moved (and
+// at once on release); each request withdraws the one before.
+const EDIT_DEBOUNCE_MS = 40;
+// The hard constraints of synthesis (synth/sweep.py CONSTRAINTS), as the edit card names them.
+const CONSTRAINT_LABELS = {
+  degenerate: "joints apart",
+  order: "order",
+  circuit: "circuit",
+  branch: "branch",
+  assembly: "assembly",
+  reach: "reach",
+  transmission: "transmission",
+  collision: "collisions",
+  layering: "layering",
+};
 
 function el(tag, attrs = {}, ...children) {
   const node = document.createElement(tag);
@@ -184,6 +211,7 @@ const app = {
   liveAgain: false, // and is sent when it has answered
   liveDeferred: false, // a job that is not live runs: the live run waits for its end
   liveTimes: { released: null, shown: null, run: null }, // performance.now() ms
+  edit: null, // the joint edit in progress (window.studio.edit)
 
   // Used by the sketch --------------------------------------------------------------
   snapshot() {
@@ -220,6 +248,23 @@ const app = {
   },
   liveCatchingUp() {
     return liveOn() && (app.liveSent === fingerprint() || !!liveTimer) && stale();
+  },
+  /** The shown linkage's joints where a drag takes hold of them (world mm), and a slider
+   * guide's end: only on a result of the design as drawn. */
+  jointHandles() {
+    return jointHandles();
+  },
+  beginJointEdit() {
+    return beginJointEdit();
+  },
+  moveJoint(name, xy) {
+    moveJoint(name, xy);
+  },
+  turnGuide(w) {
+    turnGuide(w);
+  },
+  releaseJoint() {
+    scheduleEvaluate(0);
   },
   select(item, pose = 0) {
     this.selection = { item, pose };
@@ -481,6 +526,7 @@ function refresh() {
   renderError();
   renderCheck();
   renderButtons();
+  renderEdit();
   markInvalid();
   sketch.render();
 }
@@ -781,7 +827,8 @@ function renderButtons() {
   $("synthesize").disabled = running && !app.job.live;
   $("cancel").disabled = !motionJob;
   const old = stale();
-  for (const id of ["verify", "fabricate", "report"]) $(id).disabled = running || !app.candidate || (old && id !== "report");
+  const unsaved = !!(app.candidate && app.candidate.unsaved);
+  for (const id of ["verify", "fabricate", "report"]) $(id).disabled = running || !app.candidate || unsaved || (old && id !== "report");
   renderStale(old);
   $("path-run").disabled = running;
   $("path-cancel").disabled = !(running && app.job.kind === "path");
@@ -1329,12 +1376,18 @@ function candidateJob(kind) {
     notify("The design has changed since this candidate was synthesized: synthesize again first");
     return;
   }
-  startJob({ kind, run: app.synth.run, candidate: c.index }, { candidate: c });
+  if (c.unsaved) {
+    notify("Save the edited linkage as a candidate first");
+    return;
+  }
+  // The candidate's own run: a saved edit is candidate 0 of its edit-N.
+  startJob({ kind, run: c.folder.split("/")[0], candidate: c.index }, { candidate: c });
 }
 
 // Results ------------------------------------------------------------------------------
 
 function clearResults() {
+  endEdit();
   app.synth = null;
   app.candidate = null;
   app.candidateIndex = null;
@@ -1416,7 +1469,9 @@ function showSynth(synth, { select = 0, keepView = false } = {}) {
           el("span", { class: c.layerable ? "yes" : "no", text: c.layerable ? "layerable" : "not layerable" }),
           el("span", { text: `worst ${fmt(w.mm, 2)} mm / ${fmt(w.deg, 2)}°` }),
           c.min_transmission_deg !== undefined ? el("span", { text: `μ ≥ ${fmt(c.min_transmission_deg, 0)}°` }) : null,
+          c.edited ? el("span", { class: "edited", testid: `candidate-${i}-edited`, title: `joints moved by hand from ${c.edited.from || "a candidate"}`, text: "edited" }) : null,
         ),
+        c.no_layering ? el("div", { class: "warn", testid: `candidate-${i}-layering`, text: `⚠ no collision-free depth ordering: ${c.no_layering}` }) : null,
         warnings.length
           ? el(
               "div",
@@ -1447,6 +1502,7 @@ function showSynth(synth, { select = 0, keepView = false } = {}) {
 function selectCandidate(i, play = true, refit = false) {
   const c = app.synth && app.synth.candidates ? app.synth.candidates[i] : null;
   if (!c) return;
+  endEdit();
   app.candidate = c;
   app.candidateIndex = i;
   app.frame = 0;
@@ -1579,6 +1635,204 @@ function renderFrameControls() {
   const angles = c.motion.crank_deg || [];
   const a = angles[Math.min(app.frame, angles.length - 1)];
   $("crank-angle").textContent = a !== undefined ? `${fmt(a, 1)}°` : "";
+}
+
+// Joint edits ------------------------------------------------------------------------------
+
+/** Whether the shown candidate's joints may be dragged: a result of the design as drawn. */
+function jointsEditable() {
+  return !!(app.mode === "motion" && app.candidate && app.showResult && app.synth && app.synth.design && !stale() && app.tool === "select");
+}
+
+/** The guide's end on screen: its rail drawn past the stroke (draw.js drawLinkage). */
+function guideEnd(slider) {
+  const [s0, s1] = Array.isArray(slider.stroke_mm) ? slider.stroke_mm : [0, 0];
+  const reach = s1 + Math.max(5, 0.15 * Math.abs(s1 - s0));
+  return [slider.origin[0] + reach * slider.direction[0], slider.origin[1] + reach * slider.direction[1]];
+}
+
+function jointHandles() {
+  if (!jointsEditable()) return [];
+  const c = app.candidate;
+  const out = [];
+  for (const [name, track] of Object.entries((c.motion && c.motion.joints) || {})) {
+    const at = app.edit && app.edit.dragging === name ? app.edit.linkage.joints[name].xy : track[Math.min(app.frame, track.length - 1)];
+    if (Array.isArray(at) && at.every(Number.isFinite)) out.push({ kind: "joint", name, at });
+  }
+  const slider = (app.edit ? app.edit.linkage : c.linkage).slider;
+  if (slider) out.push({ kind: "guide", name: "guide", at: guideEnd(slider) });
+  return out;
+}
+
+/** Start (or go on with) an edit of the shown candidate: the animation stops at the first
+ * key pose, where linkage.json's joints stand. The linkage being edited: its pose angles
+ * and achieved poses left out, for the evaluation to find for the joints as moved. */
+function beginJointEdit() {
+  if (!app.edit) {
+    const linkage = structuredClone(app.candidate.linkage);
+    delete linkage.pose_angles_deg;
+    delete linkage.achieved_poses;
+    app.edit = { source: app.candidate, linkage, answer: null, error: null, pending: false, sent: 0, seq: 0, dragging: null };
+  }
+  app.playing = false;
+  app.frame = poseFrames(app.candidate)[0] || 0;
+  app.phase = app.frame;
+  renderFrameControls();
+  renderEdit();
+  return app.edit.linkage;
+}
+
+function moveJoint(name, xy) {
+  const linkage = app.edit.linkage;
+  linkage.joints[name].xy = [round(xy[0], 4), round(xy[1], 4)];
+  // A slider's joint carries its guide's line: the line passes through it at the first pose.
+  if (linkage.slider && linkage.slider.joint === name) linkage.slider.origin = linkage.joints[name].xy.slice();
+  app.edit.dragging = name;
+  scheduleEvaluate(EDIT_DEBOUNCE_MS);
+  sketch.render();
+}
+
+function turnGuide(w) {
+  const slider = app.edit.linkage.slider;
+  const dx = w[0] - slider.origin[0];
+  const dy = w[1] - slider.origin[1];
+  const n = Math.hypot(dx, dy);
+  if (n < 1e-6) return;
+  slider.direction = [round(dx / n, 6), round(dy / n, 6)];
+  app.edit.dragging = "guide";
+  scheduleEvaluate(EDIT_DEBOUNCE_MS);
+  sketch.render();
+}
+
+let editTimer = null;
+let editAbort = null;
+
+function scheduleEvaluate(delay) {
+  clearTimeout(editTimer);
+  editTimer = setTimeout(evaluateEdit, delay);
+}
+
+/** Ask the server for the edited linkage's evaluation; a newer request withdraws this
+ * one, and only the newest answer is shown. */
+async function evaluateEdit() {
+  editTimer = null;
+  const edit = app.edit;
+  if (!edit) return;
+  if (editAbort) editAbort.abort();
+  const abort = new AbortController();
+  editAbort = abort;
+  const seq = ++edit.seq;
+  edit.sent += 1;
+  edit.pending = true;
+  renderEdit();
+  try {
+    const answer = await post("/api/linkage/evaluate", { design: app.synth.design, linkage: edit.linkage }, abort.signal);
+    if (app.edit !== edit || seq !== edit.seq) return;
+    edit.answer = answer.evaluation;
+    edit.error = null;
+    showEdited(edit);
+  } catch (exc) {
+    if (abort.signal.aborted || app.edit !== edit || seq !== edit.seq) return;
+    edit.error = exc.message;
+  } finally {
+    if (app.edit === edit && seq === edit.seq) {
+      edit.pending = false;
+      edit.dragging = null;
+      renderEdit();
+      sketch.render();
+    }
+  }
+}
+
+/** The edited linkage shown as the candidate: its motion, pose errors and dimensions;
+ * Verify and Fabricate wait until it is saved. */
+function showEdited(edit) {
+  const e = edit.answer;
+  const c = { ...edit.source, ...e, layerable: null, folder: null, index: null, files: {}, edited: { from: edit.source.folder }, unsaved: true };
+  app.candidate = c;
+  const steps = c.motion && Array.isArray(c.motion.crank_deg) ? c.motion.crank_deg.length : 1;
+  $("scrub").max = String(Math.max(0, steps - 1));
+  app.frame = Math.min(poseFrames(c)[0] || 0, steps - 1);
+  app.phase = app.frame;
+  app.playing = false;
+  renderFrameControls();
+  renderScrubPoses(c);
+  renderPoseErrors(c);
+  renderDimensions(c);
+  renderOutputs();
+  refresh();
+}
+
+function renderEdit() {
+  const edit = app.edit;
+  $("joint-edit").hidden = !edit;
+  if (!edit) return;
+  $("edit-source").textContent = `from ${edit.source.folder || "the candidate"}`;
+  const e = edit.answer;
+  const state = $("edit-state");
+  state.dataset.pending = String(!!edit.pending);
+  if (edit.error) {
+    state.className = "edit-state bad";
+    state.textContent = `Could not evaluate it: ${edit.error}`;
+  } else if (!e) {
+    state.className = "edit-state";
+    state.textContent = "Re-simulating…";
+  } else if (e.failed) {
+    state.className = "edit-state bad";
+    state.textContent = `✗ ${e.failure}${e.moves ? "" : "; shown standing at the first pose"}.`;
+  } else {
+    state.className = "edit-state ok";
+    state.textContent = "✓ It moves through every key pose and meets every hard constraint. Save it to verify or fabricate it.";
+  }
+  const list = $("edit-checks");
+  list.replaceChildren();
+  for (const [name, text] of Object.entries(CONSTRAINT_LABELS)) {
+    const s = e && e.checks ? e.checks[name] : "unchecked";
+    const mark = s === "ok" ? "✓" : s === "failed" ? "✗" : "–";
+    list.append(el("li", { testid: `edit-check-${name}`, "data-state": s, title: s === "unchecked" ? "not reached: an earlier constraint failed" : s, text: `${mark} ${text}` }));
+  }
+  // An edit of a result for an earlier design is out of date with it.
+  $("edit-save").disabled = !e || !e.moves || edit.pending || !!edit.saving || stale();
+}
+
+/** Drop an edit not saved (a candidate chosen, a new synthesis, Revert). */
+function endEdit() {
+  clearTimeout(editTimer);
+  editTimer = null;
+  if (editAbort) editAbort.abort();
+  app.edit = null;
+  renderEdit();
+}
+
+function revertEdit() {
+  const edit = app.edit;
+  if (!edit) return;
+  const i = app.synth.candidates.indexOf(edit.source);
+  endEdit();
+  if (i >= 0) selectCandidate(i, false);
+}
+
+/** Write the edited linkage as a candidate of its own (edit-N/c0, its stack planned), added
+ * to the list, where Verify and Fabricate take it. */
+async function saveEdit() {
+  const edit = app.edit;
+  if (!edit || !edit.answer || !edit.answer.moves) return;
+  edit.saving = true;
+  renderEdit();
+  try {
+    const answer = await post("/api/linkage/save", { design: app.synth.design, linkage: edit.linkage, from: edit.source.folder });
+    if (app.edit !== edit) return;
+    const synth = app.synth;
+    synth.candidates.push(answer.candidate);
+    endEdit();
+    showSynth(synth, { select: synth.candidates.length - 1, keepView: true });
+    notify(`Saved as ${answer.candidate.folder}: Verify and Fabricate take it`);
+  } catch (exc) {
+    if (app.edit !== edit) return;
+    edit.saving = false;
+    showError(exc, "server");
+    renderEdit();
+  }
 }
 
 // Verify / fabricate / report outputs ----------------------------------------------------
@@ -1944,6 +2198,8 @@ function wire() {
     app.showTraces = e.target.checked;
     sketch.render();
   });
+  $("edit-save").addEventListener("click", saveEdit);
+  $("edit-revert").addEventListener("click", revertEdit);
   $("show-result").addEventListener("change", (e) => {
     app.showResult = e.target.checked;
     selectionKey = "";
@@ -2213,6 +2469,13 @@ window.studio = Object.freeze({
   },
   get pathScale() {
     return pathEditor.view.scale;
+  },
+  get edit() {
+    return app.edit;
+  },
+  jointHandle(name) {
+    const h = jointHandles().find((x) => x.name === name);
+    return h ? sketch.view.toClient(h.at) : null;
   },
   toClient(x, y) {
     return sketch.view.toClient([x, y]);
