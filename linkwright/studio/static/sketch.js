@@ -178,11 +178,8 @@ export class Sketch {
       return;
     }
     if (hit.kind === "joint" || hit.kind === "guide") {
-      // A drag moves the joint where it stands at the first key pose, by the mouse's
-      // travel (not snapped: the grid is the sketch's, not the linkage's).
-      const linkage = app.beginJointEdit();
-      const from = hit.kind === "joint" ? linkage.joints[hit.joint].xy.slice() : null;
-      this.drag = { hit, start: w, moved: false, joint: true, from };
+      // The edit starts when the mouse moves (a click on a joint changes nothing).
+      this.drag = { hit, start: w, moved: false, joint: true, from: null };
       return;
     }
     const item = hit.kind === "item" || hit.kind === "vertex" ? hit.item : `moving_bodies[${hit.body}]`;
@@ -232,6 +229,12 @@ export class Sketch {
     const drag = this.drag;
     if (!drag.moved && dist(this.view.toScreen(w), this.view.toScreen(drag.start)) < 3) return;
     if (drag.joint) {
+      if (!drag.moved) {
+        // A drag moves the joint where it stands at the first key pose, by the mouse's
+        // travel (not snapped: the grid is the sketch's, not the linkage's).
+        const linkage = app.beginJointEdit();
+        drag.from = drag.hit.kind === "joint" ? linkage.joints[drag.hit.joint].xy.slice() : null;
+      }
       drag.moved = true;
       if (drag.hit.kind === "guide") app.turnGuide(w);
       else app.moveJoint(drag.hit.joint, [drag.from[0] + w[0] - drag.start[0], drag.from[1] + w[1] - drag.start[1]]);

@@ -72,8 +72,8 @@
  *               last job, or null
  *   edit        the joint edit in progress: {source (the candidate dragged), linkage
  *               (its joints as moved, at the first pose), answer (POST
- *               /api/linkage/evaluate's evaluation of it, or null), error, pending,
- *               sent (evaluations asked for)} | null
+ *               /api/linkage/evaluate's evaluation of it, or null), error,
+ *               pending (an evaluation is on its way)} | null
  *   jointHandle(name)   page coordinates of the shown linkage's joint ``name`` (or
  *                       "guide": the end of a slider's guide), where a drag takes it
  *   live        {on, budget: {samples, iterations, candidates}, released, shown, run}:
@@ -1672,7 +1672,7 @@ function beginJointEdit() {
     const linkage = structuredClone(app.candidate.linkage);
     delete linkage.pose_angles_deg;
     delete linkage.achieved_poses;
-    app.edit = { source: app.candidate, linkage, answer: null, error: null, pending: false, sent: 0, seq: 0, dragging: null };
+    app.edit = { source: app.candidate, linkage, answer: null, error: null, pending: false, seq: 0, dragging: null };
   }
   app.playing = false;
   app.frame = poseFrames(app.candidate)[0] || 0;
@@ -1722,7 +1722,6 @@ async function evaluateEdit() {
   const abort = new AbortController();
   editAbort = abort;
   const seq = ++edit.seq;
-  edit.sent += 1;
   edit.pending = true;
   renderEdit();
   try {
