@@ -22,6 +22,9 @@ bodies and poses say (more than one moving body: ``multi``; one with more than t
 poses: ``many``; else ``single`` at the 10k setting), with C++ figures where its name is
 one of the constants'.
 
+``--pipeline`` also takes each multi-body file's winner (seed 0) through ``linkwright verify``
+and ``linkwright fabricate``, as a user would, and says whether each passed (or why not).
+
 Every cell is timed two ways: `synthesize` in this process, after a warm-up run that loads
 the kernels, and ``linkwright synth`` as a user runs it, the whole command's wall time, on a
 design.json written with the same search. The pose error of a winner is its worst over the
@@ -33,7 +36,7 @@ one run of the same work can take up to 1.5 times another).
 
     .venv/bin/python benchmarks/original_designs.py [--groups single multi many]
         [--settings 10k 100k] [--jobs 1 2] [--repeat 3] [--seeds 0 1 2]
-        [--designs NAME ...] [--files PATH ...]
+        [--designs NAME ...] [--files PATH ...] [--pipeline]
 """
 
 from __future__ import annotations
@@ -297,6 +300,41 @@ def multi(paths: Sequence[Path], seeds: Sequence[int]) -> None:
     print(f"\nGoal: {GOALS['multi']}.\n")
 
 
+def _last_line(done: subprocess.CompletedProcess[str]) -> str:
+    lines = (done.stderr.strip() or done.stdout.strip()).splitlines()
+    return lines[-1].replace("|", "/") if lines else ""
+
+
+def pipeline(paths: Sequence[Path]) -> None:
+    """Each file's seed-0 winner through verify and fabricate, as commands."""
+    print(
+        "### The winners through verify and fabricate (seed 0)\n\n"
+        "| design | synth | verify | fabricate |\n|---|---|---|---|"
+    )
+    for path in paths:
+        design = with_search(path, MULTI_SAMPLES, MULTI_ITERATIONS)
+        cells = []
+        with tempfile.TemporaryDirectory() as tmp:
+            save_design(design, Path(tmp) / "design.json")
+            out = f"{tmp}/out"
+            lw = [sys.executable, "-m", "linkwright"]
+            steps = [
+                ["synth", f"{tmp}/design.json", "-o", out, "--jobs", str(MULTI_JOBS)],
+                ["verify", out, "--no-render"],
+                ["fabricate", out, "--no-render"],
+            ]
+            for argv in steps:
+                done = subprocess.run([*lw, *argv], capture_output=True, text=True)
+                cells.append("pass" if done.returncode == 0 else f"exit {done.returncode}: "
+                             f"{_last_line(done)}")  # fmt: skip
+                if done.returncode != 0:
+                    break
+        cells += ["-"] * (3 - len(cells))
+        print(f"| {path.stem} | " + " | ".join(cells) + " |")
+        sys.stdout.flush()
+    print()
+
+
 def many(paths: Sequence[Path], seeds: Sequence[int]) -> None:
     """The group of one body with more than three key poses, beside the single-body tool's
     pose errors."""
@@ -342,6 +380,9 @@ def main(argv: Sequence[str] | None = None) -> None:
         "--designs", nargs="+", help="only these names (of the bundled files and --files)"
     )
     parser.add_argument("--files", nargs="+", type=Path, default=[], help="more XML files")
+    parser.add_argument(
+        "--pipeline", action="store_true", help="multi: the winners through verify, fabricate"
+    )
     args = parser.parse_args(argv)
 
     found: dict[str, list[Path]] = {"single": [], "multi": [], "many": []}
@@ -369,6 +410,8 @@ def main(argv: Sequence[str] | None = None) -> None:
         single(found["single"], args.settings, args.jobs, args.repeat)
     if "multi" in args.groups and found["multi"]:
         multi(found["multi"], args.seeds)
+        if args.pipeline:
+            pipeline(found["multi"])
     if "many" in args.groups:
         missing = sorted(set(MANY_CPP) - {p.stem for p in found["many"]})
         if found["many"]:
