@@ -146,6 +146,59 @@ class MovingBody:
         return float(np.min(np.ptp(self.polygon, axis=0)))
 
 
+# The ground pivots a lock can name, as linkage.json names them. Every family has the
+# crank's pivot q0; the chain of any K (the 4R four-bar, the Watt-I six-bar) also has r0,
+# the pivot of body 1's rocker; the four-bars in series (K >= 2: the Watt-II six-bar) have
+# r0 to r_{K-1}, r_k the pivot of the rocker that carries body k + 1; the RRRP
+# slider-crank has q0 alone (its slider runs on a guide, not about a pivot).
+def lockable_pivots(n_bodies: int) -> tuple[str, ...]:
+    """The ground joints some family for ``n_bodies`` moving bodies has: q0, r0 ... r_{K-1}
+    (r0 alone for one body)."""
+    return ("q0", *(f"r{k}" for k in range(max(1, n_bodies))))
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class PivotLock:
+    """A ground pivot held where the user put it, for the next synthesis.
+
+    joint: the ground joint, as linkage.json names it (`lockable_pivots`).
+    points: ``(1, 2) float64`` the point it is locked at, or ``(2, 2) float64`` the ends of
+    the segment it is kept on [mm], world frame.
+    """
+
+    joint: str
+    points: FloatArray
+
+    def __post_init__(self) -> None:
+        array = np.array(self.points, dtype=np.float64)
+        if array.ndim != 2 or array.shape[0] not in (1, 2) or array.shape[1] != 2:
+            raise ValueError(f"{self.joint}: expected shape (1 or 2, 2), got {array.shape}")
+        if not np.all(np.isfinite(array)):
+            raise ValueError(f"{self.joint}: expected finite coordinates")
+        if array.shape[0] == 2 and np.array_equal(array[0], array[1]):
+            raise ValueError(f"{self.joint}: the segment's ends coincide")
+        array.setflags(write=False)
+        object.__setattr__(self, "points", array)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, PivotLock):
+            return NotImplemented
+        return self.joint == other.joint and np.array_equal(self.points, other.points)
+
+    @property
+    def on_segment(self) -> bool:
+        """Whether the pivot slides on a segment (else it is locked at a point)."""
+        return bool(self.points.shape[0] == 2)
+
+    def to_json(self) -> dict[str, Any]:
+        """The ``pivot_locks[]`` entry: ``{joint, at: [x, y]}`` or ``{joint, segment}``."""
+        where = "segment" if self.on_segment else "at"
+        return {
+            "joint": self.joint,
+            where: self.points.tolist() if self.on_segment else self.points[0].tolist(),
+        }
+
+
 @dataclass(frozen=True, slots=True)
 class Weights:
     """Weights of the soft costs (the papers' defaults); dimensionless, >= 0."""
@@ -180,6 +233,7 @@ class Design:
 
     avoid_regions: each ``(R, 2) float64`` world frame [mm], counter-clockwise; no link
     may enter them.
+    pivot_locks: ground pivots held at a point or on a segment, at most one per joint.
     """
 
     name: str
@@ -190,10 +244,15 @@ class Design:
     mechanism: MechanismChoice
     weights: Weights
     search: SearchSettings
+    pivot_locks: tuple[PivotLock, ...] = ()
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "fixed_bodies", tuple(self.fixed_bodies))
         object.__setattr__(self, "moving_bodies", tuple(self.moving_bodies))
+        object.__setattr__(self, "pivot_locks", tuple(self.pivot_locks))
+        locked = [lock.joint for lock in self.pivot_locks]
+        if len(set(locked)) != len(locked):
+            raise ValueError(f"pivot_locks: at most one lock per joint, got {locked}")
         regions = tuple(
             _frozen_points(region, f"avoid_regions[{i}]", 3)
             for i, region in enumerate(self.avoid_regions)
@@ -226,6 +285,7 @@ class Design:
             and self.mechanism == other.mechanism
             and self.weights == other.weights
             and self.search == other.search
+            and self.pivot_locks == other.pivot_locks
         )
 
     @property
@@ -317,6 +377,11 @@ class Design:
             "mechanism": self.mechanism,
             "weights": {f.name: getattr(self.weights, f.name) for f in fields(Weights)},
             "search": {f.name: getattr(self.search, f.name) for f in fields(SearchSettings)},
+            **(
+                {"pivot_locks": [lock.to_json() for lock in self.pivot_locks]}
+                if self.pivot_locks
+                else {}
+            ),
         }
 
 
@@ -378,12 +443,14 @@ _TOP_KEYS = (
     "mechanism",
     "weights",
     "search",
+    "pivot_locks",
 )
 _TOP_REQUIRED = ("format", "name", "fixed_bodies", "moving_bodies")
 _FIXED_KEYS = ("name", "polygon")
 _MOVING_KEYS = ("name", "polygon", "poses", "linkage_region", "avoid_regions", "region_defaulted")
 _MOVING_REQUIRED = ("name", "polygon", "poses", "linkage_region")
 _POSE_KEYS = ("x", "y", "theta_deg")
+_LOCK_KEYS = ("joint", "at", "segment")
 
 
 def _describe(value: object) -> str:
@@ -535,6 +602,12 @@ class _Reader:
             points = np.concatenate([points[:1], points[:0:-1]])
         return points
 
+    def point(self, value: object, path: str) -> FloatArray:
+        """A point [x, y] as ``(2,) float64`` [mm]."""
+        if not isinstance(value, list) or len(value) != 2:
+            raise self.fail(path, f"expected a point [x, y], got {_describe(value)}")
+        return np.array([self.number(value[j], f"{path}[{j}]") for j in range(2)])
+
     def pose(self, value: object, path: str) -> Pose:
         pose = self.mapping(value, path, _POSE_KEYS, _POSE_KEYS)
         return Pose(
@@ -569,6 +642,76 @@ def _check_every_step_moves(moving: Sequence[MovingBody], read: _Reader) -> None
             f"the same as poses[{j}] for {which}: consecutive key poses must differ "
             "(nothing moves between them); delete the repeated pose",
         )
+
+
+def _pivot_locks(
+    value: object,
+    read: _Reader,
+    n_bodies: int,
+    mechanism: MechanismChoice,
+    avoid: Sequence[FloatArray],
+) -> tuple[PivotLock, ...]:
+    """``pivot_locks``: each names a ground pivot some family the design tries has, once,
+    at a point or on a segment of nonzero length that no shared avoid region swallows."""
+    lockable: tuple[str, ...]
+    if mechanism == "slider_crank":
+        lockable, whose = ("q0",), "the slider-crank has one ground pivot"
+    else:
+        lockable = lockable_pivots(n_bodies)
+        bodies = "1 moving body" if n_bodies == 1 else f"{n_bodies} moving bodies"
+        whose = f"the families for {bodies} have ground pivots"
+    listed = ", ".join(repr(j) for j in lockable)
+    items = read.items(value, "pivot_locks", 0, "a list of locks {joint, at} or {joint, segment}")
+    if len(items) > len(lockable):
+        raise read.fail(
+            "pivot_locks",
+            f"{len(items)} locks, but {whose} {listed}: at most {len(lockable)} can be locked",
+        )
+    shapes = [Polygon(region) for region in avoid]
+    taken: dict[str, str] = {}
+    locks = []
+    for i, item in enumerate(items):
+        path = f"pivot_locks[{i}]"
+        lock = read.mapping(item, path, _LOCK_KEYS, ("joint",))
+        joint = read.string(lock["joint"], f"{path}.joint")
+        if joint not in lockable:
+            raise read.fail(f"{path}.joint", f"no ground pivot {joint!r}: {whose} {listed}")
+        if joint in taken:
+            raise read.fail(f"{path}.joint", f"{joint!r} is locked already by {taken[joint]}")
+        taken[joint] = path
+        if ("at" in lock) == ("segment" in lock):
+            raise read.fail(
+                path,
+                "expected exactly one of 'at' (the point [x, y] the pivot is locked at) and "
+                "'segment' (the two ends [[x, y], [x, y]] of the segment it slides on)",
+            )
+        if "at" in lock:
+            where = f"{path}.at"
+            points = read.point(lock["at"], where)[None, :]
+            shape: Any = shapely.Point(points[0])
+        else:
+            where = f"{path}.segment"
+            ends = read.items(lock["segment"], where, 2, "two points [[x, y], [x, y]]", 2)
+            if len(ends) != 2:
+                raise read.fail(where, f"expected two points [[x, y], [x, y]], got {len(ends)}")
+            points = np.stack([read.point(end, f"{where}[{j}]") for j, end in enumerate(ends)])
+            length = float(np.hypot(*(points[1] - points[0])))
+            if length <= _SAME_POSE_MM:
+                raise read.fail(
+                    where,
+                    f"the ends are {length:g} mm apart; a segment needs a length "
+                    "(to lock the pivot at a point, use 'at')",
+                )
+            shape = shapely.LineString(points)
+        for r, region in enumerate(shapes):
+            if region.contains(shape):
+                raise read.fail(
+                    where,
+                    f"inside avoid_regions[{r}], which no link may enter; "
+                    "a pivot there cannot carry one",
+                )
+        locks.append(PivotLock(joint, points))
+    return tuple(locks)
 
 
 def parse_design(data: object, source: str) -> Design:
@@ -668,7 +811,10 @@ def parse_design(data: object, source: str) -> Design:
             f"'slider_crank' moves exactly 1 body, got {len(moving)} moving bodies; "
             "use 'multibar' or 'auto'",
         )
-    return Design(name, units, tuple(fixed), tuple(moving), avoid, mechanism, weights, search)
+    locks = _pivot_locks(top.get("pivot_locks", []), read, len(moving), mechanism, avoid)
+    return Design(
+        name, units, tuple(fixed), tuple(moving), avoid, mechanism, weights, search, locks
+    )
 
 
 def load_design(path: str | os.PathLike[str]) -> Design:
