@@ -392,7 +392,8 @@ def _synthesis(run: ReportInput) -> str:
     )
     cost_rows += f'<tr class="total"><td>total</td><td>{float(cost["total"]):.4g}</td></tr>'
     counts = record["counts"]
-    families = record.get("families", [])
+    # Families the pivot locks ruled out ran no search: no counts of theirs.
+    families = [f for f in record.get("families", []) if "skipped" not in f]
     split = families if len(families) > 1 else []  # one family: its column is "samples"
     headers = "".join(f"<th>of which {html.escape(f['mechanism'])}</th>" for f in split)
     headers += "<th>in refinement</th>"

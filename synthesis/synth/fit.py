@@ -35,7 +35,7 @@ from linkwright.synthesis.geometry import FloatArray
 from linkwright.synthesis.synth.defects import NONE, carry, loop_defect, order_ok, pose_angles
 from linkwright.synthesis.synth.geom import Polygons
 from linkwright.synthesis.synth.jit import jit, leaf
-from linkwright.synthesis.synth.mechanisms.base import FamilyArrays
+from linkwright.synthesis.synth.mechanisms.base import LOCK_POINT, LOCK_SEGMENT, FamilyArrays
 from linkwright.synthesis.synth.stepper import N_CONSTS, place, prepare_into
 
 ITERATIONS = 40
@@ -50,6 +50,57 @@ _EXACT_COST = 1e-20
 _KEEP_OUT = 1.25
 # A bar shorter than this [mm] counts as this long in the residuals' derivatives.
 _TINY = 1e-12
+
+
+@leaf
+def hold_joint(kind: int, ends: FloatArray, x: FloatArray, o: int) -> None:
+    """Put the joint ``x[o], x[o + 1]`` where its pivot lock (`FamilyArrays.lock_kind`)
+    keeps it: on the point, or at the nearest point of the segment ``ends (2, 2)``."""
+    if kind == LOCK_POINT:
+        x[o], x[o + 1] = ends[0, 0], ends[0, 1]
+    elif kind == LOCK_SEGMENT:
+        ex, ey = ends[1, 0] - ends[0, 0], ends[1, 1] - ends[0, 1]
+        t = ((x[o] - ends[0, 0]) * ex + (x[o + 1] - ends[0, 1]) * ey) / (ex * ex + ey * ey)
+        t = min(1.0, max(0.0, t))
+        x[o], x[o + 1] = ends[0, 0] + t * ex, ends[0, 1] + t * ey
+
+
+@leaf
+def hold_columns(kind: int, ends: FloatArray, jac: FloatArray, o: int) -> None:
+    """Keep only the moves a joint's pivot lock allows in its Jacobian columns ``o, o + 1``
+    of ``jac (M, V)``: none for a point, along the segment ``ends (2, 2)`` for a segment.
+
+    With the columns so, the damped normal equations give the joint a step along what
+    the lock allows and exactly none across it (their gradient has no component there);
+    `hold_joint` after each step only removes rounding and the segment's ends.
+    """
+    if kind == LOCK_POINT:
+        for r in range(jac.shape[0]):
+            jac[r, o], jac[r, o + 1] = 0.0, 0.0
+    elif kind == LOCK_SEGMENT:
+        ex, ey = ends[1, 0] - ends[0, 0], ends[1, 1] - ends[0, 1]
+        length = math.hypot(ex, ey)
+        ux, uy = ex / length, ey / length
+        for r in range(jac.shape[0]):
+            along = jac[r, o] * ux + jac[r, o + 1] * uy
+            jac[r, o], jac[r, o + 1] = along * ux, along * uy
+
+
+@leaf
+def _hold_piece(
+    x: FloatArray,
+    jac: FloatArray,
+    joints: np.ndarray,
+    n_vars: int,
+    lock_kind: np.ndarray,
+    lock_xy: FloatArray,
+) -> None:
+    """`hold_joint` on each fitted joint of a piece in ``x``, and `hold_columns` on its
+    columns of ``jac`` (a step not yet evaluated passes one of no rows)."""
+    for lj in range(n_vars):
+        j = joints[lj]
+        hold_joint(lock_kind[j], lock_xy[j], x, 2 * lj)
+        hold_columns(lock_kind[j], lock_xy[j], jac, 2 * lj)
 
 
 @leaf
@@ -266,6 +317,8 @@ def _levenberg_marquardt(
     spacing: float,
     n_res: int,
     iterations: int,
+    lock_kind: np.ndarray,
+    lock_xy: FloatArray,
     work: FloatArray,
 ) -> float:
     """Minimise the piece's sum of squares from ``x`` (updated in place); return it.
@@ -296,6 +349,8 @@ def _levenberg_marquardt(
     step, x_new = work[o + 2 * n_vars : o + 3 * n_vars], work[o + 3 * n_vars : o + 4 * n_vars]
     o += 4 * n_vars
     at = work[o : o + 18].reshape((3, 6))
+    no_rows = jac[:0]
+    _hold_piece(x, no_rows, joints, n_vars_joints, lock_kind, lock_xy)
     cost = _residuals(
         x,
         xy,
@@ -315,6 +370,7 @@ def _levenberg_marquardt(
         jac,
         at,
     )
+    _hold_piece(x, jac, joints, n_vars_joints, lock_kind, lock_xy)
     if cost == 0.0:
         return cost
     hess_scale = 0.0
@@ -332,6 +388,7 @@ def _levenberg_marquardt(
             continue
         for v in range(n_vars):
             x_new[v] = x[v] + step[v]
+        _hold_piece(x_new, no_rows, joints, n_vars_joints, lock_kind, lock_xy)
         cost_new = _residuals(
             x_new,
             xy,
@@ -351,6 +408,7 @@ def _levenberg_marquardt(
             jac_new,
             at,
         )
+        _hold_piece(x_new, jac_new, joints, n_vars_joints, lock_kind, lock_xy)
         if cost_new < cost:
             decrease = (cost - cost_new) / cost
             for v in range(n_vars):
@@ -540,6 +598,8 @@ def _fit_piece(
             spacing,
             n_res,
             iterations,
+            arrays.lock_kind,
+            arrays.lock_xy,
             work[o:],
         )
     for lj in range(n_vars):

@@ -18,7 +18,7 @@ from linkwright.synthesis.geometry import FloatArray
 from linkwright.synthesis.synth.evaluate import Evaluation, evaluate
 from linkwright.synthesis.synth.mechanisms import Family
 from linkwright.synthesis.synth.problem import Checks, Problem
-from linkwright.synthesis.synth.sampling import Candidates, fit
+from linkwright.synthesis.synth.sampling import Candidates, fit, onto_locks
 
 LAMBDA = 20.0  # Eq. 15's decay constant, the paper's value
 FINAL_SCALE = 0.1  # the last round's proposal, as a fraction of the first's (sigma * d)
@@ -100,10 +100,13 @@ def perturb(
     around its own value), so the filter can trade pose accuracy against the other costs.
 
     The slider's guide turns by sigma * d / (coupler length): the angle that moves the guide
-    line by sigma * d at the coupler's distance.
+    line by sigma * d at the coupler's distance. A locked pivot stays on its point, or
+    moves along its segment only.
     """
     d = problem.d_mm[family.joint_region]
     xy = cand.xy + rng.normal(size=cand.xy.shape) * (sigma * d)[None, :, None]
+    if family.locked.any():
+        xy = onto_locks(family, xy)
     targets = cand.targets.copy()
     n_poses = targets.shape[2]
     if n_poses > 2:

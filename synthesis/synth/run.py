@@ -121,8 +121,8 @@ class SynthesisResult:
         return replace(self, linkage=c.linkage, record=record, stack=c.stack)
 
 
-def families_for(design: Design) -> list[Family]:
-    """``mechanism: auto`` tries every type that can carry the design's bodies."""
+def _families_asked(design: Design) -> list[Family]:
+    """``mechanism: auto`` asks for every type that can carry the design's bodies."""
     names = tuple(b.name for b in design.moving_bodies)
     kinds = [
         m
@@ -130,6 +130,25 @@ def families_for(design: Design) -> list[Family]:
         if design.mechanism in ("auto", m.name) and m.supports(len(names))
     ]
     return [m.family(names) for m in kinds]
+
+
+def families_for(design: Design) -> list[Family]:
+    """The families the search runs: those asked for that have every ground pivot the
+    design locks, with its locks on them (`skipped_families` says why the others are not).
+    `synthesis.design` refuses locks that leave none."""
+    locks = design.pivot_locks
+    return [f.with_locks(locks) for f in _families_asked(design) if f.lock_refusal(locks) is None]
+
+
+def skipped_families(design: Design) -> list[dict[str, Any]]:
+    """``synthesis.json``'s ``families`` entries of the families asked for that the pivot
+    locks rule out, each with its reason."""
+    out = []
+    for family in _families_asked(design):
+        reason = family.lock_refusal(design.pivot_locks)
+        if reason is not None:
+            out.append({"mechanism": family.name, "topology": family.topology, "skipped": reason})
+    return out
 
 
 def _search_family(
@@ -635,7 +654,8 @@ def _record(
             "step_deg": design.search.step_deg,
         },
         "d_mm": {n: float(d) for n, d in zip(problem.body_names, problem.d_mm, strict=True)},
-        "families": [_run_record(r) for r in runs],
+        "families": [_run_record(r) for r in runs] + skipped_families(design),
+        "pivot_locks": [lock.to_json() for lock in design.pivot_locks],
         "jobs": jobs,
         "seed": design.search.seed,
         "versions": _versions(),

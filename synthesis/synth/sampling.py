@@ -16,6 +16,7 @@ from linkwright.synthesis.geometry import FloatArray
 from linkwright.synthesis.synth.fit import ITERATIONS, fit_batch
 from linkwright.synthesis.synth.jit import jit
 from linkwright.synthesis.synth.mechanisms import Family
+from linkwright.synthesis.synth.mechanisms.base import LOCK_FREE, LOCK_POINT
 from linkwright.synthesis.synth.polygons import sample_in_polygon
 from linkwright.synthesis.synth.problem import MIN_POSE_STEP_RAD, Checks, Problem, Scene
 from linkwright.synthesis.synth.sweep import poses_collide
@@ -66,6 +67,21 @@ class Candidates:
     def direction(self) -> FloatArray:
         """``(S, 2)`` unit slider guide directions."""
         return np.stack([np.cos(self.phi), np.sin(self.phi)], axis=-1)
+
+
+def onto_locks(family: Family, xy: FloatArray) -> FloatArray:
+    """``xy (S, J, 2)`` with each locked joint moved where its pivot lock keeps it: onto
+    the point, or to the nearest point of the segment (numpy's `fit.hold_joint`)."""
+    out = np.array(xy, dtype=np.float64)
+    kinds, ends = family.arrays.lock_kind, family.arrays.lock_xy
+    for j in np.flatnonzero(kinds != LOCK_FREE):
+        start, span = ends[j, 0], ends[j, 1] - ends[j, 0]
+        if kinds[j] == LOCK_POINT:
+            out[:, j] = start
+        else:
+            along = np.clip((out[:, j] - start) @ span / (span @ span), 0.0, 1.0)
+            out[:, j] = start + along[:, None] * span
+    return out
 
 
 def fit(
@@ -221,9 +237,16 @@ def sample_candidates(
     targets, redrawn = perturbed_poses(problem, rng, n, sigma, jobs)
     starts = int(np.max(family.arrays.comp_tries))
     xy = np.empty((n, starts, family.n_joints, 2))
+    kinds, ends = family.arrays.lock_kind, family.arrays.lock_xy
     for j, region in enumerate(family.joint_region):
-        polygon = problem.sampling_region(int(region))
-        xy[:, :, j] = sample_in_polygon(rng, polygon, n * starts).reshape(n, starts, 2)
+        if kinds[j] == LOCK_FREE:
+            polygon = problem.sampling_region(int(region))
+            xy[:, :, j] = sample_in_polygon(rng, polygon, n * starts).reshape(n, starts, 2)
+        elif kinds[j] == LOCK_POINT:
+            xy[:, :, j] = ends[j, 0]
+        else:  # anywhere on its segment, evenly
+            along = rng.random((n, starts, 1))
+            xy[:, :, j] = ends[j, 0] + along * (ends[j, 1] - ends[j, 0])
     phi = rng.uniform(0.0, np.pi, (n, starts)) if family.has_slider else np.zeros((n, starts))
     redraws = Candidates(xy[:, 1:], targets, phi[:, 1:])
     first = Candidates(xy[:, 0], targets, phi[:, 0])

@@ -8,11 +8,12 @@ the `FamilyArrays` of a family, so they serve every type.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, NamedTuple
 
 import numpy as np
 
+from linkwright.synthesis.design import PivotLock
 from linkwright.synthesis.geometry import FloatArray, Pose
 from linkwright.synthesis.kinematics import KinematicPlan, compile_plan
 from linkwright.synthesis.linkage import Linkage, MechanismName
@@ -24,6 +25,10 @@ STEP_KINDS = {"crank": 0, "rigid": 1, "dyad": 2, "slider": 3}
 # Defect tests (Sec. 5.1-5.3), one per mechanism type: `FamilyArrays.defect_kind`.
 DEFECT_CHAIN = 0
 DEFECT_SLIDER_CRANK = 1
+# How the fits hold a joint (`FamilyArrays.lock_kind`): free, at a point, on a segment.
+LOCK_FREE = 0
+LOCK_POINT = 1
+LOCK_SEGMENT = 2
 
 
 class FamilyArrays(NamedTuple):
@@ -57,6 +62,10 @@ class FamilyArrays(NamedTuple):
     defect_kind: which defect test (`DEFECT_CHAIN`, `DEFECT_SLIDER_CRANK`).
     crank: ``(2,)`` the crank's ground and tip joints; slider_joint: -1 without a slider.
     moving: ``(M,)`` the joints fixed to moving bodies.
+    lock_kind: ``(J,)`` how the design's pivot locks hold each joint (`LOCK_FREE`,
+    `LOCK_POINT`, `LOCK_SEGMENT`); lock_xy: ``(J, 2, 2)`` [mm] the point (row 0) or the
+    segment's two ends. Every fit moves a held joint only where its lock lets it
+    (`synthesis.synth.fit.hold_columns`, `hold_joint`).
     """
 
     joint_body: IntArray
@@ -80,6 +89,8 @@ class FamilyArrays(NamedTuple):
     crank: IntArray
     slider_joint: int
     moving: IntArray
+    lock_kind: IntArray
+    lock_xy: FloatArray
 
 
 @dataclass(frozen=True, eq=False)
@@ -136,6 +147,34 @@ class Family:
     ) -> Linkage:
         """The `Linkage` of one candidate: joints ``(J, 2)`` at the first pose [mm]."""
         return self.mechanism.build(self, xy, phi_rad, stroke_mm, pose_angles_deg, achieved)
+
+    @property
+    def locked(self) -> FloatArray:
+        """``(J,) bool``: the joints a pivot lock holds."""
+        return np.asarray(self.arrays.lock_kind != LOCK_FREE)
+
+    def lock_refusal(self, locks: Sequence[PivotLock]) -> str | None:
+        """Why this family cannot take ``locks`` (it lacks a locked ground pivot), or None."""
+        ground = [n for n, b in zip(self.joint_names, self.arrays.joint_body, strict=True) if b < 0]
+        missing = [lock.joint for lock in locks if lock.joint not in ground]
+        if not missing:
+            return None
+        has = ", ".join(ground)
+        return f"no ground pivot {', '.join(missing)} to lock (its ground pivots: {has})"
+
+    def with_locks(self, locks: Sequence[PivotLock]) -> Family:
+        """This family with ``locks`` on its ground pivots (each of which it has)."""
+        if not locks:
+            return self
+        kind = np.zeros(self.n_joints, dtype=np.int64)
+        where = np.zeros((self.n_joints, 2, 2))
+        for lock in locks:
+            j = self.joint_names.index(lock.joint)
+            kind[j] = LOCK_SEGMENT if lock.on_segment else LOCK_POINT
+            where[j] = lock.points  # a point's one row fills both
+        arrays = self.arrays._replace(lock_kind=kind, lock_xy=where)
+        whole = self.whole._replace(lock_kind=kind, lock_xy=where)
+        return replace(self, arrays=arrays, whole=whole)
 
 
 Builder = Callable[
@@ -232,6 +271,8 @@ class Mechanism:
             "crank": np.array(crank, dtype=np.int64),
             "slider_joint": index[slider.joint] if slider is not None else -1,
             "moving": np.flatnonzero(joint_body >= 0).astype(np.int64),
+            "lock_kind": np.zeros(len(names), dtype=np.int64),
+            "lock_xy": np.zeros((len(names), 2, 2)),
         }
 
         def arrays_of(pieces: list[tuple[list[int], list[int]]]) -> FamilyArrays:
