@@ -1216,3 +1216,63 @@ def test_an_example_with_no_layerable_linkage_says_so(page: Page, studio: Studio
     )
     page.select_option(tid("example"), "car-roof-3")
     expect(page.locator(tid("status"))).to_contain_text("no layerable linkage is known")
+
+
+def _segment_distance(point: list[float], ends: list[list[float]]) -> float:
+    (ax, ay), (bx, by) = ends
+    ex, ey = bx - ax, by - ay
+    t = min(1.0, max(0.0, ((point[0] - ax) * ex + (point[1] - ay) * ey) / (ex * ex + ey * ey)))
+    return math.hypot(point[0] - (ax + t * ex), point[1] - (ay + t * ey))
+
+
+def test_a_pivot_locked_on_the_candidate_is_used_by_the_next_synthesis(
+    page: Page, studio: Studio, tmp_path: Path
+) -> None:
+    """Lock here on the rocker's pivot, Lock to line on the crank's: each an undoable edit
+    of design.json, drawn on the canvas; the next synthesis's winner has r0 exactly at its
+    lock and q0 on its line; Remove takes a lock out."""
+    open_truck(page, studio)
+    set_budget(page)
+    first = synthesize(page)
+    r0 = first["linkage"]["joints"]["r0"]["xy"]
+    q0 = first["linkage"]["joints"]["q0"]["xy"]
+    expect(page.locator(tid("locks"))).to_be_visible()
+    expect(page.locator(tid("locks-list"))).to_contain_text("No pivot locked")
+    before = page.locator(tid("canvas")).screenshot()
+
+    page.click(tid("lock-here-r0"))
+    locks = studio_value(page, "design.pivot_locks")
+    assert [lock["joint"] for lock in locks] == ["r0"]
+    assert locks[0]["at"] == pytest.approx(r0, abs=1e-6)
+    expect(page.locator(tid("lock-r0"))).to_contain_text("r0 locked at")
+    assert page.locator(tid("canvas")).screenshot() != before  # the lock is drawn
+    page.click(tid("undo"))
+    assert studio_value(page, "design").get("pivot_locks") is None
+    page.click(tid("redo"))
+    assert len(studio_value(page, "design.pivot_locks")) == 1
+
+    page.fill(tid("lock-direction"), "30")
+    page.fill(tid("lock-length"), "40")
+    page.click(tid("lock-line-q0"))
+    segment = studio_value(page, "design.pivot_locks")[1]["segment"]
+    assert math.dist(*segment) == pytest.approx(40.0, abs=1e-4)
+    assert math.degrees(
+        math.atan2(segment[1][1] - segment[0][1], segment[1][0] - segment[0][0])
+    ) == pytest.approx(30.0, abs=1e-4)
+    expect(page.locator(tid("lock-q0"))).to_contain_text("q0 on the line")
+    expect(page.locator(tid("check-status"))).to_have_attribute("data-state", "ok")
+    page.locator(tid("canvas")).screenshot(path=str(tmp_path / "locks.png"))
+    page.locator(tid("locks")).screenshot(path=str(tmp_path / "locks-card.png"))
+
+    # The next synthesis gets the locks with the design and honours them.
+    second = synthesize(page)
+    joints = second["linkage"]["joints"]
+    assert math.dist(joints["r0"]["xy"], locks[0]["at"]) <= 1e-6
+    assert _segment_distance(joints["q0"]["xy"], segment) <= 1e-6
+    assert math.dist(joints["q0"]["xy"], q0) <= 20.0 + 1e-6
+
+    page.click(tid("lock-remove-q0"))
+    assert [lock["joint"] for lock in studio_value(page, "design.pivot_locks")] == ["r0"]
+    page.click(tid("lock-remove-r0"))
+    assert studio_value(page, "design").get("pivot_locks") is None
+    expect(page.locator(tid("locks-list"))).to_contain_text("No pivot locked")

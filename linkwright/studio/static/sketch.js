@@ -19,6 +19,7 @@ import {
   toLocal,
   wrapDeg,
 } from "./geom.js";
+import { drawLocks } from "./locks.js";
 import { exists, freshName, getPolygon, itemKind, items, setPolygon } from "./model.js";
 import { View } from "./view.js";
 
@@ -508,6 +509,8 @@ export class Sketch {
       if (old && app.liveCatchingUp()) tag(ctx, "Live: a quick run for the design as it is now…", view.width / 2, 18, "#1971c2");
       else if (old) tag(ctx, "linkage out of date: the design has changed", view.width / 2, 18, "#b35c00");
     }
+
+    drawLocks(ctx, view, d);
 
     // Selection: outline and vertex handles.
     if (sel.item && exists(d, sel.item)) {

@@ -42,6 +42,10 @@
  *               pose-errors (table), off (list)
  *   dimensions  dimensions (card), dim-label, dim-crank, dim-transmission, dim-grashof
  *               (list; dim-loop-<i> per loop), dim-links, dim-joints (tables)
+ *   locks       locks (card), lock-pivots (table of the shown candidate's fixed pivots),
+ *               lock-here-<joint>, lock-line-<joint>, lock-direction, lock-length,
+ *               locks-list (the design's pivot_locks; rows lock-<joint>),
+ *               lock-remove-<joint>
  *   build       build, verify, fabricate, report, verify-result, verdict, failures,
  *               verify-figures, torque-png, clearance-png, animation-gif,
  *               fabricate-result, parts, part-<i>, part-stl-<i>, fabricate-files,
@@ -85,6 +89,7 @@ import { ApiError, download, followJob, get, post, readText } from "./api.js";
 import { bodyColor } from "./draw.js";
 import { fieldFromMessage, locateField, num, poseOk, resampleClosed, round } from "./geom.js";
 import { deleteItem, designPoints, editable, emptyDesign, exists, forEditor, getPolygon, incomplete, itemKind, items, setPolygon } from "./model.js";
+import { describeLock, lockAt, lockOf, lockOnLine, removeLock, setLock } from "./locks.js";
 import { PathEditor } from "./path.js";
 import { Sketch } from "./sketch.js";
 import { isTyping } from "./view.js";
@@ -475,6 +480,7 @@ function status(text, mode = app.mode) {
 
 function refresh() {
   renderLive();
+  renderLocks();
   renderDesignPanel();
   renderItems();
   renderSelection();
@@ -1568,6 +1574,62 @@ function renderDimensions(c) {
     const kind = j.ground ? "fixed" : d.slider && d.slider.joint === j.name ? "slides" : "";
     joints.append(el("tr", {}, el("td", { text: j.name }), el("td", { class: "mm", text: fmt(j.x_mm, 2) }), el("td", { class: "mm", text: fmt(j.y_mm, 2) }), el("td", { text: kind })));
   }
+}
+
+/** The pivot locks card: the shown candidate's fixed pivots, each with Lock here and Lock
+ * to line (a line through it at the direction and length given), and the design's locks,
+ * each removable. Every change is an edit of the design (undoable, saved with it). */
+function renderLocks() {
+  const c = app.candidate;
+  const joints = c && c.linkage && c.linkage.joints ? Object.entries(c.linkage.joints) : [];
+  const ground = joints.filter(([, j]) => j && j.ground && Array.isArray(j.xy));
+  const locks = Array.isArray(app.design.pivot_locks) ? app.design.pivot_locks.filter(Boolean) : [];
+  $("locks").hidden = app.mode !== "motion" || (!ground.length && !locks.length);
+  const rows = $("lock-pivots").querySelector("tbody");
+  rows.replaceChildren();
+  $("lock-pivots").hidden = !ground.length;
+  for (const [name, j] of ground) {
+    const held = lockOf(app.design, name);
+    rows.append(
+      el(
+        "tr",
+        { class: held ? "locked" : "" },
+        el("td", { text: name }),
+        el("td", { class: "mm", text: fmt(j.xy[0], 2) }),
+        el("td", { class: "mm", text: fmt(j.xy[1], 2) }),
+        el(
+          "td",
+          { class: "lock-actions" },
+          el("button", { type: "button", class: "small", testid: `lock-here-${name}`, title: `Lock ${name} at this point`, onclick: () => app.commit((d) => setLock(d, lockAt(name, j.xy))) }, "Lock here"),
+          " ",
+          el("button", { type: "button", class: "small", testid: `lock-line-${name}`, title: `Keep ${name} on a line through this point`, onclick: () => lockToLine(name, j.xy) }, "Lock to line"),
+        ),
+      ),
+    );
+  }
+  const list = $("locks-list");
+  list.replaceChildren();
+  if (!locks.length) list.append(el("li", { class: "empty", text: "No pivot locked: synthesis places every fixed pivot." }));
+  for (const lock of locks) {
+    list.append(
+      el(
+        "li",
+        { testid: `lock-${lock.joint}` },
+        el("span", { text: describeLock(lock) }),
+        el("button", { type: "button", class: "small", testid: `lock-remove-${lock.joint}`, onclick: () => app.commit((d) => removeLock(d, lock.joint)) }, "Remove"),
+      ),
+    );
+  }
+}
+
+function lockToLine(name, xy) {
+  const deg = Number($("lock-direction").value);
+  const length = Number($("lock-length").value);
+  if (!Number.isFinite(deg) || !(length > 0)) {
+    notify("Give the line a direction in degrees and a length above 0 mm.");
+    return;
+  }
+  app.commit((d) => setLock(d, lockOnLine(name, xy, deg, length)));
 }
 
 function renderFrameControls() {
