@@ -15,7 +15,7 @@ import pytest
 from linkwright.cli import main
 from linkwright.synthesis.design import Design, PivotLock, parse_design
 from linkwright.synthesis.errors import DesignError
-from linkwright.synthesis.linkage import Linkage, load_linkage
+from linkwright.synthesis.linkage import Linkage, load_linkage, series_linkage
 from linkwright.synthesis.synth.accuracy import fit_to_poses
 from linkwright.synthesis.synth.evaluate import evaluate
 from linkwright.synthesis.synth.pfo import perturb
@@ -233,3 +233,18 @@ def test_locks_round_trip_and_bind_by_body_count() -> None:
     assert read.to_json()["pivot_locks"] == data["pivot_locks"]
     assert parse_design(read.to_json(), "again") == read
     assert [f.topology for f in families_for(read)] == ["series"]
+
+
+def test_a_lock_on_the_second_bodys_pivot_of_a_six_bar_keeps_it_and_skips_the_chain() -> None:
+    """Poses read off a Watt-II six-bar, its r1 (the pivot of the rocker that carries body
+    2) locked where it is: only the four-bars in series have r1, and their winner keeps it
+    there and meets the poses."""
+    linkage, angles = _random_chain(11, 2, 70.0, make=series_linkage)
+    true_r1 = _xy(linkage, "r1")
+    design = _locked(_design_from(linkage, angles), PivotLock("r1", true_r1[None]))
+    result = synthesize(design, jobs=2)
+    assert result.record["topology"] == "series"
+    skipped = [f for f in result.record["families"] if "skipped" in f]
+    assert [f["topology"] for f in skipped] == ["chain"]
+    assert np.hypot(*(_xy(result.linkage, "r1") - true_r1)) <= ON_LOCK_MM
+    _recheck(design, result.linkage)
