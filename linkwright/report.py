@@ -185,7 +185,10 @@ def _stage_commands(
     verification: dict[str, Any] | None,
     fabrication: dict[str, Any] | None,
 ) -> str:
-    """The stage commands that make ``folder`` again, one line each."""
+    """The stage commands that make ``folder`` again, one line each. Without a
+    ``synthesis.json`` no synth run is on record for its linkage.json (a linkage edited by
+    hand in the studio, a copied example): the synth line is a comment, since running it
+    would replace that linkage with a new one."""
     out = shlex.quote(str(folder))
     synth = ["linkwright", "synth", str(folder / "design.json"), "-o", str(folder)]
     if synthesis is not None:
@@ -195,7 +198,13 @@ def _stage_commands(
             "--seed",
             str(synthesis["seed"]),
         ]
-    lines = [shlex.join(synth)]
+        lines = [shlex.join(synth)]
+    else:
+        lines = [
+            "# no synthesis.json: no synth run is on record for linkage.json (edited by hand, "
+            "or copied); this would replace it with a new one:",
+            f"# {shlex.join(synth)}",
+        ]
     if verification is not None:
         servo = (verification.get("servo") or {}).get("name")
         lines.append(f"linkwright verify {out}" + (f" --servo {servo}" if servo else ""))

@@ -54,6 +54,11 @@ def test_report_over_stages_run_one_by_one(
     assert stages["fabricate"] == ("not reached", "")
     assert "not run yet: fabricate" in page
     assert f"linkwright verify {out}" in page
+    # No synthesis.json came with the copy: no run is on record that made its linkage, and
+    # the synth line, which would replace it, is only a comment.
+    (command,) = [b for b in re.findall(r"<pre>(.*?)</pre>", page, re.S) if "verify" in b]
+    assert command.startswith("# no synthesis.json"), command
+    assert not re.search(r"^linkwright synth", command, re.M), command
 
     assert cli.main(["fabricate", str(out), "--no-render", "--gap", "0.6"]) == 0
     assert cli.main(["report", str(out)]) == 0
