@@ -31,6 +31,9 @@ from linkwright.synthesis.synth.mechanisms.base import FamilyArrays
 from linkwright.synthesis.synth.problem import Scene
 
 LINK, CONNECTOR, GUIDE = 0, 1, 2
+# Taken off every slack that lets a later test be skipped [mm]: far more than the rounding
+# of the distances and motions it is reckoned from, far less than anything that moves.
+_ROUNDING_MM = 1e-6
 
 
 @leaf
@@ -228,16 +231,27 @@ def _segment_polygon_distance(
 
 
 @leaf
-def _within(
-    px: float, py: float, seg: FloatArray, n_seg: int, radius: FloatArray, reach: float
-) -> bool:
-    """Whether point p lies within ``radius[k] + reach`` of segment k of a plate, for some
-    k < n_seg (``seg (.., 4)``: x0, y0, x1, y1)."""
+def _slack(
+    px: float,
+    py: float,
+    seg: FloatArray,
+    p: int,
+    n_seg: int,
+    radius: FloatArray,
+    reach: float,
+) -> float:
+    """How far point p lies outside plate p's footprint grown by ``reach`` [mm]: the least,
+    over its segments k < n_seg (``seg (P, 3, 4)``: x0, y0, x1, y1), of its distance from
+    segment k less ``radius[p, k] + reach``; -1 where it lies within one (by the squared
+    distance)."""
+    best = np.inf
     for k in range(n_seg):
-        r = radius[k] + reach
-        if point_segment_dist2(px, py, seg[k, 0], seg[k, 1], seg[k, 2], seg[k, 3]) < r * r:
-            return True
-    return False
+        r = radius[p, k] + reach
+        d2 = point_segment_dist2(px, py, seg[p, k, 0], seg[p, k, 1], seg[p, k, 2], seg[p, k, 3])
+        if d2 < r * r:
+            return -1.0
+        best = min(best, math.sqrt(d2) - r)
+    return best
 
 
 @leaf
@@ -270,6 +284,22 @@ def layering_conflict(
     a cycle, so that no depth ordering exists; xy: ``(J, 2)`` the joints at the first pose,
     (ux, uy) the slider guide's direction.
     """
+    return stacking_conflict(xy, ux, uy, joints, frames, fam, scene, False)
+
+
+@jit
+def stacking_conflict(
+    xy: FloatArray,
+    ux: float,
+    uy: float,
+    joints: FloatArray,
+    frames: FloatArray,
+    fam: FamilyArrays,
+    scene: Scene,
+    every_step: bool,
+) -> bool:
+    """`layering_conflict`; with ``every_step``, every test at every step of the sweep, none
+    skipped by the slack it had at an earlier one (what the tests hold the skipping to)."""
     n_joints, n_steps = xy.shape[0], joints.shape[0]
     n_links = fam.plate_joints.shape[0]
     attach, has, on_fixed = _attachments(xy, fam, scene)
@@ -339,6 +369,15 @@ def layering_conflict(
     seg = np.empty((n_plates, 3, 4))
     n_seg = np.zeros(n_plates, dtype=np.int64)
     column = np.empty((n_joints, 2))
+    # Each test's slack at the step it was last made, less how far the point and the plate
+    # have moved since: the distance from a point to a segment changes by no more than the
+    # point and the segment's ends move, so a test whose slack is left is not made again.
+    ahead_pin = np.zeros((n_plates, n_joints))
+    ahead_column = np.zeros((n_plates, n_joints))
+    ahead_arm = np.zeros(n_plates)
+    moved = np.zeros(n_joints)
+    column_moved = np.zeros(n_joints)
+    plate_moved = np.zeros(n_plates)
     for a in range(n_steps):
         # Every plate's footprint at this step, as segments (a disc is a segment of length 0).
         for p in range(n_links):
@@ -351,6 +390,11 @@ def layering_conflict(
                         seg[p, k, 0], seg[p, k, 1] = joints[a, i, 0], joints[a, i, 1]
                         seg[p, k, 2], seg[p, k, 3] = joints[a, j, 0], joints[a, j, 1]
                         n_seg[p] += 1
+        if a > 0:
+            for j in range(n_joints):
+                moved[j] = math.hypot(
+                    joints[a, j, 0] - joints[a - 1, j, 0], joints[a, j, 1] - joints[a - 1, j, 1]
+                )
         for j in range(n_joints):
             if conn[j] < 0:
                 continue
@@ -360,12 +404,20 @@ def layering_conflict(
                 x, y, c, s = frames[a, b, 0], frames[a, b, 1], frames[a, b, 2], frames[a, b, 3]
                 cx = x + c * attach[j, 0] - s * attach[j, 1]
                 cy = y + s * attach[j, 0] + c * attach[j, 1]
+            if a > 0:
+                column_moved[j] = math.hypot(cx - column[j, 0], cy - column[j, 1])
             column[j, 0], column[j, 1] = cx, cy
             p = conn[j]
             seg[p, 0, 0], seg[p, 0, 1] = cx, cy
             seg[p, 0, 2], seg[p, 0, 3] = joints[a, j, 0], joints[a, j, 1]
             n_seg[p] = 1
-        if guide >= 0:
+            plate_moved[p] = max(column_moved[j], moved[j])
+        for p in range(n_links):
+            plate_moved[p] = 0.0
+            for u in range(3):
+                if fam.plate_joints[p, u] >= 0:
+                    plate_moved[p] = max(plate_moved[p], moved[fam.plate_joints[p, u]])
+        if guide >= 0:  # the guide does not move
             seg[guide, 0] = guide_ends
             n_seg[guide] = 1
             if has_arm:
@@ -375,19 +427,31 @@ def layering_conflict(
             for j in range(n_joints):
                 if on[p, j] or over_pin[p, j]:
                     continue
+                ahead_pin[p, j] -= moved[j] + plate_moved[p]
+                if ahead_pin[p, j] > 0.0 and not every_step:
+                    continue
                 reach = scene.pin_radius_mm + margin
-                if _within(joints[a, j, 0], joints[a, j, 1], seg[p], n_seg[p], radius[p], reach):
-                    over_pin[p, j] = True
+                left = _slack(joints[a, j, 0], joints[a, j, 1], seg, p, n_seg[p], radius, reach)
+                over_pin[p, j] = left < 0.0
+                ahead_pin[p, j] = left - _ROUNDING_MM
             for j in range(n_joints):
                 q = conn[j]
                 if q < 0 or q == p or over_column[p, q] or fused(p, q):
                     continue
-                if _within(column[j, 0], column[j, 1], seg[p], n_seg[p], radius[p], w + margin):
-                    over_column[p, q] = True
+                ahead_column[p, j] -= column_moved[j] + plate_moved[p]
+                if ahead_column[p, j] > 0.0 and not every_step:
+                    continue
+                left = _slack(column[j, 0], column[j, 1], seg, p, n_seg[p], radius, w + margin)
+                over_column[p, q] = left < 0.0
+                ahead_column[p, j] = left - _ROUNDING_MM
             # The guide's own column, where its arm meets its fixed body.
             arm = has_arm and p != guide and not over_column[p, guide] and not fused(p, guide)
-            if arm and _within(guide_arm[0], guide_arm[1], seg[p], n_seg[p], radius[p], w + margin):
-                over_column[p, guide] = True
+            if arm:
+                ahead_arm[p] -= plate_moved[p]
+                if ahead_arm[p] <= 0.0 or every_step:
+                    left = _slack(guide_arm[0], guide_arm[1], seg, p, n_seg[p], radius, w + margin)
+                    over_column[p, guide] = left < 0.0
+                    ahead_arm[p] = left - _ROUNDING_MM
     below = np.zeros((n_plates, n_plates), dtype=np.bool_)
     for j in range(n_joints):
         if conn[j] >= 0:

@@ -260,8 +260,24 @@ def _polish(problem: Problem, family: Family, elite: Scored, checks: Any, jobs: 
     fitted = np.ascontiguousarray(np.broadcast_to(problem.poses, (len(xy), *own.shape[1:])))
     refits.append(Candidates(xy, fitted, phi))
     refit = Candidates.concat(refits)
+    # An elite that is already where its type meets the poses fits to the same linkage from
+    # every step, and so do the whole fits of a chain that start there: each linkage is
+    # evaluated once (its verdict is its own), and `Scored.ranked` keeps one of equals.
+    refit = refit.take(distinct(refit))
     ev = evaluate(problem, family, refit, checks, jobs)
     return Scored.concat([elite, Scored.from_evaluation(refit, ev)]).ranked(ELITE)
+
+
+def distinct(cand: Candidates) -> np.ndarray:
+    """``(D,) int``: the first of each set of candidates alike bit for bit (joints, poses and
+    guide angle), in their order."""
+    n = len(cand)
+    rows = np.concatenate(
+        [cand.xy.reshape(n, -1), cand.targets.reshape(n, -1), cand.phi.reshape(n, 1)], axis=1
+    )
+    bits = np.ascontiguousarray(rows, dtype=np.float64).view(np.int64)
+    _, first = np.unique(bits, axis=0, return_index=True)
+    return np.sort(first)
 
 
 def check_pose_gaps(design: Design, gap_mm: float) -> None:

@@ -365,13 +365,13 @@ def _body_vs_fixed(k: int, frame: FloatArray, scene: Scene, stack: np.ndarray, g
             )
             p0x, p0y, p1x, p1y = mx - ex, my - ey, mx + ex, my + ey
             best = min(best, near)
-            for f in range(fixed.box.shape[0]):
-                box = fixed.box[f]
+            box = fixed.box
+            for f in range(box.shape[0]):
                 if (
-                    min(p0x, p1x) > box[2] + near
-                    or max(p0x, p1x) < box[0] - near
-                    or min(p0y, p1y) > box[3] + near
-                    or max(p0y, p1y) < box[1] - near
+                    min(p0x, p1x) > box[f, 2] + near
+                    or max(p0x, p1x) < box[f, 0] - near
+                    or min(p0y, p1y) > box[f, 3] + near
+                    or max(p0y, p1y) < box[f, 1] - near
                 ):
                     continue
                 apart = segment_polygon_gap(
@@ -693,9 +693,14 @@ def _swept_subject(
     if q < n_bodies:
         fixed = scene.fixed
         n, bx0, by0, bx1, by1 = _body_chords(q, fa, fb, scene, chords)
-        for f in range(fixed.box.shape[0]):
-            box = fixed.box[f]
-            if bx0 > box[2] + gap or bx1 < box[0] - gap or by0 > box[3] + gap or by1 < box[1] - gap:
+        box = fixed.box
+        for f in range(box.shape[0]):
+            if (
+                bx0 > box[f, 2] + gap
+                or bx1 < box[f, 0] - gap
+                or by0 > box[f, 3] + gap
+                or by1 < box[f, 1] - gap
+            ):
                 continue
             if _swept_hits(
                 chords,
@@ -789,6 +794,33 @@ def _place_at(
 
 
 @jit
+def _first_look(angles: FloatArray, step: float, ends: int, n_steps: int) -> np.ndarray:
+    """The steps of the sweep whose clearances `collision_pass` measures first: every 16th
+    and the two next to the end margins, the farthest from a pose first (ties in order).
+
+    The bodies keep clear of everything at the poses (`synthesis.synth.run.check_pose_gaps`;
+    the perturbed ones are redrawn until they do), so a collision is likeliest half-way
+    between two, and any collision found ends the sweep: the order changes how soon, not
+    what it finds. ``angles (N,)`` the pose angles, ``ends`` 1 with end margins (one step
+    each, before the first pose and after the last), ``n_steps`` all the sweep's steps.
+    """
+    poses = np.empty(angles.size, dtype=np.int64)
+    poses[0] = ends
+    for i in range(angles.size - 1):
+        poses[i + 1] = poses[i] + _steps_between(angles[i], angles[i + 1], step)
+    picked = np.empty(n_steps, dtype=np.int64)
+    n = 0
+    for a in range(n_steps):
+        if a % 16 == 0 or (ends == 1 and (a == 1 or a == n_steps - 2)):
+            picked[n] = a
+            n += 1
+    away = np.empty(n)
+    for c in range(n):
+        away[c] = np.min(np.abs(poses - picked[c]))
+    return picked[:n][np.argsort(-away, kind="mergesort")]
+
+
+@jit
 def collision_pass(
     xy: FloatArray,
     phi: float,
@@ -854,9 +886,7 @@ def collision_pass(
     gap_of = np.full(n_steps, scene.layer_margin_mm)
     if ends:
         gap_of[0] = gap_of[n_steps - 1] = 0.0
-    for a in range(n_steps):
-        if a % 16 != 0 and not (ends and (a == 1 or a == n_steps - 2)):
-            continue
+    for a in _first_look(angles, checks.step_rad, ends, n_steps):
         measured[a] = True
         if not _clearances(joints[a], frame[a], fam, scene, clear[a], work, halving, gap_of[a]):
             return COLLISION

@@ -25,9 +25,16 @@ from linkwright.synthesis.synth.defects import carry
 from linkwright.synthesis.synth.evaluate import evaluate
 from linkwright.synthesis.synth.fit import piece_residuals, rigidity_residuals
 from linkwright.synthesis.synth.mechanisms import MECHANISMS
+from linkwright.synthesis.synth.pfo import ELITE, Scored
 from linkwright.synthesis.synth.problem import make_problem
-from linkwright.synthesis.synth.run import _pick_layerable, build_linkage, families_for, synthesize
-from linkwright.synthesis.synth.sampling import Candidates, fit
+from linkwright.synthesis.synth.run import (
+    _pick_layerable,
+    build_linkage,
+    distinct,
+    families_for,
+    synthesize,
+)
+from linkwright.synthesis.synth.sampling import Candidates, fit, sample_candidates
 from linkwright.synthesis.synth.sweep import CONSTRAINTS
 from tests.signals import STOP_BOUND_S, STOPS, stop_after
 from tests.synthesis.newton import NewtonSolver, continuation, slider_crank
@@ -418,6 +425,34 @@ def test_generated_chain_problems_are_solved(seed: int, k_bodies: int) -> None:
     result = synthesize(design, jobs=1)
     assert result.record["mechanism"] == "multibar"
     _recheck(design, result.linkage)
+
+
+def test_each_distinct_candidate_evaluated_once_ranks_as_all_of_them() -> None:
+    """`distinct` keeps the first of each set of candidates alike bit for bit (what the
+    polish evaluates of its refits); the cheapest distinct valid linkages of a batch with
+    repeats are the same whether every candidate is evaluated or only those it keeps."""
+    linkage, angles = _random_chain(4, 2, 70.0)
+    design = _design_from(linkage, angles)
+    problem = make_problem(design)
+    family = MECHANISMS["chain"].family(problem.body_names)
+    checks = problem.checks(design.search, design.weights)
+    cand, _, _ = sample_candidates(
+        problem, family, np.random.default_rng(1), 600, design.search.sigma, 2, checks
+    )
+    rng = np.random.default_rng(2)
+    order = rng.integers(0, len(cand), 1500)  # repeats, in no order
+    batch = cand.take(order)
+    kept = distinct(batch)
+    _, first = np.unique(order, return_index=True)
+    assert np.array_equal(kept, np.sort(first))
+    ev = evaluate(problem, family, batch, checks, 2)
+    every = Scored.from_evaluation(batch, ev).ranked(ELITE)
+    once = batch.take(kept)
+    some = Scored.from_evaluation(once, evaluate(problem, family, once, checks, 2)).ranked(ELITE)
+    assert len(every) >= 10
+    assert np.array_equal(every.total, some.total)
+    assert np.array_equal(every.cand.xy, some.cand.xy)
+    assert np.array_equal(every.pose_angles_rad, some.pose_angles_rad)
 
 
 def test_candidates_are_the_winner_then_cheaper_distinct_answers_each_checked() -> None:

@@ -26,12 +26,21 @@ from linkwright.synthesis.synth.geom import (
     pack_polygons,
 )
 from linkwright.synthesis.synth.jit import STALE_CACHE_S, prune_stale_caches
+from linkwright.synthesis.synth.layers import stacking_conflict
 from linkwright.synthesis.synth.mechanisms import MECHANISMS
 from linkwright.synthesis.synth.polygons import inner_point
 from linkwright.synthesis.synth.problem import END_MARGIN_DEG, make_problem
 from linkwright.synthesis.synth.sampling import Candidates, sample_candidates
 from linkwright.synthesis.synth.stepper import place, prepare
-from linkwright.synthesis.synth.sweep import COLLISION, LAYERING, collision_pass, poses_collide
+from linkwright.synthesis.synth.sweep import (
+    COLLISION,
+    LAYERING,
+    _first_look,
+    _place_at,
+    collision_pass,
+    poses_collide,
+    sweep_angles,
+)
 from tests.synthesis.newton import slider_crank
 from tests.synthesis.test_synth import _design_from, _random_chain, transform
 
@@ -257,6 +266,62 @@ def test_the_compiled_layering_condition_never_rejects_an_orderable_linkage() ->
         is_layerable(design, _linkage(problem, family, cand, ev, int(i))) for i in passed[:20]
     ]
     assert sum(orderable) >= 0.8 * len(orderable)
+
+
+@pytest.mark.parametrize(
+    ("example", "mechanism"), [("wall-bed", "chain"), ("folding-table", "slider-crank")]
+)
+def test_the_layering_condition_skips_only_tests_that_cannot_pass(
+    example: str, mechanism: str
+) -> None:
+    """The compiled layering condition leaves a test out at a step where the slack it had
+    at an earlier one is more than the point and the plate have moved since. On sampled
+    candidates that reach it (it rejects some), it decides as when every test is made at
+    every step of the sweep."""
+    design = load_design(EXAMPLES / example / "design.json")
+    problem = make_problem(design)
+    family = MECHANISMS[mechanism].family(problem.body_names)
+    checks = problem.checks(design.search, design.weights)
+    cand, _, _ = sample_candidates(
+        problem, family, np.random.default_rng(5), 2000, design.search.sigma, 2, checks
+    )
+    ev = evaluate(problem, family, cand, checks, 2)
+    reached = np.flatnonzero((ev.failed < 0) | (ev.failed == LAYERING))[:60]
+    assert reached.size >= 10
+    first = problem.scene.poses[:, 0]
+    verdicts = []
+    for i in reached:
+        xy, phi = cand.xy[i], float(cand.phi[i])
+        ux, uy = np.cos(phi), np.sin(phi)
+        theta = sweep_angles(ev.pose_angles_rad[i], checks.step_rad)
+        consts = prepare(family.arrays.steps, xy, ux, uy)
+        joints = np.empty((theta.size, *xy.shape))
+        frames = np.empty((theta.size, problem.n_bodies, 4))
+        for a in range(theta.size):
+            assert _place_at(theta[a], xy, consts, family.arrays, first, joints[a], frames[a])
+        skipping, every = (
+            stacking_conflict(xy, ux, uy, joints, frames, family.arrays, problem.scene, full)
+            for full in (False, True)
+        )
+        verdicts.append((skipping, every))
+    assert all(skipping == every for skipping, every in verdicts), verdicts
+    if mechanism == "chain":
+        assert sum(every for _, every in verdicts) >= 3
+
+
+def test_the_first_look_is_every_16th_step_farthest_from_the_poses_first() -> None:
+    """`_first_look`: the steps a sweep measures first (every 16th, and those next to the
+    end margins), each once, in order of their distance from the nearest pose step,
+    farthest first."""
+    angles = np.radians([0.0, 70.0, 100.0])
+    step = np.radians(1.0)
+    n_steps = 100 + 2  # 70 and 30 steps between the poses, one step of margin either end
+    picked = _first_look(angles, step, 1, n_steps)
+    expected = {a for a in range(n_steps) if a % 16 == 0} | {1, n_steps - 2}
+    assert sorted(picked.tolist()) == sorted(expected)
+    away = [min(abs(int(a) - p) for p in (1, 71, 101)) for a in picked]
+    assert away == sorted(away, reverse=True)
+    assert int(picked[0]) == 32 and int(picked[-1]) in (0, 1, n_steps - 2)
 
 
 def _linkage(problem: Any, family: Any, cand: Candidates, ev: Any, i: int) -> Linkage:
