@@ -22,10 +22,14 @@ $(STAMP): pyproject.toml setup.py
 # (linkwright.kernels), into the checkout (synthesis/synth/_kernels*); then numba's cache
 # (~/.cache/linkwright/), which the in-process tests run. Once per version of their
 # sources: a no-op when they are built.
+# Then the checkout's bytecode, as an install compiles it: where PYTHONDONTWRITEBYTECODE is
+# set, a command would otherwise compile linkwright's modules from source every time (0.3 s
+# of a synth). compileall skips linked folders, so each package's own folder is named.
 kernels: $(STAMP)
 	.ci/system-deps cc
 	$(BIN)/python -m linkwright.kernels
 	$(BIN)/python -m linkwright.kernels --jit-only
+	$(BIN)/python -m compileall -q linkwright synthesis sim fabrication rig
 
 demo: kernels
 	.ci/system-deps egl
