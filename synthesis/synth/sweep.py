@@ -314,6 +314,7 @@ def _body_vs_fixed(k: int, frame: FloatArray, scene: Scene, stack: np.ndarray, g
     scratch for the halving.
     """
     fixed, field, tol = scene.fixed, scene.fixed_field, scene.tol
+    box = fixed.box
     x, y, c, s = frame[k, 0], frame[k, 1], frame[k, 2], frame[k, 3]
     cx = x + c * scene.centroid[k, 0] - s * scene.centroid[k, 1]
     cy = y + s * scene.centroid[k, 0] + c * scene.centroid[k, 1]
@@ -365,7 +366,6 @@ def _body_vs_fixed(k: int, frame: FloatArray, scene: Scene, stack: np.ndarray, g
             )
             p0x, p0y, p1x, p1y = mx - ex, my - ey, mx + ex, my + ey
             best = min(best, near)
-            box = fixed.box
             for f in range(box.shape[0]):
                 if (
                     min(p0x, p1x) > box[f, 2] + near
@@ -834,14 +834,14 @@ def collision_pass(
     past either end, or `LAYERING` where its links could not be stacked between its first
     and last pose (`synthesis.synth.layers`), or `ASSEMBLY` where a loop opens in a margin.
 
-    The linkage is placed at every crank step (cheap); the clearances, which cost more, are
-    measured at every 16th step first, so that a gross collision is found at once. Then the
-    sweep advances: a subject that had clearance c at the last step measured, and has moved
-    less than c since, cannot have touched anything (conservative advancement), so most
-    steps far from everything are never measured. A step that is measured is proven free
-    back to the one before if the two clearances (plus twice the contact depth allowed)
-    cover how far the subject moves, or else if the area it sweeps meets nothing
-    (`_swept_hits`); one neither proves is bisected, up to ``checks.bisections`` times.
+    The clearances are measured at every 16th step first (`_first_look`), so that a gross
+    collision is found at once. Then the sweep advances: a subject that had clearance c at
+    the last step measured, and has moved less than c since, cannot have touched anything
+    (conservative advancement), so most steps far from everything are never measured. A
+    step that is measured is proven free back to the one before if the two clearances
+    (plus twice the contact depth allowed) cover how far the subject moves, or else if the
+    area it sweeps meets nothing (`_swept_hits`); one neither proves is bisected, up to
+    ``checks.bisections`` times.
     Between the first and the last pose the bodies must keep the printing gap
     (`Scene.layer_margin_mm`) from the fixed bodies and each other; in the end margins,
     only not touch.
@@ -876,10 +876,15 @@ def collision_pass(
     stack = np.empty((2 * checks.bisections + 4, 3), dtype=np.int64)
     halving = np.empty((64, 2), dtype=np.int64)
 
-    for a in range(n_steps):
+    # The end margins are placed first: a loop can open only there (it closed at every
+    # step between the poses, `kinematic_pass`). The steps between are placed when first
+    # needed, so that a sweep its first look ends places few of them.
+    placed = np.zeros(n_steps, dtype=np.bool_)
+    for a in (0, n_steps - 1):
         where[a] = theta[a]
-        if not _place_at(theta[a], xy, consts, fam, first, joints[a], frame[a]):
-            return ASSEMBLY  # the loop opens in an end margin (it closed between the poses)
+        placed[a] = _place_at(theta[a], xy, consts, fam, first, joints[a], frame[a])
+        if not placed[a]:
+            return ASSEMBLY
     # The printing gap holds from the first pose to the last; in the end margins (the servo's
     # error past an end pose) only a contact counts. The poses next to them are measured, so
     # that no bound of the margins' carries into the motion.
@@ -887,6 +892,11 @@ def collision_pass(
     if ends:
         gap_of[0] = gap_of[n_steps - 1] = 0.0
     for a in _first_look(angles, checks.step_rad, ends, n_steps):
+        if not placed[a]:
+            where[a] = theta[a]
+            placed[a] = _place_at(theta[a], xy, consts, fam, first, joints[a], frame[a])
+        if not placed[a]:
+            return ASSEMBLY
         measured[a] = True
         if not _clearances(joints[a], frame[a], fam, scene, clear[a], work, halving, gap_of[a]):
             return COLLISION
@@ -894,6 +904,11 @@ def collision_pass(
     bound[:] = clear[0]
     for b in range(1, n_steps):
         a = b - 1
+        if not placed[b]:
+            where[b] = theta[b]
+            placed[b] = _place_at(theta[b], xy, consts, fam, first, joints[b], frame[b])
+        if not placed[b]:
+            return ASSEMBLY
         step_gap = min(gap_of[a], gap_of[b])
         _travel(joints[a], frame[a], joints[b], frame[b], fam, scene, travel, per_body)
         if not measured[b]:

@@ -31,6 +31,10 @@ def _pool(jobs: int) -> ThreadPoolExecutor:
 
 def run_chunks(work: Callable[[int, int], object], n: int, jobs: int, chunk: int = CHUNK) -> None:
     """Call ``work(lo, hi)`` over ``[0, n)`` in chunks, on ``jobs`` threads."""
+    if jobs > 1:
+        # At least four chunks a thread: a particle filter's round of 100 in chunks of 64
+        # would leave one thread 64 and the other 36.
+        chunk = max(1, min(chunk, -(-n // (4 * jobs))))
     bounds = [(lo, min(lo + chunk, n)) for lo in range(0, n, chunk)]
     if jobs <= 1 or len(bounds) <= 1:
         for lo, hi in bounds:
