@@ -592,21 +592,32 @@ def _cross(u: FloatArray, v: FloatArray) -> FloatArray:
     return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
 
 
-def _point_segment(p: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
-    """Distance from points ``p`` to segments ``a-b``, all ``(..., 2)`` broadcast."""
-    ab = b - a
-    n2 = np.sum(ab * ab, axis=-1)
-    t = np.sum((p - a) * ab, axis=-1) / np.where(n2 > 0.0, n2, 1.0)
+def _point_segment(
+    px: FloatArray, py: FloatArray, ax: FloatArray, ay: FloatArray, bx: FloatArray, by: FloatArray
+) -> FloatArray:
+    """Distance from points p to segments a-b, their coordinates broadcast (each axis apart:
+    numpy's sums over a last axis of two cost more than the arithmetic)."""
+    abx, aby = bx - ax, by - ay
+    n2 = abx * abx + aby * aby
+    t = ((px - ax) * abx + (py - ay) * aby) / np.where(n2 > 0.0, n2, 1.0)
     t = np.clip(np.where(n2 > 0.0, t, 0.0), 0.0, 1.0)
-    d = p - (a + t[..., None] * ab)
-    return np.hypot(d[..., 0], d[..., 1])
+    return np.hypot(px - (ax + t * abx), py - (ay + t * aby))
 
 
 def _segment_segment(a1: FloatArray, b1: FloatArray, a2: FloatArray, b2: FloatArray) -> FloatArray:
     """Distance between segments a1-b1 and a2-b2, ``(..., 2)`` broadcast; 0 if they cross."""
+    (a1x, a1y), (b1x, b1y), (a2x, a2y), (b2x, b2y) = (
+        (e[..., 0], e[..., 1]) for e in (a1, b1, a2, b2)
+    )
     d = np.minimum(
-        np.minimum(_point_segment(a1, a2, b2), _point_segment(b1, a2, b2)),
-        np.minimum(_point_segment(a2, a1, b1), _point_segment(b2, a1, b1)),
+        np.minimum(
+            _point_segment(a1x, a1y, a2x, a2y, b2x, b2y),
+            _point_segment(b1x, b1y, a2x, a2y, b2x, b2y),
+        ),
+        np.minimum(
+            _point_segment(a2x, a2y, a1x, a1y, b1x, b1y),
+            _point_segment(b2x, b2y, a1x, a1y, b1x, b1y),
+        ),
     )
     s1 = _cross(b2 - a2, a1 - a2) * _cross(b2 - a2, b1 - a2)
     s2 = _cross(b1 - a1, a2 - a1) * _cross(b1 - a1, b2 - a1)
