@@ -314,6 +314,7 @@ def _body_vs_fixed(k: int, frame: FloatArray, scene: Scene, stack: np.ndarray, g
     scratch for the halving.
     """
     fixed, field, tol = scene.fixed, scene.fixed_field, scene.tol
+    box = fixed.box
     x, y, c, s = frame[k, 0], frame[k, 1], frame[k, 2], frame[k, 3]
     cx = x + c * scene.centroid[k, 0] - s * scene.centroid[k, 1]
     cy = y + s * scene.centroid[k, 0] + c * scene.centroid[k, 1]
@@ -365,13 +366,12 @@ def _body_vs_fixed(k: int, frame: FloatArray, scene: Scene, stack: np.ndarray, g
             )
             p0x, p0y, p1x, p1y = mx - ex, my - ey, mx + ex, my + ey
             best = min(best, near)
-            for f in range(fixed.box.shape[0]):
-                box = fixed.box[f]
+            for f in range(box.shape[0]):
                 if (
-                    min(p0x, p1x) > box[2] + near
-                    or max(p0x, p1x) < box[0] - near
-                    or min(p0y, p1y) > box[3] + near
-                    or max(p0y, p1y) < box[1] - near
+                    min(p0x, p1x) > box[f, 2] + near
+                    or max(p0x, p1x) < box[f, 0] - near
+                    or min(p0y, p1y) > box[f, 3] + near
+                    or max(p0y, p1y) < box[f, 1] - near
                 ):
                     continue
                 apart = segment_polygon_gap(
@@ -693,9 +693,14 @@ def _swept_subject(
     if q < n_bodies:
         fixed = scene.fixed
         n, bx0, by0, bx1, by1 = _body_chords(q, fa, fb, scene, chords)
-        for f in range(fixed.box.shape[0]):
-            box = fixed.box[f]
-            if bx0 > box[2] + gap or bx1 < box[0] - gap or by0 > box[3] + gap or by1 < box[1] - gap:
+        box = fixed.box
+        for f in range(box.shape[0]):
+            if (
+                bx0 > box[f, 2] + gap
+                or bx1 < box[f, 0] - gap
+                or by0 > box[f, 3] + gap
+                or by1 < box[f, 1] - gap
+            ):
                 continue
             if _swept_hits(
                 chords,
@@ -789,6 +794,33 @@ def _place_at(
 
 
 @jit
+def _first_look(angles: FloatArray, step: float, ends: int, n_steps: int) -> np.ndarray:
+    """The steps of the sweep whose clearances `collision_pass` measures first: every 16th
+    and the two next to the end margins, the farthest from a pose first (ties in order).
+
+    The bodies keep clear of everything at the poses (`synthesis.synth.run.check_pose_gaps`;
+    the perturbed ones are redrawn until they do), so a collision is likeliest half-way
+    between two, and any collision found ends the sweep: the order changes how soon, not
+    what it finds. ``angles (N,)`` the pose angles, ``ends`` 1 with end margins (one step
+    each, before the first pose and after the last), ``n_steps`` all the sweep's steps.
+    """
+    poses = np.empty(angles.size, dtype=np.int64)
+    poses[0] = ends
+    for i in range(angles.size - 1):
+        poses[i + 1] = poses[i] + _steps_between(angles[i], angles[i + 1], step)
+    picked = np.empty(n_steps, dtype=np.int64)
+    n = 0
+    for a in range(n_steps):
+        if a % 16 == 0 or (ends == 1 and (a == 1 or a == n_steps - 2)):
+            picked[n] = a
+            n += 1
+    away = np.empty(n)
+    for c in range(n):
+        away[c] = np.min(np.abs(poses - picked[c]))
+    return picked[:n][np.argsort(-away, kind="mergesort")]
+
+
+@jit
 def collision_pass(
     xy: FloatArray,
     phi: float,
@@ -802,14 +834,14 @@ def collision_pass(
     past either end, or `LAYERING` where its links could not be stacked between its first
     and last pose (`synthesis.synth.layers`), or `ASSEMBLY` where a loop opens in a margin.
 
-    The linkage is placed at every crank step (cheap); the clearances, which cost more, are
-    measured at every 16th step first, so that a gross collision is found at once. Then the
-    sweep advances: a subject that had clearance c at the last step measured, and has moved
-    less than c since, cannot have touched anything (conservative advancement), so most
-    steps far from everything are never measured. A step that is measured is proven free
-    back to the one before if the two clearances (plus twice the contact depth allowed)
-    cover how far the subject moves, or else if the area it sweeps meets nothing
-    (`_swept_hits`); one neither proves is bisected, up to ``checks.bisections`` times.
+    The clearances are measured at every 16th step first (`_first_look`), so that a gross
+    collision is found at once. Then the sweep advances: a subject that had clearance c at
+    the last step measured, and has moved less than c since, cannot have touched anything
+    (conservative advancement), so most steps far from everything are never measured. A
+    step that is measured is proven free back to the one before if the two clearances
+    (plus twice the contact depth allowed) cover how far the subject moves, or else if the
+    area it sweeps meets nothing (`_swept_hits`); one neither proves is bisected, up to
+    ``checks.bisections`` times.
     Between the first and the last pose the bodies must keep the printing gap
     (`Scene.layer_margin_mm`) from the fixed bodies and each other; in the end margins,
     only not touch.
@@ -844,19 +876,27 @@ def collision_pass(
     stack = np.empty((2 * checks.bisections + 4, 3), dtype=np.int64)
     halving = np.empty((64, 2), dtype=np.int64)
 
-    for a in range(n_steps):
+    # The end margins are placed first: a loop can open only there (it closed at every
+    # step between the poses, `kinematic_pass`). The steps between are placed when first
+    # needed, so that a sweep its first look ends places few of them.
+    placed = np.zeros(n_steps, dtype=np.bool_)
+    for a in (0, n_steps - 1):
         where[a] = theta[a]
-        if not _place_at(theta[a], xy, consts, fam, first, joints[a], frame[a]):
-            return ASSEMBLY  # the loop opens in an end margin (it closed between the poses)
+        placed[a] = _place_at(theta[a], xy, consts, fam, first, joints[a], frame[a])
+        if not placed[a]:
+            return ASSEMBLY
     # The printing gap holds from the first pose to the last; in the end margins (the servo's
     # error past an end pose) only a contact counts. The poses next to them are measured, so
     # that no bound of the margins' carries into the motion.
     gap_of = np.full(n_steps, scene.layer_margin_mm)
     if ends:
         gap_of[0] = gap_of[n_steps - 1] = 0.0
-    for a in range(n_steps):
-        if a % 16 != 0 and not (ends and (a == 1 or a == n_steps - 2)):
-            continue
+    for a in _first_look(angles, checks.step_rad, ends, n_steps):
+        if not placed[a]:
+            where[a] = theta[a]
+            placed[a] = _place_at(theta[a], xy, consts, fam, first, joints[a], frame[a])
+        if not placed[a]:
+            return ASSEMBLY
         measured[a] = True
         if not _clearances(joints[a], frame[a], fam, scene, clear[a], work, halving, gap_of[a]):
             return COLLISION
@@ -864,6 +904,11 @@ def collision_pass(
     bound[:] = clear[0]
     for b in range(1, n_steps):
         a = b - 1
+        if not placed[b]:
+            where[b] = theta[b]
+            placed[b] = _place_at(theta[b], xy, consts, fam, first, joints[b], frame[b])
+        if not placed[b]:
+            return ASSEMBLY
         step_gap = min(gap_of[a], gap_of[b])
         _travel(joints[a], frame[a], joints[b], frame[b], fam, scene, travel, per_body)
         if not measured[b]:
