@@ -178,6 +178,14 @@ def _handle(args: argparse.Namespace) -> int:
         sys.stderr.close()
         return 1
     except Exception as exc:
+        stop = _stop_under(exc)
+        if stop is not None:
+            # The stop landed inside a lock's or a condition's own code (a thread pool's
+            # wait), which then failed on its way out ("cannot release un-acquired lock"):
+            # it is the stop, not a bug.
+            status, words = stop_of(stop)
+            print(f"linkwright {args.command}: {words}", file=sys.stderr)
+            return status
         # A bug, not bad input nor a "no": exit 3, so that a script can tell the three apart.
         hint = "; run again with LINKWRIGHT_TRACEBACK=1 for the traceback"
         if os.environ.get("LINKWRIGHT_TRACEBACK"):
@@ -190,6 +198,18 @@ def _handle(args: argparse.Namespace) -> int:
         )
         return 3
     return status
+
+
+def _stop_under(exc: BaseException) -> KeyboardInterrupt | None:
+    """The stop (Ctrl-C, SIGTERM, SIGHUP) that ``exc`` was raised while handling, if any."""
+    seen: set[int] = set()
+    under = exc.__context__
+    while under is not None and id(under) not in seen:
+        if isinstance(under, KeyboardInterrupt):
+            return under
+        seen.add(id(under))
+        under = under.__context__
+    return None
 
 
 if __name__ == "__main__":

@@ -156,6 +156,33 @@ def test_an_internal_error_is_exit_3_in_one_line(
     assert "Traceback" in capsys.readouterr().err
 
 
+def test_a_stop_that_breaks_a_lock_on_its_way_out_is_the_stop_not_a_bug(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    """SIGTERM landing inside a thread pool's wait (a Condition's own Python code) can make
+    its way out fail ("cannot release un-acquired lock", seen once as exit 3 in the
+    threaded synth's Ctrl-C test): the RuntimeError raised while handling the stop is the
+    stop's exit status and words."""
+    import threading
+
+    from linkwright.synthesis import cli as synthesis_cli
+    from linkwright.synthesis.errors import Terminated
+
+    def stopped_in_a_wait(args: object) -> int:
+        lock = threading.Lock()
+        try:
+            raise Terminated  # the signal handler's stop, inside the wait
+        finally:
+            lock.release()  # the wait's way out: RuntimeError, the stop its context
+
+    monkeypatch.setattr(synthesis_cli, "_synth", stopped_in_a_wait)
+    argv = ["synth", str(ROOT / "examples" / "garbage-truck" / "design.json"), "-o", "o"]
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(argv) == 143
+    err = capsys.readouterr().err
+    assert err.strip() == "linkwright synth: terminated (SIGTERM)", err
+
+
 def test_import_replaces_no_device_nor_its_input_and_names_a_bad_place(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
