@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from xml.sax.saxutils import escape
+from html import escape  # quotes too (attribute values); xml.sax's imports urllib (30 ms)
 
 import numpy as np
 
