@@ -692,8 +692,6 @@ def _pivot_locks(
         else:
             where = f"{path}.segment"
             ends = read.items(lock["segment"], where, 2, "two points [[x, y], [x, y]]", 2)
-            if len(ends) != 2:
-                raise read.fail(where, f"expected two points [[x, y], [x, y]], got {len(ends)}")
             points = np.stack([read.point(end, f"{where}[{j}]") for j, end in enumerate(ends)])
             length = float(np.hypot(*(points[1] - points[0])))
             if length <= _SAME_POSE_MM:
