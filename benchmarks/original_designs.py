@@ -24,6 +24,8 @@ one of the constants'.
 
 ``--pipeline`` also takes each multi-body file's winner (seed 0) through ``linkwright verify``
 and ``linkwright fabricate``, as a user would, and says whether each passed (or why not).
+Where verify's torque failure names a stronger servo, verify runs again with it, as its
+advice says, and fabricate then leaves out the X430 horn's hub (``--no-servo-hub``).
 
 Every cell is timed two ways: `synthesize` in this process, after a warm-up run that loads
 the kernels, and ``linkwright synth`` as a user runs it, the whole command's wall time, on a
@@ -44,6 +46,7 @@ from __future__ import annotations
 import argparse
 import os
 import platform
+import re
 import statistics
 import subprocess
 import sys
@@ -306,7 +309,9 @@ def _last_line(done: subprocess.CompletedProcess[str]) -> str:
 
 
 def pipeline(paths: Sequence[Path]) -> None:
-    """Each file's seed-0 winner through verify and fabricate, as commands."""
+    """Each file's seed-0 winner through verify and fabricate, as commands. Where verify
+    fails on torque and names a servo that would carry it, it is run again with that
+    servo, as its advice says, and the parts are made without the X430 horn's hub."""
     print(
         "### The winners through verify and fabricate (seed 0)\n\n"
         "| design | synth | verify | fabricate |\n|---|---|---|---|"
@@ -325,8 +330,27 @@ def pipeline(paths: Sequence[Path]) -> None:
             ]
             for argv in steps:
                 done = subprocess.run([*lw, *argv], capture_output=True, text=True)
-                cells.append("pass" if done.returncode == 0 else f"exit {done.returncode}: "
-                             f"{_last_line(done)}")  # fmt: skip
+                cell = (
+                    "pass"
+                    if done.returncode == 0
+                    else f"exit {done.returncode}: {_last_line(done)}"
+                )
+                advised = re.search(r"try --servo (\S+)", done.stderr)
+                if argv[0] == "verify" and done.returncode == 1 and advised:
+                    servo = advised.group(1)
+                    done = subprocess.run(
+                        [*lw, *argv, "--servo", servo], capture_output=True, text=True
+                    )
+                    again = (
+                        "pass"
+                        if done.returncode == 0
+                        else f"exit {done.returncode}: {_last_line(done)}"
+                    )
+                    cell += f"; with `--servo {servo}`: {again}"
+                    steps[2].append("--no-servo-hub")
+                elif argv[0] == "fabricate" and "--no-servo-hub" in argv:
+                    cell += " (`--no-servo-hub`)"
+                cells.append(cell)
                 if done.returncode != 0:
                     break
         cells += ["-"] * (3 - len(cells))

@@ -17,6 +17,7 @@ if TYPE_CHECKING:
         MODELS_BY_NUMBER,
         XL430_W250,
         XM430_W350,
+        XM540_W270,
         ServoModel,
     )
     from linkwright.rig.driver import ServoBus, ServoReading, latency_timer_warning, scan
@@ -39,6 +40,7 @@ _HOMES = {
     "MODELS_BY_NUMBER": "control_table",
     "XL430_W250": "control_table",
     "XM430_W350": "control_table",
+    "XM540_W270": "control_table",
     "ServoModel": "control_table",
     "ServoBus": "driver",
     "ServoReading": "driver",
@@ -79,6 +81,7 @@ __all__ = [
     "MODELS_BY_NUMBER",
     "XL430_W250",
     "XM430_W350",
+    "XM540_W270",
     "CommunicationError",
     "CrankPlan",
     "DriveOptions",

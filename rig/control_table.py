@@ -330,28 +330,34 @@ def _x_series_items(
     return tuple(eeprom + ram)
 
 
-XM430_W350 = ServoModel(
-    model_number=1020,
-    items=_x_series_items(
-        model_number=1020,
-        modes=(
-            MODE_CURRENT,
-            MODE_VELOCITY,
-            MODE_POSITION,
-            MODE_EXTENDED_POSITION,
-            MODE_CURRENT_BASED_POSITION,
-            MODE_PWM,
+def _xm_series(name: str, model_number: int, velocity_limit: int, current_limit: int) -> ServoModel:
+    """An XM servo (XM430, XM540): every mode, current sensing, and the same factory gains
+    and limits but for the velocity and current limits."""
+    return ServoModel(
+        model_number=model_number,
+        items=_x_series_items(
+            model_number=model_number,
+            modes=(
+                MODE_CURRENT,
+                MODE_VELOCITY,
+                MODE_POSITION,
+                MODE_EXTENDED_POSITION,
+                MODE_CURRENT_BASED_POSITION,
+                MODE_PWM,
+            ),
+            temperature_limit_c=80,
+            voltage_range=(95, 160),
+            velocity_limit=velocity_limit,
+            velocity_i_gain=1920,
+            position_d_gain=0,
+            position_p_gain=800,
+            current_limit=current_limit,
         ),
-        temperature_limit_c=80,
-        voltage_range=(95, 160),
-        velocity_limit=200,
-        velocity_i_gain=1920,
-        position_d_gain=0,
-        position_p_gain=800,
-        current_limit=1193,
-    ),
-    rating=SERVOS["xm430-w350"],
-)
+        rating=SERVOS[name],
+    )
+
+
+XM430_W350 = _xm_series("xm430-w350", 1020, velocity_limit=200, current_limit=1193)
 
 XL430_W250 = ServoModel(
     model_number=1060,
@@ -369,5 +375,9 @@ XL430_W250 = ServoModel(
     rating=SERVOS["xl430-w250"],
 )
 
-MODELS_BY_NAME: dict[str, ServoModel] = {m.name: m for m in (XM430_W350, XL430_W250)}
-MODELS_BY_NUMBER: dict[int, ServoModel] = {m.model_number: m for m in (XM430_W350, XL430_W250)}
+# The e-manual's XM540-W270 table: the XM430's, with a current limit of 2047 x 2.69 mA = 5.5 A.
+XM540_W270 = _xm_series("xm540-w270", 1120, velocity_limit=128, current_limit=2047)
+
+_MODELS = (XM430_W350, XL430_W250, XM540_W270)
+MODELS_BY_NAME: dict[str, ServoModel] = {m.name: m for m in _MODELS}
+MODELS_BY_NUMBER: dict[int, ServoModel] = {m.model_number: m for m in _MODELS}

@@ -21,6 +21,7 @@ from linkwright.synthesis.errors import InputError
 _XM430_ARMATURE_KGM2 = 0.045
 _XM430_GEAR_RATIO = 353.5
 _XL430_GEAR_RATIO = 258.5
+_XM540_GEAR_RATIO = 272.5
 _DEFAULT_KP_NM_PER_RAD = 21.1
 
 
@@ -81,6 +82,20 @@ SERVOS: dict[str, ServoRating] = {
         61.0,
         _XL430_GEAR_RATIO,
         round(_XM430_ARMATURE_KGM2 * (_XL430_GEAR_RATIO / _XM430_GEAR_RATIO) ** 2, 4),
+    ),
+    # At 12 V: 10.6 N m, 4.4 A, 30 rpm; the X540 frame (33.5 x 58.5 x 44 mm, 165 g), for
+    # cranks an X430 cannot carry. No identified inertia exists for it either: the
+    # XM430's, scaled by the square of the gear ratios as for the XL430. Its larger motor
+    # likely has the heavier rotor, so this errs light. The position gain is the XM430's
+    # identified one (both ship with Position P Gain 800).
+    "xm540-w270": ServoRating(
+        "xm540-w270",
+        12.0,
+        10.6,
+        4.4,
+        30.0,
+        _XM540_GEAR_RATIO,
+        round(_XM430_ARMATURE_KGM2 * (_XM540_GEAR_RATIO / _XM430_GEAR_RATIO) ** 2, 4),
     ),
 }
 DEFAULT_SERVO = "xm430-w350"

@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from linkwright.sim.model import WORLD, BuiltModel, ModelOptions, build_model
-from linkwright.sim.servo import get_servo
+from linkwright.sim.servo import SERVOS, ServoRating, get_servo
 from linkwright.sim.settings import DEFAULT_SAFETY_FACTOR as DEFAULT_SAFETY_FACTOR
 from linkwright.sim.settings import DEFAULT_SPEED_RPM as DEFAULT_SPEED_RPM
 from linkwright.sim.settings import MAX_PAYLOAD_G as MAX_PAYLOAD_G
@@ -627,8 +627,8 @@ def _judge(
         failures.append(
             f"the crank needs {peak:.2f} N m at crank {crank_deg[peak_i]:.1f} deg; with safety "
             f"factor {settings.safety_factor:g} the {servo.name} ({servo.stall_torque_nm:g} N m "
-            f"stall) allows {limit:.2f} N m; try a stronger --servo, a lower --speed-rpm or "
-            "a lighter --payload"
+            f"stall) allows {limit:.2f} N m; try {_stronger(peak, servo, settings)}a lower "
+            "--speed-rpm or a lighter --payload"
         )
     if not contacts and valid.all() and agreement > TORQUE_AGREEMENT_TOL:
         failures.append(
@@ -722,6 +722,22 @@ def _judge(
         "dead_centre": dead,
     }
     return Verification(not failures, tuple(failures), record, built, trajectory, contacts)
+
+
+def _stronger(peak_nm: float, servo: ServoRating, settings: VerifySettings) -> str:
+    """The advice's first choice: the weakest known servo whose stall torque carries
+    ``peak_nm`` at the safety factor; else the strongest, if it is stronger than ``servo``.
+    (A servo's own rotor changes the torque a little: verify with it says whether it passes.)
+    """
+    allowed = {s.name: s.stall_torque_nm / settings.safety_factor for s in SERVOS.values()}
+    enough = [name for name, limit in allowed.items() if limit >= peak_nm]
+    if enough:
+        choice = min(enough, key=allowed.__getitem__)
+    else:
+        choice = max(allowed, key=allowed.__getitem__)
+        if allowed[choice] <= servo.stall_torque_nm / settings.safety_factor:
+            return ""
+    return f"--servo {choice} (allows {allowed[choice]:.2f} N m), "
 
 
 def _depth_mm(built: BuiltModel, g1: int, g2: int) -> tuple[float, float]:

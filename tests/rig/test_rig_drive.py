@@ -66,7 +66,7 @@ def read_log(out: Path) -> tuple[list[dict[str, str]], dict[str, object]]:
     return [dict(zip(header, row, strict=True)) for row in rows], summary
 
 
-@pytest.mark.parametrize("model", ["xm430-w350", "xl430-w250"])
+@pytest.mark.parametrize("model", ["xm430-w350", "xl430-w250", "xm540-w270"])
 def test_drive_tracks_the_trajectory_and_logs_every_cycle(
     linkage_dir: Path, model: str, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -74,7 +74,9 @@ def test_drive_tracks_the_trajectory_and_logs_every_cycle(
     verify = {"torque": {"crank_deg": [0.0, 360.0], "torque_Nm": [0.1, 0.1]}}
     (linkage_dir / "verify.json").write_text(json.dumps(verify))
     with VirtualServo(model, 1, FAST_BPS) as servo:
-        status = cli.run_drive(drive_args(linkage_dir, servo.port_name, "--cycles", "2"))
+        # the XM540-W270 turns at 30 rpm without load: 20 rpm is beyond it at a 50 % limit
+        slower = ("--speed-rpm", "12") if model == "xm540-w270" else ()
+        status = cli.run_drive(drive_args(linkage_dir, servo.port_name, "--cycles", "2", *slower))
         assert status == 0
         assert servo.read_item("torque_enable") == 0
         assert abs(servo.crank_angle_deg) < 1.5  # back at the first pose
@@ -94,8 +96,9 @@ def test_drive_tracks_the_trajectory_and_logs_every_cycle(
     assert {r["cycle"] for r in rows} == {"1", "2"}
     times = [float(r["time_s"]) for r in rows]
     assert times == sorted(times)
-    measured = "current_a" if model == "xm430-w350" else "load_pct"
-    other = "load_pct" if model == "xm430-w350" else "current_a"
+    # the XM430 and XM540 sense their current; the XL430 reports a computed load
+    measured = "load_pct" if model == "xl430-w250" else "current_a"
+    other = "current_a" if model == "xl430-w250" else "load_pct"
     assert all(r[measured] != "" and r[other] == "" for r in rows)
     assert all(float(r["voltage_v"]) == 12.0 for r in rows)
 

@@ -14,6 +14,7 @@ import simcases
 from shapely.geometry import LineString, Polygon
 
 from linkwright.cli import main
+from linkwright.sim.servo import SERVOS
 from linkwright.sim.verify import VerificationError, VerifySettings, _tree_qpos, verify
 from linkwright.synthesis.design import Design, save_design
 from linkwright.synthesis.geometry import transform_points
@@ -337,7 +338,32 @@ def test_a_payload_beyond_the_servo_rating_fails_with_that_reason() -> None:
     )
     assert not heavy.passed
     assert any("safety factor 2 the xl430-w250" in f for f in heavy.failures), heavy.failures
-    assert heavy.record["torque"]["peak_Nm"] > 0.75
+    peak = heavy.record["torque"]["peak_Nm"]
+    assert peak > 0.75
+    # The advice names the weakest known servo that carries the peak at the safety factor.
+    carries = [s for s in SERVOS.values() if s.stall_torque_nm / 2 >= peak]
+    weakest = min(carries, key=lambda s: s.stall_torque_nm)
+    advice = f"try --servo {weakest.name} (allows {weakest.stall_torque_nm / 2:.2f} N m)"
+    assert any(advice in f for f in heavy.failures), heavy.failures
+    stronger = verify(
+        design,
+        linkage,
+        VerifySettings(servo=weakest.name, speed_rpm=30.0, payloads_g={"bed": 4000.0}),
+    )
+    assert not any("N m stall) allows" in f for f in stronger.failures), stronger.failures
+
+
+def test_the_advice_names_no_servo_when_none_is_stronger() -> None:
+    linkage = simcases.fourbar()
+    design = simcases.fourbar_design(linkage)
+    strongest = max(SERVOS.values(), key=lambda s: s.stall_torque_nm)
+    # a safety factor that no servo's stall torque can meet for this payload
+    settings = VerifySettings(
+        servo=strongest.name, speed_rpm=30.0, payloads_g={"bed": 4000.0}, safety_factor=100.0
+    )
+    result = verify(design, linkage, settings)
+    torque = [f for f in result.failures if "N m stall) allows" in f]
+    assert torque and "--servo" not in torque[0], result.failures
 
 
 def test_cli_writes_the_record_and_rereads_the_design(
