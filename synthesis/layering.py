@@ -206,6 +206,9 @@ class LayeringProblem:
     crank_deg: FloatArray = field(default_factory=lambda: np.zeros(0))
     sweep_time_s: float = 0.0
     settings: LayeringSettings | None = None  # the footprints it was swept with
+    # What the sweep measured, for a sweep of the same linkage with other settings
+    # (`layering_problem`'s ``like``); None for a problem not swept here.
+    sweep: _Sweep | None = field(default=None, compare=False, repr=False)
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -287,7 +290,10 @@ def _distance_to_polygon(polygon: FloatArray, xy: FloatArray) -> float:
 
 
 def layering_problem(
-    design: Design, linkage: Linkage, settings: LayeringSettings | None = None
+    design: Design,
+    linkage: Linkage,
+    settings: LayeringSettings | None = None,
+    like: LayeringProblem | None = None,
 ) -> LayeringProblem:
     """Components, pins and the Eq. 16-19 constraints of ``linkage``, from a 2D sweep.
 
@@ -297,15 +303,30 @@ def layering_problem(
     sampled angle (the paper's "links that cross at the first pose", at every pose: two
     plates on one layer that overlap collide), and the design rule of our pins: a pin
     rises from its connector, so the connector is the lowest plate on it.
+
+    like: a problem of this linkage swept with other settings (the servo hub's, say): its
+    sampled motion is taken when it is this very linkage with the same `max_step_mm`, and
+    so is every test whose two footprints are the same bit for bit (what the hub leaves
+    alone), instead of being measured again: the same problem as without it.
     """
     settings = settings or LayeringSettings()
     start = time.perf_counter()
-    crank_deg, joints = _sample(linkage, settings)
+    before = like.sweep if like is not None else None
+    if (
+        before is not None
+        and before.linkage is linkage
+        and before.max_step_mm == settings.max_step_mm
+    ):
+        crank_deg, joints = before.crank_deg, before.joints
+    else:
+        crank_deg, joints = _sample(linkage, settings)
     components, pins = _components(design, linkage, joints, settings)
     world = _world(linkage, components, pins, joints)
-    constraints = _constraints(linkage, components, pins, crank_deg, world, settings)
+    sweep = _Sweep(linkage, settings.max_step_mm, crank_deg, joints, settings.margin_mm, before)
+    constraints = _constraints(linkage, components, pins, crank_deg, world, settings, sweep)
+    sweep.done()
     return LayeringProblem(
-        components, pins, constraints, crank_deg, time.perf_counter() - start, settings
+        components, pins, constraints, crank_deg, time.perf_counter() - start, settings, sweep
     )
 
 
@@ -637,7 +658,10 @@ def _clearance(
 
 
 def _near(
-    seg_a: tuple[FloatArray, FloatArray], seg_b: tuple[FloatArray, FloatArray], margin: float
+    seg_a: tuple[FloatArray, FloatArray],
+    seg_b: tuple[FloatArray, FloatArray],
+    margin: float,
+    travel: FloatArray | None = None,
 ) -> NDArray[np.bool_]:
     """``(A,)``: at which samples two footprints come nearer than ``margin``, there or
     before the next sample.
@@ -648,13 +672,15 @@ def _near(
     gaps less half their relative travel is below it; there, the gap is measured again at
     a quarter, half and three quarters of the way, the footprints' ends interpolated (a
     joint moves at most `LayeringSettings.max_step_mm` between samples, so the arc and the
-    chord differ by micrometres)."""
+    chord differ by micrometres). travel: ``(A - 1,)`` the two footprints' `_travel`
+    summed, if the caller has it."""
     gap = _clearance(seg_a, seg_b)
     hits = gap < margin
     if gap.shape[0] < 2:
         return hits
     (ends_a, r_a), (ends_b, r_b) = seg_a, seg_b
-    travel = _travel(ends_a) + _travel(ends_b)
+    if travel is None:
+        travel = _travel(ends_a) + _travel(ends_b)
     maybe = np.flatnonzero(~hits[:-1] & ~hits[1:] & (0.5 * (gap[:-1] + gap[1:] - travel) < margin))
     for t in (0.25, 0.5, 0.75):
         if maybe.size == 0:
@@ -681,6 +707,78 @@ def _disc(centres: FloatArray, radius: float) -> tuple[FloatArray, FloatArray]:
     return ends, np.array([radius])
 
 
+class _Sweep:
+    """What one sweep measured: its sampled motion, and the verdict of each test of two
+    footprints (`_near`), by the footprints' names (a component's, ``column:`` and ``pin:``
+    discs, the ``carriage``, the ``hub`` and its ``cap:`` discs), with the footprints.
+
+    Each footprint's travel between samples is reckoned once, not once per test. With
+    ``before``, another sweep at the same margin, a test whose two footprints are there too,
+    the same bit for bit, takes its verdict from it: `_near` is a function of the
+    footprints and the margin alone, so the verdict is the one it would measure.
+    """
+
+    def __init__(
+        self,
+        linkage: Linkage,
+        max_step_mm: float,
+        crank_deg: FloatArray,
+        joints: FloatArray,
+        margin_mm: float,
+        before: _Sweep | None,
+    ) -> None:
+        self.linkage = linkage
+        self.max_step_mm = max_step_mm
+        self.crank_deg = crank_deg
+        self.joints = joints  # (A, J, 2)
+        self.margin_mm = margin_mm
+        self.footprints: dict[str, tuple[FloatArray, FloatArray]] = {}
+        self.hits: dict[tuple[str, str], NDArray[np.bool_]] = {}
+        self._travel: dict[str, FloatArray] = {}
+        self._before = before if before is not None and before.margin_mm == margin_mm else None
+        self._same: dict[str, bool] = {}
+
+    def near(
+        self,
+        key_a: str,
+        seg_a: tuple[FloatArray, FloatArray],
+        key_b: str,
+        seg_b: tuple[FloatArray, FloatArray],
+    ) -> NDArray[np.bool_]:
+        """`_near` of footprints ``key_a`` and ``key_b`` at the sweep's margin; a name
+        stands for one footprint throughout a sweep."""
+        for key, seg in ((key_a, seg_a), (key_b, seg_b)):
+            if key not in self.footprints:
+                self.footprints[key] = seg
+                self._travel[key] = _travel(seg[0]) if seg[0].shape[0] >= 2 else np.zeros(0)
+        before = self._before
+        if before is not None and self._unchanged(key_a) and self._unchanged(key_b):
+            known = before.hits.get((key_a, key_b))
+            if known is not None:
+                self.hits[key_a, key_b] = known
+                return known
+        travel = self._travel[key_a] + self._travel[key_b]
+        hits = _near(seg_a, seg_b, self.margin_mm, travel)
+        self.hits[key_a, key_b] = hits
+        return hits
+
+    def _unchanged(self, key: str) -> bool:
+        """Whether footprint ``key`` is the earlier sweep's, bit for bit."""
+        if key not in self._same:
+            assert self._before is not None
+            old = self._before.footprints.get(key)
+            ends, radii = self.footprints[key]
+            self._same[key] = (
+                old is not None and np.array_equal(old[0], ends) and np.array_equal(old[1], radii)
+            )
+        return self._same[key]
+
+    def done(self) -> None:
+        """The constraints are made: let go of the earlier sweep."""
+        self._before = None
+        self._same = {}
+
+
 # Constraints -----------------------------------------------------------------------------
 
 
@@ -691,11 +789,11 @@ def _constraints(
     crank_deg: FloatArray,
     world: _World,
     settings: LayeringSettings,
+    sweep: _Sweep,
 ) -> tuple[Constraint, ...]:
     below: dict[tuple[str, str], Below] = {}
     differ: dict[frozenset[str], Differ] = {}
     outside: list[Outside] = []
-    margin = settings.margin_mm
     column = 0.5 * settings.link_width_mm
 
     def when(hits: NDArray[np.bool_]) -> str:
@@ -717,7 +815,7 @@ def _constraints(
     for ca, cb in itertools.combinations(components, 2):
         if ca.fused_with(cb):
             continue
-        hits = _near(world.segments[ca.name], world.segments[cb.name], margin)
+        hits = sweep.near(ca.name, world.segments[ca.name], cb.name, world.segments[cb.name])
         if np.any(hits):
             differ.setdefault(frozenset((ca.name, cb.name)), Differ(ca.name, cb.name, when(hits)))
 
@@ -729,7 +827,7 @@ def _constraints(
         for other in components:
             if other.name == c.name or other.fused_with(c):
                 continue
-            hits = _near(world.segments[other.name], column_fp, margin)
+            hits = sweep.near(other.name, world.segments[other.name], f"column:{c.name}", column_fp)
             if np.any(hits):
                 below.setdefault(
                     (c.name, other.name),
@@ -744,7 +842,8 @@ def _constraints(
         for c in components:
             if c.attachment is None or c.name == "guide" or not c.fused_with(guide):
                 continue
-            hits = _near(carriage, _disc(world.attachments[c.name], column), margin)
+            column_fp = _disc(world.attachments[c.name], column)
+            hits = sweep.near("carriage", carriage, f"column:{c.name}", column_fp)
             if np.any(hits):
                 below.setdefault(
                     (c.name, "guide"),
@@ -757,7 +856,7 @@ def _constraints(
         for other in components:
             if other.name in pin.components:
                 continue
-            hits = _near(world.segments[other.name], pin_fp, margin)
+            hits = sweep.near(other.name, world.segments[other.name], f"pin:{pin.name}", pin_fp)
             if np.any(hits):
                 sibling = next((g for g in pin.components if by_name[g].fused_with(other)), None)
                 outside.append(
@@ -771,7 +870,7 @@ def _constraints(
                 )
 
     if settings.hub_radius_mm > 0:
-        for con in _hub_constraints(linkage, components, pins, crank_deg, world, settings):
+        for con in _hub_constraints(linkage, components, pins, crank_deg, world, settings, sweep):
             below.setdefault((con.lower, con.upper), con)
 
     ordered = {frozenset(k) for k in below}
@@ -786,6 +885,7 @@ def _hub_constraints(
     crank_deg: FloatArray,
     world: _World,
     settings: LayeringSettings,
+    sweep: _Sweep,
 ) -> list[Below]:
     """The servo hub stands on the crank over its ground pin: whatever passes under it lies
     below the crank. So the crank tops its other pins, whose snap caps stand on its top
@@ -800,7 +900,7 @@ def _hub_constraints(
     for other in components:
         if other.name == crank:
             continue
-        hits = _near(world.segments[other.name], hub_fp, margin)
+        hits = sweep.near(other.name, world.segments[other.name], "hub", hub_fp)
         if np.any(hits):
             out.append(
                 Below(other.name, crank, f"passes under the servo hub, {_when(hits, crank_deg)}")
@@ -809,7 +909,9 @@ def _hub_constraints(
         if crank not in pin.components or linkage.crank.ground in pin.joints:
             continue
         at = world.pins[pin.name]
-        if not np.any(_near(_disc(at, settings.cap_radius_mm), hub_fp, margin)):
+        if not np.any(
+            sweep.near(f"cap:{pin.name}", _disc(at, settings.cap_radius_mm), "hub", hub_fp)
+        ):
             continue
         from_hub = float(np.hypot(*(at[0] - hub[0])))
         clear = settings.hub_radius_mm + settings.cap_radius_mm + margin

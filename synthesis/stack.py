@@ -264,7 +264,8 @@ def plan_stack(
     they leave no ordering, the stack is planned without the hub and says so in warnings,
     naming the hub's constraints that cannot all hold. Raises `NoLayeringError` when no
     ordering exists even then. ``hubless``: this linkage's sweep with `hubless_settings`,
-    if the caller has it (synthesis does), so that it is not swept again.
+    if the caller has it (synthesis does), so that it is not swept again, and the hub's
+    sweep measures only what the hub changes.
     """
     params = (params or FabParams()).snapped()
     settings = params.layering_settings()
@@ -272,9 +273,12 @@ def plan_stack(
     hub = params.servo_hub
     if hubless is not None and hubless.settings != replace(settings, hub_radius_mm=0.0):
         hubless = None  # swept for other print settings
-    problem = (
-        hubless if not hub and hubless is not None else layering_problem(design, linkage, settings)
-    )
+    if not hub and hubless is not None:
+        problem = hubless
+    else:
+        # The hub changes the crank's footprint alone: every other test is the hub-less
+        # sweep's own, taken from it rather than measured again.
+        problem = layering_problem(design, linkage, settings, like=hubless)
     sweep_s = problem.sweep_time_s
     try:
         layering = solve_layering(problem, explain=not hub)

@@ -184,6 +184,38 @@ def test_a_crank_with_no_room_for_the_hub_is_stacked_without_it_naming_why() -> 
     assert radii(stack) != [r for c in other.components for r in (s.radius_mm for s in c.segments)]
 
 
+@pytest.mark.parametrize("example", ["hub-blocked", "wall-bed", "sofa-bed", "power-shovel"])
+def test_the_hub_sweep_takes_from_the_hubless_one_only_what_the_hub_leaves_alone(
+    example: str,
+) -> None:
+    """The servo hub's sweep, handed the hub-less one (as `plan_stack` is by synthesis),
+    makes the very problem it makes alone: the same constraints, their reasons' crank
+    angles too. It takes the verdict of every test whose two footprints are the hub-less
+    sweep's bit for bit, and measures again those of the crank, which the hub widens (and
+    the hub's own): the cases are a crank-rocker the hub blocks, a K = 2 chain, a
+    slider-crank (the carriage's tests) and a K = 3 chain."""
+    if example == "hub-blocked":
+        design, linkage = _hub_blocked()
+    else:
+        folder = EXAMPLES / example
+        design, linkage = load_design(folder / "design.json"), load_linkage(folder / "linkage.json")
+    settings = FabParams().snapped().layering_settings()
+    assert settings.hub_radius_mm > 0.0
+    bare = layering_problem(design, linkage, hubless_settings())
+    alone = layering_problem(design, linkage, settings)
+    reusing = layering_problem(design, linkage, settings, like=bare)
+    assert reusing.constraints == alone.constraints
+    assert [c.name for c in reusing.components] == [c.name for c in alone.components]
+    assert np.array_equal(reusing.crank_deg, alone.crank_deg)
+    assert bare.sweep is not None and reusing.sweep is not None
+    crank = f"link:{linkage.crank_link.name}"
+    taken = {key for key, hits in reusing.sweep.hits.items() if bare.sweep.hits.get(key) is hits}
+    measured = set(reusing.sweep.hits) - taken
+    assert taken and measured
+    assert all(crank in key or "hub" in key for key in measured), measured
+    assert not any(crank in key or "hub" in key for key in taken), taken
+
+
 @pytest.mark.parametrize("crank_mm", [12.0, 15.0])
 def test_the_crank_tips_cap_never_stands_in_the_servo_hub(crank_mm: float) -> None:
     """The crank tops its tip pin, so that pin's snap cap stands on the crank's top face:
