@@ -33,7 +33,7 @@ import numpy as np
 
 from linkwright.synthesis.geometry import FloatArray
 from linkwright.synthesis.synth.defects import NONE, carry, loop_defect, order_ok, pose_angles
-from linkwright.synthesis.synth.geom import Polygons
+from linkwright.synthesis.synth.geom import CLEAR, Polygons
 from linkwright.synthesis.synth.jit import jit, leaf
 from linkwright.synthesis.synth.mechanisms.base import LOCK_POINT, LOCK_SEGMENT, FamilyArrays
 from linkwright.synthesis.synth.stepper import N_CONSTS, place, prepare_into
@@ -226,6 +226,7 @@ def _residuals(
             jac[row, 2 * line + 1] = (-s * uy - (c - 1.0) * ux) / d
             jac[row, phi_var] = (ax * ux + ay * uy) / d
             row += 1
+    clear2 = (CLEAR * spacing) ** 2
     for lj in range(n_vars):
         jx, jy = x[2 * lj], x[2 * lj + 1]
         for o in range(n_keep + n_vars):
@@ -235,6 +236,10 @@ def _residuals(
                 ox, oy = keep[o, 0], keep[o, 1]
             else:
                 ox, oy = x[2 * (o - n_keep)], x[2 * (o - n_keep) + 1]
+            if (jx - ox) ** 2 + (jy - oy) ** 2 > clear2:
+                res[row] = 0.0  # farther than the spacing: the row is zero, as below
+                row += 1
+                continue
             gap = max(math.hypot(jx - ox, jy - oy), _TINY)
             r = max(0.0, spacing - gap) / d
             res[row] = r
@@ -679,13 +684,16 @@ def _unit_passes(
     joint spacing, reach); carried ``(N, J, 2)``, angles ``(N,)``, joints ``(J, 2)``,
     consts ``(S, N_CONSTS)`` for the plan's S steps: scratch.
     """
+    apart2 = (CLEAR * tests[3]) ** 2
     for j in range(xy.shape[0]):
         if arrays.comp_of[j] < first or arrays.comp_of[j] > last_piece:
             continue  # not fitted in this unit
         for other in range(xy.shape[0]):
             if other != j and arrays.comp_of[other] <= last_piece:  # placed already, or now
-                gap = math.hypot(xy[j, 0] - xy[other, 0], xy[j, 1] - xy[other, 1])
-                if not gap >= tests[3]:
+                dx, dy = xy[j, 0] - xy[other, 0], xy[j, 1] - xy[other, 1]
+                if dx * dx + dy * dy > apart2:
+                    continue
+                if not math.hypot(dx, dy) >= tests[3]:
                     return False
     carry(xy, targets, arrays.joint_body, carried)
     pose_angles(carried, arrays.crank, angles)
@@ -717,7 +725,10 @@ def _unit_passes(
             if b >= 0:
                 ex = joints[j, 0] - carried[i + 1, j, 0]
                 ey = joints[j, 1] - carried[i + 1, j, 1]
-                if not math.hypot(ex, ey) <= tests[4] * d_body[b]:
+                reach = tests[4] * d_body[b]
+                if ex * ex + ey * ey < (reach / CLEAR) ** 2:
+                    continue
+                if not math.hypot(ex, ey) <= reach:
                     return False
     return True
 

@@ -21,6 +21,11 @@ from linkwright.synthesis.synth.jit import jit, leaf
 # (or plus) that distance, bounds the point's distance (`field_lower_bound`).
 _FIELD_NODES = 320  # nodes along the longer side of the scene
 _NO_OBSTACLE = 1e300  # the lower bound of the distance to an empty set
+# A squared distance beyond (CLEAR * bound)^2, or within (bound / CLEAR)^2, puts the
+# distance itself beyond (within) the bound whatever the rounding of either, so a test that
+# only compares it needs no hypot (libm's, a tenth of a multi-body synthesis) there: the
+# verdict is the distance's own.
+CLEAR = 1.0 + 1e-9
 
 
 class Polygons(NamedTuple):

@@ -279,27 +279,14 @@ def layering_conflict(
     frames: FloatArray,
     fam: FamilyArrays,
     scene: Scene,
+    every_step: bool = False,
 ) -> bool:
     """Whether the stacking the sweep ``joints (A, J, 2)``, ``frames (A, K, 4)`` forces has
     a cycle, so that no depth ordering exists; xy: ``(J, 2)`` the joints at the first pose,
-    (ux, uy) the slider guide's direction.
+    (ux, uy) the slider guide's direction. With ``every_step``, every test at every step of
+    the sweep, none skipped by the slack it had at an earlier one (what the tests hold the
+    skipping to).
     """
-    return stacking_conflict(xy, ux, uy, joints, frames, fam, scene, False)
-
-
-@jit
-def stacking_conflict(
-    xy: FloatArray,
-    ux: float,
-    uy: float,
-    joints: FloatArray,
-    frames: FloatArray,
-    fam: FamilyArrays,
-    scene: Scene,
-    every_step: bool,
-) -> bool:
-    """`layering_conflict`; with ``every_step``, every test at every step of the sweep, none
-    skipped by the slack it had at an earlier one (what the tests hold the skipping to)."""
     n_joints, n_steps = xy.shape[0], joints.shape[0]
     n_links = fam.plate_joints.shape[0]
     attach, has, on_fixed = _attachments(xy, fam, scene)
@@ -391,10 +378,12 @@ def stacking_conflict(
                         seg[p, k, 2], seg[p, k, 3] = joints[a, j, 0], joints[a, j, 1]
                         n_seg[p] += 1
         if a > 0:
+            # How far each joint moved: a bound the slacks' rounding allowance covers, so
+            # the square root of the sum (not libm's slower, exactly rounded hypot).
             for j in range(n_joints):
-                moved[j] = math.hypot(
-                    joints[a, j, 0] - joints[a - 1, j, 0], joints[a, j, 1] - joints[a - 1, j, 1]
-                )
+                dx = joints[a, j, 0] - joints[a - 1, j, 0]
+                dy = joints[a, j, 1] - joints[a - 1, j, 1]
+                moved[j] = math.sqrt(dx * dx + dy * dy)
         for j in range(n_joints):
             if conn[j] < 0:
                 continue
@@ -405,7 +394,8 @@ def stacking_conflict(
                 cx = x + c * attach[j, 0] - s * attach[j, 1]
                 cy = y + s * attach[j, 0] + c * attach[j, 1]
             if a > 0:
-                column_moved[j] = math.hypot(cx - column[j, 0], cy - column[j, 1])
+                dx, dy = cx - column[j, 0], cy - column[j, 1]
+                column_moved[j] = math.sqrt(dx * dx + dy * dy)
             column[j, 0], column[j, 1] = cx, cy
             p = conn[j]
             seg[p, 0, 0], seg[p, 0, 1] = cx, cy

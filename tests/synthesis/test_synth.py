@@ -18,6 +18,7 @@ from benchmarks.many_poses import known_problem
 from linkwright.cli import main
 from linkwright.synthesis.design import Design, Weights, load_design, parse_design
 from linkwright.synthesis.errors import NoSolutionError
+from linkwright.synthesis.geometry import FloatArray
 from linkwright.synthesis.kinematics import body_poses, compile_plan, slider_direction, solve
 from linkwright.synthesis.layering import layering_problem, violations
 from linkwright.synthesis.linkage import Linkage, chain_linkage, load_linkage, series_linkage
@@ -25,7 +26,9 @@ from linkwright.synthesis.stack import load_stack
 from linkwright.synthesis.synth.defects import carry
 from linkwright.synthesis.synth.evaluate import evaluate
 from linkwright.synthesis.synth.fit import piece_residuals, rigidity_residuals
+from linkwright.synthesis.synth.geom import CLEAR
 from linkwright.synthesis.synth.mechanisms import MECHANISMS
+from linkwright.synthesis.synth.mechanisms.base import FamilyArrays
 from linkwright.synthesis.synth.pfo import ELITE, Scored
 from linkwright.synthesis.synth.problem import make_problem
 from linkwright.synthesis.synth.run import (
@@ -217,19 +220,27 @@ def _random_chain(
 # E_rigid's Jacobian ---------------------------------------------------------
 
 
+def _random_pieces(
+    mechanism: str, k_bodies: int
+) -> tuple[np.random.Generator, FamilyArrays, FloatArray, FloatArray]:
+    """A family's arrays with random poses ``(K, 4, 3)`` and joints ``(J, 2)`` [mm], and the
+    generator that drew them (seeded by ``k_bodies``)."""
+    rng = np.random.default_rng(k_bodies)
+    family = MECHANISMS[mechanism].family([f"body{k}" for k in range(k_bodies)])
+    targets = np.zeros((k_bodies, 4, 3))
+    targets[..., :2] = rng.uniform(0.0, 100.0, (k_bodies, 4, 2))
+    targets[..., 2] = rng.uniform(-1.0, 1.0, (k_bodies, 4))
+    xy = rng.uniform(0.0, 100.0, (family.n_joints, 2))
+    return rng, family.arrays, targets, xy
+
+
 @pytest.mark.parametrize(
     ("mechanism", "k_bodies"),
     [("chain", 1), ("chain", 2), ("chain", 3), ("series", 2), ("series", 3), ("slider-crank", 1)],
 )
 def test_rigidity_jacobian_matches_finite_differences(mechanism: str, k_bodies: int) -> None:
     """Every piece of E_rigid the Levenberg-Marquardt fits, its keep-out rows included."""
-    rng = np.random.default_rng(k_bodies)
-    family = MECHANISMS[mechanism].family([f"body{k}" for k in range(k_bodies)])
-    arrays = family.arrays
-    targets = np.zeros((k_bodies, 4, 3))
-    targets[..., :2] = rng.uniform(0.0, 100.0, (k_bodies, 4, 2))
-    targets[..., 2] = rng.uniform(-1.0, 1.0, (k_bodies, 4))
-    xy = rng.uniform(0.0, 100.0, (family.n_joints, 2))
+    rng, arrays, targets, xy = _random_pieces(mechanism, k_bodies)
     # Keep-out points near enough (and a spacing wide enough) that their rows are active.
     keep = xy[:3] + rng.uniform(-20.0, 20.0, (3, 2))
     spacing = 80.0
@@ -250,6 +261,71 @@ def test_rigidity_jacobian_matches_finite_differences(mechanism: str, k_bodies: 
             ) / (2 * h)
         assert np.abs(jac).max() > 1e-3
         np.testing.assert_allclose(jac, numeric, atol=1e-6 * np.abs(jac).max())
+
+
+def test_a_squared_distance_past_the_clear_ratio_settles_the_distance_test() -> None:
+    """`geom.CLEAR`: where the kernels compare a squared distance with a bound grown (or
+    shrunk) by it instead of taking the distance, the distance, however rounded, is on the
+    same side of the bound. Distances within a few units in the last place of the bound,
+    and far from it, at the scales of a scene (micrometres to metres)."""
+    rng = np.random.default_rng(0)
+    n = 20_000
+    bound = 10.0 ** rng.uniform(-3.0, 3.0, n)
+    relative = np.concatenate(
+        [
+            rng.uniform(-1e-15, 1e-15, n // 2),
+            rng.choice([-1.0, 1.0], n // 2) * 10.0 ** rng.uniform(-12, 0, n // 2),
+        ]
+    )
+    angle = rng.uniform(0.0, 2.0 * np.pi, n)
+    dx, dy = bound * (1.0 + relative) * np.cos(angle), bound * (1.0 + relative) * np.sin(angle)
+    squared = dx * dx + dy * dy
+    beyond = squared > (CLEAR * bound) ** 2
+    within = squared < (bound / CLEAR) ** 2
+    assert np.all(np.hypot(dx, dy)[beyond] >= bound[beyond])
+    assert np.all(np.hypot(dx, dy)[within] <= bound[within])
+    assert beyond.sum() > n // 8 and within.sum() > n // 8  # both sides are exercised
+
+
+@pytest.mark.parametrize(("mechanism", "k_bodies"), [("chain", 2), ("slider-crank", 1)])
+def test_keep_out_rows_skip_only_the_joints_clear_of_the_spacing(
+    mechanism: str, k_bodies: int
+) -> None:
+    """The keep-out rows of E_rigid, whose distance is taken only where a joint may lie
+    within the spacing (`geom.CLEAR`), are max(0, spacing - distance) / d, bit for bit as
+    numpy reckons them from the distances: keep-out points at the spacing from a fitted
+    joint to within a few units in the last place, either side, and well clear of it."""
+    rng, arrays, targets, xy = _random_pieces(mechanism, k_bodies)
+    spacing, d = 12.5, 50.0
+    fitted = [c for c in range(len(arrays.comp_free)) if arrays.comp_free[c] < 0]
+    near = 0
+    for c in fitted:
+        x = np.empty(2 * int(arrays.comp_vars[c]) + (1 if arrays.comp_line[c] >= 0 else 0))
+        x[: 2 * int(arrays.comp_vars[c])] = xy[arrays.comp_joints[c, : arrays.comp_vars[c]]].ravel()
+        x[2 * int(arrays.comp_vars[c]) :] = 0.3
+        joint = x[:2]
+        turn = rng.uniform(0.0, 2.0 * np.pi, 8)
+        reach = spacing * (1.0 + np.array([-1e-15, -4e-16, 0.0, 4e-16, 1e-15, 2e-9, -0.3, 0.7]))
+        keep = joint + reach[:, None] * np.stack([np.cos(turn), np.sin(turn)], axis=1)
+        res, _ = piece_residuals(c, x, xy, targets, arrays, d, keep, spacing)
+        n_vars = int(arrays.comp_vars[c])
+        rows = res[res.size - n_vars * len(keep) - n_vars * (n_vars - 1) // 2 :]
+        fitted_xy = x[: 2 * n_vars].reshape(n_vars, 2)
+        others = [
+            [*keep, *fitted_xy[lj + 1 :]] for lj in range(n_vars)
+        ]  # each fitted joint against the keep-out points, then the later fitted joints
+        expected = np.concatenate(
+            [
+                np.maximum(
+                    0.0, spacing - np.maximum(np.hypot(*(np.array(o) - fitted_xy[lj]).T), 1e-12)
+                )
+                / d
+                for lj, o in enumerate(others)
+            ]
+        )
+        np.testing.assert_array_equal(rows, expected)
+        near += int(np.count_nonzero(rows[: len(keep)]))
+    assert near > 0  # rows within the spacing are active, the rest zero
 
 
 @pytest.mark.parametrize("n_poses", [3, 5])

@@ -26,7 +26,7 @@ from linkwright.synthesis.synth.geom import (
     pack_polygons,
 )
 from linkwright.synthesis.synth.jit import STALE_CACHE_S, prune_stale_caches
-from linkwright.synthesis.synth.layers import stacking_conflict
+from linkwright.synthesis.synth.layers import layering_conflict
 from linkwright.synthesis.synth.mechanisms import MECHANISMS
 from linkwright.synthesis.synth.polygons import inner_point
 from linkwright.synthesis.synth.problem import END_MARGIN_DEG, make_problem
@@ -300,7 +300,7 @@ def test_the_layering_condition_skips_only_tests_that_cannot_pass(
         for a in range(theta.size):
             assert _place_at(theta[a], xy, consts, family.arrays, first, joints[a], frames[a])
         skipping, every = (
-            stacking_conflict(xy, ux, uy, joints, frames, family.arrays, problem.scene, full)
+            layering_conflict(xy, ux, uy, joints, frames, family.arrays, problem.scene, full)
             for full in (False, True)
         )
         verdicts.append((skipping, every))

@@ -12,6 +12,7 @@ from dataclasses import dataclass, replace
 from typing import Any, NamedTuple
 
 import numpy as np
+from numpy.typing import NDArray
 
 from linkwright.synthesis.design import PivotLock
 from linkwright.synthesis.geometry import FloatArray, Pose
@@ -149,7 +150,7 @@ class Family:
         return self.mechanism.build(self, xy, phi_rad, stroke_mm, pose_angles_deg, achieved)
 
     @property
-    def locked(self) -> FloatArray:
+    def locked(self) -> NDArray[np.bool_]:
         """``(J,) bool``: the joints a pivot lock holds."""
         return np.asarray(self.arrays.lock_kind != LOCK_FREE)
 
