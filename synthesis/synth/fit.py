@@ -757,7 +757,12 @@ def fit_candidate(
     attachment that rides on it, whose place that piece decides): a unit that fails its
     checks (`_unit_passes`, with ``tests``) starts again, every piece of it from the next
     of those starts (and its free poses from where they were), up to ``comp_tries`` of its
-    pieces times in all; the last try stays, for the checks to reject.
+    pieces times in all; the last try stays, for the checks to reject. Once a unit has
+    failed every try, the units after it are fitted from their first start alone: the
+    sweep's checks make the same tests of the failed unit (on the motion between the crank
+    angles where the poses are met best, not where the crank tip is carried, so nearly
+    always with the same verdict), and those units' retries were most of a multi-body
+    sampling's fit.
 
     work: scratch of at least `candidate_work_size` floats.
     """
@@ -782,15 +787,17 @@ def fit_candidate(
     piece_work = work[o:]
     first = 0
     checked = False
+    failed = False  # some unit failed its checks at every try
     for c in range(n_pieces):
         checked = checked or _checks_at(c, arrays)
         attached_next = c + 1 < n_pieces and arrays.comp_free[c + 1] >= 0
         if c < n_pieces - 1 and (not checked or attached_next):
             continue  # the unit goes on to the next piece
         tries = 1
-        if checked:
+        if checked and not failed:
             for u in range(first, c + 1):
                 tries = max(tries, min(arrays.comp_tries[u], redraw_xy.shape[0] + 1))
+        passed = True
         for attempt in range(tries):
             for u in range(first, c + 1):
                 if attempt > 0:
@@ -805,10 +812,12 @@ def fit_candidate(
                 phi, costs[u] = _fit_piece(
                     u, xy, phi, targets, arrays, outline, d, iterations, spacing, piece_work
                 )
-            if tries == 1 or _unit_passes(
+            passed = tries == 1 or _unit_passes(
                 first, c, xy, phi, targets, arrays, tests, d_body, carried, angles, joints, consts
-            ):
+            )
+            if passed:
                 break
+        failed = failed or not passed
         first = c + 1
         checked = False
     return phi, float(np.sum(costs))

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 import pytest
 import shapely
+from numpy.typing import NDArray
 
 from benchmarks.many_poses import known_problem
 from linkwright.cli import main
@@ -947,3 +948,48 @@ def test_ctrl_c_and_sigterm_stop_a_threaded_synth_at_once(
     assert took < STOP_BOUND_S, took
     assert "Traceback" not in err and err.strip().endswith(word), err
     assert list(out.iterdir()) == []
+
+
+def _after_first_loop_unit(arrays: FamilyArrays) -> NDArray[np.bool_]:
+    """The joints fitted after the first unit of pieces that completes a loop (the units
+    of `fit.fit_candidate`): ``(J,)``."""
+    n_pieces = arrays.comp_joints.shape[0]
+    first, checked, loops = 0, False, False
+    for c in range(n_pieces):
+        checked = checked or c == arrays.order_ready or c in arrays.loop_ready
+        loops = loops or c in arrays.loop_ready
+        attached_next = c + 1 < n_pieces and arrays.comp_free[c + 1] >= 0
+        if c < n_pieces - 1 and (not checked or attached_next):
+            continue
+        if loops:
+            return np.asarray(arrays.comp_of) > c
+        first, checked = c + 1, False
+    raise AssertionError(f"no unit completes a loop (from piece {first})")
+
+
+def test_the_units_after_one_that_failed_every_try_are_fitted_from_their_first_start() -> None:
+    """A unit whose checks fail at every start dooms the candidate, so the units after it
+    take no other start: with a transmission bound no loop meets, their redraws (NaN
+    here) are never read. With the design's own bound they are, so the test can fail."""
+    linkage, angles = _random_chain(4, 2, 70.0)
+    design = _design_from(linkage, angles)
+    problem = make_problem(design)
+    family = MECHANISMS["chain"].family(problem.body_names)
+    checks = problem.checks(design.search, design.weights)
+    later = _after_first_loop_unit(family.arrays)
+    assert later.any()
+    n, starts = 300, int(np.max(family.arrays.comp_tries)) - 1
+    rng = np.random.default_rng(5)
+    first, _, _ = sample_candidates(problem, family, rng, n, design.search.sigma, 2, checks)
+    redraws = Candidates(
+        first.xy[rng.integers(0, n, (n, starts))], first.targets, np.zeros((n, starts))
+    )
+    blind = Candidates(redraws.xy.copy(), first.targets, redraws.phi)
+    blind.xy[:, :, later] = np.nan
+    unmeetable = checks._replace(min_transmission_rad=math.pi)
+    a, cost_a = fit(problem, family, first, 2, redraws, unmeetable)
+    b, cost_b = fit(problem, family, first, 2, blind, unmeetable)
+    assert np.isfinite(b.xy).all() and np.isfinite(cost_b).all()
+    assert np.array_equal(a.xy, b.xy) and np.array_equal(cost_a, cost_b)
+    meetable, _ = fit(problem, family, first, 2, blind, checks)
+    assert not np.isfinite(meetable.xy).all()  # a unit that passed some try went on redrawing
