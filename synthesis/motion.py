@@ -77,7 +77,11 @@ def crank_sweep_deg(linkage: Linkage, step_deg: float) -> FloatArray:
     first, last = float(angles[0]), float(angles[-1])
     n_steps = max(1, int(np.ceil(abs(last - first) / step_deg - 1e-9)))
     sweep = np.linspace(first, last, n_steps + 1)
-    return np.unique(np.concatenate([sweep, angles]))[:: 1 if last >= first else -1]
+    # Sorted, each angle once: what np.unique gives, whose first call imports numpy.ma
+    # (20-60 ms of every synth, which needs nothing else of it).
+    crank_deg = np.sort(np.concatenate([sweep, angles]))
+    crank_deg = crank_deg[np.concatenate([[True], crank_deg[1:] != crank_deg[:-1]])]
+    return crank_deg[:: 1 if last >= first else -1]
 
 
 def simulate_motion(design: Design, linkage: Linkage, step_deg: float = 1.0) -> Motion:
