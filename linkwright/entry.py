@@ -13,10 +13,17 @@ removed, worker processes stopped).
 A signal the process inherited as ignored (``nohup``, a background job of a
 non-interactive shell) stays ignored, as Unix tools do; ``drive`` takes SIGINT anyway, for
 the motor's sake.
+
+The garbage collector waits while the command starts, too: its imports make hundreds of
+thousands of objects that live as long as the process, and the collections they set off
+walk them again and again (about 15 ms of a synth's 0.3 s of imports) for almost no
+garbage. When the work begins, what the imports made is frozen out of later collections
+and collecting resumes.
 """
 
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import sys
@@ -31,6 +38,9 @@ _RAISES: dict[int, type[KeyboardInterrupt]] = {
     signal.SIGHUP: HungUp,
 }
 _starting = True
+# Whether `run` holds the garbage collector until the work begins: only the command's own
+# process, not an in-process caller of `linkwright.cli.main`.
+_collector_held = False
 
 
 def _command_name() -> str:
@@ -59,14 +69,24 @@ def install_stops() -> None:
 
 
 def work_begins() -> None:
-    """From here a signal raises where the process is, for the work to stop cleanly."""
-    global _starting
+    """From here a signal raises where the process is, for the work to stop cleanly; and
+    the garbage collector, held by `run` while the command imported its modules, runs
+    again, over what the work makes."""
+    global _starting, _collector_held
     _starting = False
+    if _collector_held:
+        _collector_held = False
+        gc.freeze()
+        gc.enable()
 
 
 def run() -> NoReturn:
     """The ``linkwright`` command (and ``python -m linkwright``)."""
+    global _collector_held
     install_stops()
+    if gc.isenabled():
+        gc.disable()
+        _collector_held = True
     from linkwright.cli import run as command
 
     command()
