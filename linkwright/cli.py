@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import gc
+import importlib
 import os
 import signal
 import sys
@@ -18,22 +19,28 @@ import traceback
 from collections.abc import Sequence
 from pathlib import Path
 from types import FrameType
-from typing import Any, NoReturn
+from typing import NoReturn
 
-from linkwright import batch, pipeline
-from linkwright.fabrication import cli as fabrication_cli
-from linkwright.rig import cli as rig_cli
-from linkwright.sim import cli as sim_cli
-from linkwright.studio import cli as studio_cli
-from linkwright.synthesis import cli as synthesis_cli
+from linkwright import __version__
 from linkwright.synthesis.errors import LinkwrightError, Terminated, stop_of
-from linkwright.synthesis.path import cli as path_cli
 
-# Each stage's command line, in the order of the pipeline; each adds its subcommands
-# with ``register(subparsers)``. Registering imports nothing heavy (numpy, MuJoCo,
-# trimesh, numba, ...): each handler imports its stage when it runs, so that ``--help``
-# is quick (tests/linkwright/test_light_start.py, benchmarks/light_start.py).
-STAGES = (synthesis_cli, sim_cli, fabrication_cli, rig_cli, pipeline, path_cli, studio_cli, batch)
+# Each stage's command line, in the order of the pipeline: the module whose
+# ``register(subparsers)`` adds the subcommands listed. Registering imports nothing heavy
+# (numpy, MuJoCo, trimesh, numba, ...): each handler imports its stage when it runs, so
+# that ``--help`` is quick (tests/linkwright/test_light_start.py,
+# benchmarks/light_start.py). A command line that names its command imports only that
+# command's stage (`build_parser`): a synth pays for none of the others' modules.
+STAGES: dict[str, tuple[str, ...]] = {
+    "linkwright.synthesis.cli": ("simulate", "synth", "import"),
+    "linkwright.sim.cli": ("verify",),
+    "linkwright.fabrication.cli": ("fabricate",),
+    "linkwright.rig.cli": ("drive", "virtual-servo"),
+    "linkwright.pipeline": ("design", "demo", "report", "examples"),
+    "linkwright.synthesis.path.cli": ("path",),
+    "linkwright.studio.cli": ("studio",),
+    "linkwright.batch": ("batch",),
+}
+COMMANDS = frozenset(c for commands in STAGES.values() for c in commands)
 
 
 # The commands that run motion synthesis in this process: where the install did not compile
@@ -41,29 +48,29 @@ STAGES = (synthesis_cli, sim_cli, fabrication_cli, rig_cli, pipeline, path_cli, 
 KERNEL_COMMANDS = ("synth", "design", "demo")
 
 
-class _VersionAction(argparse._VersionAction):
-    """``--version``, reading the installed version only when asked (importlib.metadata
-    is a noticeable part of a ``--help``)."""
-
-    def __call__(self, parser: argparse.ArgumentParser, *args: Any, **kwargs: Any) -> None:
-        from linkwright import __version__
-
-        self.version = f"linkwright {__version__}"
-        super().__call__(parser, *args, **kwargs)
-
-
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The ``linkwright`` command line: every stage's subcommands; or, where ``command``
+    names one of them, only that command's stage (the others' modules stay unimported)."""
     parser = argparse.ArgumentParser(
         prog="linkwright",
         description="From a sketch of rigid bodies and key poses to a printed, "
         "servo-driven planar linkage.",
     )
-    parser.add_argument("--version", action=_VersionAction)
+    parser.add_argument("--version", action="version", version=f"linkwright {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
-    for stage in STAGES:
-        stage.register(sub)
+    for module, commands in STAGES.items():
+        if command not in COMMANDS or command in commands:
+            importlib.import_module(module).register(sub)
     return parser
+
+
+def named_command(argv: Sequence[str]) -> str | None:
+    """The command that ``argv`` (the words after ``linkwright``) names, if its first word
+    is one; None otherwise (an option first, such as ``--help``, or a misspelt command,
+    which argparse answers with the list of every command)."""
+    first = argv[0] if argv else None
+    return first if first in COMMANDS else None
 
 
 def _terminate(signum: int, frame: FrameType | None) -> None:
@@ -89,8 +96,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     started = time.monotonic()
     if argv is None:
         started = process_started()
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    words = sys.argv[1:] if argv is None else list(argv)
+    args = build_parser(named_command(words)).parse_args(words)
     args.started = started
     # SIGTERM stops a command as Ctrl-C does (exit 143 rather than 130). Only the main
     # thread of the main interpreter may set handlers: in-process callers elsewhere keep
@@ -149,8 +156,6 @@ for _command in ("design", "demo"):
 
 def _begin(command: str) -> None:
     """Import what ``command`` works with, then let signals stop its work cleanly."""
-    import importlib
-
     from linkwright import entry
 
     for module in _PRELOAD.get(command, ()):

@@ -8,10 +8,15 @@ benchmarks/light_start.py).
 
 from __future__ import annotations
 
+import argparse
+import importlib
 import json
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
 # What a stage may import when it runs, never when its parser is built. numpy too: no
 # parser needs it.
@@ -115,3 +120,98 @@ def test_help_and_parsing_load_no_heavy_package() -> None:
     assert missing == [], f"COMMANDS has no command line of {missing}"
     # ...and nothing heavy came with it.
     assert result["loaded"] == [], f"loaded by --help or parsing: {result['loaded']}"
+
+
+def test_the_stage_table_names_what_each_stage_registers() -> None:
+    # `cli.STAGES` says which module adds which commands, so that a command line naming its
+    # command imports only that module: it must be what each `register` really adds.
+    from linkwright import cli
+
+    for module, commands in cli.STAGES.items():
+        sub = argparse.ArgumentParser().add_subparsers()
+        importlib.import_module(module).register(sub)
+        assert tuple(sub.choices) == commands, module
+    everything = cli.build_parser()
+    (listing,) = (a for a in everything._actions if isinstance(a, argparse._SubParsersAction))
+    assert tuple(listing.choices) == tuple(c for cs in cli.STAGES.values() for c in cs)
+
+
+# What one stage's command line may not import: the other stages' command lines, and what
+# their help strings and checks would need; ``numpy.ma`` (np.unique's first call) and
+# ``importlib.metadata`` (the version) are a synth's only for want of care.
+NOT_FOR_SYNTH = (
+    "linkwright.batch",
+    "linkwright.pipeline",
+    "linkwright.report",
+    "linkwright.rig.cli",
+    "linkwright.sim.cli",
+    "linkwright.fabrication.cli",
+    "linkwright.studio.cli",
+    "linkwright.synthesis.path.cli",
+    "mujoco",
+    "trimesh",
+    "manifold3d",
+    "matplotlib",
+    "scipy",
+    "PIL",
+    "distributed",
+    "dynamixel_sdk",
+    "numpy.ma",
+    "importlib.metadata",
+)
+
+# The ``linkwright`` command as its console script runs it, on the words given; at exit it
+# prints the modules of ``NOT_FOR_SYNTH`` that it loaded, and whether the kernels came
+# compiled ahead of time (else numba compiled them, and is loaded by right).
+PROCESS = textwrap.dedent(
+    """
+    import atexit, json, sys
+
+    watched = json.loads(sys.argv.pop(1))
+
+    def loaded():
+        jit = sys.modules.get("linkwright.synthesis.synth.jit")
+        print(json.dumps({
+            "loaded": [m for m in watched if m in sys.modules],
+            "numba": "numba" in sys.modules,
+            "ahead_of_time": bool(jit and jit.AHEAD_OF_TIME),
+        }), file=sys.stderr)
+
+    atexit.register(loaded)
+    sys.argv[0] = "linkwright"
+    from linkwright.entry import run
+    run()
+    """
+)
+
+
+def _command_loads(argv: list[str], cwd: str) -> dict[str, object]:
+    done = subprocess.run(
+        [sys.executable, "-c", PROCESS, json.dumps(NOT_FOR_SYNTH), *argv],
+        capture_output=True,
+        text=True,
+        check=False,
+        cwd=cwd,
+        timeout=600,
+    )
+    assert done.returncode == 0, done.stderr
+    result: dict[str, object] = json.loads(done.stderr.strip().splitlines()[-1])
+    return result
+
+
+def test_synth_help_loads_no_other_stage(tmp_path: Path) -> None:
+    result = _command_loads(["synth", "--help"], str(tmp_path))
+    assert result["loaded"] == [], f"loaded by synth --help: {result['loaded']}"
+    assert not result["numba"]
+
+
+def test_a_synth_process_loads_only_what_synthesis_and_its_files_need(tmp_path: Path) -> None:
+    design = EXAMPLES / "garbage-truck" / "design.json"
+    argv = ["synth", str(design), "-o", str(tmp_path / "out"), "--samples", "1000", "--jobs", "1"]
+    result = _command_loads(argv, str(tmp_path))
+    # It wrote its whole folder (the pictures and motion.json included) ...
+    assert (tmp_path / "out" / "animation.svg").is_file()
+    # ... with nothing of another stage, nor of what it does not use.
+    assert result["loaded"] == [], f"loaded by synth: {result['loaded']}"
+    if result["ahead_of_time"]:
+        assert not result["numba"], "the kernels came compiled, yet numba was imported"
