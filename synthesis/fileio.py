@@ -68,9 +68,11 @@ def finite_json(value: Any) -> Any:
     return value
 
 
-def write_json_atomic(data: object, path: str | os.PathLike[str]) -> None:
-    """Write ``data`` as indented JSON (NaN refused: it is not JSON), atomically."""
-    write_text_atomic(json.dumps(data, indent=2, allow_nan=False) + "\n", path)
+def write_json_atomic(data: object, path: str | os.PathLike[str], indent: int | None = 2) -> None:
+    """Write ``data`` as JSON (NaN refused: it is not JSON), atomically: indented by
+    ``indent`` spaces, or on one line with None (json's C encoder; indenting takes its
+    Python one, about 4x slower)."""
+    write_text_atomic(json.dumps(data, indent=indent, allow_nan=False) + "\n", path)
 
 
 def check_output_folder(out: str | os.PathLike[str], option: str = "-o") -> None:

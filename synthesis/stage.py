@@ -38,6 +38,10 @@ SYNTH_FILES = (
 )
 # The files simulate owns in its output folder (`write_motion`).
 MOTION_FILES = ("motion.json", "animation.svg")
+# motion.json holds one entry per crank step of every joint and body: a program's input,
+# written on one line (indented, each number took a line of its own, and the writing 4x
+# as long: 6.5 ms of a synth's 30 kB at load 5).
+MOTION_INDENT = None
 
 
 def read_stage(folder: str | os.PathLike[str]) -> tuple[Design, Linkage]:
@@ -91,7 +95,7 @@ def _write_synth_files(
         "stack.json": lambda p: None if stack is None else save_stack(stack, p),
         "synthesis.json": lambda p: None if record is None else write_json_atomic(record, p),
         "preview.svg": lambda p: write_text_atomic(preview_svg(design, linkage, motion), p),
-        "motion.json": lambda p: write_json_atomic(motion.to_json(), p),
+        "motion.json": lambda p: write_json_atomic(motion.to_json(), p, MOTION_INDENT),
         "animation.svg": lambda p: write_text_atomic(motion_svg(design, linkage, motion), p),
     }
     assert tuple(writers) == SYNTH_FILES
@@ -103,7 +107,7 @@ def write_motion(design: Design, linkage: Linkage, motion: Motion, out: Path) ->
     record = motion.to_json()
     svg = motion_svg(design, linkage, motion)
     writers: dict[str, Callable[[Path], None]] = {
-        "motion.json": lambda p: write_json_atomic(record, p),
+        "motion.json": lambda p: write_json_atomic(record, p, MOTION_INDENT),
         "animation.svg": lambda p: write_text_atomic(svg, p),
     }
     assert tuple(writers) == MOTION_FILES
