@@ -20,6 +20,7 @@ import sys
 import tempfile
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
+from contextvars import ContextVar
 from pathlib import Path
 from typing import Any
 
@@ -41,15 +42,47 @@ def write_bytes_atomic(data: bytes, path: str | os.PathLike[str]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     # Not mkstemp: its files are private (0600); this one gets the umask's permissions.
     tmp = path.parent / f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp"
+    unsynced = _UNSYNCED.get()
     try:
         with tmp.open("xb") as f:
             f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
+            if unsynced is None:
+                f.flush()
+                os.fsync(f.fileno())
         tmp.replace(path)
+        if unsynced is not None:
+            unsynced.append(path)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+# Inside `write_stage`: the files written into its private folder, each put on disk
+# (fsync) by the stage before any is moved into the output folder, all at once: one at a
+# time, as each file is written, the disk's waits added up (3-4 ms a file, a synth writes
+# seven). None elsewhere: each file is put on disk as it is written.
+_UNSYNCED: ContextVar[list[Path] | None] = ContextVar("unsynced", default=None)
+
+
+def _sync(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _sync_all(paths: Sequence[Path]) -> None:
+    """Put every file of ``paths`` on disk, the waits for the disk overlapping (fsync lets
+    the other threads run)."""
+    if len(paths) < 2:
+        for path in paths:
+            _sync(path)
+        return
+    from concurrent.futures import ThreadPoolExecutor  # logging with it: not for --help
+
+    with ThreadPoolExecutor(max_workers=min(8, len(paths))) as pool:
+        list(pool.map(_sync, paths))
 
 
 def write_text_atomic(text: str, path: str | os.PathLike[str]) -> None:
@@ -169,13 +202,19 @@ def _write_stage(
     write: Callable[[Path], None] | None,
 ) -> list[str]:
     tmp = Path(tempfile.mkdtemp(prefix=".linkwright-", dir=out))
+    unsynced: list[Path] = []
+    collecting = _UNSYNCED.set(unsynced)
     try:
-        if write is None:
-            assert isinstance(files, Mapping)
-            for name, writer in files.items():
-                writer(tmp / name)
-        else:
-            write(tmp)
+        try:
+            if write is None:
+                assert isinstance(files, Mapping)
+                for name, writer in files.items():
+                    writer(tmp / name)
+            else:
+                write(tmp)
+        finally:
+            _UNSYNCED.reset(collecting)
+        _sync_all(unsynced)
         written = [n + "/" if (tmp / n).is_dir() else n for n in owned if (tmp / n).exists()]
         trash = tmp / ".old"
         trash.mkdir()

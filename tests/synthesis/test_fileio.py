@@ -163,3 +163,35 @@ def test_unbounded_figures_become_null_so_that_the_record_is_json() -> None:
     safe = finite_json(record)
     assert safe == {"Q": None, "rows": [{"e": None, "n": 3}, [1.5, None]], "ok": True}
     assert json.loads(json.dumps(safe, allow_nan=False)) == safe
+
+
+def test_a_stage_puts_every_file_on_disk_before_any_is_moved_in(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # The stage's files are synced together, after all are written (`fileio._UNSYNCED`):
+    # each must still be, and before the first of them replaces anything in the folder.
+    import os
+
+    from linkwright.synthesis import fileio
+
+    out = tmp_path / "out"
+    out.mkdir()
+    synced: list[str] = []
+    fsync = os.fsync
+
+    def noting(fd: int) -> None:
+        fsync(fd)
+        name = Path(f"/proc/self/fd/{fd}").readlink().name
+        assert not (out / name).exists(), f"{name} was moved in before it was on disk"
+        synced.append(name)
+
+    monkeypatch.setattr(os, "fsync", noting)
+    names = ["a.json", "b.svg", "c.json"]
+    writers = {n: (lambda p, n=n: fileio.write_text_atomic(n, p)) for n in names}
+    assert write_stage(out, writers) == names
+    assert sorted(synced) == names
+    assert [(out / n).read_text() for n in names] == names
+    # Outside a stage, a file is synced as it is written.
+    synced.clear()
+    fileio.write_text_atomic("alone", tmp_path / "alone.txt")
+    assert len(synced) == 1
