@@ -94,7 +94,6 @@ def one_run(python: str, design: Path, out: Path, cpu: int | None) -> dict[str, 
     argv = [python, "-c", CHILD, str(write), "synth", str(design), "-o", str(out), "--jobs", "1"]
     if cpu is not None:
         argv = ["taskset", "-c", str(cpu), *argv]
-    began = time.monotonic()
     child = subprocess.Popen(
         argv,
         pass_fds=(write,),
@@ -113,7 +112,6 @@ def one_run(python: str, design: Path, out: Path, cpu: int | None) -> dict[str, 
     marks = [noted["born"], noted["main"], *(noted[p] for p in PHASES[1:-1]), ended]
     phases = {p: b - a for p, a, b in zip(PHASES, marks[:-1], marks[1:], strict=True)}
     phases["process"] = ended - noted["born"]
-    phases["launch"] = noted["born"] - began  # fork and exec, before the process's clock
     record = json.loads((out / "synthesis.json").read_text())
     phases["times_s.total"] = float(record["times_s"]["total"])
     phases["outside"] = phases["process"] - phases["synthesize"]
@@ -144,13 +142,13 @@ def main() -> None:
                     rows.setdefault((design.stem, python), []).append(phases)
     print(f"load average after: {os.getloadavg()[0]:.2f}")
     columns = [*PHASES, "outside", "process", "times_s.total"]
-    print("| design | python | " + " | ".join(columns) + " |")
-    print("|---|---|" + "---|" * len(columns))
-    for (design_name, python), runs in rows.items():
-        cells = [f"{statistics.median(r[c] for r in runs):.3f}" for c in columns]
-        print(f"| {design_name} | {python} | " + " | ".join(cells) + " |")
-    print("(medians of the runs, seconds)")
-    print(json.dumps({f"{d} {p}": r for (d, p), r in rows.items()}))
+    for name, statistic in (("medians", statistics.median), ("least", min)):
+        print(f"\n{name} of the runs, seconds:\n")
+        print("| design | python | " + " | ".join(columns) + " |")
+        print("|---|---|" + "---|" * len(columns))
+        for (design_name, python), runs in rows.items():
+            cells = [f"{statistic(r[c] for r in runs):.3f}" for c in columns]
+            print(f"| {design_name} | {python} | " + " | ".join(cells) + " |")
 
 
 if __name__ == "__main__":
