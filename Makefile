@@ -6,39 +6,66 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+BUILT := $(VENV)/.build-requires
 
-.PHONY: demo test check lint types unit fuzz bench clean kernels
+.PHONY: demo test check lint types unit fuzz bench clean kernels system-deps
 
 # MuJoCo renders on the CPU through EGL; no display is needed.
 export MUJOCO_GL := egl
 
-$(STAMP): pyproject.toml setup.py
+# The set-up in two steps, so that the kernels' build (one core, the longest step) starts
+# early. First the venv with what the build imports (pyproject's build-system requires:
+# numba and what linkwright.synthesis.synth imports), and a setuptools that builds the
+# editable install without an isolated build environment of its own (which would install
+# numba, scipy and the rest a second time). Then everything else, beside the build on the
+# other core. pip compiles no bytecode as it installs (one core, about 40 s of CPU);
+# compileall does it afterwards, on the core the kernels leave free: where
+# PYTHONDONTWRITEBYTECODE is set, every test process would otherwise compile numpy, scipy
+# and the rest from source.
+BUILD_REQUIRES = $(shell $(PYTHON) -c "import shlex, tomllib; print(' '.join(map(shlex.quote, \
+	tomllib.load(open('pyproject.toml', 'rb'))['build-system']['requires'])))")
+
+$(BUILT): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[dev]'
+	$(BIN)/pip install --quiet --no-compile $(BUILD_REQUIRES)
+	touch $(BUILT)
+
+$(STAMP): pyproject.toml setup.py | $(BUILT)
+	$(BIN)/pip install --quiet --no-compile --no-build-isolation -e '.[dev]'
+	$(BIN)/python -m compileall -q $(VENV)/lib
 	touch $(STAMP)
+
+# The Debian packages of every group at once, beside the venv's set-up (apt-get takes one
+# lock: two at a time would fail).
+system-deps:
+	.ci/system-deps cc egl chromium slicer
 
 # The set-up builds the synthesis kernels ahead of time, as a wheel's build does
 # (linkwright.kernels), into the checkout (synthesis/synth/_kernels*); then numba's cache
 # (~/.cache/linkwright/), which the in-process tests run. Once per version of their
-# sources: a no-op when they are built.
+# sources: a no-op when they are built. It needs only the build's requirements, and runs
+# from the checkout (python -m puts it first on the path), before the editable install.
 # Then the checkout's bytecode, as an install compiles it: where PYTHONDONTWRITEBYTECODE is
 # set, a command would otherwise compile linkwright's modules from source every time (0.3 s
 # of a synth). compileall skips linked folders, so each package's own folder is named.
-kernels: $(STAMP)
+kernels: $(BUILT)
 	.ci/system-deps cc
 	$(BIN)/python -m linkwright.kernels
 	$(BIN)/python -m linkwright.kernels --jit-only
 	$(BIN)/python -m compileall -q linkwright synthesis sim fabrication rig
 
-demo: kernels
+demo: kernels $(STAMP)
 	.ci/system-deps egl
 	$(BIN)/linkwright demo
 
-# Lint and types on one core while the kernels compile (single-threaded) on the other.
-test: $(STAMP)
+# The set-up's critical path is the kernels' build, on one core: the Debian packages
+# install beside the venv (both wait on the network), then lint, types and the rest of
+# the install run on the other core while the kernels compile.
+test:
+	$(MAKE) --no-print-directory -j2 system-deps $(BUILT)
 	$(MAKE) --no-print-directory -j2 check kernels
-	$(MAKE) --no-print-directory unit
+	$(SUITE)
 
 check: lint types
 
@@ -53,13 +80,17 @@ types: $(STAMP)
 # one worker, so its module fixtures are made once), then the tests marked `alone`, which
 # need the machine to themselves, one at a time. Each names its slowest tests, for the
 # suite's time budget.
-unit: kernels
-	.ci/system-deps egl chromium slicer
+define SUITE
 	$(BIN)/pytest -q -n 2 --dist loadfile -m "not alone" --durations 15
 	$(BIN)/pytest -q -m alone --durations 5 || [ $$? -eq 5 ]  # 5: no test is marked alone
+endef
+
+unit: kernels $(STAMP)
+	.ci/system-deps egl chromium slicer
+	$(SUITE)
 
 # The fuzzing suite's long profile (tests/fuzz/conftest.py); `unit` runs its short one.
-fuzz: kernels
+fuzz: kernels $(STAMP)
 	.ci/system-deps egl
 	LINKWRIGHT_FUZZ=long $(BIN)/pytest -q tests/fuzz
 

@@ -31,6 +31,42 @@ def bundled_examples(raises: type[BaseException]) -> list[Any]:
     ]
 
 
+# The test files that take longest, longest first (their summed test times, measured:
+# benchmarks/RESULTS.md, "The suite (item 5)"). `make test` hands whole files to its two
+# workers (`--dist loadfile`) in the order they are collected; a long file collected last
+# kept one worker busy for minutes after the other had finished. These run first, and every
+# other file after them in its usual order: only the order changes.
+LONGEST_FIRST = (
+    "tests/fabrication/test_slicer.py",
+    "tests/linkwright/test_studio_browser.py",
+    "tests/linkwright/test_studio_server.py",
+    "tests/synthesis/test_kernel_cache.py",
+    "tests/synthesis/test_synth.py",
+    "tests/linkwright/test_batch.py",
+    "tests/linkwright/test_pipeline.py",
+    "tests/fuzz/test_fuzz_commands.py",
+    "tests/synthesis/test_kernel_extension.py",
+    "tests/rig/test_rig_mechanism.py",
+    "tests/synthesis/path/test_path_synthesis.py",
+    "tests/synthesis/test_synth_kernels.py",
+    "tests/linkwright/test_wrote_lines.py",
+    "tests/fuzz/test_fuzz_readers.py",
+    "tests/linkwright/test_studio_linkage.py",
+)
+ROOT = EXAMPLES.parent
+
+
+@pytest.hookimpl(trylast=True)  # after pytest's own grouping of parametrized fixtures
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """The files of `LONGEST_FIRST` first, in its order; a stable sort keeps every file's
+    own order of tests, and the order of the files it does not name."""
+    gone = [name for name in LONGEST_FIRST if not (ROOT / name).is_file()]
+    if gone:
+        raise pytest.UsageError(f"tests/conftest.py: LONGEST_FIRST names no such file: {gone}")
+    rank = {name: k for k, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.relative_to(ROOT).as_posix(), len(rank)))
+
+
 _FLOOR = [[-50, -40], [200, -40], [200, -20], [-50, -20]]
 _REGION = [[-20, -10], [150, -10], [150, 120], [-20, 120]]
 
