@@ -8,7 +8,7 @@ import json
 import math
 import os
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from linkwright.synthesis.errors import MAX_JOBS, InputError, check_option
 from linkwright.synthesis.fileio import check_output_folder, folder_lock, wrote_line
@@ -19,6 +19,9 @@ from linkwright.synthesis.limits import (
     MAX_STEP_DEG,
     MIN_STEP_DEG,
 )
+
+if TYPE_CHECKING:
+    from linkwright.synthesis.linkage import Linkage
 
 # The handlers import the library (numpy, shapely, numba) when they run: building the
 # parser, and ``--help``, stays light.
@@ -119,6 +122,29 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+# A crank that turns less than this from the first pose to the last carries the bodies
+# with little leverage, and a servo plays it in few steps.
+SHORT_CRANK_DEG = 10.0
+# An X-series Dynamixel's position step: 4096 a turn.
+_SERVO_STEP_DEG = 360.0 / 4096
+
+
+def describe_short_crank(linkage: Linkage) -> str | None:
+    """A note when the winner's crank turns less than `SHORT_CRANK_DEG` between the first
+    and the last pose (what it costs on the bench), else None."""
+    angles = linkage.pose_angles_deg
+    if angles.size < 2:
+        return None
+    travel = abs(float(angles[-1] - angles[0]))
+    if travel >= SHORT_CRANK_DEG:
+        return None
+    return (
+        f"the crank turns only {travel:.1f} deg from the first pose to the last "
+        f"({travel / _SERVO_STEP_DEG:.0f} of a Dynamixel's 0.088 deg steps): it carries the "
+        "bodies with little leverage (verify says whether the servo holds them)"
+    )
+
+
 def _synth(args: argparse.Namespace) -> int:
     from linkwright.progress import Progress
     from linkwright.synthesis.design import read_design
@@ -145,7 +171,9 @@ def _synth(args: argparse.Namespace) -> int:
             f"{counts['valid']} of {counts['samples']} samples valid; {times['total']:.1f} s"
         )
         outside = describe_outside(record)
-        for line in [*describe_enlargement(record), *([outside] if outside else [])]:
+        short = describe_short_crank(result.linkage)
+        notes = [*describe_enlargement(record), *([outside] if outside else [])]
+        for line in [*notes, *([short] if short else [])]:
             print(f"{design.name}: {line}")
         print(wrote_line(args.out, written))
     return 0

@@ -5,6 +5,7 @@ how far the winner's joints lie outside them, on the terminal and in synthesis.j
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -13,12 +14,13 @@ import pytest
 import shapely
 
 from linkwright.cli import main
+from linkwright.synthesis.cli import SHORT_CRANK_DEG, describe_short_crank
 from linkwright.synthesis.design import Design, parse_design
 from linkwright.synthesis.linkage import load_linkage
 from linkwright.synthesis.synth.problem import enlarged_polygon, make_problem
 from linkwright.synthesis.synth.regions import joint_distances_mm
 from linkwright.synthesis.synth.run import families_for, synthesize
-from tests.conftest import plate_problem
+from tests.conftest import EXAMPLES, plate_problem
 from tests.synthesis.test_synth import _design_from, _random_chain
 
 GRASHOF = {"q0": [0.0, 0.0], "r0": [100.0, 0.0], "p1": [18.0, 24.0], "q1": [110.0, 90.0]}
@@ -176,3 +178,31 @@ def test_the_progress_of_an_enlarged_search_says_so() -> None:
     assert any(s.endswith("sampling") for s in stages)
     assert any(s.endswith("sampling (regions 2x)") for s in stages)
     assert not any("3x" in s for s in stages)
+
+
+@pytest.mark.parametrize("crank_deg", [[100.0, 171.3], [100.0, 101.0]])
+def test_a_crank_that_turns_a_few_degrees_is_said(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], crank_deg: list[float]
+) -> None:
+    """synth's terminal says when the winner's crank turns less than SHORT_CRANK_DEG from
+    the first pose to the last, and by how much, in the servo's steps too."""
+    design, _ = plate_problem(GRASHOF, crank_deg, region=_box(55.0, 45.0, 400.0, 400.0))
+    source = tmp_path / "design.json"
+    source.write_text(json.dumps(design.to_json()))
+    out = tmp_path / "out"
+    assert main(["synth", str(source), "-o", str(out), "--samples", "500", "--jobs", "1"]) == 0
+    stdout = capsys.readouterr().out
+    angles = load_linkage(out / "linkage.json").pose_angles_deg
+    travel = abs(float(angles[-1] - angles[0]))
+    said = f"the crank turns only {travel:.1f} deg from the first pose to the last"
+    assert (said in stdout) == (travel < SHORT_CRANK_DEG), (travel, stdout)
+    if travel < SHORT_CRANK_DEG:
+        assert f"({travel / (360 / 4096):.0f} of a Dynamixel's 0.088 deg steps)" in stdout
+
+
+def test_the_short_crank_note_reads_the_first_and_last_pose_angles() -> None:
+    linkage = load_linkage(EXAMPLES / "power-shovel" / "linkage.json")
+    assert describe_short_crank(linkage) is None  # the bundled shovel's crank turns 20 deg
+    short = replace(linkage, pose_angles_deg=np.array([-83.3, -84.1, -85.9]))
+    note = describe_short_crank(short)
+    assert note is not None and "turns only 2.6 deg" in note and "(30 of a Dynamixel" in note
