@@ -308,6 +308,15 @@ def _last_line(done: subprocess.CompletedProcess[str]) -> str:
     return lines[-1].replace("|", "/") if lines else ""
 
 
+def _command(argv: Sequence[str]) -> tuple[subprocess.CompletedProcess[str], str]:
+    """``linkwright ARGV`` as a command, and its table cell: pass, or its exit status and
+    last line."""
+    done = subprocess.run(
+        [sys.executable, "-m", "linkwright", *argv], capture_output=True, text=True
+    )
+    return done, "pass" if done.returncode == 0 else f"exit {done.returncode}: {_last_line(done)}"
+
+
 def pipeline(paths: Sequence[Path]) -> None:
     """Each file's seed-0 winner through verify and fabricate, as commands. Where verify
     fails on torque and names a servo that would carry it, it is run again with that
@@ -322,33 +331,23 @@ def pipeline(paths: Sequence[Path]) -> None:
         with tempfile.TemporaryDirectory() as tmp:
             save_design(design, Path(tmp) / "design.json")
             out = f"{tmp}/out"
-            lw = [sys.executable, "-m", "linkwright"]
             steps = [
                 ["synth", f"{tmp}/design.json", "-o", out, "--jobs", str(MULTI_JOBS)],
                 ["verify", out, "--no-render"],
                 ["fabricate", out, "--no-render"],
             ]
+            hubless = False  # True once verify needed a servo whose horn the hub does not fit
             for argv in steps:
-                done = subprocess.run([*lw, *argv], capture_output=True, text=True)
-                cell = (
-                    "pass"
-                    if done.returncode == 0
-                    else f"exit {done.returncode}: {_last_line(done)}"
-                )
+                if argv[0] == "fabricate" and hubless:
+                    argv = [*argv, "--no-servo-hub"]
+                done, cell = _command(argv)
                 advised = re.search(r"try --servo (\S+)", done.stderr)
                 if argv[0] == "verify" and done.returncode == 1 and advised:
                     servo = advised.group(1)
-                    done = subprocess.run(
-                        [*lw, *argv, "--servo", servo], capture_output=True, text=True
-                    )
-                    again = (
-                        "pass"
-                        if done.returncode == 0
-                        else f"exit {done.returncode}: {_last_line(done)}"
-                    )
+                    done, again = _command([*argv, "--servo", servo])
                     cell += f"; with `--servo {servo}`: {again}"
-                    steps[2].append("--no-servo-hub")
-                elif argv[0] == "fabricate" and "--no-servo-hub" in argv:
+                    hubless = True
+                elif argv[0] == "fabricate" and hubless:
                     cell += " (`--no-servo-hub`)"
                 cells.append(cell)
                 if done.returncode != 0:

@@ -125,7 +125,8 @@ def _simulate(args: argparse.Namespace) -> int:
 # A crank that turns less than this from the first pose to the last carries the bodies
 # with little leverage, and a servo plays it in few steps.
 SHORT_CRANK_DEG = 10.0
-# An X-series Dynamixel's position step: 4096 a turn.
+# An X-series Dynamixel's position step: 4096 a turn (`rig.control_table.PULSES_PER_REV`,
+# which synthesis, below the rig, does not import).
 _SERVO_STEP_DEG = 360.0 / 4096
 
 
@@ -140,8 +141,8 @@ def describe_short_crank(linkage: Linkage) -> str | None:
         return None
     return (
         f"the crank turns only {travel:.1f} deg from the first pose to the last "
-        f"({travel / _SERVO_STEP_DEG:.0f} of a Dynamixel's 0.088 deg steps): it carries the "
-        "bodies with little leverage (verify says whether the servo holds them)"
+        f"({travel / _SERVO_STEP_DEG:.0f} of a Dynamixel's {_SERVO_STEP_DEG:.3f} deg steps): "
+        "it carries the bodies with little leverage (verify says whether the servo holds them)"
     )
 
 
@@ -170,10 +171,12 @@ def _synth(args: argparse.Namespace) -> int:
             f"location {cost['location']:.3f}, size {cost['size']:.3f}); "
             f"{counts['valid']} of {counts['samples']} samples valid; {times['total']:.1f} s"
         )
-        outside = describe_outside(record)
-        short = describe_short_crank(result.linkage)
-        notes = [*describe_enlargement(record), *([outside] if outside else [])]
-        for line in [*notes, *([short] if short else [])]:
+        notes = [
+            *describe_enlargement(record),
+            describe_outside(record),
+            describe_short_crank(result.linkage),
+        ]
+        for line in filter(None, notes):
             print(f"{design.name}: {line}")
         print(wrote_line(args.out, written))
     return 0
