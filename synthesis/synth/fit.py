@@ -33,7 +33,7 @@ import numpy as np
 
 from linkwright.synthesis.geometry import FloatArray
 from linkwright.synthesis.synth.defects import NONE, carry, loop_defect, order_ok, pose_angles
-from linkwright.synthesis.synth.geom import CLEAR, Polygons
+from linkwright.synthesis.synth.geom import CLEAR, Polygons, at_least, at_most
 from linkwright.synthesis.synth.jit import jit, leaf
 from linkwright.synthesis.synth.mechanisms.base import LOCK_POINT, LOCK_SEGMENT, FamilyArrays
 from linkwright.synthesis.synth.stepper import N_CONSTS, place, prepare_into
@@ -684,16 +684,13 @@ def _unit_passes(
     joint spacing, reach); carried ``(N, J, 2)``, angles ``(N,)``, joints ``(J, 2)``,
     consts ``(S, N_CONSTS)`` for the plan's S steps: scratch.
     """
-    apart2 = (CLEAR * tests[3]) ** 2
     for j in range(xy.shape[0]):
         if arrays.comp_of[j] < first or arrays.comp_of[j] > last_piece:
             continue  # not fitted in this unit
         for other in range(xy.shape[0]):
             if other != j and arrays.comp_of[other] <= last_piece:  # placed already, or now
                 dx, dy = xy[j, 0] - xy[other, 0], xy[j, 1] - xy[other, 1]
-                if dx * dx + dy * dy > apart2:
-                    continue
-                if not math.hypot(dx, dy) >= tests[3]:
+                if not at_least(dx, dy, tests[3]):
                     return False
     carry(xy, targets, arrays.joint_body, carried)
     pose_angles(carried, arrays.crank, angles)
@@ -725,10 +722,7 @@ def _unit_passes(
             if b >= 0:
                 ex = joints[j, 0] - carried[i + 1, j, 0]
                 ey = joints[j, 1] - carried[i + 1, j, 1]
-                reach = tests[4] * d_body[b]
-                if ex * ex + ey * ey < (reach / CLEAR) ** 2:
-                    continue
-                if not math.hypot(ex, ey) <= reach:
+                if not at_most(ex, ey, tests[4] * d_body[b]):
                     return False
     return True
 

@@ -28,6 +28,23 @@ _NO_OBSTACLE = 1e300  # the lower bound of the distance to an empty set
 CLEAR = 1.0 + 1e-9
 
 
+@leaf
+def at_least(dx: float, dy: float, bound: float) -> bool:
+    """Whether the distance ``hypot(dx, dy)`` is at least ``bound``, by its square where
+    that is beyond doubt (`CLEAR`) and libm's hypot only near the bound."""
+    if dx * dx + dy * dy > (CLEAR * bound) ** 2:
+        return True
+    return math.hypot(dx, dy) >= bound
+
+
+@leaf
+def at_most(dx: float, dy: float, bound: float) -> bool:
+    """Whether the distance ``hypot(dx, dy)`` is at most ``bound``, as `at_least` does it."""
+    if dx * dx + dy * dy < (bound / CLEAR) ** 2:
+        return True
+    return math.hypot(dx, dy) <= bound
+
+
 class Polygons(NamedTuple):
     """Polygons packed for the kernels.
 

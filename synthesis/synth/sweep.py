@@ -27,7 +27,8 @@ from linkwright.synthesis.synth.accuracy import (
 )
 from linkwright.synthesis.synth.defects import carry, loop_defect, order_ok, pose_angles
 from linkwright.synthesis.synth.geom import (
-    CLEAR,
+    at_least,
+    at_most,
     field_lower_bound,
     field_upper_bound,
     point_in_polygon,
@@ -67,8 +68,7 @@ def _degenerate(xy: FloatArray, phi: float, shortest: float) -> bool:
         if not (math.isfinite(xy[i, 0]) and math.isfinite(xy[i, 1])):
             return True
         for j in range(i):
-            dx, dy = xy[i, 0] - xy[j, 0], xy[i, 1] - xy[j, 1]
-            if dx * dx + dy * dy <= (CLEAR * shortest) ** 2 and math.hypot(dx, dy) < shortest:
+            if not at_least(xy[i, 0] - xy[j, 0], xy[i, 1] - xy[j, 1], shortest):
                 return True
     return False
 
@@ -187,8 +187,7 @@ def _reach(
         for q in range(fam.moving.size):
             j = fam.moving[q]
             ex, ey = joints[j, 0] - carried[n, j, 0], joints[j, 1] - carried[n, j, 1]
-            reach = checks.reach_d * scene.d[fam.joint_body[j]]
-            if not ex * ex + ey * ey < (reach / CLEAR) ** 2 and not math.hypot(ex, ey) <= reach:
+            if not at_most(ex, ey, checks.reach_d * scene.d[fam.joint_body[j]]):
                 return REACH
     return -1
 

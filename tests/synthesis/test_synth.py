@@ -27,7 +27,7 @@ from linkwright.synthesis.stack import load_stack
 from linkwright.synthesis.synth.defects import carry
 from linkwright.synthesis.synth.evaluate import evaluate
 from linkwright.synthesis.synth.fit import piece_residuals, rigidity_residuals
-from linkwright.synthesis.synth.geom import CLEAR
+from linkwright.synthesis.synth.geom import CLEAR, at_least, at_most
 from linkwright.synthesis.synth.mechanisms import MECHANISMS
 from linkwright.synthesis.synth.mechanisms.base import FamilyArrays
 from linkwright.synthesis.synth.pfo import ELITE, Scored
@@ -286,6 +286,11 @@ def test_a_squared_distance_past_the_clear_ratio_settles_the_distance_test() -> 
     assert np.all(np.hypot(dx, dy)[beyond] >= bound[beyond])
     assert np.all(np.hypot(dx, dy)[within] <= bound[within])
     assert beyond.sum() > n // 8 and within.sum() > n // 8  # both sides are exercised
+    # The kernels' tests that use it give the exact comparison's verdict everywhere.
+    exact = np.hypot(dx, dy)
+    some = range(0, n, 7)
+    assert [at_least(dx[i], dy[i], bound[i]) for i in some] == [exact[i] >= bound[i] for i in some]
+    assert [at_most(dx[i], dy[i], bound[i]) for i in some] == [exact[i] <= bound[i] for i in some]
 
 
 @pytest.mark.parametrize(("mechanism", "k_bodies"), [("chain", 2), ("slider-crank", 1)])
