@@ -1164,15 +1164,35 @@ def test_dragging_a_joint_re_simulates_the_linkage_and_its_save_is_a_candidate_v
         "Passed" if verified["passed"] else "Failed"
     )
 
+    # A new search of the same problem (another seed) lists it again after its own
+    # candidates, the same folder, its verify result kept.
+    page.uncheck(tid("live"))
+    set_budget(page)
+    page.fill(tid("seed"), "1")
+    page.press(tid("seed"), "Tab")
+    synthesize(page)
+    cands = studio_value(page, "synth.candidates")
+    assert [c["folder"] for c in cands].count(saved["folder"]) == 1
+    assert cands[-1]["folder"] == saved["folder"], [c["folder"] for c in cands]
+    n = len(cands) - 1
+    expect(page.locator(tid(f"candidate-{n}-edited"))).to_be_visible()
+    page.click(tid(f"candidate-{n}"))
+    expect(page.locator(tid("verdict"))).to_contain_text(
+        "Passed" if verified["passed"] else "Failed"
+    )
+
     # An edit of the design marks it out of date with the rest (Live off, so that no quick
     # run replaces them).
-    page.uncheck(tid("live"))
     page.click(tid("item-moving_bodies[0]"))
     set_pose(page, 1, "y", float(design["moving_bodies"][0]["poses"][1]["y"]) + 5)
     expect_fresh(page, False)
-    expect(page.locator(tid("candidate-1-edited"))).to_be_visible()
+    expect(page.locator(tid(f"candidate-{n}-edited"))).to_be_visible()
     expect(page.locator(tid("verify"))).to_be_disabled()
     assert page.evaluate("window.studio.jointHandle('r0')") is None  # nor dragged again
+    # A synthesis of that other problem does not list it: it answers the poses before.
+    synthesize(page)
+    folders = [c["folder"] for c in studio_value(page, "synth.candidates")]
+    assert saved["folder"] not in folders, folders
 
 
 def test_a_joint_dragged_until_the_loop_opens_says_so_and_stands_at_the_first_pose(

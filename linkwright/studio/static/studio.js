@@ -225,6 +225,7 @@ const app = {
   liveDeferred: false, // a job that is not live runs: the live run waits for its end
   liveTimes: { released: null, shown: null, run: null }, // performance.now() ms
   edit: null, // the joint edit in progress (window.studio.edit)
+  savedEdits: [], // {problem, candidate}: each saved edit, listed again with every result for its problem
 
   // Used by the sketch --------------------------------------------------------------
   snapshot() {
@@ -363,6 +364,18 @@ function canonical(value) {
 function fingerprint(design = app.design) {
   const d = withParams(design, true);
   delete d.name;
+  return canonical(d);
+}
+
+/**
+ * The problem a linkage answers, as one text: a synthesis result's design without its name
+ * and the search's own settings (its samples, iterations, particles, spread and seed). A
+ * saved edit answers the same problem whichever search made the candidates beside it.
+ */
+function problemOf(design) {
+  const d = structuredClone(design);
+  delete d.name;
+  if (d.search) for (const k of ["samples", "iterations", "particles", "sigma", "seed"]) delete d.search[k];
   return canonical(d);
 }
 
@@ -1353,6 +1366,7 @@ function finishJob(job, outcome, data) {
 
 function onResult(job, result) {
   if (!result) return;
+  if (job.kind === "synth") result = withSavedEdits(result);
   if (job.kind === "synth" && job.live) {
     // The candidate follows the drag: the view and the animation's place stay as they are.
     showSynth({ ...result, fingerprint: job.fingerprint, live: true }, { keepView: true });
@@ -1365,6 +1379,15 @@ function onResult(job, result) {
   } else {
     setOutputs(job.candidate, { [job.kind]: result });
   }
+}
+
+/** A synthesis result with the edits saved for its problem listed after its own candidates
+ * (a new search, live or full, does not drop them from the page). */
+function withSavedEdits(result) {
+  const own = Array.isArray(result.candidates) ? result.candidates : [];
+  const problem = result.design ? problemOf(result.design) : null;
+  const saved = app.savedEdits.filter((s) => s.problem === problem).map((s) => s.candidate);
+  return saved.length ? { ...result, candidates: [...own, ...saved] } : result;
 }
 
 /** Scroll the right panel down until the first candidate's card is whole on screen, but
@@ -1957,6 +1980,7 @@ async function saveEdit() {
     if (app.edit !== edit) return;
     const synth = app.synth;
     synth.candidates.push(answer.candidate);
+    app.savedEdits.push({ problem: problemOf(synth.design), candidate: answer.candidate });
     endEdit();
     showSynth(synth, { select: synth.candidates.length - 1, keepView: true });
     notify(`Saved as ${answer.candidate.folder}: Verify and Fabricate take it`);
