@@ -636,6 +636,9 @@ def test_a_folder_on_the_command_line_shows_its_candidate(
         expect(page.locator(tid("candidate-0"))).to_be_visible()
         linkage = json.loads((synth_folder / "linkage.json").read_text())
         assert studio_value(page, "candidate.linkage.joints") == linkage["joints"]
+        record = json.loads((synth_folder / "synthesis.json").read_text())
+        size = f"links {record['mean_link_mm']:.1f} mm"
+        expect(page.locator(tid("candidate-0-size"))).to_have_text(size)
         assert studio_value(page, "playing") is True
         assert_animates(page)
         # The scrub slider shows a crank angle of the motion.
@@ -681,6 +684,27 @@ def test_a_folder_on_the_command_line_shows_its_candidate(
         assert answer.ok and "<html" in answer.text().lower()
     finally:
         page.goto("about:blank")  # the page stops asking this server before it goes
+        stopped(server)
+
+
+def test_a_folder_of_a_bare_linkage_shows_no_figure_it_has_not(
+    page: Page, synth_folder: Path, tmp_path: Path
+) -> None:
+    # A design and a linkage alone: no synthesis.json, so no cost and no mean link; the
+    # card says so ("–") where a missing number read as 0 once showed "links 0.0 mm".
+    bare = tmp_path / "bare"
+    bare.mkdir()
+    for name in ("design.json", "linkage.json"):
+        shutil.copy(synth_folder / name, bare / name)
+    server = start_studio(tmp_path / "workspace", str(bare))
+    try:
+        open_studio(page, server)
+        page.wait_for_function("window.studio.candidate !== null")
+        assert studio_value(page, "candidate.mean_link_mm") is None
+        expect(page.locator(tid("candidate-0-size"))).to_have_text("links – mm")
+        expect(page.locator(tid("candidate-0-cost"))).to_have_text("–")
+    finally:
+        page.goto("about:blank")
         stopped(server)
 
 

@@ -162,19 +162,25 @@ function el(tag, attrs = {}, ...children) {
   return node;
 }
 
+/** A value to show as a number; NaN for a missing one (null or undefined), which
+ * Number() would read as 0. */
+function shown(v) {
+  return v === null || v === undefined ? NaN : Number(v);
+}
+
 function fmt(v, digits = 2) {
-  const n = Number(v);
+  const n = shown(v);
   if (!Number.isFinite(n)) return "–";
   return n.toFixed(digits);
 }
 
 function fmtCount(v) {
-  const n = Number(v);
+  const n = shown(v);
   return Number.isFinite(n) ? n.toLocaleString("en-US") : "–";
 }
 
 function fmtCost(v) {
-  const n = Number(v);
+  const n = shown(v);
   if (!Number.isFinite(n)) return "–";
   if (n !== 0 && (Math.abs(n) < 1e-3 || Math.abs(n) >= 1e5)) return n.toExponential(2);
   return n.toPrecision(4);
