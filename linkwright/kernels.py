@@ -35,9 +35,10 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-# About how long numba's compile takes on two cores (measured: 75-95 s on an idle machine
-# of the project's kind, more on a loaded one); the extension's build adds about 40 s.
-COMPILE_ESTIMATE = "about 1.5 minutes on 2 cores"
+# About how long numba's compile takes on two cores (measured: 75-130 s on an idle machine
+# of the project's kind, more on a loaded one: benchmarks/RESULTS.md, a fresh clone's CI);
+# the extension's build adds about 40 s.
+COMPILE_ESTIMATE = "about 2 minutes on 2 cores"
 # Where the extension and its manifest go by default: the package's own folder.
 PACKAGE_KERNELS = Path(__file__).resolve().parent / "synthesis" / "synth"
 
