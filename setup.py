@@ -25,8 +25,15 @@ class BuildWithKernels(build_py):
     editable install, whose extension the Makefile's set-up builds in the checkout)."""
 
     def run(self) -> None:
+        editable = getattr(self, "editable_mode", False)
+        if not editable:
+            # setuptools reuses a checkout's build/lib.* and a wheel takes whatever is
+            # there: files of an earlier build whose sources were moved or removed since (a
+            # top-level sim/ from before the one import name) would ship beside this
+            # build's own. The wheel holds only what this build puts there.
+            shutil.rmtree(self.build_lib, ignore_errors=True)
         super().run()
-        if getattr(self, "editable_mode", False) or os.environ.get("LINKWRIGHT_SKIP_KERNELS"):
+        if editable or os.environ.get("LINKWRIGHT_SKIP_KERNELS"):
             return
         lib = Path(self.build_lib).resolve()
         # An older build's numba cache, in a build folder reused since (0.1.0 before the

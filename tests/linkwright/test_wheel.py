@@ -5,6 +5,7 @@ numba and writes nothing into site-packages), and runs on the examples it carrie
 
 from __future__ import annotations
 
+import ast
 import os
 import subprocess
 import sys
@@ -44,6 +45,12 @@ def _tree(folder: Path) -> dict[str, tuple[int, int]]:
 
 @pytest.mark.slow
 def test_the_installed_wheel_runs_the_demo(tmp_path: Path) -> None:
+    # What an earlier build left in the checkout's build folder, from before the one import
+    # name: a top-level package there must not ship.
+    plat = f"lib.{sysconfig.get_platform()}-{sys.implementation.cache_tag}"
+    leftover = ROOT / "build" / plat / "sim" / "__init__.py"
+    leftover.parent.mkdir(parents=True, exist_ok=True)
+    leftover.write_text("")
     dist = tmp_path / "dist"
     pip = [sys.executable, "-m", "pip"]
     build = ["wheel", "--quiet", "--no-deps", "--no-build-isolation", "--wheel-dir", str(dist)]
@@ -136,3 +143,34 @@ def test_the_installed_wheel_runs_the_demo(tmp_path: Path) -> None:
     assert started.stdout.split() == ["True", "False"], started.stderr
     assert (work / "demo" / "report.html").is_file()
     assert (work / "demo" / "linkage.json").is_file()
+
+
+# The stage folders, importable by these names only in a checkout's venv (the checkout is
+# on its path): every module must import them as linkwright.<stage>, as the wheel has them.
+STAGES = ("synthesis", "sim", "fabrication", "rig")
+
+
+def _bare_stage_imports(source: str) -> set[str]:
+    """The stages that ``source`` imports by their bare top-level names."""
+    tops = set()
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Import):
+            tops |= {alias.name.split(".")[0] for alias in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            tops.add(node.module.split(".")[0])
+    return tops & set(STAGES)
+
+
+def test_no_module_imports_a_stage_by_its_bare_name() -> None:
+    probe = "from sim.stage import x\nimport rig.cli, os\nfrom . import fabrication\n"
+    assert _bare_stage_imports(probe) == {"sim", "rig"}
+    folders = [*STAGES, "linkwright", "tests", "benchmarks"]
+    # Each file once: linkwright/synthesis is a link to synthesis/.
+    sources = {p.resolve() for f in folders for p in (ROOT / f).rglob("*.py")}
+    assert len(sources) > 100, len(sources)
+    bare = {
+        str(p.relative_to(ROOT)): sorted(found)
+        for p in sorted(sources)
+        if (found := _bare_stage_imports(p.read_text()))
+    }
+    assert bare == {}, bare
