@@ -8,6 +8,7 @@ answer is no, 2 bad input or usage, each failure on one line.
 from __future__ import annotations
 
 import argparse
+import atexit
 import gc
 import importlib
 import os
@@ -114,6 +115,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             signal.signal(signal.SIGTERM, previous)
 
 
+# The commands whose work is all in this process and done when `main` returns, every file
+# written and closed: their process ends without the interpreter's teardown (`_end_now`).
+ENDS_AT_ONCE = frozenset({"synth", "simulate", "import"})
+
+
 def run() -> NoReturn:
     """The ``linkwright`` command: `main` on ``sys.argv``, then exit with its status.
 
@@ -127,7 +133,28 @@ def run() -> NoReturn:
         # are collected first: its binding lists each solid alive at exit as leaked.
         gc.collect()
     gc.freeze()  # also time a command's time limit counts: 0.5 s at exit when loaded
+    if named_command(sys.argv[1:]) in ENDS_AT_ONCE:
+        _end_now(status)
     sys.exit(status)
+
+
+def _end_now(status: int) -> NoReturn:
+    """End the process with ``status`` as the interpreter's exit does, less its teardown.
+
+    The exit's steps that anyone can see are taken: the threads are joined (a synthesis's
+    idle worker pool), the ``atexit`` functions run, stdout and stderr are flushed (a
+    failed flush is exit status 120, as Python's own). What is left out is freeing every
+    module and object one by one (NumPy's, shapely's, SCIP's), which the end of the
+    process does at once: 5-15 ms of a synth's process, more on a loaded machine.
+    """
+    threading._shutdown()  # type: ignore[attr-defined]
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # the reader is gone, or the stream was closed
+            status = status or 120
+    os._exit(status)
 
 
 # What each command's handler imports, imported before its work begins: a signal during

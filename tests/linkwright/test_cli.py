@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from collections.abc import Callable
 from pathlib import Path
 
@@ -224,3 +226,57 @@ def test_fabricate_names_a_missing_out_once_and_an_output_that_is_a_file(
     assert cli.main(["fabricate", str(truck), "-o", str(afile), "--no-render"]) == 2
     assert "is a file, not a folder" in capsys.readouterr().err
     assert afile.read_text() == "mine"
+
+
+# The command as its console script runs it, an ``atexit`` function of the caller's first.
+_AS_THE_COMMAND = """
+import atexit, sys
+atexit.register(lambda: print("atexit ran", file=sys.stderr, flush=True))
+sys.argv[0] = "linkwright"
+from linkwright.entry import run
+run()
+"""
+
+
+def _as_the_command(argv: list[str], cwd: Path) -> subprocess.CompletedProcess[str]:
+    """``linkwright ARGV`` run as its console script runs it, its atexit function checked
+    to have run (its line is stderr's last)."""
+    done = subprocess.run(
+        [sys.executable, "-c", _AS_THE_COMMAND, *argv],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=600,
+    )
+    assert done.stderr.splitlines()[-1:] == ["atexit ran"], done.stderr
+    return done
+
+
+@pytest.mark.parametrize("command", sorted(cli.ENDS_AT_ONCE))
+def test_a_command_that_ends_at_once_exits_as_the_interpreter_would(
+    tmp_path: Path, command: str
+) -> None:
+    # `cli._end_now` skips the interpreter's teardown, not what can be seen of its exit:
+    # the atexit functions run, and the exit status is the command's.
+    bad = tmp_path / "bad.json"
+    bad.write_text("{")
+    argv = {
+        "synth": ["synth", str(bad), "-o", str(tmp_path / "out")],
+        "simulate": ["simulate", str(bad), str(bad), "-o", str(tmp_path / "out")],
+        "import": ["import", str(bad), "-o", str(tmp_path / "d.json")],
+    }[command]
+    done = _as_the_command(argv, tmp_path)
+    assert done.returncode == 2, done.stderr
+    assert "bad.json" in done.stderr
+
+
+def test_a_synth_that_ends_at_once_hands_over_its_whole_output(tmp_path: Path) -> None:
+    # Through a pipe, stdout is flushed before the process ends: the whole record, the same
+    # as the synthesis.json written, and an exit status 0.
+    design = ROOT / "examples" / "folding-table" / "design.json"
+    out = tmp_path / "out"
+    argv = ["synth", str(design), "-o", str(out), "--samples", "1000", "--jobs", "2", "--json"]
+    done = _as_the_command(argv, tmp_path)
+    assert done.returncode == 0, done.stderr
+    record = json.loads(done.stdout)
+    assert record == json.loads((out / "synthesis.json").read_text())
