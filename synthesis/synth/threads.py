@@ -6,7 +6,7 @@ its own whatever the number of threads.
 from __future__ import annotations
 
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 
 # Candidates per chunk: small enough that cores stay busy to the end of a batch (candidates
@@ -22,15 +22,31 @@ _LOCK = threading.Lock()
 _RUN: set[object] = set()
 
 
-def _pool(jobs: int) -> ThreadPoolExecutor:
+def _pool(workers: int) -> ThreadPoolExecutor:
     with _LOCK:
-        if jobs not in _POOLS:
-            _POOLS[jobs] = ThreadPoolExecutor(max_workers=jobs, thread_name_prefix="synth")
-        return _POOLS[jobs]
+        if workers not in _POOLS:
+            _POOLS[workers] = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="synth")
+        return _POOLS[workers]
+
+
+def _drain(work: Callable[[int, int], object], chunks: Iterator[tuple[int, int]]) -> None:
+    """Run ``work`` on chunks taken from ``chunks`` until none is left. Threads draining the
+    same iterator share it out: taking the next item holds the GIL, so each chunk is run
+    by exactly one of them."""
+    try:
+        for lo, hi in chunks:
+            work(lo, hi)
+    except BaseException:
+        # A failed chunk (or Ctrl-C on the calling thread) ends the batch: the chunks not yet
+        # started are dropped, so that the other threads are idle within a chunk's time.
+        for _ in chunks:
+            pass
+        raise
 
 
 def run_chunks(work: Callable[[int, int], object], n: int, jobs: int, chunk: int = CHUNK) -> None:
-    """Call ``work(lo, hi)`` over ``[0, n)`` in chunks, on ``jobs`` threads."""
+    """Call ``work(lo, hi)`` over ``[0, n)`` in chunks, on ``jobs`` threads: the calling
+    thread and ``jobs - 1`` of the pool's, each taking the next chunk as it finishes one."""
     if jobs > 1:
         # At least four chunks a thread: a particle filter's round of 100 in chunks of 64
         # would leave one thread 64 and the other 36.
@@ -50,13 +66,17 @@ def run_chunks(work: Callable[[int, int], object], n: int, jobs: int, chunk: int
         # stops the compiler, instead of in a worker that the process must wait for.
         work(*bounds[0])
         bounds = bounds[1:]
-    futures = [_pool(jobs).submit(work, lo, hi) for lo, hi in bounds]
+    # One task a helper thread for the whole batch, not a future a chunk: a batch of a
+    # particle filter's round is a few milliseconds, and a future's set-up, hand-over and
+    # wake-up, on the calling thread that holds the GIL, were a tenth of a multi-body run.
+    chunks = iter(bounds)
+    helpers = [_pool(jobs - 1).submit(_drain, work, chunks) for _ in range(jobs - 1)]
     try:
-        for future in futures:
-            future.result()
+        _drain(work, chunks)
+        for helper in helpers:
+            helper.result()
     except BaseException:
-        # Ctrl-C (or a failed chunk): the chunks not yet started are dropped, so that the
-        # workers are idle within a chunk's time and the process can exit.
-        for future in futures:
-            future.cancel()
+        # Ctrl-C while waiting for a helper: as in `_drain`, nothing more is started.
+        for _ in chunks:
+            pass
         raise
