@@ -356,12 +356,30 @@ def layering_conflict(
     seg = np.empty((n_plates, 3, 4))
     n_seg = np.zeros(n_plates, dtype=np.int64)
     column = np.empty((n_joints, 2))
+    # The tests that can be made at all, listed once instead of sought at every step: a
+    # plate over a pin it is not on, over the column of a connector it is not fused with,
+    # and over the guide's column (plate, joint; the arm's with joint -1).
+    pin_tests = np.empty((n_plates * n_joints, 2), dtype=np.int64)
+    column_tests = np.empty((n_plates * n_joints + n_plates, 2), dtype=np.int64)
+    n_pin = n_column = 0
+    for p in range(n_plates):
+        for j in range(n_joints):
+            if not on[p, j]:
+                pin_tests[n_pin, 0], pin_tests[n_pin, 1] = p, j
+                n_pin += 1
+        for j in range(n_joints):
+            q = conn[j]
+            if q >= 0 and q != p and not fused(p, q):
+                column_tests[n_column, 0], column_tests[n_column, 1] = p, j
+                n_column += 1
+        if has_arm and p != guide and not fused(p, guide):
+            column_tests[n_column, 0], column_tests[n_column, 1] = p, -1
+            n_column += 1
     # Each test's slack at the step it was last made, less how far the point and the plate
     # have moved since: the distance from a point to a segment changes by no more than the
     # point and the segment's ends move, so a test whose slack is left is not made again.
-    ahead_pin = np.zeros((n_plates, n_joints))
-    ahead_column = np.zeros((n_plates, n_joints))
-    ahead_arm = np.zeros(n_plates)
+    ahead_pin = np.zeros(n_pin)
+    ahead_column = np.zeros(n_column)
     moved = np.zeros(n_joints)
     column_moved = np.zeros(n_joints)
     plate_moved = np.zeros(n_plates)
@@ -413,35 +431,30 @@ def layering_conflict(
             if has_arm:
                 seg[guide, 1] = guide_arm
                 n_seg[guide] = 2
-        for p in range(n_plates):
-            for j in range(n_joints):
-                if on[p, j] or over_pin[p, j]:
-                    continue
-                ahead_pin[p, j] -= moved[j] + plate_moved[p]
-                if ahead_pin[p, j] > 0.0 and not every_step:
-                    continue
-                reach = scene.pin_radius_mm + margin
-                left = _slack(joints[a, j, 0], joints[a, j, 1], seg, p, n_seg[p], radius, reach)
-                over_pin[p, j] = left < 0.0
-                ahead_pin[p, j] = left - _ROUNDING_MM
-            for j in range(n_joints):
-                q = conn[j]
-                if q < 0 or q == p or over_column[p, q] or fused(p, q):
-                    continue
-                ahead_column[p, j] -= column_moved[j] + plate_moved[p]
-                if ahead_column[p, j] > 0.0 and not every_step:
-                    continue
-                left = _slack(column[j, 0], column[j, 1], seg, p, n_seg[p], radius, w + margin)
-                over_column[p, q] = left < 0.0
-                ahead_column[p, j] = left - _ROUNDING_MM
-            # The guide's own column, where its arm meets its fixed body.
-            arm = has_arm and p != guide and not over_column[p, guide] and not fused(p, guide)
-            if arm:
-                ahead_arm[p] -= plate_moved[p]
-                if ahead_arm[p] <= 0.0 or every_step:
-                    left = _slack(guide_arm[0], guide_arm[1], seg, p, n_seg[p], radius, w + margin)
-                    over_column[p, guide] = left < 0.0
-                    ahead_arm[p] = left - _ROUNDING_MM
+        pin_reach = scene.pin_radius_mm + margin
+        for t in range(n_pin):
+            p, j = pin_tests[t, 0], pin_tests[t, 1]
+            if over_pin[p, j]:
+                continue
+            ahead_pin[t] -= moved[j] + plate_moved[p]
+            if ahead_pin[t] > 0.0 and not every_step:
+                continue
+            left = _slack(joints[a, j, 0], joints[a, j, 1], seg, p, n_seg[p], radius, pin_reach)
+            over_pin[p, j] = left < 0.0
+            ahead_pin[t] = left - _ROUNDING_MM
+        for t in range(n_column):
+            p, j = column_tests[t, 0], column_tests[t, 1]
+            q = conn[j] if j >= 0 else guide
+            if over_column[p, q]:
+                continue
+            # The guide's own column, where its arm meets its fixed body, does not move.
+            ahead_column[t] -= (column_moved[j] if j >= 0 else 0.0) + plate_moved[p]
+            if ahead_column[t] > 0.0 and not every_step:
+                continue
+            cx, cy = (column[j, 0], column[j, 1]) if j >= 0 else (guide_arm[0], guide_arm[1])
+            left = _slack(cx, cy, seg, p, n_seg[p], radius, w + margin)
+            over_column[p, q] = left < 0.0
+            ahead_column[t] = left - _ROUNDING_MM
     below = np.zeros((n_plates, n_plates), dtype=np.bool_)
     for j in range(n_joints):
         if conn[j] >= 0:
