@@ -5,6 +5,7 @@ kinematic pass on every candidate, the collision sweep on its survivors only.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -17,13 +18,17 @@ from linkwright.synthesis.synth.sampling import Candidates
 from linkwright.synthesis.synth.sweep import CONSTRAINTS, collision_batch, kinematic_batch
 from linkwright.synthesis.synth.threads import run_chunks
 
+# `Evaluation.failed` of a candidate left unswept because its cost is not below the bound
+# it was evaluated with (`evaluate`'s ``below``): neither valid nor removed by a constraint.
+UNSWEPT = -2
+
 
 @dataclass(frozen=True, eq=False)
 class Evaluation:
     """The verdict on S candidates.
 
     failed: ``(S,) int`` index into `CONSTRAINTS` of the constraint a candidate failed, -1
-        when it passed all.
+        when it passed all, `UNSWEPT` when its cost left it out of the collision sweep.
     pose_angles_rad: ``(S, N)`` crank angle at each pose: where the linkage meets the input
         pose best, near the unwrapped atan2 of the crank with the candidate's own poses
         applied to its tip (`accuracy.best_pose_angles`).
@@ -48,7 +53,7 @@ class Evaluation:
 
     @property
     def valid(self) -> np.ndarray:
-        return np.asarray(self.failed < 0, dtype=bool)
+        return np.asarray(self.failed == -1, dtype=bool)
 
     def removed(self) -> dict[str, int]:
         """How many candidates each constraint removed."""
@@ -57,10 +62,16 @@ class Evaluation:
 
 
 def evaluate(
-    problem: Problem, family: Family, cand: Candidates, checks: Checks, jobs: int
+    problem: Problem,
+    family: Family,
+    cand: Candidates,
+    checks: Checks,
+    jobs: int,
+    below: float = math.inf,
 ) -> Evaluation:
     """Check S candidates against every hard constraint and score the survivors, on ``jobs``
-    threads."""
+    threads. A candidate whose Eq. 14 cost, known after the kinematic pass, is not
+    ``below`` is not swept for collisions: it is left out as `UNSWEPT`."""
     start = time.perf_counter()
     n, k_bodies, n_poses = len(cand), problem.n_bodies, problem.n_poses
     xy = np.ascontiguousarray(cand.xy, dtype=np.float64)
@@ -92,7 +103,9 @@ def evaluate(
 
     run_chunks(kinematic, n, jobs)
     middle = time.perf_counter()
-    alive = np.flatnonzero(failed < 0)
+    if below < math.inf:
+        failed[(failed < 0) & ~(costs @ checks.weights < below)] = UNSWEPT
+    alive = np.flatnonzero(failed == -1)
     if alive.size:
         verdict = np.full(alive.size, -1, dtype=np.int64)
         a_xy, a_phi, a_angles = xy[alive], phi[alive], angles[alive]
@@ -112,7 +125,7 @@ def evaluate(
         run_chunks(collision, alive.size, jobs, chunk=8)
         failed[alive] = verdict
     done = time.perf_counter()
-    valid = failed < 0
+    valid = failed == -1
     costs[~valid] = np.nan
     pose_error[~valid] = np.nan
     total = np.where(valid, costs @ checks.weights, np.inf)
@@ -122,7 +135,7 @@ def evaluate(
         costs,
         total,
         pose_error,
-        np.where(failed < 0, worst, np.nan),
+        np.where(valid, worst, np.nan),
         stroke,
         {"defects": middle - start, "collision": done - middle},
     )

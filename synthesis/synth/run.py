@@ -283,8 +283,18 @@ def _polish(problem: Problem, family: Family, elite: Scored, checks: Any, jobs: 
     # every step, and so do the whole fits of a chain that start there: each linkage is
     # evaluated once (its verdict is its own), and `Scored.ranked` keeps one of equals.
     refit = refit.take(distinct(refit))
-    ev = evaluate(problem, family, refit, checks, jobs)
+    ev = evaluate(problem, family, refit, checks, jobs, below=_entry_cost(elite))
     return Scored.concat([elite, Scored.from_evaluation(refit, ev)]).ranked(ELITE)
+
+
+def _entry_cost(elite: Scored) -> float:
+    """The cost a refit of ``elite`` (distinct, cheapest first) must be under to be among
+    the `ELITE` that `_polish` keeps: the cost of its ELITE-th entry (inf when it has
+    fewer). Each of the first ELITE entries, distinct, keeps a place at or before its own in
+    the ranking of the elite and its refits, and a refit of that cost or more ranks after
+    them all (`Scored.ranked` sorts stably, the elite first), so no collision sweep of such a
+    refit could change what is kept."""
+    return float(elite.total[ELITE - 1]) if len(elite) >= ELITE else math.inf
 
 
 def distinct(cand: Candidates) -> np.ndarray:

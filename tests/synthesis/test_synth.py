@@ -24,14 +24,15 @@ from linkwright.synthesis.kinematics import body_poses, compile_plan, slider_dir
 from linkwright.synthesis.layering import layering_problem, violations
 from linkwright.synthesis.linkage import Linkage, chain_linkage, load_linkage, series_linkage
 from linkwright.synthesis.stack import load_stack
+from linkwright.synthesis.synth import run
 from linkwright.synthesis.synth.defects import carry
-from linkwright.synthesis.synth.evaluate import evaluate
+from linkwright.synthesis.synth.evaluate import UNSWEPT, Evaluation, evaluate
 from linkwright.synthesis.synth.fit import piece_residuals, rigidity_residuals
 from linkwright.synthesis.synth.geom import CLEAR, at_least, at_most
-from linkwright.synthesis.synth.mechanisms import MECHANISMS
+from linkwright.synthesis.synth.mechanisms import MECHANISMS, Family
 from linkwright.synthesis.synth.mechanisms.base import FamilyArrays
 from linkwright.synthesis.synth.pfo import ELITE, Scored
-from linkwright.synthesis.synth.problem import make_problem
+from linkwright.synthesis.synth.problem import Checks, Problem, make_problem
 from linkwright.synthesis.synth.run import (
     DISTINCT_D,
     _elites_by_cost,
@@ -512,18 +513,24 @@ def test_generated_chain_problems_are_solved(seed: int, k_bodies: int) -> None:
     _recheck(design, result.linkage)
 
 
-def test_each_distinct_candidate_evaluated_once_ranks_as_all_of_them() -> None:
-    """`distinct` keeps the first of each set of candidates alike bit for bit (what the
-    polish evaluates of its refits); the cheapest distinct valid linkages of a batch with
-    repeats are the same whether every candidate is evaluated or only those it keeps."""
+def _chain_samples(n: int) -> tuple[Problem, Family, Checks, Candidates]:
+    """A two-body chain's design with an exact answer, and n of its sampled candidates."""
     linkage, angles = _random_chain(4, 2, 70.0)
     design = _design_from(linkage, angles)
     problem = make_problem(design)
     family = MECHANISMS["chain"].family(problem.body_names)
     checks = problem.checks(design.search, design.weights)
     cand, _, _ = sample_candidates(
-        problem, family, np.random.default_rng(1), 600, design.search.sigma, 2, checks
+        problem, family, np.random.default_rng(1), n, design.search.sigma, 2, checks
     )
+    return problem, family, checks, cand
+
+
+def test_each_distinct_candidate_evaluated_once_ranks_as_all_of_them() -> None:
+    """`distinct` keeps the first of each set of candidates alike bit for bit (what the
+    polish evaluates of its refits); the cheapest distinct valid linkages of a batch with
+    repeats are the same whether every candidate is evaluated or only those it keeps."""
+    problem, family, checks, cand = _chain_samples(600)
     rng = np.random.default_rng(2)
     order = rng.integers(0, len(cand), 1500)  # repeats, in no order
     batch = cand.take(order)
@@ -538,6 +545,41 @@ def test_each_distinct_candidate_evaluated_once_ranks_as_all_of_them() -> None:
     assert np.array_equal(every.total, some.total)
     assert np.array_equal(every.cand.xy, some.cand.xy)
     assert np.array_equal(every.pose_angles_rad, some.pose_angles_rad)
+
+
+def test_the_polish_sweeps_only_the_refits_cheap_enough_to_be_kept(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """`_polish` sweeps for collisions only the refits that cost less than its elite's
+    `ELITE`-th entry (`_entry_cost`). From an elite of 2 * ELITE distinct valid samples of
+    a two-body chain it keeps the same linkages, bit for bit, as when every refit is swept;
+    and the bound left some refits unswept, so the two runs differ in what they swept."""
+    problem, family, checks, cand = _chain_samples(4000)
+    elite = Scored.from_evaluation(cand, evaluate(problem, family, cand, checks, 2))
+    elite = elite.ranked(2 * ELITE)
+    assert len(elite) == 2 * ELITE
+    bound = run._entry_cost(elite)
+    assert bound == elite.total[ELITE - 1]
+    full = run.evaluate
+    unswept: list[int] = []
+
+    def counted(*args: Any, **kwargs: Any) -> Evaluation:
+        ev = full(*args, **kwargs)
+        unswept.append(int(np.sum(ev.failed == UNSWEPT)))
+        return ev
+
+    monkeypatch.setattr(run, "evaluate", counted)
+    bounded = run._polish(problem, family, elite, checks, 2)
+    monkeypatch.setattr(
+        run, "evaluate", lambda *args, below=math.inf: counted(*args, below=math.inf)
+    )
+    every = run._polish(problem, family, elite, checks, 2)
+    assert unswept[0] > 0 and unswept[1] == 0
+    assert len(bounded) == ELITE
+    for name in ("total", "costs", "pose_angles_rad", "pose_error", "min_transmission_rad"):
+        assert np.array_equal(getattr(bounded, name), getattr(every, name)), name
+    for name in ("xy", "targets", "phi"):
+        assert np.array_equal(getattr(bounded.cand, name), getattr(every.cand, name)), name
 
 
 def test_candidates_are_the_winner_then_cheaper_distinct_answers_each_checked() -> None:
