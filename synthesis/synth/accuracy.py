@@ -13,7 +13,7 @@ import numpy as np
 
 from linkwright.synthesis.geometry import FloatArray
 from linkwright.synthesis.synth.defects import carry, order_ok
-from linkwright.synthesis.synth.fit import hold_columns, hold_joint, normal_equations, solve_spd
+from linkwright.synthesis.synth.fit import hold_piece, normal_equations, solve_spd
 from linkwright.synthesis.synth.jit import jit, leaf
 from linkwright.synthesis.synth.mechanisms.base import FamilyArrays
 from linkwright.synthesis.synth.problem import Checks, Scene
@@ -234,7 +234,9 @@ def _fit_one(
         x[2 * n_joints] = phi0 * scale
     for n in range(1, n_poses):
         x[n_xy + n - 1] = angles[n] * scale
-    _hold(x, np.zeros((0, n_var)), fam)
+    # The locked joints where their pivot locks keep them (every joint j at x[2 * j]).
+    every = np.arange(n_joints)
+    hold_piece(x, np.zeros((0, n_var)), every, n_joints, fam.lock_kind, fam.lock_xy)
     met = MET * (n_poses - 1)
     cost = _fit_residuals(x, phi0, scale, fam, scene, at, res)
     if not (cost > met and math.isfinite(cost)):
@@ -252,7 +254,7 @@ def _fit_one(
         if not fresh:
             if not _fit_jacobian(x, phi0, scale, n_xy, h, fam, scene, at, res, trial_res, jac):
                 break
-            _hold(x, jac, fam)
+            hold_piece(x, jac, every, n_joints, fam.lock_kind, fam.lock_xy)
             normal_equations(jac, res, hess, grad)
             if lam < 0.0:
                 trace = 0.0
@@ -274,7 +276,7 @@ def _fit_one(
         shrink = min(1.0, radius / longest) if longest > 0.0 else 1.0
         for a in range(n_var):
             x_new[a] = x[a] + shrink * step[a]
-        _hold(x_new, jac[:0], fam)
+        hold_piece(x_new, jac[:0], every, n_joints, fam.lock_kind, fam.lock_xy)
         cost_new = _fit_residuals(x_new, phi0, scale, fam, scene, at, trial_res)
         if cost_new < cost:
             decrease = (cost - cost_new) / cost
@@ -299,16 +301,6 @@ def _fit_one(
         _keep(x, n_joints, slider, scale, phi0, path_xy[kept], path_phi, kept)
         kept += 1
     return kept
-
-
-@leaf
-def _hold(x: FloatArray, jac: FloatArray, fam: FamilyArrays) -> None:
-    """The locked joints of ``x`` (`_fit_one`'s layout) where their pivot locks keep them,
-    and their columns of ``jac`` (a step not yet evaluated passes one of no rows) with the
-    moves the locks allow (`synthesis.synth.fit.hold_columns`)."""
-    for j in range(fam.lock_kind.size):
-        hold_joint(fam.lock_kind[j], fam.lock_xy[j], x, 2 * j)
-        hold_columns(fam.lock_kind[j], fam.lock_xy[j], jac, 2 * j)
 
 
 @leaf

@@ -87,7 +87,7 @@ def hold_columns(kind: int, ends: FloatArray, jac: FloatArray, o: int) -> None:
 
 
 @leaf
-def _hold_piece(
+def hold_piece(
     x: FloatArray,
     jac: FloatArray,
     joints: np.ndarray,
@@ -96,7 +96,8 @@ def _hold_piece(
     lock_xy: FloatArray,
 ) -> None:
     """`hold_joint` on each fitted joint of a piece in ``x``, and `hold_columns` on its
-    columns of ``jac`` (a step not yet evaluated passes one of no rows)."""
+    columns of ``jac`` (a step not yet evaluated passes one of no rows): the joints
+    ``joints[:n_vars]``, joint ``joints[lj]`` at ``x[2 * lj]``."""
     for lj in range(n_vars):
         j = joints[lj]
         hold_joint(lock_kind[j], lock_xy[j], x, 2 * lj)
@@ -355,7 +356,7 @@ def _levenberg_marquardt(
     o += 4 * n_vars
     at = work[o : o + 18].reshape((3, 6))
     no_rows = jac[:0]
-    _hold_piece(x, no_rows, joints, n_vars_joints, lock_kind, lock_xy)
+    hold_piece(x, no_rows, joints, n_vars_joints, lock_kind, lock_xy)
     cost = _residuals(
         x,
         xy,
@@ -375,7 +376,7 @@ def _levenberg_marquardt(
         jac,
         at,
     )
-    _hold_piece(x, jac, joints, n_vars_joints, lock_kind, lock_xy)
+    hold_piece(x, jac, joints, n_vars_joints, lock_kind, lock_xy)
     if cost == 0.0:
         return cost
     hess_scale = 0.0
@@ -393,7 +394,7 @@ def _levenberg_marquardt(
             continue
         for v in range(n_vars):
             x_new[v] = x[v] + step[v]
-        _hold_piece(x_new, no_rows, joints, n_vars_joints, lock_kind, lock_xy)
+        hold_piece(x_new, no_rows, joints, n_vars_joints, lock_kind, lock_xy)
         cost_new = _residuals(
             x_new,
             xy,
@@ -413,7 +414,7 @@ def _levenberg_marquardt(
             jac_new,
             at,
         )
-        _hold_piece(x_new, jac_new, joints, n_vars_joints, lock_kind, lock_xy)
+        hold_piece(x_new, jac_new, joints, n_vars_joints, lock_kind, lock_xy)
         if cost_new < cost:
             decrease = (cost - cost_new) / cost
             for v in range(n_vars):
