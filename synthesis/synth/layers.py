@@ -255,6 +255,62 @@ def _slack(
 
 
 @leaf
+def _footprint(
+    seg: FloatArray,
+    p: int,
+    a: int,
+    joints: FloatArray,
+    column: FloatArray,
+    plate_joints: np.ndarray,
+    kind: np.ndarray,
+    of: np.ndarray,
+    guide_ends: FloatArray,
+    guide_arm: FloatArray,
+    has_arm: bool,
+) -> int:
+    """Plate p's footprint at step a into ``seg[p] (3, 4)`` as segments (x0, y0, x1, y1; a
+    disc is a segment of length 0); returns how many: a link's between each two of its
+    joints, a connector's from its column ``column (A, J, 2)`` to its joint, the guide's
+    axis and its arm."""
+    if kind[p] == LINK:
+        n = 0
+        for u in range(3):
+            for v in range(u + 1, 3):
+                i, j = plate_joints[p, u], plate_joints[p, v]
+                if i >= 0 and j >= 0:
+                    seg[p, n, 0], seg[p, n, 1] = joints[a, i, 0], joints[a, i, 1]
+                    seg[p, n, 2], seg[p, n, 3] = joints[a, j, 0], joints[a, j, 1]
+                    n += 1
+        return n
+    if kind[p] == CONNECTOR:
+        j = of[p]
+        seg[p, 0, 0], seg[p, 0, 1] = column[a, j, 0], column[a, j, 1]
+        seg[p, 0, 2], seg[p, 0, 3] = joints[a, j, 0], joints[a, j, 1]
+        return 1
+    for c in range(4):
+        seg[p, 0, c] = guide_ends[c]
+        seg[p, 1, c] = guide_arm[c]
+    return 2 if has_arm else 1
+
+
+@leaf
+def _due(point: FloatArray, plate: FloatArray, a: int, slack: float) -> int:
+    """The first step after a at which the motion summed since a, of a point ``point (A,)``
+    and a plate ``plate (A,)`` (both from the sweep's start, so never decreasing), reaches
+    ``slack``: the next step at which a test that left that slack at step a can pass; A
+    when none does."""
+    reach = point[a] + plate[a] + slack
+    lo, hi = a + 1, point.size
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if point[mid] + plate[mid] >= reach:
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo
+
+
+@leaf
 def _close_below(below: np.ndarray) -> bool:
     """Close ``below (P, P)`` transitively in place; whether a plate ends below itself."""
     n = below.shape[0]
@@ -283,9 +339,10 @@ def layering_conflict(
 ) -> bool:
     """Whether the stacking the sweep ``joints (A, J, 2)``, ``frames (A, K, 4)`` forces has
     a cycle, so that no depth ordering exists; xy: ``(J, 2)`` the joints at the first pose,
-    (ux, uy) the slider guide's direction. With ``every_step``, every test at every step of
-    the sweep, none skipped by the slack it had at an earlier one (what the tests hold the
-    skipping to).
+    (ux, uy) the slider guide's direction. Each test is made at the first step, then only at
+    the steps `_due` finds, until it finds the point under the plate; with ``every_step``,
+    at every step of the sweep, none skipped by the slack it had at an earlier one (what
+    the tests hold the skipping to).
     """
     n_joints, n_steps = xy.shape[0], joints.shape[0]
     n_links = fam.plate_joints.shape[0]
@@ -353,9 +410,6 @@ def layering_conflict(
         has_arm = _guide_arm(guide_ends, scene, guide_arm)
     over_pin = np.zeros((n_plates, n_joints), dtype=np.bool_)
     over_column = np.zeros((n_plates, n_plates), dtype=np.bool_)  # plate over connector
-    seg = np.empty((n_plates, 3, 4))
-    n_seg = np.zeros(n_plates, dtype=np.int64)
-    column = np.empty((n_joints, 2))
     # The tests that can be made at all, listed once instead of sought at every step: a
     # plate over a pin it is not on, over the column of a connector it is not fused with,
     # and over the guide's column (plate, joint; the arm's with joint -1).
@@ -375,26 +429,18 @@ def layering_conflict(
         if has_arm and p != guide and not fused(p, guide):
             column_tests[n_column, 0], column_tests[n_column, 1] = p, -1
             n_column += 1
-    # Each test's slack at the step it was last made, less how far the point and the plate
-    # have moved since: the distance from a point to a segment changes by no more than the
-    # point and the segment's ends move, so a test whose slack is left is not made again.
-    ahead_pin = np.zeros(n_pin)
-    ahead_column = np.zeros(n_column)
+    # The sweep's motion summed from its first step: how far at most each joint, each
+    # connector's column and each plate has moved by each step. The distance from a point to
+    # a segment changes by no more than the point and the segment's ends move, so a test
+    # that left slack s at step a is not made again before the step at which the point's
+    # and the plate's motion since a add up to s (`_due`).
+    column = np.empty((n_steps, n_joints, 2))
+    cum_joint = np.zeros((n_joints, n_steps))
+    cum_column = np.zeros((n_joints, n_steps))
+    cum_plate = np.zeros((n_plates, n_steps))  # the guide's row stays 0: it does not move
+    still = np.zeros(n_steps)  # the guide's column, where its arm meets its fixed body
     moved = np.zeros(n_joints)
-    column_moved = np.zeros(n_joints)
-    plate_moved = np.zeros(n_plates)
     for a in range(n_steps):
-        # Every plate's footprint at this step, as segments (a disc is a segment of length 0).
-        for p in range(n_links):
-            n_seg[p] = 0
-            for u in range(3):
-                for v in range(u + 1, 3):
-                    i, j = fam.plate_joints[p, u], fam.plate_joints[p, v]
-                    if i >= 0 and j >= 0:
-                        k = n_seg[p]
-                        seg[p, k, 0], seg[p, k, 1] = joints[a, i, 0], joints[a, i, 1]
-                        seg[p, k, 2], seg[p, k, 3] = joints[a, j, 0], joints[a, j, 1]
-                        n_seg[p] += 1
         if a > 0:
             # How far each joint moved: a bound the slacks' rounding allowance covers, so
             # the square root of the sum (not libm's slower, exactly rounded hypot).
@@ -402,6 +448,13 @@ def layering_conflict(
                 dx = joints[a, j, 0] - joints[a - 1, j, 0]
                 dy = joints[a, j, 1] - joints[a - 1, j, 1]
                 moved[j] = math.sqrt(dx * dx + dy * dy)
+                cum_joint[j, a] = cum_joint[j, a - 1] + moved[j]
+            for p in range(n_links):
+                most = 0.0
+                for u in range(3):
+                    if fam.plate_joints[p, u] >= 0:
+                        most = max(most, moved[fam.plate_joints[p, u]])
+                cum_plate[p, a] = cum_plate[p, a - 1] + most
         for j in range(n_joints):
             if conn[j] < 0:
                 continue
@@ -411,50 +464,39 @@ def layering_conflict(
                 x, y, c, s = frames[a, b, 0], frames[a, b, 1], frames[a, b, 2], frames[a, b, 3]
                 cx = x + c * attach[j, 0] - s * attach[j, 1]
                 cy = y + s * attach[j, 0] + c * attach[j, 1]
+            column[a, j, 0], column[a, j, 1] = cx, cy
             if a > 0:
-                dx, dy = cx - column[j, 0], cy - column[j, 1]
-                column_moved[j] = math.sqrt(dx * dx + dy * dy)
-            column[j, 0], column[j, 1] = cx, cy
-            p = conn[j]
-            seg[p, 0, 0], seg[p, 0, 1] = cx, cy
-            seg[p, 0, 2], seg[p, 0, 3] = joints[a, j, 0], joints[a, j, 1]
-            n_seg[p] = 1
-            plate_moved[p] = max(column_moved[j], moved[j])
-        for p in range(n_links):
-            plate_moved[p] = 0.0
-            for u in range(3):
-                if fam.plate_joints[p, u] >= 0:
-                    plate_moved[p] = max(plate_moved[p], moved[fam.plate_joints[p, u]])
-        if guide >= 0:  # the guide does not move
-            seg[guide, 0] = guide_ends
-            n_seg[guide] = 1
-            if has_arm:
-                seg[guide, 1] = guide_arm
-                n_seg[guide] = 2
-        pin_reach = scene.pin_radius_mm + margin
-        for t in range(n_pin):
-            p, j = pin_tests[t, 0], pin_tests[t, 1]
-            if over_pin[p, j]:
-                continue
-            ahead_pin[t] -= moved[j] + plate_moved[p]
-            if ahead_pin[t] > 0.0 and not every_step:
-                continue
-            left = _slack(joints[a, j, 0], joints[a, j, 1], seg, p, n_seg[p], radius, pin_reach)
-            over_pin[p, j] = left < 0.0
-            ahead_pin[t] = left - _ROUNDING_MM
-        for t in range(n_column):
-            p, j = column_tests[t, 0], column_tests[t, 1]
-            q = conn[j] if j >= 0 else guide
-            if over_column[p, q]:
-                continue
-            # The guide's own column, where its arm meets its fixed body, does not move.
-            ahead_column[t] -= (column_moved[j] if j >= 0 else 0.0) + plate_moved[p]
-            if ahead_column[t] > 0.0 and not every_step:
-                continue
-            cx, cy = (column[j, 0], column[j, 1]) if j >= 0 else (guide_arm[0], guide_arm[1])
-            left = _slack(cx, cy, seg, p, n_seg[p], radius, w + margin)
-            over_column[p, q] = left < 0.0
-            ahead_column[t] = left - _ROUNDING_MM
+                dx, dy = cx - column[a - 1, j, 0], cy - column[a - 1, j, 1]
+                column_moved = math.sqrt(dx * dx + dy * dy)
+                cum_column[j, a] = cum_column[j, a - 1] + column_moved
+                cum_plate[conn[j], a] = cum_plate[conn[j], a - 1] + max(column_moved, moved[j])
+    seg = np.empty((n_plates, 3, 4))
+    pin_reach = scene.pin_radius_mm + margin
+    for t in range(n_pin):
+        p, j = pin_tests[t, 0], pin_tests[t, 1]
+        a = 0
+        while a < n_steps:
+            n = _footprint(seg, p, a, joints, column, fam.plate_joints, kind, of, guide_ends,
+                           guide_arm, has_arm)  # fmt: skip
+            left = _slack(joints[a, j, 0], joints[a, j, 1], seg, p, n, radius, pin_reach)
+            if left < 0.0:
+                over_pin[p, j] = True
+                break
+            a = a + 1 if every_step else _due(cum_joint[j], cum_plate[p], a, left - _ROUNDING_MM)
+    for t in range(n_column):
+        p, j = column_tests[t, 0], column_tests[t, 1]
+        q = conn[j] if j >= 0 else guide
+        moves = cum_column[j] if j >= 0 else still
+        a = 0
+        while a < n_steps:
+            n = _footprint(seg, p, a, joints, column, fam.plate_joints, kind, of, guide_ends,
+                           guide_arm, has_arm)  # fmt: skip
+            cx, cy = (column[a, j, 0], column[a, j, 1]) if j >= 0 else (guide_arm[0], guide_arm[1])
+            left = _slack(cx, cy, seg, p, n, radius, w + margin)
+            if left < 0.0:
+                over_column[p, q] = True
+                break
+            a = a + 1 if every_step else _due(moves, cum_plate[p], a, left - _ROUNDING_MM)
     below = np.zeros((n_plates, n_plates), dtype=np.bool_)
     for j in range(n_joints):
         if conn[j] >= 0:
