@@ -4,6 +4,7 @@ requests over HTTP with that cookie, and a Ctrl-C at the end that must stop it c
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -174,13 +175,58 @@ def open_page(studio: Studio) -> str:
 
 def stop_studio(studio: Studio, timeout_s: float = 10.0) -> tuple[int, str]:
     """Ctrl-C, as a user stops it; (exit status, stderr). It must stop within
-    ``timeout_s``."""
+    ``timeout_s``; if it does not, it is killed with everything it started."""
     if studio.process.poll() is None:
         studio.process.send_signal(signal.SIGINT)
     try:
         studio.process.wait(timeout=timeout_s)
     except subprocess.TimeoutExpired as exc:
-        studio.process.kill()
-        studio.process.wait()
+        kill_studio(studio)
         raise AssertionError(f"linkwright studio did not stop within {timeout_s:g} s") from exc
     return studio.process.returncode, studio.log.read_text()
+
+
+def process_stat(pid: int) -> list[str] | None:
+    """The fields of /proc/PID/stat after the command's name (state, ppid, pgrp, ...), or
+    None if there is no such process."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+
+
+def children(pid: int) -> set[int]:
+    """The processes whose parent is ``pid`` (from /proc)."""
+    out = set()
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        fields = process_stat(int(stat.parent.name))
+        if fields is not None and int(fields[1]) == pid:
+            out.add(int(stat.parent.name))
+    return out
+
+
+def kill_studio(studio: Studio, *groups: int) -> None:
+    """SIGKILL whatever is left of ``studio``: the server, every process under it, the
+    process groups those lead (its worker runs in a session of its own, with the path
+    portfolio's processes in its group) and the groups ``groups`` (a worker seen earlier,
+    which outlives a server that exited). For every way out of a test, a failed assertion
+    or a timeout included, so that no test leaves a server running."""
+    leaders = set(groups)
+    if studio.process.poll() is None:
+        tree: set[int] = set()
+        todo = [studio.process.pid]
+        while todo:
+            found = children(todo.pop()) - tree
+            tree |= found
+            todo.extend(found)
+        for pid in tree:
+            stat = process_stat(pid)
+            if stat is not None and int(stat[2]) == pid:
+                leaders.add(pid)
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
+        studio.process.kill()
+    studio.process.wait()
+    for pgid in leaders:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(pgid, signal.SIGKILL)

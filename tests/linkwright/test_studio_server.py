@@ -27,26 +27,23 @@ from linkwright.studio.server import STATIC
 from linkwright.synthesis.design import parse_design
 from linkwright.synthesis.errors import InputError
 from linkwright.synthesis.path.fourbar import parse_fourbar
-from tests.linkwright.studio import EXAMPLES, Studio, open_page, send, start_studio, stop_studio
+from tests.linkwright.studio import (
+    EXAMPLES,
+    Studio,
+    children,
+    kill_studio,
+    open_page,
+    process_stat,
+    send,
+    start_studio,
+    stop_studio,
+)
 from tests.synthesis.test_design_xml import BED
 
 pytestmark = pytest.mark.slow
 
 TRUCK = json.loads((EXAMPLES / "garbage-truck" / "design.json").read_text())
 QUICK = {"samples": 3000, "iterations": 5, "seed": 3}
-
-
-def _children(pid: int) -> set[int]:
-    """The processes whose parent is ``pid`` (from /proc)."""
-    out = set()
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[1]) == pid:
-            out.add(int(stat.parent.name))
-    return out
 
 
 def _workers(studio: Studio) -> set[int]:
@@ -56,7 +53,7 @@ def _workers(studio: Studio) -> set[int]:
         except OSError:
             return False
 
-    return {p for p in _children(studio.process.pid) if spawned(p)}
+    return {p for p in children(studio.process.pid) if spawned(p)}
 
 
 @pytest.fixture(scope="module")
@@ -654,26 +651,18 @@ def test_a_worker_that_must_compile_says_so_until_it_is_ready(tmp_path: Path) ->
 # Stopping whatever is open --------------------------------------------------------------
 
 
-def _stat(pid: int) -> list[str] | None:
-    """The fields of /proc/PID/stat after the command's name (state, ppid, pgrp, ...)."""
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    except OSError:
-        return None
-
-
 def _group(pgid: int) -> set[int]:
     """The live processes of process group ``pgid``."""
     out = set()
     for stat in Path("/proc").glob("[0-9]*/stat"):
-        fields = _stat(int(stat.parent.name))
+        fields = process_stat(int(stat.parent.name))
         if fields is not None and fields[0] != "Z" and int(fields[2]) == pgid:
             out.add(int(stat.parent.name))
     return out
 
 
 def _alive(pid: int) -> bool:
-    fields = _stat(pid)
+    fields = process_stat(pid)
     return fields is not None and fields[0] != "Z"
 
 
@@ -727,43 +716,53 @@ def test_ctrl_c_stops_it_within_2_s_whatever_its_clients_hold_open(tmp_path: Pat
     exit on this machine, now), exit 130, with every process of the worker gone, each
     client answered or closed, and no traceback."""
     bare = start_studio(tmp_path / "bare")
-    _warm(bare)
-    status, err, bare_s = _interrupted(bare)
+    try:
+        _warm(bare)
+        status, err, bare_s = _interrupted(bare)
+    finally:
+        kill_studio(bare)
     assert status == 130 and "Traceback" not in err, err
 
     busy = start_studio(tmp_path / "busy")
-    _warm(busy)
-    (worker,) = _workers(busy)
-    curve = json.loads((EXAMPLES / "curves" / "kidney.json").read_text())
-    # SCIP's global search runs in processes, and no Q is low enough to stop it early.
-    job = {"kind": "path", "curve": curve, "method": "global", "time_limit_s": 300,
-           "threshold_q": 1e-6}  # fmt: skip
-    status, answer = busy.call("POST", "/api/jobs", job)
-    assert status == 202, answer
-    stream = _connect(busy, f"GET /api/jobs/{answer['job']}/events HTTP/1.1\r\n\r\n")
-    _read_until(stream, b"event: progress")
-    deadline = time.monotonic() + 120.0
-    while len(group := _group(worker)) < 2:  # the portfolio's processes are running
-        assert time.monotonic() < deadline, "the path job started no processes"
-        time.sleep(0.1)
-    half = _connect(
-        busy,
-        "POST /api/jobs HTTP/1.1\r\nContent-Type: application/json\r\n"
-        "Content-Length: 1000\r\n\r\n{",
-    )
-    idle = _connect(busy, "GET /api/worker HTTP/1.1\r\n\r\n")
-    _read_until(idle, b'"compiling":null}')  # answered; the connection stays open
-    time.sleep(0.3)  # the half-sent body has reached the server's handler
+    workers: set[int] = set()
+    try:
+        _warm(busy)
+        workers = _workers(busy)
+        (worker,) = workers
+        curve = json.loads((EXAMPLES / "curves" / "kidney.json").read_text())
+        # SCIP's global search runs in processes, and no Q is low enough to stop it early.
+        job = {"kind": "path", "curve": curve, "method": "global", "time_limit_s": 300,
+               "threshold_q": 1e-6}  # fmt: skip
+        status, answer = busy.call("POST", "/api/jobs", job)
+        assert status == 202, answer
+        stream = _connect(busy, f"GET /api/jobs/{answer['job']}/events HTTP/1.1\r\n\r\n")
+        _read_until(stream, b"event: progress")
+        deadline = time.monotonic() + 120.0
+        while len(group := _group(worker)) < 2:  # the portfolio's processes are running
+            assert time.monotonic() < deadline, "the path job started no processes"
+            time.sleep(0.1)
+        half = _connect(
+            busy,
+            "POST /api/jobs HTTP/1.1\r\nContent-Type: application/json\r\n"
+            "Content-Length: 1000\r\n\r\n{",
+        )
+        idle = _connect(busy, "GET /api/worker HTTP/1.1\r\n\r\n")
+        _read_until(idle, b'"compiling":null}')  # answered; the connection stays open
+        time.sleep(0.3)  # the half-sent body has reached the server's handler
 
-    status, err, took_s = _interrupted(busy)
-    assert status == 130, err
-    assert err.strip().endswith("linkwright studio: interrupted"), err
-    assert "Traceback" not in err and "ERROR" not in err, err
-    assert took_s <= 2.0 + bare_s, f"stopped in {took_s:.2f} s; with nothing open {bare_s:.2f} s"
-    assert [pid for pid in group if _alive(pid)] == []
-    assert _read_to_end(half).startswith(b"HTTP/1.1 503 ")  # told, not left hanging
-    assert b"event: cancelled" in _read_to_end(stream)
-    assert _read_to_end(idle) == b""
+        status, err, took_s = _interrupted(busy)
+        assert status == 130, err
+        assert err.strip().endswith("linkwright studio: interrupted"), err
+        assert "Traceback" not in err and "ERROR" not in err, err
+        assert took_s <= 2.0 + bare_s, (
+            f"stopped in {took_s:.2f} s; with nothing open {bare_s:.2f} s"
+        )
+        assert [pid for pid in group if _alive(pid)] == []
+        assert _read_to_end(half).startswith(b"HTTP/1.1 503 ")  # told, not left hanging
+        assert b"event: cancelled" in _read_to_end(stream)
+        assert _read_to_end(idle) == b""
+    finally:
+        kill_studio(busy, *workers)
 
 
 @pytest.mark.parametrize(
@@ -777,21 +776,26 @@ def test_sigterm_and_sighup_stop_it_as_every_command_and_an_ignored_sigint_stays
     serving on Ctrl-C; SIGTERM and SIGHUP stop it with a request half sent, with their
     exit status and line (docs/exit-status.md), its worker gone and the request answered."""
     studio = start_studio(tmp_path / "ws", sigint=signal.SIG_IGN)
-    (worker,) = _workers(studio)
-    half = _connect(
-        studio,
-        "POST /api/design/check HTTP/1.1\r\nContent-Type: application/json\r\n"
-        "Content-Length: 1000\r\n\r\n{",
-    )
-    studio.process.send_signal(signal.SIGINT)
-    time.sleep(0.5)
-    assert studio.process.poll() is None
-    assert studio.call("GET", "/api/worker")[0] == 200
-    studio.process.send_signal(signum)
-    studio.process.wait(timeout=60)
-    err = studio.log.read_text()
-    assert studio.process.returncode == status, err
-    assert err.strip().endswith(f"linkwright studio: {words}"), err
-    assert "Traceback" not in err and "ERROR" not in err, err
-    assert not _alive(worker)
-    assert _read_to_end(half).startswith(b"HTTP/1.1 503 ")
+    workers: set[int] = set()
+    try:
+        workers = _workers(studio)
+        (worker,) = workers
+        half = _connect(
+            studio,
+            "POST /api/design/check HTTP/1.1\r\nContent-Type: application/json\r\n"
+            "Content-Length: 1000\r\n\r\n{",
+        )
+        studio.process.send_signal(signal.SIGINT)
+        time.sleep(0.5)
+        assert studio.process.poll() is None
+        assert studio.call("GET", "/api/worker")[0] == 200
+        studio.process.send_signal(signum)
+        studio.process.wait(timeout=60)
+        err = studio.log.read_text()
+        assert studio.process.returncode == status, err
+        assert err.strip().endswith(f"linkwright studio: {words}"), err
+        assert "Traceback" not in err and "ERROR" not in err, err
+        assert not _alive(worker)
+        assert _read_to_end(half).startswith(b"HTTP/1.1 503 ")
+    finally:
+        kill_studio(studio, *workers)
