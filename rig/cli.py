@@ -133,6 +133,14 @@ def register(subparsers: Any) -> None:
         "default 500)",
     )
     drive_parser.add_argument(
+        "--lost-after-s",
+        type=float,
+        metavar="S",
+        default=0.25,
+        help="stop on lost communication when 3 replies in a row are missed and none has "
+        "come for this long [s] (default 0.25)",
+    )
+    drive_parser.add_argument(
         "--hold-on-stop", action="store_true", help="on any stop, hold position with torque on"
     )
     drive_parser.add_argument(
@@ -178,6 +186,7 @@ MAX_ACCEL_RPM_PER_S = 10_000.0
 MAX_DWELL_S = 3600.0
 MAX_RATE_HZ = 1000.0
 MAX_FOLLOWING_ERROR_DEG = 360.0
+MAX_LOST_AFTER_S = 60.0
 MAX_RUN_S = 24 * 3600.0
 MAX_DRY_RUN_ROWS = 1_000_000
 
@@ -196,6 +205,7 @@ def drive_options(args: argparse.Namespace) -> DriveOptions:
         (args.accel_rpm_per_s, "--accel-rpm-per-s", lowest_accel, MAX_ACCEL_RPM_PER_S),
         (args.dwell_s, "--dwell-s", 0.0, MAX_DWELL_S),
         (args.rate_hz, "--rate-hz", 0.0, MAX_RATE_HZ),
+        (args.lost_after_s, "--lost-after-s", 0.0, MAX_LOST_AFTER_S),
     ):
         check_option(option, value, low, high)
     if not (
@@ -223,6 +233,7 @@ def drive_options(args: argparse.Namespace) -> DriveOptions:
         rate_hz=args.rate_hz,
         hold_on_stop=args.hold_on_stop,
         bus_watchdog_ms=args.bus_watchdog_ms,
+        lost_after_s=args.lost_after_s,
         reverse=args.reverse,
     )
 

@@ -110,22 +110,30 @@ def _stop_run(
     *extra: str,
     status: list[int] | None = None,
 ) -> tuple[str, float]:
-    """Run a long drive, inject ``fault`` at 0.4 s; the stop message and how long it took
-    (and the command's exit status appended to ``status``)."""
+    """Run a long drive, inject ``fault`` once it moves (its log holds a control cycle);
+    the stop message and how long it took (and the command's exit status appended to
+    ``status``). Not at a fixed time: a loaded host (load 8 on 2 cores) can take longer
+    than that to set the servo up, and the fault then lands before the move it is for."""
     args = drive_args(linkage_dir, servo.port_name, "--cycles", "20", *extra)
     injected: list[float] = []
+    ended = threading.Event()
 
-    def inject() -> None:
-        injected.append(time.monotonic())
-        fault()
+    def inject_once_moving() -> None:
+        while not ended.wait(0.01):
+            logs = list((linkage_dir / "rig").glob("*.csv"))
+            if logs and logs[0].read_text().count("\n") >= 2:  # the header and a cycle
+                injected.append(time.monotonic())
+                fault()
+                return
 
-    timer = threading.Timer(0.4, inject)
-    timer.start()
+    injector = threading.Thread(target=inject_once_moving, daemon=True)
+    injector.start()
     try:
         with pytest.raises(RunStoppedError) as stopped:
             cli.run_drive(args)
     finally:
-        timer.cancel()
+        ended.set()
+        injector.join()
     assert injected, "the run ended before the fault"
     if status is not None:
         status.append(stopped.value.exit_status)
@@ -156,6 +164,18 @@ def test_each_fault_stops_the_run_promptly_with_the_torque_off(
     assert summary["completed"] is False and summary["reason"] == message
     # logged right up to the stop (comm faults: up to the last reply before it)
     assert float(rows[-1]["time_s"]) >= float(summary["stop_s"]) - LOG_LAG_S  # type: ignore[arg-type]
+
+
+def test_lost_after_s_is_how_long_a_silent_servo_is_waited_for(
+    linkage_dir: Path, servo: VirtualServo
+) -> None:
+    """A servo that stops replying is given --lost-after-s of silence before the run stops
+    on it: 1.5 s here against the default's 0.25 (a slower host's margin)."""
+    message, took_s = _stop_run(linkage_dir, servo, servo.fault_no_reply, "--lost-after-s", "1.5")
+    silent = re.search(r"lost communication for (\d+\.\d+) s", message)
+    assert silent is not None, message
+    assert float(silent.group(1)) >= 1.5
+    assert took_s >= 1.5
 
 
 def test_the_servo_vanishing_mid_run_ends_it(linkage_dir: Path) -> None:
@@ -332,6 +352,7 @@ def test_bad_arguments_are_input_errors(linkage_dir: Path, servo: VirtualServo) 
         (("--accel-rpm-per-s", "nan"), "--accel-rpm-per-s: must be in"),
         (("--dwell-s", "1e9"), r"--dwell-s: must be in \[0, 3600\]"),
         (("--rate-hz", "1e6"), r"--rate-hz: must be in \[0, 1000\]"),
+        (("--lost-after-s", "-1"), r"--lost-after-s: must be in \[0, 60\]"),
         (("--max-following-error-deg", "1e300"), "--max-following-error-deg: must be in"),
         (
             ("--cycles", "10000", "--dwell-s", "3600"),

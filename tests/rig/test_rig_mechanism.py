@@ -26,6 +26,12 @@ from tests.rig.test_rig_drive import _stop_run, drive_args, read_log
 from tests.sim import simcases
 
 POSES_DEG = (90.0, 150.0)  # the crank turns 60 deg from the first pose to the last
+# MuJoCo steps in the virtual servo's thread, in this process: at load 8 on 2 cores its
+# replies and drive's writes come late by tenths of a second (a stall test stopped on "lost
+# communication for 0.31 s"). The runs that must not lose the servo give both sides of the
+# bus a margin of seconds that such a host keeps; a servo that is gone still stops them
+# within it (the vanishing servo below keeps the defaults).
+LOADED_HOST = ("--lost-after-s", "2", "--bus-watchdog-ms", "2000")
 
 
 def _verified(
@@ -69,7 +75,7 @@ def test_a_good_linkage_plays_through_in_mujoco(tmp_path: Path) -> None:
     servo, plant = _mechanism_servo(out)
     reached: list[float] = []
     with servo:
-        args = drive_args(out, servo.port_name, "--cycles", "1")
+        args = drive_args(out, servo.port_name, "--cycles", "1", *LOADED_HOST)
         assert cli.run_drive(args) == 0
         reached.append(np.degrees(plant.crank_rad))
     rows, summary = read_log(out)
@@ -102,7 +108,7 @@ def test_the_current_drive_measures_is_the_torque_verify_predicted(
     _verified(out, payload_g=300.0)
     servo = _mechanism_servo(out)[0] if mechanism else VirtualServo("xm430-w350", 1, FAST_BPS)
     with servo:
-        assert cli.run_drive(drive_args(out, servo.port_name, *GENTLE)) == 0
+        assert cli.run_drive(drive_args(out, servo.port_name, *GENTLE, *LOADED_HOST)) == 0
     torque = read_log(out)[1]["torque"]
     assert isinstance(torque, dict) and torque["samples"] >= MIN_TORQUE_SAMPLES, torque
     assert torque["rms_predicted_nm"] > 0.03  # the payload's weight: well above a current step
@@ -134,7 +140,7 @@ def test_a_jammed_linkage_stops_the_drive_with_the_torque_off(
     servo, plant = _mechanism_servo(out)
     with servo:
         with pytest.raises(RunStoppedError) as stopped:
-            cli.run_drive(drive_args(out, servo.port_name, "--cycles", "1", *extra))
+            cli.run_drive(drive_args(out, servo.port_name, "--cycles", "1", *LOADED_HOST, *extra))
         assert servo.read_item("torque_enable") == 0
     message = str(stopped.value)
     assert re.search(reason, message), message
