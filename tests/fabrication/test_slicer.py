@@ -1,7 +1,8 @@
-"""Parts a real slicer takes: every STL and every plate `fabricate` writes for the bundled
-examples is sliced by Debian's PrusaSlicer (its command line, headless) on the bed the
-parts were laid out for. Before, the demo's plate.3mf (two beds side by side, and a 260 mm
-part on a 220 mm bed) stopped it with "Objects could not fit on the bed"."""
+"""Parts a real slicer takes: every plate `fabricate` writes for the bundled examples, and
+so every part on it, is sliced by Debian's PrusaSlicer (its command line, headless) on the
+bed the parts were laid out for, and of the STLs one of each kind of part (a link, a body's
+piece, a spacer) per example. Before, the demo's plate.3mf (two beds side by side, and a
+260 mm part on a 220 mm bed) stopped it with "Objects could not fit on the bed"."""
 
 from __future__ import annotations
 
@@ -67,7 +68,14 @@ def test_every_part_and_plate_of_a_bundled_example_slices(
         shutil.copy(EXAMPLES / name / file, folder / file)
     record = fabricate(folder, FabParams(), pictures=False).record
     bed = record["params"]["bed_size_mm"]
-    models = [folder / p["file"] for p in record["parts"]]
+    # Every part is on a plate, so slicing the plates slices every part as it is laid out.
+    # An STL holds the same mesh: the largest of each kind of part covers the STL files and
+    # the slicer's own placement of a part alone on the bed.
+    assert all(part["plates"] for part in record["parts"]), record["parts"]
+    largest: dict[str, str] = {}
+    for part in sorted(record["parts"], key=lambda part: part["volume_mm3"]):
+        largest[part["kind"]] = part["file"]
+    models = [folder / file for file in largest.values()]
     models += [folder / f for f in record["plate_files"]]
     assert len(models) >= 3
     gcodes = [tmp_path / f"{model.stem}.gcode" for model in models]

@@ -159,7 +159,9 @@ def test_verify(truck: Path, data: st.DataObject) -> None:
     with place() as where:
         _write(where.out, files)
         (where.out / "notes.txt").write_text("the user's own file")
-        run(where, ["verify", str(where.out), "--no-render"])
+        # 30 rpm, under the XM430's 46 rpm at no load: a third of the default's simulated
+        # seconds for the same checks of the same mutated files.
+        run(where, ["verify", str(where.out), "--no-render", "--speed-rpm", "30"])
         assert (where.out / "notes.txt").read_text() == "the user's own file"
 
 
