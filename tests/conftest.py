@@ -35,23 +35,30 @@ def bundled_examples(raises: type[BaseException]) -> list[Any]:
 # benchmarks/RESULTS.md, "The suite (item 5)"). `make test` hands whole files to its two
 # workers (`--dist loadfile`) in the order they are collected; a long file collected last
 # kept one worker busy for minutes after the other had finished. These run first, and every
-# other file after them in its usual order: only the order changes.
+# other file after them in its usual order: only the order changes. pytest-xdist (3.5 on)
+# orders the files by their number of tests instead, unless told not to: pyproject's
+# addopts pass --no-loadscope-reorder (3.8 on), without which this order is not kept.
 LONGEST_FIRST = (
-    "tests/fabrication/test_slicer.py",
     "tests/linkwright/test_studio_browser.py",
-    "tests/linkwright/test_studio_server.py",
-    "tests/synthesis/test_kernel_cache.py",
-    "tests/synthesis/test_synth.py",
-    "tests/linkwright/test_batch.py",
-    "tests/linkwright/test_pipeline.py",
+    "tests/fabrication/test_slicer.py",
     "tests/fuzz/test_fuzz_commands.py",
-    "tests/synthesis/test_kernel_extension.py",
-    "tests/rig/test_rig_mechanism.py",
+    "tests/linkwright/test_pipeline.py",
+    "tests/linkwright/test_studio_server.py",
+    "tests/linkwright/test_batch.py",
+    "tests/synthesis/test_synth.py",
     "tests/synthesis/path/test_path_synthesis.py",
-    "tests/synthesis/test_synth_kernels.py",
     "tests/linkwright/test_wrote_lines.py",
-    "tests/fuzz/test_fuzz_readers.py",
+    "tests/synthesis/test_synth_kernels.py",
+    "tests/synthesis/test_kernel_cache.py",
+    "tests/rig/test_rig_mechanism.py",
+    "tests/linkwright/test_wheel.py",
+    "tests/rig/test_rig_drive.py",
     "tests/linkwright/test_studio_linkage.py",
+    "tests/sim/test_sim_verify.py",
+    "tests/synthesis/path/test_path_task.py",
+    "tests/synthesis/path/test_minimax.py",
+    "tests/fuzz/test_fuzz_readers.py",
+    "tests/synthesis/test_kernel_extension.py",
 )
 ROOT = EXAMPLES.parent
 
