@@ -157,8 +157,11 @@ def test_report_shows_this_runs_numbers(passed: dict[str, Any]) -> None:
         assert command in sections["drive"], command
 
 
-def test_report_opens_in_chromium_without_errors(passed: dict[str, Any], chromium: str) -> None:
-    done = _browse(
+@pytest.fixture(scope="module")
+def opened(passed: dict[str, Any], chromium: str) -> subprocess.CompletedProcess[str]:
+    """The report opened once in headless Chromium, its scripts run for 3 s: the DOM it
+    dumped and its console on stderr, for the tests that read either."""
+    return _browse(
         chromium,
         passed["out"] / "report.html",
         f"--window-size={_WIDTH},2000",
@@ -167,6 +170,12 @@ def test_report_opens_in_chromium_without_errors(passed: dict[str, Any], chromiu
         "--v=0",
         "--dump-dom",
     )
+
+
+def test_report_opens_in_chromium_without_errors(
+    opened: subprocess.CompletedProcess[str],
+) -> None:
+    done = opened
     assert done.returncode == 0, done.stderr[-2000:]
     dom = done.stdout
     for sid, title in SECTIONS:
@@ -177,11 +186,11 @@ def test_report_opens_in_chromium_without_errors(passed: dict[str, Any], chromiu
     assert console == []
 
 
-def test_a_screenshot_shows_the_animation_moving(passed: dict[str, Any], chromium: str) -> None:
+def test_a_screenshot_shows_the_animation_moving(
+    passed: dict[str, Any], chromium: str, opened: subprocess.CompletedProcess[str]
+) -> None:
     page = passed["out"] / "report.html"
-    dom = _browse(
-        chromium, page, f"--window-size={_WIDTH},2000", "--virtual-time-budget=3000", "--dump-dom"
-    ).stdout
+    dom = opened.stdout
     box = re.search(r'data-animation-box="(\d+),(\d+),(\d+),(\d+)"', dom)
     assert box is not None, "the report's script did not measure the animation"
     x, y, w, h = (int(v) for v in box.groups())
