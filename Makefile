@@ -8,7 +8,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 BUILT := $(VENV)/.build-requires
 
-.PHONY: demo test check lint types unit fuzz bench clean kernels system-deps
+.PHONY: demo test check lint types unit early fuzz bench clean kernels system-deps
 
 # MuJoCo renders on the CPU through EGL; no display is needed.
 export MUJOCO_GL := egl
@@ -60,12 +60,13 @@ demo: kernels $(STAMP)
 	$(BIN)/linkwright demo
 
 # The set-up's critical path is the kernels' build, on one core: the Debian packages
-# install beside the venv (both wait on the network), then lint, types and the rest of
-# the install run on the other core while the kernels compile.
+# install beside the venv (both wait on the network), then the rest of the install, lint,
+# types and the tests that need no kernels (`early`) run on the other core while the
+# kernels compile; the rest of the suite after them.
 test:
 	$(MAKE) --no-print-directory -j2 system-deps $(BUILT)
-	$(MAKE) --no-print-directory -j2 check kernels
-	$(SUITE)
+	$(MAKE) --no-print-directory -j2 check kernels early
+	$(call SUITE,$(addprefix --ignore=,$(EARLY)))
 
 check: lint types
 
@@ -79,15 +80,23 @@ types: $(STAMP)
 # Both cores: the suite in two worker processes (pytest-xdist; a test file's tests stay in
 # one worker, so its module fixtures are made once), then the tests marked `alone`, which
 # need the machine to themselves, one at a time. Each names its slowest tests, for the
-# suite's time budget.
+# suite's time budget. $(1): more pytest arguments for the parallel part.
 define SUITE
-	$(BIN)/pytest -q -n 2 --dist loadfile -m "not alone" --durations 15
+	$(BIN)/pytest -q -n 2 --dist loadfile -m "not alone" --durations 15 $(1)
 	$(BIN)/pytest -q -m alone --durations 5 || [ $$? -eq 5 ]  # 5: no test is marked alone
 endef
 
+# The tests that call no synthesis kernel, in-process or in a command they run (the rig's
+# and sim's: none did, by numba's compile events, 2026-12-24): `make test` runs them on
+# the core the kernels' build leaves free, and the parallel part without them.
+EARLY := tests/rig tests/sim
+
+early: $(STAMP)
+	$(BIN)/pytest -q -m "not alone" --durations 5 $(EARLY)
+
 unit: kernels $(STAMP)
 	.ci/system-deps egl chromium slicer
-	$(SUITE)
+	$(call SUITE)
 
 # The fuzzing suite's long profile (tests/fuzz/conftest.py); `unit` runs its short one.
 fuzz: kernels $(STAMP)
