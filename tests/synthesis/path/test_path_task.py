@@ -242,9 +242,10 @@ def test_an_infeasible_task_is_exit_1_naming_what_cannot_be_met(
     src = tmp_path / "task.json"
     save_curve(Curve(np.zeros((0, 2)), "far", _known_task()), src)
     out = tmp_path / "out"
-    # 12 s: the explanation gets 30 % of the limit (3.6 s), and its proof, 0.35 s on two
-    # idle cores, needs several times that at load 8.
-    argv = ["path", str(src), "-o", str(out), "--time-limit", "12", "--link-mm", "5,15"]
+    # 30 s: the explanation gets 30 % of the limit (9 s), and its proof, minimal, 0.35 s on
+    # two idle cores, needs several times that at load 8: with 12 s (3.6 s for it) it
+    # stopped at two targets at load 11-18. The command ends when the proof does (4-6 s).
+    argv = ["path", str(src), "-o", str(out), "--time-limit", "30", "--link-mm", "5,15"]
     assert main(argv) == 1
     err = capsys.readouterr().err
     assert "the task is not met" in err and "SCIP proved" in err
