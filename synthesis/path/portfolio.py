@@ -59,6 +59,12 @@ LOCAL_SHARE_GENERAL = 0.9
 TARGETS_LOCAL_S = 1.0
 TARGETS_MODEL_S = 0.8
 TARGETS_RESTARTS = 64
+# That time is the CPU a run needs: on a loaded machine a thread gets a share of a core, and
+# the runs get that much more wall time each, and fewer of them. The share is this thread's
+# CPU time over the wall time of the local stage, which runs on it alone, taken as 1 when
+# that stage was shorter than CPU_SHARE_MIN_S, and never less than CPU_SHARE_FLOOR.
+CPU_SHARE_MIN_S = 0.2
+CPU_SHARE_FLOOR = 0.1
 # In auto and local, on a curve, the end of the run is kept for the minimax polish
 # (`synthesis.path.minimax`) of the best four-bars found: this share of the time, at most
 # POLISH_MAX_S [s]; POOL of the best distinct four-bars offered are kept for it.
@@ -412,6 +418,8 @@ def synthesize(
     local_settings = LocalSettings(seed=settings.seed, security=settings.security, general=general)
     # The best collinear answer so far: the only kind the global model can start from.
     collinear: tuple[FloatArray, int] | None = None
+    # The local stage's wall time and this thread's CPU time in it (`cpu_share`).
+    local_wall = local_cpu = 0.0
 
     def done() -> bool:
         return scorer.met(best.merit, threshold)
@@ -433,7 +441,7 @@ def synthesize(
             budget = min(budget, TARGETS_LOCAL_S)
         kinds = {"collinear": [False], "general": [True], "auto": [False, True]}[settings.coupler]
         for i, kind in enumerate(kinds):
-            t0 = time.monotonic()
+            t0, c0 = time.monotonic(), time.thread_time()
             share = budget / len(kinds) if i < len(kinds) - 1 else start + budget - t0
             stage = "local (general)" if kind else "local"
 
@@ -453,6 +461,9 @@ def synthesize(
                 if task is None:
                     raise
                 continue  # a task's bounds left no crank-rocker: the global stage may tell
+            finally:
+                local_wall += time.monotonic() - t0
+                local_cpu += time.thread_time() - c0
             best.offer(res.params, res.branch, res.merit, stage)
             if not kind:
                 collinear = (res.params, res.branch)
@@ -484,8 +495,9 @@ def synthesize(
         # Targets alone: few tiny models, whose time to a first answer is heavy-tailed,
         # so each is run again with other SCIP seeds, each run a short share of the time.
         variants = len(CONFIGURATIONS) * len(_directions(task))
-        fit = (search_end - time.monotonic()) * max(1, settings.jobs) / (variants * TARGETS_MODEL_S)
-        restarts = range(1 if traced else int(np.clip(fit, 1, TARGETS_RESTARTS)))
+        available = cpu_share(local_cpu, local_wall)
+        left = search_end - time.monotonic()
+        restarts = range(1 if traced else restart_count(left, settings.jobs, variants, available))
         for n, seed in ((n, seed) for seed in restarts for n in sample_numbers):
             for configuration in CONFIGURATIONS:
                 for direction in _directions(task):
@@ -543,6 +555,8 @@ def synthesize(
                 if traced
                 else "squared error over squared tolerance, worst target",
                 "scale_mm_per_unit": frame.scale,
+                # The share of a core this thread had in the local stage (`cpu_share`).
+                "cpu_share": round(available, 3),
             }
             # For targets alone the model's optimum is 0 when a four-bar meets every target
             # exactly, as one usually can (up to 9 points): a bound there says nothing.
@@ -680,6 +694,22 @@ def infeasibility_text(proof: dict[str, Any]) -> str:
             + ("it" if len(groups) == 1 else "one of them")
         )
     return "SCIP proved no infeasibility in its time: a four-bar may exist that was missed"
+
+
+def cpu_share(cpu_s: float, wall_s: float) -> float:
+    """The share of a core a thread had: ``cpu_s`` of its CPU time in ``wall_s``, in
+    [`CPU_SHARE_FLOOR`, 1]; 1 when ``wall_s`` is under `CPU_SHARE_MIN_S` (too short to tell)."""
+    if wall_s < CPU_SHARE_MIN_S:
+        return 1.0
+    return min(1.0, max(CPU_SHARE_FLOOR, cpu_s / wall_s))
+
+
+def restart_count(left_s: float, jobs: int, variants: int, share: float) -> int:
+    """How many seeds each of ``variants`` SCIP models of a task of targets alone is run
+    with in ``left_s`` on ``jobs`` threads, each run `TARGETS_MODEL_S` of CPU at ``share``
+    of a core (`cpu_share`): at least 1, at most `TARGETS_RESTARTS`."""
+    fit = left_s * max(1, jobs) * share / (variants * TARGETS_MODEL_S)
+    return int(np.clip(fit, 1, TARGETS_RESTARTS))
 
 
 def _directions(task: Task | None) -> tuple[int, ...]:

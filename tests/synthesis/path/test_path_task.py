@@ -26,7 +26,16 @@ from linkwright.synthesis.path.constraints import (
 )
 from linkwright.synthesis.path.curve import Curve, Frame, load_curve, parse_curve, save_curve
 from linkwright.synthesis.path.fourbar import FourBar, load_fourbar
-from linkwright.synthesis.path.portfolio import PathSettings, synthesize
+from linkwright.synthesis.path.portfolio import (
+    CPU_SHARE_FLOOR,
+    CPU_SHARE_MIN_S,
+    TARGETS_MODEL_S,
+    TARGETS_RESTARTS,
+    PathSettings,
+    cpu_share,
+    restart_count,
+    synthesize,
+)
 from linkwright.synthesis.path.scip_model import add_solution, build_model, solution_values
 from linkwright.synthesis.path.task import Target, Task, parse_task
 
@@ -216,6 +225,36 @@ def test_targets_alone_read_off_a_known_four_bar_are_met(method: str) -> None:
     # The report is the four-bar's own: checked again from the written parameters.
     again = report(task, result.fourbar.params, result.fourbar.branch)
     assert again["met"] and again["worst_ratio"] == pytest.approx(rec["worst_ratio"], abs=1e-6)
+
+
+def test_the_share_of_a_core_is_cpu_over_wall_within_its_bounds() -> None:
+    assert cpu_share(0.5, 1.0) == 0.5
+    assert cpu_share(1.3, 1.0) == 1.0  # a thread's CPU cannot outrun the wall clock
+    assert cpu_share(0.01, 1.0) == CPU_SHARE_FLOOR
+    assert cpu_share(0.0, 0.5 * CPU_SHARE_MIN_S) == 1.0  # too short to tell
+
+
+def test_targets_runs_on_a_quarter_of_a_core_are_a_quarter_as_many() -> None:
+    """Each SCIP run of a targets-alone task needs TARGETS_MODEL_S of CPU: at a quarter of
+    a core, a quarter as many runs fit, each given four times the wall time."""
+    variants, jobs = 2, 2
+    left = 40 * variants * TARGETS_MODEL_S / jobs  # 40 runs a model on whole cores
+    assert restart_count(left, jobs, variants, 1.0) == 40
+    assert restart_count(left, jobs, variants, 0.25) == 10
+    assert restart_count(0.1, jobs, variants, 0.25) == 1  # always one run
+    assert restart_count(1e4, jobs, variants, 1.0) == TARGETS_RESTARTS
+
+
+def test_a_targets_search_records_the_share_of_a_core_it_measured() -> None:
+    task = _known_task(link=(10.0, 120.0))
+    result = synthesize(
+        Curve(np.zeros((0, 2)), "t", task),
+        PathSettings(method="auto", time_limit_s=4.0, jobs=1, threshold_q=0.0),
+    )
+    scip = result.fourbar.scip
+    assert scip is not None, [a.stage for a in result.attempts]
+    # The local stage ran a second on this thread, measured in its own clocks.
+    assert CPU_SHARE_FLOOR <= scip["cpu_share"] <= 1.0
 
 
 def test_a_curve_with_a_target_and_an_anchor_box_is_traced_within_both() -> None:
