@@ -142,7 +142,6 @@ def test_bad_batch_options_are_exit_2(
     assert not (tmp_path / "out" / RESULTS).exists()
 
 
-@pytest.mark.alone  # the gripper's SCIP restarts, as in test_path_task.py's gripper test
 def test_a_path_batch_runs_tasks_and_a_task_that_cannot_be_met_is_its_row(
     tmp_path: Path,
 ) -> None:

@@ -310,10 +310,9 @@ def test_task_options_replace_the_files_and_bad_ones_are_exit_2(tmp_path: Path) 
     assert not out.exists()
 
 
-# Alone: SCIP's restarts of the targets models each get a share of the wall time, and
-# under the suite's own load they find nothing in 90 s (measured), where on 2 free cores
-# they find the task in 2-6 s. The portfolio's load sensitivity is recorded in the issue.
-@pytest.mark.alone
+# Not alone: SCIP's restarts of the targets models each get the CPU a first answer needs,
+# their wall time stretched by the share of a core the search had (`cpu_share`), where a
+# share of the wall time alone found nothing in 90 s under the suite's own load.
 def test_the_gripper_example_meets_its_tolerances_and_draws_the_pair(tmp_path: Path) -> None:
     out = tmp_path / "out"
     src = GRIPPER
