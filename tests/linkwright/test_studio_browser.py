@@ -1616,6 +1616,26 @@ def test_a_pivot_locked_on_the_candidate_is_used_by_the_next_synthesis(
     assert _segment_distance(joints["q0"]["xy"], segment) <= 1e-6
     assert math.dist(joints["q0"]["xy"], q0) <= 20.0 + 1e-6
 
+    # Draw line: the next drag on the canvas is q0's line, its ends snapped to the 1 mm
+    # grid (a pixel is under half a millimetre at this zoom). Esc disarms the tool first.
+    assert studio_value(page, "scale") >= 1.0
+    page.click(tid("lock-draw-q0"))
+    assert studio_value(page, "tool") == "lock-line"
+    page.keyboard.press("Escape")
+    assert studio_value(page, "tool") == "select"
+    page.click(tid("lock-draw-q0"))
+    a = [round(q0[0]) - 30.0, round(q0[1]) - 10.0]
+    b = [round(q0[0]) + 30.0, round(q0[1]) + 20.0]
+    drag(page, to_client(page, *a), to_client(page, *b))
+    assert studio_value(page, "design.pivot_locks")[1] == {"joint": "q0", "segment": [a, b]}
+    assert studio_value(page, "tool") == "select"
+    expect(page.locator(tid("lock-q0"))).to_contain_text(
+        f"q0 on the line ({a[0]:.2f}, {a[1]:.2f})–({b[0]:.2f}, {b[1]:.2f})"
+    )
+    page.locator(tid("canvas")).screenshot(path=str(tmp_path / "lock-drawn.png"))
+    page.click(tid("undo"))
+    assert studio_value(page, "design.pivot_locks")[1]["segment"] == segment
+
     page.click(tid("lock-remove-q0"))
     assert [lock["joint"] for lock in studio_value(page, "design.pivot_locks")] == ["r0"]
     page.click(tid("lock-remove-r0"))

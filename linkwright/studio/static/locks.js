@@ -4,7 +4,7 @@
 
 import { alpha, tag } from "./draw.js";
 
-const LOCK_COLOR = "#7048e8";
+export const LOCK_COLOR = "#7048e8";
 
 /** The design's lock of `joint`, or null. */
 export function lockOf(design, joint) {
@@ -34,7 +34,13 @@ export function lockOnLine(joint, xy, deg, lengthMm) {
   const t = (deg * Math.PI) / 180;
   const h = lengthMm / 2;
   const u = [Math.cos(t) * h, Math.sin(t) * h];
-  return { joint, segment: [[xy[0] - u[0], xy[1] - u[1]].map(micro), [xy[0] + u[0], xy[1] + u[1]].map(micro)] };
+  return lockOnSegment(joint, [xy[0] - u[0], xy[1] - u[1]], [xy[0] + u[0], xy[1] + u[1]]);
+}
+
+/** A lock on the segment from `a` to `b` [mm], as drawn on the canvas: the pivot need not
+ * be on it now, the next synthesis puts it there. */
+export function lockOnSegment(joint, a, b) {
+  return { joint, segment: [a.map(micro), b.map(micro)] };
 }
 
 function micro(v) {

@@ -19,7 +19,7 @@ import {
   toLocal,
   wrapDeg,
 } from "./geom.js";
-import { drawLocks } from "./locks.js";
+import { drawLocks, LOCK_COLOR } from "./locks.js";
 import { exists, freshName, getPolygon, itemKind, items, setPolygon } from "./model.js";
 import { View } from "./view.js";
 
@@ -29,7 +29,7 @@ const HIT_PX = 8;
 export class Sketch {
   constructor(app, canvas) {
     this.app = app;
-    this.draft = null; // the rectangle or polygon being drawn
+    this.draft = null; // the rectangle, polygon or pivot lock's line being drawn
     this.drag = null;
     this.hover = null;
     this.view = new View(canvas, (ctx, view) => this.draw(ctx, view), this);
@@ -158,6 +158,12 @@ export class Sketch {
       this.render();
       return;
     }
+    if (tool === "lock-line") {
+      const p = this.snapPoint(w, e);
+      this.draft = { type: "line", joint: app.lockLine, a: p, b: p };
+      this.render();
+      return;
+    }
     if (tool === "polygon") {
       const p = this.snapPoint(w, e);
       if (!this.draft || this.draft.type !== "polygon") this.draft = { type: "polygon", points: [], cursor: p };
@@ -218,7 +224,7 @@ export class Sketch {
     const app = this.app;
     app.cursor(w);
     if (this.draft) {
-      if (this.draft.type === "rect") this.draft.b = this.snapPoint(w, e);
+      if (this.draft.type === "rect" || this.draft.type === "line") this.draft.b = this.snapPoint(w, e);
       else this.draft.cursor = this.snapPoint(w, e);
       this.render();
       return;
@@ -289,6 +295,14 @@ export class Sketch {
   }
 
   up() {
+    if (this.draft && this.draft.type === "line") {
+      const { joint, a, b } = this.draft;
+      this.draft = null;
+      // A click without a drag (under 4 px) draws no line: the tool waits for one.
+      if (this.view.scale * dist(a, b) >= 4) this.app.lockSegment(joint, a, b);
+      else this.render();
+      return;
+    }
     if (this.draft && this.draft.type === "rect") {
       const { a, b } = this.draft;
       this.draft = null;
@@ -338,7 +352,7 @@ export class Sketch {
   hoverAt(w) {
     const tool = this.app.tool;
     let cursor = "default";
-    if (tool === "rect" || tool === "polygon") cursor = "crosshair";
+    if (tool === "rect" || tool === "polygon" || tool === "lock-line") cursor = "crosshair";
     else if (tool === "pan") cursor = "grab";
     else {
       const hit = this.hitTest(w);
@@ -627,6 +641,10 @@ export class Sketch {
       polygon(ctx, view, [a, [b[0], a[1]], b, [a[0], b[1]]], { fill: "rgba(25,113,194,0.08)", stroke: SELECT, width: 1.5, dash: [4, 3] });
       const [sx, sy] = view.toScreen(b);
       tag(ctx, `${round(Math.abs(b[0] - a[0]), 2)} × ${round(Math.abs(b[1] - a[1]), 2)} mm`, sx + 44, sy - 12, SELECT);
+    } else if (draft && draft.type === "line") {
+      polyline(ctx, view, [draft.a, draft.b], { stroke: LOCK_COLOR, width: 2, dash: [8, 4] });
+      const [sx, sy] = view.toScreen(draft.b);
+      tag(ctx, `${draft.joint} on this line · ${round(dist(draft.a, draft.b), 1)} mm`, sx + 60, sy - 14, LOCK_COLOR);
     } else if (draft && draft.type === "polygon" && draft.points.length) {
       polyline(ctx, view, [...draft.points, draft.cursor], { stroke: SELECT, width: 1.5, dash: [4, 3] });
       for (const p of draft.points) {

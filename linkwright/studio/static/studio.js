@@ -108,7 +108,7 @@ import { ApiError, download, followJob, get, post, readText } from "./api.js";
 import { bodyColor } from "./draw.js";
 import { fieldFromMessage, locateField, num, poseOk, resampleClosed, round } from "./geom.js";
 import { deleteItem, designPoints, editable, emptyDesign, exists, forEditor, getPolygon, incomplete, itemKind, items, setPolygon } from "./model.js";
-import { describeLock, lockAt, lockOf, lockOnLine, removeLock, setLock } from "./locks.js";
+import { describeLock, lockAt, lockOf, lockOnLine, lockOnSegment, removeLock, setLock } from "./locks.js";
 import { PathEditor } from "./path.js";
 import { Sketch } from "./sketch.js";
 import { isTyping } from "./view.js";
@@ -201,6 +201,7 @@ const app = {
   design: emptyDesign(),
   selection: { item: null, pose: 0 },
   tool: "select",
+  lockLine: null, // the pivot whose line the lock-line tool draws
   kind: "fixed",
   snap: 1,
   undo: [],
@@ -285,6 +286,11 @@ const app = {
   },
   releaseJoint() {
     scheduleEvaluate(0);
+  },
+  /** The line drawn with the lock-line tool: `joint` locked on the segment a-b [mm]. */
+  lockSegment(joint, a, b) {
+    setTool("select");
+    this.commit((d) => setLock(d, lockOnSegment(joint, a, b)));
   },
   select(item, pose = 0) {
     this.selection = { item, pose };
@@ -917,9 +923,15 @@ function renderStale(old = stale()) {
 // Tools --------------------------------------------------------------------------------
 
 function setTool(tool) {
+  const lockLine = app.lockLine;
   app.tool = tool;
+  if (tool !== "lock-line") app.lockLine = null;
+  if (lockLine !== null && app.lockLine === null) {
+    renderLocks(); // its button's state
+    $("notice").hidden = true; // and the hint on drawing the line
+  }
   document.body.classList.toggle("drawing", tool === "rect" || tool === "polygon");
-  if (tool !== "polygon" && tool !== "rect") sketch.cancelDraft();
+  if (tool !== "polygon" && tool !== "rect" && tool !== "lock-line") sketch.cancelDraft();
   document.querySelectorAll("[data-tool]").forEach((b) => b.classList.toggle("active", b.dataset.tool === tool));
   const cursor = tool === "pan" ? "grab" : tool === "select" ? "default" : "crosshair";
   $("canvas").style.cursor = cursor;
@@ -1760,6 +1772,8 @@ function renderLocks() {
           el("button", { type: "button", class: "small", testid: `lock-here-${name}`, title: `Lock ${name} at this point`, onclick: () => app.commit((d) => setLock(d, lockAt(name, j.xy))) }, "Lock here"),
           " ",
           el("button", { type: "button", class: "small", testid: `lock-line-${name}`, title: `Keep ${name} on a line through this point`, onclick: () => lockToLine(name, j.xy) }, "Lock to line"),
+          " ",
+          el("button", { type: "button", class: `small${app.lockLine === name ? " active" : ""}`, testid: `lock-draw-${name}`, title: `Drag on the canvas from one end of ${name}'s line to the other (Esc cancels)`, onclick: () => drawLockLine(name) }, "Draw line"),
         ),
       ),
     );
@@ -1787,6 +1801,14 @@ function lockToLine(name, xy) {
     return;
   }
   app.commit((d) => setLock(d, lockOnLine(name, xy, deg, length)));
+}
+
+/** The lock-line tool for `name`: the next drag on the canvas is its line. */
+function drawLockLine(name) {
+  setTool("lock-line");
+  app.lockLine = name;
+  renderLocks();
+  notify(`Drag on the canvas from one end of ${name}'s line to the other; Esc cancels.`);
 }
 
 function renderFrameControls() {
@@ -2507,7 +2529,10 @@ function onKey(e) {
     return;
   }
   if (e.key === "Escape") {
-    if (app.mode === "motion" && !sketch.cancelDraft()) app.select(null, 0);
+    if (app.mode === "motion" && !sketch.cancelDraft()) {
+      if (app.tool === "lock-line") setTool("select");
+      else app.select(null, 0);
+    }
     if (app.mode === "path") {
       pathEditor.selected = null;
       app.pathChanged(false);
@@ -2620,6 +2645,9 @@ window.studio = Object.freeze({
   },
   get mode() {
     return app.mode;
+  },
+  get tool() {
+    return app.tool;
   },
   get selection() {
     return { ...app.selection };
