@@ -16,6 +16,7 @@ import argparse
 import contextlib
 import itertools
 import json
+import logging
 import math
 import os
 import shutil
@@ -382,11 +383,20 @@ def run_batch(
                 threads_per_worker=1,
                 processes=True,
                 dashboard_address=None,
-                silence_logs=40,
+                # Only a critical log line: a job's failure is its row, and a worker lost
+                # is a row too (`lost_row`). Errors at the cluster's close, a worker's
+                # heartbeat to a scheduler already gone, would be tracebacks after the
+                # batch's last line.
+                silence_logs=logging.CRITICAL,
             )
         client = Client(cluster if cluster is not None else scheduler)
         watch = None
         try:
+            from linkwright.batch_workers import WarmWorkers
+
+            # Before any job: every worker imports what the jobs will (their time limits
+            # count from their start), and a worker that joins later does so as it joins.
+            client.register_plugin(WarmWorkers({job.kind for job in todo}))
             # A job whose worker is lost is run again on another by the scheduler itself,
             # until it has lost `distributed.scheduler.allowed-failures` + 1 workers (3 by
             # default; the scheduler's own setting): then it is a row, `lost_row`.
