@@ -13,11 +13,10 @@ import math
 import time
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from numpy.typing import NDArray
-from pyscipopt import Model, quicksum
 from shapely.geometry import LineString, Point, Polygon
 from shapely.ops import nearest_points
 
@@ -26,6 +25,9 @@ from linkwright.synthesis.errors import AssemblyError, LinkageError, NoSolutionE
 from linkwright.synthesis.geometry import FloatArray, transform_points
 from linkwright.synthesis.kinematics import compile_plan, slider_direction, solve
 from linkwright.synthesis.linkage import Linkage
+
+if TYPE_CHECKING:
+    from pyscipopt import Model
 
 ComponentKind = Literal["link", "connector", "guide", "ground"]
 
@@ -955,6 +957,10 @@ def _model(
     time_limit_s: float,
 ) -> tuple[Model, dict[str, object]]:
     """The integer program: z(c) in 1..n; big-M disjunctions with one binary each."""
+    # SCIP is imported here, after the search, not with this module: on a cold page cache
+    # its 50 MB of libraries are read during the search (`linkwright.readahead`).
+    from pyscipopt import Model, quicksum
+
     m = Model("layering")
     m.hideOutput()
     m.setParam("limits/time", time_limit_s)
