@@ -7,7 +7,7 @@ the wheel), and times, as a user meets them, whole commands:
 
 - the first `linkwright demo` there, with an empty user cache, then a second one (warm);
 - `linkwright --help` (median of ``--repeat``);
-- a warm `linkwright synth` on one core of each of the original tool's designs
+- a warm `linkwright synth` on one core (``taskset``) of each of the original tool's designs
   (``../shared/original-designs/``, 10,000 samples, 10 iterations, 100 particles, every
   mechanism type) as a process (wall time of the command) and in-process (synthesis.json's
   ``times_s.total``), beside the C++ tool's one-core figure
@@ -36,7 +36,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.original_designs import CPP, DESIGNS, ORDER
+from benchmarks.original_designs import CPP, DESIGNS, ORDER, one_core
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -149,7 +149,16 @@ def main() -> None:
         for name in args.designs:
             design = _design_file(name, work, env, linkwright)
             out = work / f"out-{name}"
-            argv = [str(linkwright), "synth", str(design), "-o", str(out), "--jobs", "1"]
+            argv = [
+                *one_core(1),
+                str(linkwright),
+                "synth",
+                str(design),
+                "-o",
+                str(out),
+                "--jobs",
+                "1",
+            ]
             # Exit 1 (no linkage meets the poses: bed2 as one chain) is timed as well.
             _timed(argv, env, work, (0, 1))  # the first run of a design writes its folder
             walls, inside = [], []

@@ -29,12 +29,15 @@ advice says, and fabricate then leaves out the X430 horn's hub (``--no-servo-hub
 
 Every cell is timed two ways: `synthesize` in this process, after a warm-up run that loads
 the kernels, and ``linkwright synth`` as a user runs it, the whole command's wall time, on a
-design.json written with the same search. The pose error of a winner is its worst over the
-bodies and key poses, of the body's frame origin [mm] and its angle [deg], as the C++
-figures measure it; it is re-measured here with `synthesis.kinematics` (the reference
-solver, not the synthesis kernels) and checked against what synthesis.json reports. The
+design.json written with the same search: the console script beside this Python, from a
+folder outside the checkout, ``--jobs 1`` held to one core as the C++ was (`one_core`),
+after a warm-up process (so that none meets a cold page cache). The pose error of a winner
+is its worst over the bodies and key poses, of the body's frame origin [mm] and its angle
+[deg], as the C++ figures measure it; it is re-measured here with `synthesis.kinematics`
+(the reference solver, not the synthesis kernels) and checked against what synthesis.json
+reports. The
 single group's times are the best of ``--repeat`` runs of one seed (on this virtual machine
-one run of the same work can take up to 1.5 times another).
+one run of the same work can take up to 1.5 times another), the process's worst beside it.
 
     .venv/bin/python benchmarks/original_designs.py [--groups single multi many]
         [--settings 10k 100k] [--jobs 1 2] [--repeat 3] [--seeds 0 1 2]
@@ -197,15 +200,29 @@ def in_process(design: Design, jobs: int) -> dict[str, object]:
     }
 
 
+# The ``linkwright`` command of this Python's install: the console script a user runs.
+LINKWRIGHT = Path(sys.executable).with_name("linkwright")
+
+
+def one_core(jobs: int) -> list[str]:
+    """The command's prefix that holds a ``--jobs 1`` run to one core, as the C++ figures
+    were measured (taskset -c: the first core this process may use); none for more jobs."""
+    if jobs != 1 or not hasattr(os, "sched_getaffinity"):
+        return []
+    return ["taskset", "-c", str(min(os.sched_getaffinity(0)))]
+
+
 def as_process(design: Design, jobs: int) -> float:
     """``linkwright synth`` of ``design`` (written as a design.json) as a user runs it: the
-    whole command's wall time. Exit 1 (no linkage found) is timed as well."""
+    installed console script, from a folder of its own (not this checkout, whose folders
+    ``python -m`` would put first on the import path), ``--jobs 1`` on one core (`one_core`);
+    the whole command's wall time. Exit 1 (no linkage found) is timed as well."""
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "design.json"
         save_design(design, path)
-        argv = [sys.executable, "-m", "linkwright", "synth", str(path), "-o", f"{tmp}/out"]
+        argv = [*one_core(jobs), str(LINKWRIGHT), "synth", str(path), "-o", f"{tmp}/out"]
         start = time.perf_counter()
-        done = subprocess.run([*argv, "--jobs", str(jobs)], capture_output=True, text=True)
+        done = subprocess.run([*argv, "--jobs", str(jobs)], capture_output=True, text=True, cwd=tmp)
         seconds = time.perf_counter() - start
     if done.returncode not in (0, 1):
         raise SystemExit(f"{design.name}: {done.stderr.strip()}")
@@ -241,7 +258,8 @@ def single(
                 runs = [in_process(design, j) for _ in range(repeat)]
                 procs = [as_process(design, j) for _ in range(repeat)]
                 best = min(float(r["seconds"]) for r in runs)  # type: ignore[arg-type]
-                cells += [_ratio(best, cpp_s), _ratio(min(procs), cpp_s)]
+                worst = f", worst {max(procs):.2f}" if len(procs) > 1 else ""
+                cells += [_ratio(best, cpp_s), _ratio(min(procs), cpp_s) + worst]
                 last = runs[-1]
             cpp_error = f"{cpp[2]} / {cpp[3]}" if cpp else "-"
             if "error" in last:
@@ -429,6 +447,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     if warm is None:
         raise SystemExit(f"no design files for {', '.join(args.groups)} (looked in {DESIGNS})")
     in_process(with_search(warm, 200, 1), 1)  # loads (or compiles) the kernels
+    # The first process after other work may meet a cold page cache (the libraries read
+    # from disk: benchmarks/synth_outside.py --cold); every timed one meets a warm one.
+    as_process(with_search(warm, 200, 1), 1)
     if "single" in args.groups and found["single"]:
         single(found["single"], args.settings, args.jobs, args.repeat)
     if "multi" in args.groups and found["multi"]:
