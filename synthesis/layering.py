@@ -957,8 +957,8 @@ def _model(
     time_limit_s: float,
 ) -> tuple[Model, dict[str, object]]:
     """The integer program: z(c) in 1..n; big-M disjunctions with one binary each."""
-    # SCIP is imported here, after the search, not with this module: on a cold page cache
-    # its 50 MB of libraries are read during the search (`linkwright.readahead`).
+    # SCIP is imported here, not with this module: a stage that reads a solved stack, and
+    # a synth that finds no linkage, never load its 50 MB of libraries.
     from pyscipopt import Model, quicksum
 
     m = Model("layering")

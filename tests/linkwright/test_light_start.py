@@ -15,7 +15,6 @@ import subprocess
 import sys
 import textwrap
 from pathlib import Path
-from typing import Any
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
@@ -222,9 +221,8 @@ def test_a_synth_process_loads_only_what_synthesis_and_its_files_need(tmp_path: 
 
 
 # A synth whose depth ordering it solves, as its console script runs it: at exit it prints
-# the shared libraries its process mapped, from /proc/self/maps, and which of them the
-# read-ahead of its command names; and what was imported before its work began.
-MAPPED = textwrap.dedent(
+# whether SCIP was imported before its work began.
+SCIP_BEFORE_WORK = textwrap.dedent(
     """
     import atexit, json, sys
 
@@ -238,22 +236,7 @@ MAPPED = textwrap.dedent(
         before_work["pyscipopt"] = "pyscipopt" in sys.modules
 
     cli._begin = noted_begin
-
-    def mapped():
-        from linkwright import readahead
-
-        with open("/proc/self/maps") as maps:
-            fields = [line.split(None, 5) for line in maps]
-        paths = {f[5].strip() for f in fields if len(f) == 6}
-        read = {str(p.resolve()) for n in readahead.PACKAGES["synth"]
-                for p in readahead.libraries(n)}
-        print(json.dumps({
-            "mapped": sorted(p for p in paths if ".so" in p),
-            "read_ahead": sorted(read),
-            "before_work": before_work,
-        }), file=sys.stderr)
-
-    atexit.register(mapped)
+    atexit.register(lambda: print(json.dumps(before_work), file=sys.stderr))
     sys.argv[0] = "linkwright"
     from linkwright.entry import run
     run()
@@ -261,49 +244,13 @@ MAPPED = textwrap.dedent(
 )
 
 
-def test_a_synth_reads_ahead_every_library_of_its_packages_and_loads_scip_after_the_search(
-    tmp_path: Path,
-) -> None:
+def test_a_synth_loads_scip_only_to_solve_its_depth_ordering(tmp_path: Path) -> None:
     design = EXAMPLES / "garbage-truck" / "design.json"
     out = tmp_path / "out"
     argv = ["synth", str(design), "-o", str(out), "--samples", "1000", "--jobs", "1"]
-    result: dict[str, Any] = _command_loads(argv, str(tmp_path), [MAPPED])
-    # The run solved a depth ordering (stack.json is SCIP's), so SCIP was loaded; yet not
-    # before the work began: it is imported where the ordering's model is built.
+    result = _command_loads(argv, str(tmp_path), [SCIP_BEFORE_WORK])
+    # The run solved a depth ordering (stack.json is SCIP's optimum), yet SCIP was not
+    # loaded before the work began: it comes with the ordering's model, not with the
+    # modules that a stage reading a solved stack imports too.
     assert json.loads((out / "stack.json").read_text())["layers"] >= 1
-    assert not result["before_work"]["pyscipopt"]
-    # Every library mapped from numpy's, shapely's and pyscipopt's installs, and the
-    # kernels' extension, is one the read-ahead names (a new vendored library, or one moved
-    # to another folder, would be read from disk the slow way on a cold page cache).
-    import numpy
-    import pyscipopt
-    import shapely
-
-    homes = [Path(m.__file__).resolve().parent for m in (numpy, shapely, pyscipopt)]
-    homes += [h.with_name(f"{h.name}.libs") for h in homes]
-    mapped = [p for p in result["mapped"] if any(Path(p).is_relative_to(h) for h in homes)]
-    assert any("_multiarray_umath" in p for p in mapped), result["mapped"]
-    assert any("libscip" in p for p in mapped), result["mapped"]
-    assert sorted(set(mapped) - set(result["read_ahead"])) == []
-    from linkwright.synthesis.synth import jit
-
-    if jit.AHEAD_OF_TIME:
-        kernels = [p for p in result["mapped"] if "/_kernels" in p]
-        assert kernels and set(kernels) <= set(result["read_ahead"])
-
-
-def test_reading_ahead_imports_nothing() -> None:
-    script = (
-        "import json, sys\n"
-        "from linkwright import readahead\n"
-        "readahead.read_ahead_for('synth')\n"
-        "print(json.dumps([m for m in json.loads(sys.argv[1]) if m in sys.modules]))\n"
-    )
-    done = subprocess.run(
-        [sys.executable, "-c", script, json.dumps(HEAVY)],
-        capture_output=True,
-        text=True,
-        check=True,
-        timeout=120,
-    )
-    assert json.loads(done.stdout) == []
+    assert result == {"pyscipopt": False}
