@@ -14,6 +14,10 @@ A signal the process inherited as ignored (``nohup``, a background job of a
 non-interactive shell) stays ignored, as Unix tools do; ``drive`` takes SIGINT anyway, for
 the motor's sake.
 
+Before anything heavy is imported, the command asks the kernel to read ahead the compiled
+libraries it will load (`linkwright.readahead`): on a cold page cache the disk then works
+while the interpreter imports.
+
 The garbage collector waits while the command starts, too: its imports make hundreds of
 thousands of objects that live as long as the process, and the collections they set off
 walk them again and again (about 15 ms of a synth's 0.3 s of imports) for almost no
@@ -30,6 +34,7 @@ import sys
 from types import FrameType
 from typing import NoReturn
 
+from linkwright.readahead import read_ahead_for
 from linkwright.synthesis.errors import HungUp, Terminated, stop_of
 
 _RAISES: dict[int, type[KeyboardInterrupt]] = {
@@ -43,8 +48,13 @@ _starting = True
 _collector_held = False
 
 
+def _named() -> str | None:
+    """The command's first word, if it is not an option."""
+    return next((a for a in sys.argv[1:2] if not a.startswith("-")), None)
+
+
 def _command_name() -> str:
-    named = next((a for a in sys.argv[1:2] if not a.startswith("-")), None)
+    named = _named()
     return f"linkwright {named}" if named else "linkwright"
 
 
@@ -87,6 +97,7 @@ def run() -> NoReturn:
     if gc.isenabled():
         gc.disable()
         _collector_held = True
+    read_ahead_for(_named())
     from linkwright.cli import run as command
 
     command()

@@ -11,10 +11,14 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import os
 import subprocess
 import sys
 import textwrap
 from pathlib import Path
+from typing import Any
+
+import pytest
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
@@ -221,8 +225,9 @@ def test_a_synth_process_loads_only_what_synthesis_and_its_files_need(tmp_path: 
 
 
 # A synth whose depth ordering it solves, as its console script runs it: at exit it prints
-# whether SCIP was imported before its work began.
-SCIP_BEFORE_WORK = textwrap.dedent(
+# the shared libraries its process mapped (/proc/self/maps), those that the read-ahead of
+# its command names, and whether SCIP was imported before its work began.
+MAPPED = textwrap.dedent(
     """
     import atexit, json, sys
 
@@ -236,7 +241,22 @@ SCIP_BEFORE_WORK = textwrap.dedent(
         before_work["pyscipopt"] = "pyscipopt" in sys.modules
 
     cli._begin = noted_begin
-    atexit.register(lambda: print(json.dumps(before_work), file=sys.stderr))
+
+    def mapped():
+        from linkwright import readahead
+
+        with open("/proc/self/maps") as maps:
+            fields = [line.split(None, 5) for line in maps]
+        paths = {f[5].strip() for f in fields if len(f) == 6}
+        read = {str(p.resolve()) for n in readahead.PACKAGES["synth"]
+                for p in readahead.libraries(n)}
+        print(json.dumps({
+            "mapped": sorted(p for p in paths if ".so" in p),
+            "read_ahead": sorted(read),
+            "before_work": before_work,
+        }), file=sys.stderr)
+
+    atexit.register(mapped)
     sys.argv[0] = "linkwright"
     from linkwright.entry import run
     run()
@@ -244,13 +264,114 @@ SCIP_BEFORE_WORK = textwrap.dedent(
 )
 
 
-def test_a_synth_loads_scip_only_to_solve_its_depth_ordering(tmp_path: Path) -> None:
+def test_a_synth_loads_scip_after_its_work_begins_and_reads_ahead_all_it_maps(
+    tmp_path: Path,
+) -> None:
     design = EXAMPLES / "garbage-truck" / "design.json"
     out = tmp_path / "out"
     argv = ["synth", str(design), "-o", str(out), "--samples", "1000", "--jobs", "1"]
-    result = _command_loads(argv, str(tmp_path), [SCIP_BEFORE_WORK])
+    result: dict[str, Any] = _command_loads(argv, str(tmp_path), [MAPPED])
     # The run solved a depth ordering (stack.json is SCIP's optimum), yet SCIP was not
     # loaded before the work began: it comes with the ordering's model, not with the
     # modules that a stage reading a solved stack imports too.
     assert json.loads((out / "stack.json").read_text())["layers"] >= 1
-    assert result == {"pyscipopt": False}
+    assert result["before_work"] == {"pyscipopt": False}
+    # Every library mapped from numpy's, shapely's and pyscipopt's installs, and the
+    # kernels' extension, is one the read-ahead names (a new vendored library, or one moved
+    # to another folder, would be read from disk the slow way on a cold page cache).
+    import numpy
+    import pyscipopt
+    import shapely
+
+    homes = [Path(m.__file__).resolve().parent for m in (numpy, shapely, pyscipopt)]
+    homes += [h.with_name(f"{h.name}.libs") for h in homes]
+    mapped = [p for p in result["mapped"] if any(Path(p).is_relative_to(h) for h in homes)]
+    assert any("_multiarray_umath" in p for p in mapped), result["mapped"]
+    assert any("libscip" in p for p in mapped), result["mapped"]
+    assert sorted(set(mapped) - set(result["read_ahead"])) == []
+    from linkwright.synthesis.synth import jit
+
+    if jit.AHEAD_OF_TIME:
+        kernels = [p for p in result["mapped"] if "/_kernels" in p]
+        assert kernels and set(kernels) <= set(result["read_ahead"])
+
+
+def test_the_page_cache_probe_tells_a_dropped_file_from_a_read_one(tmp_path: Path) -> None:
+    from linkwright.readahead import cached
+
+    path = tmp_path / "library.so"
+    with path.open("wb") as file:
+        file.write(b"\x7fELF" + bytes(64 * 1024))
+        file.flush()
+        os.fsync(file.fileno())  # dirty pages stay in the page cache whatever is asked
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.posix_fadvise(fd, 0, 0, os.POSIX_FADV_DONTNEED)
+    finally:
+        os.close(fd)
+    if not hasattr(os, "RWF_NOWAIT"):
+        pytest.skip("no reads without waiting here")
+    assert not cached(path)
+    path.read_bytes()
+    assert cached(path)
+
+
+# Reading ahead on a warm page cache, and on a cold one (the kernels' extension, the probe,
+# dropped first where it can be): what it imported and whether it started its thread.
+READ_AHEAD = textwrap.dedent(
+    """
+    import json, os, sys, threading
+    from linkwright import readahead
+
+    probe = next(readahead.libraries("kernels"), None)
+    if sys.argv[2] == "cold" and probe is not None:
+        fd = os.open(probe, os.O_RDONLY)
+        os.posix_fadvise(fd, 0, 0, os.POSIX_FADV_DONTNEED)
+        os.close(fd)
+    elif probe is not None:
+        probe.read_bytes()
+    readahead.read_ahead_for("synth")
+    started = [t for t in threading.enumerate() if t.name == "readahead"]
+    for thread in started:
+        thread.join()
+    print(json.dumps({
+        "probe": str(probe.resolve()) if probe else None,
+        "started": bool(started),
+        "loaded": [m for m in json.loads(sys.argv[1]) if m in sys.modules],
+    }))
+    """
+)
+
+
+@pytest.mark.parametrize("cache", ["warm", "cold"])
+def test_reading_ahead_imports_nothing_and_runs_only_on_a_cold_page_cache(cache: str) -> None:
+    done = subprocess.run(
+        [sys.executable, "-c", READ_AHEAD, json.dumps(HEAVY), cache],
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=120,
+    )
+    result = json.loads(done.stdout)
+    assert result["loaded"] == []
+    if result["probe"] is None:
+        pytest.skip("no kernels' extension here: nothing to probe")
+    if cache == "warm":
+        assert not result["started"]
+    elif not result["started"] and _mapped_elsewhere(result["probe"]):
+        # Another process (a synth beside this test) maps the extension: its pages stay in
+        # the page cache, and the probe rightly finds them there.
+        pytest.skip("the kernels' extension is mapped by another process")
+    else:
+        assert result["started"]
+
+
+def _mapped_elsewhere(path: str) -> bool:
+    """Whether a process maps ``path`` (whose pages no advice then drops)."""
+    for maps in Path("/proc").glob("[0-9]*/maps"):
+        try:
+            if path in maps.read_text():
+                return True
+        except OSError:  # a process that ended, or one not ours to read
+            continue
+    return False
