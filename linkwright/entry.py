@@ -14,9 +14,9 @@ A signal the process inherited as ignored (``nohup``, a background job of a
 non-interactive shell) stays ignored, as Unix tools do; ``drive`` takes SIGINT anyway, for
 the motor's sake.
 
-Before anything heavy is imported, the command asks the kernel to read ahead the compiled
-libraries it will load (`linkwright.readahead`): on a cold page cache the disk then works
-while the interpreter imports.
+Before anything heavy is imported, a command that synthesizes has the kernel read ahead the
+compiled libraries it will load, where the page cache does not hold them
+(`linkwright.readahead`): the disk then works while the interpreter imports.
 
 The garbage collector waits while the command starts, too: its imports make hundreds of
 thousands of objects that live as long as the process, and the collections they set off
