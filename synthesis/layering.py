@@ -3,7 +3,9 @@
 Attaches every joint to its body with a connector, sweeps the motion in 2D to record
 which parts pass over which, turns that into the ordering constraints of Eq. 16-19 and
 solves them as a small integer program with SCIP (fewest layers, then shortest pins).
-Pure numpy/shapely/pyscipopt: `is_layerable` is usable by synthesis as a hard constraint.
+numpy, shapely and pyscipopt, with the footprints' gaps from a compiled kernel
+(`synthesis.synth.geom.footprint_gaps`): `is_layerable` is usable by synthesis as a hard
+constraint.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from linkwright.synthesis.errors import AssemblyError, LinkageError, NoSolutionE
 from linkwright.synthesis.geometry import FloatArray, transform_points
 from linkwright.synthesis.kinematics import compile_plan, slider_direction, solve
 from linkwright.synthesis.linkage import Linkage
+from linkwright.synthesis.synth.geom import footprint_gaps
 
 ComponentKind = Literal["link", "connector", "guide", "ground"]
 
@@ -609,52 +612,15 @@ def _world(
 # 2D distances, batched over the sweep ------------------------------------------------------
 
 
-def _cross(u: FloatArray, v: FloatArray) -> FloatArray:
-    return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
-
-
-def _point_segment(
-    px: FloatArray, py: FloatArray, ax: FloatArray, ay: FloatArray, bx: FloatArray, by: FloatArray
-) -> FloatArray:
-    """Distance from points p to segments a-b, their coordinates broadcast (each axis apart:
-    numpy's sums over a last axis of two cost more than the arithmetic)."""
-    abx, aby = bx - ax, by - ay
-    n2 = abx * abx + aby * aby
-    t = ((px - ax) * abx + (py - ay) * aby) / np.where(n2 > 0.0, n2, 1.0)
-    t = np.clip(np.where(n2 > 0.0, t, 0.0), 0.0, 1.0)
-    return np.hypot(px - (ax + t * abx), py - (ay + t * aby))
-
-
-def _segment_segment(a1: FloatArray, b1: FloatArray, a2: FloatArray, b2: FloatArray) -> FloatArray:
-    """Distance between segments a1-b1 and a2-b2, ``(..., 2)`` broadcast; 0 if they cross."""
-    (a1x, a1y), (b1x, b1y), (a2x, a2y), (b2x, b2y) = (
-        (e[..., 0], e[..., 1]) for e in (a1, b1, a2, b2)
-    )
-    d = np.minimum(
-        np.minimum(
-            _point_segment(a1x, a1y, a2x, a2y, b2x, b2y),
-            _point_segment(b1x, b1y, a2x, a2y, b2x, b2y),
-        ),
-        np.minimum(
-            _point_segment(a2x, a2y, a1x, a1y, b1x, b1y),
-            _point_segment(b2x, b2y, a1x, a1y, b1x, b1y),
-        ),
-    )
-    s1 = _cross(b2 - a2, a1 - a2) * _cross(b2 - a2, b1 - a2)
-    s2 = _cross(b1 - a1, a2 - a1) * _cross(b1 - a1, b2 - a1)
-    return np.where((s1 < 0.0) & (s2 < 0.0), 0.0, d)
-
-
 def _clearance(
     seg_a: tuple[FloatArray, FloatArray], seg_b: tuple[FloatArray, FloatArray]
 ) -> FloatArray:
-    """``(A,)`` gap between two footprints (negative: they overlap)."""
-    ends_a, r_a = seg_a
-    ends_b, r_b = seg_b
-    pa, qa = ends_a[:, :, None, 0], ends_a[:, :, None, 1]  # (A, Sa, 1, 2)
-    pb, qb = ends_b[:, None, :, 0], ends_b[:, None, :, 1]  # (A, 1, Sb, 2)
-    gap = _segment_segment(pa, qa, pb, qb) - r_a[:, None] - r_b[None, :]
-    return np.min(gap.reshape(gap.shape[0], -1), axis=1)
+    """``(A,)`` gap between two footprints (negative: they overlap): the compiled
+    `footprint_gaps`, called on contiguous copies (the layout its build was exported for)."""
+    (ends_a, r_a), (ends_b, r_b) = seg_a, seg_b
+    return footprint_gaps(
+        *(np.ascontiguousarray(x, dtype=np.float64) for x in (ends_a, r_a, ends_b, r_b))
+    )
 
 
 def _near(

@@ -122,6 +122,65 @@ def _fill_field(
     return out
 
 
+# Footprints swept by the depth ordering -----------------------------------------------------
+
+
+@jit
+def footprint_gaps(
+    ends_a: FloatArray, radii_a: FloatArray, ends_b: FloatArray, radii_b: FloatArray
+) -> FloatArray:
+    """``(A,)`` the gap [mm] between two footprints at each of A samples of a sweep (negative:
+    they overlap), for `synthesis.layering`: footprint a is ``ends_a (A, Sa, 2, 2)``, its
+    segments' two ends, and ``radii_a (Sa,)``, a capsule's radius about each; b likewise.
+
+    The least over segment pairs of their distance (0 where they cross) less both radii,
+    with every operation in the order of the whole-array numpy form that the sweep used
+    before (tests/synthesis/test_layering.py keeps it, and holds this to it bit for bit), so
+    the depth ordering's verdicts are those it gave.
+    """
+    n, sa, sb = ends_a.shape[0], ends_a.shape[1], ends_b.shape[1]
+    out = np.empty(n)
+    for s in range(n):
+        best = np.inf
+        for i in range(sa):
+            a1x, a1y = ends_a[s, i, 0, 0], ends_a[s, i, 0, 1]
+            b1x, b1y = ends_a[s, i, 1, 0], ends_a[s, i, 1, 1]
+            for j in range(sb):
+                a2x, a2y = ends_b[s, j, 0, 0], ends_b[s, j, 0, 1]
+                b2x, b2y = ends_b[s, j, 1, 0], ends_b[s, j, 1, 1]
+                # Each end of either segment against the other (the least of the four is
+                # the same in any order: none is NaN).
+                d = np.inf
+                for e in range(2):
+                    px, py = ends_a[s, i, e, 0], ends_a[s, i, e, 1]
+                    d = min(d, _point_segment_distance(px, py, a2x, a2y, b2x, b2y))
+                    px, py = ends_b[s, j, e, 0], ends_b[s, j, e, 1]
+                    d = min(d, _point_segment_distance(px, py, a1x, a1y, b1x, b1y))
+                ux, uy = b2x - a2x, b2y - a2y
+                s1 = (ux * (a1y - a2y) - uy * (a1x - a2x)) * (ux * (b1y - a2y) - uy * (b1x - a2x))
+                vx, vy = b1x - a1x, b1y - a1y
+                s2 = (vx * (a2y - a1y) - vy * (a2x - a1x)) * (vx * (b2y - a1y) - vy * (b2x - a1x))
+                if s1 < 0.0 and s2 < 0.0:
+                    d = 0.0
+                best = min(best, d - radii_a[i] - radii_b[j])
+        out[s] = best
+    return out
+
+
+@leaf
+def _point_segment_distance(
+    px: float, py: float, ax: float, ay: float, bx: float, by: float
+) -> float:
+    """Distance from point p to segment a-b: the projection clipped to the segment, then
+    libm's hypot (numpy's too), each term in the order of `footprint_gaps`'s numpy form."""
+    abx, aby = bx - ax, by - ay
+    n2 = abx * abx + aby * aby
+    t = 0.0
+    if n2 > 0.0:
+        t = min(max(((px - ax) * abx + (py - ay) * aby) / n2, 0.0), 1.0)
+    return math.hypot(px - (ax + t * abx), py - (ay + t * aby))
+
+
 # Points, segments, polygons -------------------------------------------------------------
 
 

@@ -52,6 +52,7 @@ ENTRY_POINTS = (
     "accuracy.fit_to_poses_batch",
     "fit.fit_batch",
     "geom._fill_field",
+    "geom.footprint_gaps",
     "polygons.points_in_polygon",
     "sampling._perturb_batch",
     "sweep.collision_batch",

@@ -225,3 +225,60 @@ def test_a_gap_that_dips_below_the_margin_between_two_samples_is_caught() -> Non
         truth = _clearance(swept, _disc(np.repeat(np.array([centre]), 501, axis=0), 4.8))
         assert (truth.min() < 0.4) == caught, truth.min()
         assert bool(np.any(_near(link, disc, 0.4))) == caught
+
+
+def _numpy_gaps(
+    ends_a: np.ndarray, r_a: np.ndarray, ends_b: np.ndarray, r_b: np.ndarray
+) -> np.ndarray:
+    """The footprints' gaps by whole-array numpy, as the sweep measured them before its
+    compiled kernel: the reference that kernel is held to bit for bit."""
+
+    def cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+
+    def point_segment(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        (px, py), (ax, ay), (bx, by) = ((e[..., 0], e[..., 1]) for e in (p, a, b))
+        abx, aby = bx - ax, by - ay
+        n2 = abx * abx + aby * aby
+        t = ((px - ax) * abx + (py - ay) * aby) / np.where(n2 > 0.0, n2, 1.0)
+        t = np.clip(np.where(n2 > 0.0, t, 0.0), 0.0, 1.0)
+        return np.hypot(px - (ax + t * abx), py - (ay + t * aby))
+
+    a1, b1 = ends_a[:, :, None, 0], ends_a[:, :, None, 1]
+    a2, b2 = ends_b[:, None, :, 0], ends_b[:, None, :, 1]
+    d = np.minimum(
+        np.minimum(point_segment(a1, a2, b2), point_segment(b1, a2, b2)),
+        np.minimum(point_segment(a2, a1, b1), point_segment(b2, a1, b1)),
+    )
+    s1 = cross(b2 - a2, a1 - a2) * cross(b2 - a2, b1 - a2)
+    s2 = cross(b1 - a1, a2 - a1) * cross(b1 - a1, b2 - a1)
+    gap = np.where((s1 < 0.0) & (s2 < 0.0), 0.0, d) - r_a[:, None] - r_b[None, :]
+    return np.min(gap.reshape(gap.shape[0], -1), axis=1)
+
+
+def test_the_compiled_footprint_gaps_are_numpys_bit_for_bit_and_shapelys_to_a_nanometre() -> None:
+    """Random capsules, some crossing, some overlapping, some discs (both ends at one point):
+    the kernel's gaps equal the whole-array numpy form's bit for bit, and GEOS's distances
+    between the segments, less the radii, to a nanometre."""
+    from shapely.geometry import LineString
+
+    from linkwright.synthesis.layering import _clearance
+
+    rng = np.random.default_rng(3)
+    for sa, sb in ((1, 1), (3, 2), (4, 5)):
+        ends_a = rng.uniform(-100.0, 100.0, (200, sa, 2, 2))
+        ends_b = rng.uniform(-100.0, 100.0, (200, sb, 2, 2))
+        ends_b[::7, :, 1] = ends_b[::7, :, 0]  # discs
+        r_a, r_b = rng.uniform(0.0, 8.0, sa), rng.uniform(0.0, 8.0, sb)
+        gaps = _clearance((ends_a, r_a), (ends_b, r_b))
+        assert np.array_equal(
+            gaps.view(np.int64), _numpy_gaps(ends_a, r_a, ends_b, r_b).view(np.int64)
+        )
+        assert np.any(gaps < 0.0) and np.any(gaps > 0.0)  # overlaps and clear pairs both
+        for s in range(0, 200, 9):
+            geos = min(
+                LineString(ends_a[s, i]).distance(LineString(ends_b[s, j])) - r_a[i] - r_b[j]
+                for i in range(sa)
+                for j in range(sb)
+            )
+            assert abs(gaps[s] - geos) < 1e-9, (s, gaps[s], geos)
