@@ -103,8 +103,11 @@ def evaluate(
 
     run_chunks(kinematic, n, jobs)
     middle = time.perf_counter()
+    # Eq. 14 of every candidate the kinematic pass kept (NaN for the rest): the sweep only
+    # takes candidates away, so these are the survivors' totals too.
+    weighted = costs @ checks.weights
     if below < math.inf:
-        failed[(failed < 0) & ~(costs @ checks.weights < below)] = UNSWEPT
+        failed[(failed < 0) & ~(weighted < below)] = UNSWEPT
     alive = np.flatnonzero(failed == -1)
     if alive.size:
         verdict = np.full(alive.size, -1, dtype=np.int64)
@@ -128,7 +131,7 @@ def evaluate(
     valid = failed == -1
     costs[~valid] = np.nan
     pose_error[~valid] = np.nan
-    total = np.where(valid, costs @ checks.weights, np.inf)
+    total = np.where(valid, weighted, np.inf)
     return Evaluation(
         failed,
         angles,
