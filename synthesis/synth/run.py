@@ -15,6 +15,7 @@ import os
 import platform
 import time
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from typing import Any, Protocol
 
@@ -40,7 +41,7 @@ from linkwright.synthesis.synth.problem import (
     make_problem,
 )
 from linkwright.synthesis.synth.regions import REGION_SCALES, outside_record
-from linkwright.synthesis.synth.sampling import Candidates, fit, sample_candidates
+from linkwright.synthesis.synth.sampling import Candidates, Draws, draw_candidates, fit
 from linkwright.synthesis.synth.sweep import CONSTRAINTS, COSTS
 
 # Called before a synthesis whose kernels are not all compiled in the cache (a checkout or
@@ -162,31 +163,33 @@ def _search_family(
     parts: list[Scored] = []
     redrawn = 0
     n_blocks = math.ceil(search.samples / BLOCK)
-    for block in range(n_blocks):
-        size = min(BLOCK, search.samples - block * BLOCK)
-        rng = np.random.default_rng(
-            np.random.SeedSequence([search.seed, family.mechanism.seed_code, block])
-        )
-        t0 = time.perf_counter()
-        cand, _, block_redrawn = sample_candidates(
-            problem, family, rng, size, search.sigma, jobs, checks
-        )
-        seconds["sampling"] += time.perf_counter() - t0
-        ev = evaluate(problem, family, cand, checks, jobs)
-        for name, n in ev.removed().items():
-            removed[name] += n
-        seconds["defects"] += ev.seconds["defects"]
-        seconds["collision"] += ev.seconds["collision"]
-        redrawn += block_redrawn
-        parts.append(Scored.from_evaluation(cand, ev))
-        if progress is not None:
-            progress(
-                f"{family.topology}: sampling",
-                (block + 1) / n_blocks,
-                samples=block * BLOCK + size,
-                removed=dict(removed),
-                valid=sum(len(part) for part in parts),
-            )
+    with _Ahead(jobs) as ahead:
+        # The first block's draws have nothing to run beside: drawn here, on the calling
+        # thread, where a first run's compile of their kernels can be stopped by Ctrl-C.
+        draws = _done(_block_draws(problem, family, 0))
+        for block in range(n_blocks):
+            size = min(BLOCK, search.samples - block * BLOCK)
+            t0 = time.perf_counter()
+            drawn = draws.result()
+            if block + 1 < n_blocks:
+                draws = ahead.run(_block_draws, problem, family, block + 1)
+            cand, _ = fit(problem, family, drawn.first, jobs, drawn.redraws, checks)
+            seconds["sampling"] += time.perf_counter() - t0
+            ev = evaluate(problem, family, cand, checks, jobs)
+            for name, n in ev.removed().items():
+                removed[name] += n
+            seconds["defects"] += ev.seconds["defects"]
+            seconds["collision"] += ev.seconds["collision"]
+            redrawn += drawn.redrawn
+            parts.append(Scored.from_evaluation(cand, ev))
+            if progress is not None:
+                progress(
+                    f"{family.topology}: sampling",
+                    (block + 1) / n_blocks,
+                    samples=block * BLOCK + size,
+                    removed=dict(removed),
+                    valid=sum(len(part) for part in parts),
+                )
     scored = Scored.concat(parts)
     t0 = time.perf_counter()
     rng = np.random.default_rng(
@@ -230,6 +233,50 @@ def _search_family(
         history=history,
         elite=elite,
     )
+
+
+def _block_draws(problem: Problem, family: Family, block: int) -> Draws:
+    """Sampling block ``block``'s draws, from its own seeded generator: one thread's work
+    (`_Ahead` runs it beside the kernels of the block before)."""
+    search = problem.design.search
+    size = min(BLOCK, search.samples - block * BLOCK)
+    rng = np.random.default_rng(
+        np.random.SeedSequence([search.seed, family.mechanism.seed_code, block])
+    )
+    return draw_candidates(problem, family, rng, size, search.sigma)
+
+
+class _Ahead:
+    """Work started ahead on a thread of its own while the calling thread goes on, with
+    more than one job; with one, run where it is asked for, when it is asked for.
+
+    A block's draws are numpy on one thread (its seeded generator's order is the draws'
+    order), while the fit and the sweep of the block before keep every job's thread busy
+    in compiled code that holds no GIL: drawn ahead, the draws no longer leave the other
+    cores idle, and they are the same numbers whenever they are drawn.
+    """
+
+    def __init__(self, jobs: int) -> None:
+        self._pool = ThreadPoolExecutor(1, thread_name_prefix="draws") if jobs > 1 else None
+
+    def __enter__(self) -> _Ahead:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+
+    def run(self, work: Callable[..., Draws], *args: Any) -> Future[Draws]:
+        if self._pool is not None:
+            return self._pool.submit(work, *args)
+        return _done(work(*args))
+
+
+def _done(drawn: Draws) -> Future[Draws]:
+    """``drawn`` as the result of work already done."""
+    future: Future[Draws] = Future()
+    future.set_result(drawn)
+    return future
 
 
 # How far the polish moves each elite's poses from its own to the input ones (`_polish`).

@@ -220,21 +220,24 @@ def _perturb_batch(
         out[s] = trial if chosen else poses
 
 
-def sample_candidates(
-    problem: Problem,
-    family: Family,
-    rng: np.random.Generator,
-    n: int,
-    sigma: float,
-    jobs: int,
-    checks: Checks,
-) -> tuple[Candidates, FloatArray, int]:
-    """n candidates: perturbed poses, joints drawn in their regions, then E_rigid minimised.
+@dataclass(frozen=True, eq=False)
+class Draws:
+    """A block's random draws, before any fit: the candidates' first starts (their
+    perturbed poses with them), the other starts for the pieces that fail a check
+    (`fit`'s redraws), and how many perturbations were redrawn."""
 
-    Returns the candidates, their final E_rigid costs ``(n,)`` and the number of redrawn
-    perturbations.
-    """
-    targets, redrawn = perturbed_poses(problem, rng, n, sigma, jobs)
+    first: Candidates
+    redraws: Candidates
+    redrawn: int
+
+
+def draw_candidates(
+    problem: Problem, family: Family, rng: np.random.Generator, n: int, sigma: float
+) -> Draws:
+    """n candidates' perturbed poses and joints drawn in their regions, in the order they
+    are drawn from ``rng``, on the calling thread alone: a synthesis on more than one job
+    draws a block beside the kernels of the block before (`synthesis.synth.run`)."""
+    targets, redrawn = perturbed_poses(problem, rng, n, sigma, 1)
     starts = int(np.max(family.arrays.comp_tries))
     xy = np.empty((n, starts, family.n_joints, 2))
     kinds, ends = family.arrays.lock_kind, family.arrays.lock_xy
@@ -249,6 +252,23 @@ def sample_candidates(
             xy[:, :, j] = ends[j, 0] + along * (ends[j, 1] - ends[j, 0])
     phi = rng.uniform(0.0, np.pi, (n, starts)) if family.has_slider else np.zeros((n, starts))
     redraws = Candidates(xy[:, 1:], targets, phi[:, 1:])
-    first = Candidates(xy[:, 0], targets, phi[:, 0])
-    cand, cost = fit(problem, family, first, jobs, redraws, checks)
-    return cand, cost, redrawn
+    return Draws(Candidates(xy[:, 0], targets, phi[:, 0]), redraws, redrawn)
+
+
+def sample_candidates(
+    problem: Problem,
+    family: Family,
+    rng: np.random.Generator,
+    n: int,
+    sigma: float,
+    jobs: int,
+    checks: Checks,
+) -> tuple[Candidates, FloatArray, int]:
+    """n candidates: perturbed poses, joints drawn in their regions, then E_rigid minimised.
+
+    Returns the candidates, their final E_rigid costs ``(n,)`` and the number of redrawn
+    perturbations.
+    """
+    drawn = draw_candidates(problem, family, rng, n, sigma)
+    cand, cost = fit(problem, family, drawn.first, jobs, drawn.redraws, checks)
+    return cand, cost, drawn.redrawn

@@ -769,13 +769,17 @@ def test_generated_slider_crank_problem_is_solved() -> None:
 
 
 def test_same_seed_same_linkage_for_any_jobs() -> None:
+    """Three sampling blocks: on two jobs the second and third are drawn ahead, on a thread
+    of their own, beside the kernels of the block before; every count of the search is the
+    same as on one job, where each is drawn in turn."""
     linkage, angles = _random_chain(4, 2, 70.0)
     design = _design_from(linkage, angles, search={"sigma": 0.5, "samples": 4200})
-    one = synthesize(design, jobs=1).linkage.to_json()
-    two = synthesize(design, jobs=2).linkage.to_json()
+    one, two = synthesize(design, jobs=1), synthesize(design, jobs=2)
     other = synthesize(design, seed=11, jobs=2).linkage.to_json()
-    assert json.dumps(one) == json.dumps(two)
-    assert json.dumps(one) != json.dumps(other)
+    assert json.dumps(one.linkage.to_json()) == json.dumps(two.linkage.to_json())
+    assert json.dumps(one.linkage.to_json()) != json.dumps(other)
+    for key in ("counts", "rejected", "cost"):
+        assert one.record[key] == two.record[key], key
 
 
 def _three_pose_design_file(tmp_path: Path) -> tuple[Design, Path]:
