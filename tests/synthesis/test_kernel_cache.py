@@ -43,11 +43,22 @@ print(json.dumps(sorted(set(compiled))))
 
 
 def _complete_cache(tmp_path: Path) -> Path:
-    """A copy of this process's complete cache (the set-up compiled it)."""
+    """A copy of this process's complete cache (the set-up compiled it), consistent while
+    another test process writes the cache (a kernel compiled for other argument types).
+
+    numba writes each file to a temporary name, then renames it over the old one, and an
+    entry's data before the index that names it. So the copy leaves out the temporary
+    files (one listed may be renamed away before it is read), and copies every index
+    before any data: an entry in a copied index had its data written before the index was
+    read, and so before the data is."""
     if not jit.is_complete(jit.CACHE):
         pytest.fail(f"{jit.CACHE} is not complete: run `make kernels` (make test does)")
     copy = tmp_path / "cache"
-    shutil.copytree(jit.CACHE, copy)
+    files = [p for p in jit.CACHE.rglob("*") if p.is_file() and ".tmp." not in p.name]
+    for path in sorted(files, key=lambda p: p.suffix != ".nbi"):
+        target = copy / path.relative_to(jit.CACHE)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(path, target)
     return copy
 
 
