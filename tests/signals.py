@@ -18,6 +18,9 @@ STOPS = [(signal.SIGINT, 130, "interrupted"), (signal.SIGTERM, 143, "terminated 
 # quarter of a core each) the same work takes four times as long, and more while the
 # scheduler catches up: the bound is that, not the idle figure. A command that does not
 # hear the signal runs on for its whole work (15 s and more here), far past it.
+# The bound holds at any load a CI run meets, so the tests that use it run in the suite's
+# parallel part, not alone: with two CPU-bound processes and the other worker beside them
+# (load 17) every one stopped within it (benchmarks/RESULTS.md, 2026-12-24 10:13 UTC).
 STOP_BOUND_S = 8.0
 # The longest a command may take to reach its work (imports, reading, the kernels loaded)
 # before the test gives up on it: minutes of margin on a loaded machine.

@@ -284,7 +284,6 @@ def test_progress_moves_forward_over_the_whole_run() -> None:
     assert stream.getvalue().rsplit("\r", 2)[-2].strip() == ""
 
 
-@pytest.mark.alone  # times how soon a two-thread synth stops
 @pytest.mark.parametrize(("signum", "status", "word"), STOPS)
 def test_ctrl_c_and_sigterm_stop_the_whole_pipeline_at_once(
     tmp_path: Path, signum: int, status: int, word: str

@@ -207,7 +207,6 @@ def test_bus_watchdog_stops_and_locks_the_goals(servo: VirtualServo, sdk: SDK) -
     assert _write(sdk, XM430_W350, "goal_position", 100)[1] == 0
 
 
-@pytest.mark.alone  # times a move against the manual's profile
 def test_profile_reaches_the_goal_when_the_manual_says(servo: VirtualServo, sdk: SDK) -> None:
     velocity_units, accel_units, goal = 60, 40, 2048
     for name, value in (

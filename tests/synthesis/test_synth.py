@@ -971,7 +971,6 @@ def test_a_key_pose_nearer_a_fixed_body_than_the_printing_gap_is_exit_2(
     assert not out.exists()
 
 
-@pytest.mark.alone  # times how soon a two-thread synth stops
 @pytest.mark.parametrize(
     ("signum", "status", "word"),
     STOPS,

@@ -398,7 +398,6 @@ def test_path_command_exits_1_with_the_best_q_when_the_threshold_is_missed(
     assert (out / "fourbar.json").exists() and (out / "fourbar.png").exists()
 
 
-@pytest.mark.alone  # times how soon two SCIP workers stop
 @pytest.mark.parametrize(("signum", "status", "word"), STOPS)
 def test_ctrl_c_and_sigterm_stop_the_scip_portfolio_at_once(
     tmp_path: Path, signum: int, status: int, word: str
