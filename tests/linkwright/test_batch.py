@@ -176,10 +176,18 @@ def test_a_path_jobs_time_limit_counts_from_its_start_and_bounds_it(tmp_path: Pa
     limit = 3.0
     # The work no limit can cut (imports, one quick round, writing), timed now as the path
     # command with the least limit: 2.5-3 s on 2 idle cores, 14 s at load 9, where it alone
-    # is longer than the limit; a fifth more for a load that changes meanwhile.
+    # is longer than the limit; a fifth more for a load that changes meanwhile. Two at once,
+    # as the batch runs its two jobs on two workers: one command alone has the cores the
+    # two jobs share, and at load 17 the jobs took twice as long as it (40 s against 18).
     least = [sys.executable, "-m", "linkwright", "path", str(curves / "drop.svg"), "--time-limit"]
     t0 = time.monotonic()
-    subprocess.run([*least, "0.1", "-o", str(tmp_path / "fixed")], capture_output=True)
+    fixed = [
+        subprocess.Popen([*least, "0.1", "-o", str(tmp_path / f"fixed-{k}")],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        for k in range(2)
+    ]  # fmt: skip
+    for command in fixed:
+        command.wait(timeout=300)
     bound = 1.2 * max(limit, time.monotonic() - t0) + 1.0
     options = {**PATH_OPTIONS, "method": "auto", "time_limit_s": limit, "jobs": 2}
     options["threshold_q"] = 0.01  # never met: each job runs to its limit
