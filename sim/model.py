@@ -49,9 +49,10 @@ PLA_DENSITY_KG_M3 = 1240.0
 TIMESTEP_S = 0.0005
 # Loop closures: MuJoCo's default solref (0.02 s, a spring that lets a pin open by
 # millimetres under load) is far too soft for a linkage. The time constant is the
-# smallest that stays stable (2 timesteps) and solimp's impedance is close to 1 over
-# the whole width, so the pin behaves as a hard joint that drifts by micrometres.
-LOOP_SOLREF = (2 * TIMESTEP_S, 1.0)
+# smallest that stays stable (`LOOP_SOLREF_STEPS` timesteps) and solimp's impedance is
+# close to 1 over the whole width, so the pin behaves as a hard joint that drifts by
+# micrometres.
+LOOP_SOLREF_STEPS = 2
 LOOP_SOLIMP = (0.9999, 0.9999, 0.001, 0.5, 2.0)
 
 _GROUPS = {"body": 0, "link": 1, "pin": 2, "avoid": 3, "site": 4}
@@ -61,12 +62,18 @@ _MESH = mujoco.mjtGeom.mjGEOM_MESH
 @dataclass(frozen=True, slots=True)
 class ModelOptions:
     """stack: the printed depth stack of the linkage (None: planned with the default print
-    settings, `synthesis.stack.plan_stack`)."""
+    settings, `synthesis.stack.plan_stack`); timestep_s: the physics' step [s] (None:
+    `TIMESTEP_S`; `verify` refines it where a motion needs a finer one)."""
 
     servo: ServoRating = SERVOS[DEFAULT_SERVO]
     gravity: str = "plane"
     payloads_g: Mapping[str, float] = field(default_factory=dict)
     stack: Stack | None = None
+    timestep_s: float | None = None
+
+    def step_s(self) -> float:
+        """The physics' timestep [s]: ``timestep_s``, or `TIMESTEP_S` when it is None."""
+        return TIMESTEP_S if self.timestep_s is None else self.timestep_s
 
 
 @dataclass(frozen=True, slots=True)
@@ -228,7 +235,7 @@ class _Builder:
     def _options(self) -> None:
         spec = self.spec
         spec.modelname = f"linkwright {self.design.name}"
-        spec.option.timestep = TIMESTEP_S
+        spec.option.timestep = self.options.step_s()
         spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
         spec.option.solver = mujoco.mjtSolver.mjSOL_NEWTON
         # A tight tolerance: the loop closures are nearly hard constraints and the
@@ -633,7 +640,7 @@ class _Builder:
             name1=loop.body1,
             name2=loop.body2,
             data=data.tolist(),
-            solref=list(LOOP_SOLREF),
+            solref=[LOOP_SOLREF_STEPS * self.options.step_s(), 1.0],
             solimp=list(LOOP_SOLIMP),
         )
 

@@ -20,6 +20,7 @@ import mujoco  # type: ignore[import-untyped]
 import numpy as np
 from numpy.typing import NDArray
 
+from linkwright.sim import model as sim_model
 from linkwright.sim.model import WORLD, BuiltModel, ModelOptions, build_model
 from linkwright.sim.servo import SERVOS, ServoRating, get_servo
 from linkwright.sim.settings import DEFAULT_SAFETY_FACTOR as DEFAULT_SAFETY_FACTOR
@@ -64,6 +65,15 @@ CONTACT_TOL_MM = 0.05
 TRACKING_TOL_DEG = 5.0
 # The inverse-dynamics torque must match the forward one to this fraction of the peak.
 TORQUE_AGREEMENT_TOL = 0.05
+# The loop closure, the bodies' stray and the torque agreement measure the simulation's
+# own error, which falls with its step (the stray as its square, the torque agreement
+# about linearly): a motion whose parts turn fast for the step exceeds them with a sound
+# linkage (power_shovel's seed 1, 0.013 mm at 0.5 ms and 0.003 mm at 0.25 ms). Where
+# one of them fails, the physics is run again at half the step, up to this many times,
+# and judged on the finest run; what still fails there is not the step's.
+MAX_STEP_REFINEMENTS = 2
+# Refinement stops before a run of more steps than this (a few seconds of physics).
+_MAX_REFINED_STEPS = 200_000
 # Rests before, between and after the two legs of the motion: the servo settles under
 # gravity before it moves, and the turn-around is a clean stop.
 _REST_S = 0.25
@@ -156,9 +166,6 @@ def verify(
         )
     if stack is None:
         stack = _plan_reachable(design, linkage)
-    options = ModelOptions(servo, settings.gravity, dict(settings.payloads_g), stack)
-    built = build_model(design, linkage, options)
-    t_built = time.perf_counter()
     plan = compile_plan(linkage)
     profile = _Profile(float(angles[0]), float(angles[-1]), settings.speed_rpm)
     if profile.duration_s > MAX_SIMULATED_S:
@@ -169,26 +176,57 @@ def verify(
             f"is {profile.duration_s:.0f} s of motion to simulate, more than "
             f"{MAX_SIMULATED_S:g} s: raise the speed",
         )
-    run = _simulate(built, profile)
-    t_simulated = time.perf_counter()
-    verification = _judge(
-        design,
-        linkage,
-        plan,
-        built,
-        servo_name=servo.name,
-        run=run,
-        profile=profile,
-        settings=settings,
-    )
-    t_done = time.perf_counter()
+    options = ModelOptions(servo, settings.gravity, dict(settings.payloads_g), stack)
+    timing = {"build": 0.0, "simulate": 0.0, "analyse": 0.0}
+    steps_s = [sim_model.TIMESTEP_S]
+    while True:
+        t_run = time.perf_counter()
+        built = build_model(design, linkage, replace(options, timestep_s=steps_s[-1]))
+        t_built = time.perf_counter()
+        run = _simulate(built, profile)
+        t_simulated = time.perf_counter()
+        verification = _judge(
+            design,
+            linkage,
+            plan,
+            built,
+            servo_name=servo.name,
+            run=run,
+            profile=profile,
+            settings=settings,
+        )
+        t_done = time.perf_counter()
+        for key, seconds in zip(
+            timing, (t_built - t_run, t_simulated - t_built, t_done - t_simulated), strict=True
+        ):
+            timing[key] += seconds
+        finer = 0.5 * steps_s[-1]
+        if (
+            not _step_limited(verification.record)
+            or len(steps_s) > MAX_STEP_REFINEMENTS
+            or profile.duration_s / finer > _MAX_REFINED_STEPS
+        ):
+            break
+        steps_s.append(finer)
+    verification.record["model"]["timesteps_tried_s"] = steps_s
     verification.record["timing_s"] = {
-        "build": round(t_built - t_start, 4),
-        "simulate": round(t_simulated - t_built, 4),
-        "analyse": round(t_done - t_simulated, 4),
-        "total": round(t_done - t_start, 4),
+        **{key: round(seconds, 4) for key, seconds in timing.items()},
+        "total": round(time.perf_counter() - t_start, 4),
     }
     return verification
+
+
+def _step_limited(record: dict[str, Any]) -> bool:
+    """Whether a check that measures the simulation's own error (loop closure, the bodies'
+    stray, the torque agreement) failed in ``record``: a finer step may resolve it."""
+    agreement = record["torque"]["inverse_agreement"]
+    stray = record["pose_error"]["max_mm"]
+    loop = record["loop_closure"]["max_mm"]
+    return (
+        (loop is not None and loop > LOOP_TOL_MM)
+        or (stray is not None and stray > POSE_TOL_MM)
+        or (agreement is not None and agreement > TORQUE_AGREEMENT_TOL)
+    )
 
 
 def verify_folder(

@@ -564,10 +564,39 @@ def test_the_bodies_stray_by_the_loop_closures_give_which_the_timestep_sets(
     strays = []
     for dt in (model.TIMESTEP_S, 0.5 * model.TIMESTEP_S):
         monkeypatch.setattr(model, "TIMESTEP_S", dt)
-        monkeypatch.setattr(model, "LOOP_SOLREF", (2 * dt, 1.0))
         linkage = simcases.fourbar()
         result = verify(simcases.fourbar_design(linkage), linkage, FAST)
         assert result.passed, result.failures
         strays.append(result.record["pose_error"]["max_mm"])
     assert 0.0 < strays[0] < 1e-3
     assert strays[1] == pytest.approx(strays[0] / 4, rel=0.15)
+
+
+def test_a_stray_beyond_the_tolerance_at_the_step_is_judged_at_a_finer_one(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The stray is the simulation's own error, a quarter at half the step (the test
+    above): with a tolerance between the four-bar's strays at 0.5 ms and at 0.25 ms, the
+    check at the 0.5 ms step alone fails a sound linkage, and verify passes it at 0.25 ms.
+    With a tolerance no step reaches, it still fails, at the finest step tried."""
+    import linkwright.sim.model as model
+    import linkwright.sim.verify as verify_module
+
+    linkage = simcases.fourbar()
+    design = simcases.fourbar_design(linkage)
+    coarse = verify(design, linkage, FAST).record["pose_error"]["max_mm"]
+    monkeypatch.setattr(verify_module, "MAX_STEP_REFINEMENTS", 0)  # the old check
+    monkeypatch.setattr(verify_module, "POSE_TOL_MM", 0.5 * coarse)
+    old = verify(design, linkage, FAST)
+    assert not old.passed and "stray from the kinematics" in old.failures[0]
+    monkeypatch.setattr(verify_module, "MAX_STEP_REFINEMENTS", 2)
+    new = verify(design, linkage, FAST)
+    assert new.passed, new.failures
+    assert new.record["model"]["timesteps_tried_s"] == [model.TIMESTEP_S, 0.5 * model.TIMESTEP_S]
+    assert new.record["model"]["timestep_s"] == 0.5 * model.TIMESTEP_S
+    assert new.record["pose_error"]["max_mm"] == pytest.approx(coarse / 4, rel=0.15)
+
+    monkeypatch.setattr(verify_module, "POSE_TOL_MM", 1e-3 * coarse)
+    unreachable = verify(design, linkage, FAST)
+    assert not unreachable.passed and "stray from the kinematics" in unreachable.failures[0]
+    assert unreachable.record["model"]["timestep_s"] == 0.25 * model.TIMESTEP_S
