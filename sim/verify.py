@@ -74,6 +74,11 @@ TORQUE_AGREEMENT_TOL = 0.05
 MAX_STEP_REFINEMENTS = 2
 # Refinement stops before a run of more steps than this (a few seconds of physics).
 _MAX_REFINED_STEPS = 200_000
+# The servo holds the crank at a pose short of it by the load's torque over its position
+# gain (the position loop has no integral term): at most this fraction of the crank's turn
+# to the nearest other pose, so that the bodies stand near their key poses, not part of
+# the way back to the last one.
+HOLD_TOL = 0.1
 # Rests before, between and after the two legs of the motion: the servo settles under
 # gravity before it moves, and the turn-around is a clean stop.
 _REST_S = 0.25
@@ -674,6 +679,23 @@ def _judge(
             f"of its peak (allowed {100 * TORQUE_AGREEMENT_TOL:g}%)"
         )
 
+    # 4b. Holding the poses: how far short of each the servo stands at rest.
+    hold = _hold(linkage, plan, built, servo)
+    if hold["failing"]:
+        i = max(hold["failing"], key=lambda k: hold["sag_deg"][k] / hold["turn_deg"][k])
+        others = [str(k + 1) for k in hold["failing"] if k != i]
+        failures.append(
+            f"the servo cannot hold pose {i + 1}"
+            + (f" (nor {', '.join(others)})" if others else "")
+            + f": the load takes {abs(hold['torque_Nm'][i]):.2f} N m at the crank there, which "
+            f"its position loop ({servo.kp_nm_per_rad:g} N m/rad) gives "
+            f"{hold['sag_deg'][i]:.2f} deg short of the pose angle, "
+            f"{100 * hold['sag_deg'][i] / hold['turn_deg'][i]:.0f}% of the crank's "
+            f"{hold['turn_deg'][i]:.2f} deg turn to the nearest pose (at most "
+            f"{100 * HOLD_TOL:g}%): the crank turns too little for its load; a lighter "
+            f"--payload, or {_ANOTHER}"
+        )
+
     # 5. Transmission angle, measured on the simulated pins.
     mu = _transmission_deg(plan, linkage, sim_joints)
     # Judged over the motion as planned (`_Profile.planned`; the dead centre, which is what
@@ -758,8 +780,34 @@ def _judge(
             "required_deg": design.search.min_transmission_deg,
         },
         "dead_centre": dead,
+        "hold": {key: value for key, value in hold.items() if key != "failing"},
     }
     return Verification(not failures, tuple(failures), record, built, trajectory, contacts)
+
+
+def _hold(
+    linkage: Linkage, plan: KinematicPlan, built: BuiltModel, servo: ServoRating
+) -> dict[str, Any]:
+    """How far short of each key pose the servo holds the crank: the static torque there
+    (inverse dynamics at rest: gravity and payloads by virtual work), and that over the
+    position gain [deg], against the crank's turn to the nearest other pose. ``failing``
+    lists the poses (0-based) held short by more than `HOLD_TOL` of that turn."""
+    angles = np.asarray(linkage.pose_angles_deg, dtype=np.float64)
+    rest = np.zeros(angles.size)
+    torque = _inverse_torque(linkage, plan, built, angles, rest, rest)
+    sag_deg = np.degrees(np.abs(torque) / servo.kp_nm_per_rad)
+    steps = np.abs(np.diff(angles))
+    turn_deg = np.minimum(np.append(steps, np.inf), np.insert(steps, 0, np.inf))
+    # A pose angle where the linkage cannot be assembled has no torque (NaN, never
+    # failing here): the dead centre's failure says why.
+    failing = [i for i in range(angles.size) if sag_deg[i] > HOLD_TOL * turn_deg[i]]
+    return {
+        "torque_Nm": [_round(float(v)) for v in torque],
+        "sag_deg": [_round(float(v), 4) for v in sag_deg],
+        "turn_deg": [round(float(v), 4) for v in turn_deg],
+        "tolerance": HOLD_TOL,
+        "failing": failing,
+    }
 
 
 def _stronger(peak_nm: float, servo: ServoRating, settings: VerifySettings) -> str:

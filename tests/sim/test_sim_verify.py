@@ -600,3 +600,58 @@ def test_a_stray_beyond_the_tolerance_at_the_step_is_judged_at_a_finer_one(
     unreachable = verify(design, linkage, FAST)
     assert not unreachable.passed and "stray from the kinematics" in unreachable.failures[0]
     assert unreachable.record["model"]["timestep_s"] == 0.25 * model.TIMESTEP_S
+
+
+def _potential_slope(result: Any, linkage: Linkage, crank_deg: float) -> float:
+    """dV/dtheta [N m] of gravity's potential sum(m g y) along our kinematics' path at
+    ``crank_deg``, by central differences: the torque that holds the crank there at rest."""
+    m = result.built.model
+    plan = compile_plan(linkage)
+    theta = np.radians(crank_deg + np.array([-0.01, 0.01]))
+    joints = solve(plan, linkage.xy, theta).joints[0]
+    d = mujoco.MjData(m)
+    energy = []
+    for q in _tree_qpos(linkage, plan, result.built, joints):
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        energy.append(float(np.sum(m.body_mass * 9.81 * d.xipos[:, 1])))
+    return (energy[1] - energy[0]) / (theta[1] - theta[0])
+
+
+def test_a_crank_that_turns_too_little_for_its_load_cannot_hold_the_poses() -> None:
+    """A servo's position loop holds the crank short of its goal by torque / kp. The
+    four-bar with 1 kg on its bed, over its 60 deg turn, is held up to 0.56 deg short: it
+    passes. Over the last 4 deg of that turn the same load leaves it short by a seventh of
+    the turn, and it fails, naming the pose, though the tracking check (5 deg) and the
+    torque pass it: the bed would stand a seventh of the way back to the other pose. The
+    holding torque is gravity's dV/dtheta along our kinematics."""
+    heavy = VerifySettings(payloads_g={"bed": 1000.0})
+    full = simcases.fourbar()
+    result = verify(simcases.fourbar_design(full), full, heavy)
+    assert result.passed, result.failures
+    hold = result.record["hold"]
+    for angle, torque in zip(full.pose_angles_deg, hold["torque_Nm"], strict=True):
+        assert torque == pytest.approx(_potential_slope(result, full, float(angle)), rel=1e-3)
+    kp = SERVOS["xm430-w350"].kp_nm_per_rad
+    assert hold["sag_deg"][1] == pytest.approx(np.degrees(abs(hold["torque_Nm"][1]) / kp), abs=1e-4)
+    assert 0.3 < max(hold["sag_deg"]) < 0.1 * 60.0
+
+    # The same four-bar, redrawn at crank 146 deg, turning to 150.
+    plan = compile_plan(full)
+    at = solve(plan, full.xy, np.radians([146.0])).joints[0, 0]
+    short = chain_linkage(
+        {name: at[j].tolist() for j, name in enumerate(plan.joint_names)},
+        ["bed"],
+        pose_angles_deg=[146.0, 150.0],
+    )
+    bed = simcases.fourbar_design(simcases.fourbar((90.0, 146.0))).moving_bodies[0]
+    design = simcases.design_for(
+        short, "bed", simcases.BED, bed.poses[1], {"floor": simcases.FLOOR}
+    )
+    result = verify(design, short, heavy)
+    assert not result.passed
+    assert len(result.failures) == 1, result.failures
+    assert "the servo cannot hold pose" in result.failures[0]
+    assert "4.00 deg turn" in result.failures[0]
+    assert result.record["motion"]["max_lag_deg"] < 5.0
+    assert result.record["torque"]["peak_Nm"] < result.record["torque"]["allowed_Nm"]
