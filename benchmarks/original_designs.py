@@ -17,15 +17,17 @@ measured them):
   iterations on ``--jobs 1``, beside that tool's worst pose errors, medians over
   ``--seeds``. Those files are not in this repository: give them with ``--files``.
 
-``--files PATH ...`` adds any other file of the original tools. Each goes to the group its
-bodies and poses say (more than one moving body: ``multi``; one with more than three key
-poses: ``many``; else ``single`` at the 10k setting), with C++ figures where its name is
-one of the constants'.
+``--files PATH ...`` adds any other file of the original tools, or a design.json (named by
+its folder: ``examples/power-shovel/design.json`` is the K = 3 power shovel with three
+poses). Each goes to the group its bodies and poses say (more than one moving body:
+``multi``; one with more than three key poses: ``many``; else ``single`` at the 10k
+setting), with C++ figures where its name is one of the constants'.
 
-``--pipeline`` also takes each multi-body file's winner (seed 0) through ``linkwright verify``
-and ``linkwright fabricate``, as a user would, and says whether each passed (or why not).
-Where verify's torque failure names a stronger servo, verify runs again with it, as its
-advice says, and fabricate then leaves out the X430 horn's hub (``--no-servo-hub``).
+``--pipeline`` also takes each multi-body file's winner at each of ``--seeds`` through
+``linkwright verify`` and ``linkwright fabricate``, as a user would, and says whether each
+passed (or why not). Where verify's torque failure names a stronger servo, verify runs
+again with it, as its advice says, and fabricate then leaves out the X430 horn's hub
+(``--no-servo-hub``).
 
 Every cell is timed two ways: `synthesize` in this process, after a warm-up run that loads
 the kernels, and ``linkwright synth`` as a user runs it, the whole command's wall time, on a
@@ -58,8 +60,7 @@ from pathlib import Path
 
 import numpy as np
 
-from linkwright.synthesis.design import Design, save_design
-from linkwright.synthesis.design_xml import load_xml_design
+from linkwright.synthesis.design import Design, read_design, save_design
 from linkwright.synthesis.errors import NoSolutionError
 from linkwright.synthesis.kinematics import body_poses, compile_plan, slider_direction, solve
 from linkwright.synthesis.linkage import Linkage
@@ -157,9 +158,15 @@ def independent_pose_errors(design: Design, linkage: Linkage) -> tuple[float, fl
     return worst_mm, worst_deg
 
 
+def design_name(path: Path) -> str:
+    """A design file's name in the tables: its stem, or its folder's for a design.json."""
+    return path.parent.name if path.name == "design.json" else path.stem
+
+
 def with_search(path: Path, samples: int, iterations: int, seed: int = 0) -> Design:
-    """The original file at a setting: every mechanism type tried, 100 particles."""
-    design = load_xml_design(path)
+    """The original file (or a design.json) at a setting: every mechanism type tried, 100
+    particles."""
+    design = read_design(path)
     search = replace(
         design.search, samples=samples, iterations=iterations, particles=PARTICLES, seed=seed
     )
@@ -289,7 +296,7 @@ def multi(paths: Sequence[Path], seeds: Sequence[int]) -> None:
     )
     print("|---|---|---|---|---|---|---|")
     for path in paths:
-        name = path.stem
+        name = design_name(path)
         inner, outer, errors = _per_seed(path, MULTI_SAMPLES, MULTI_ITERATIONS, MULTI_JOBS, seeds)
         cpp = MULTI_CPP.get(name)
         cpp_cells = f"{cpp[0]} ({cpp[1]})" if cpp else "-"
@@ -317,16 +324,17 @@ def _command(argv: Sequence[str]) -> tuple[subprocess.CompletedProcess[str], str
     return done, "pass" if done.returncode == 0 else f"exit {done.returncode}: {_last_line(done)}"
 
 
-def pipeline(paths: Sequence[Path]) -> None:
-    """Each file's seed-0 winner through verify and fabricate, as commands. Where verify
-    fails on torque and names a servo that would carry it, it is run again with that
-    servo, as its advice says, and the parts are made without the X430 horn's hub."""
+def pipeline(paths: Sequence[Path], seeds: Sequence[int]) -> None:
+    """Each file's winner at each seed through verify and fabricate, as commands. Where
+    verify fails on torque and names a servo that would carry it, it is run again with that
+    servo, as its advice says, and the parts are made without the X430 horn's hub.
+    fabricate runs whatever verify said: whether the parts can be made is its own answer."""
     print(
-        "### The winners through verify and fabricate (seed 0)\n\n"
-        "| design | synth | verify | fabricate |\n|---|---|---|---|"
+        "### The winners through verify and fabricate\n\n"
+        "| design | seed | synth | verify | fabricate |\n|---|---|---|---|---|"
     )
-    for path in paths:
-        design = with_search(path, MULTI_SAMPLES, MULTI_ITERATIONS)
+    for path, seed in ((path, seed) for path in paths for seed in seeds):
+        design = with_search(path, MULTI_SAMPLES, MULTI_ITERATIONS, seed)
         cells = []
         with tempfile.TemporaryDirectory() as tmp:
             save_design(design, Path(tmp) / "design.json")
@@ -350,10 +358,10 @@ def pipeline(paths: Sequence[Path]) -> None:
                 elif argv[0] == "fabricate" and hubless:
                     cell += " (`--no-servo-hub`)"
                 cells.append(cell)
-                if done.returncode != 0:
+                if argv[0] == "synth" and done.returncode != 0:
                     break
         cells += ["-"] * (3 - len(cells))
-        print(f"| {path.stem} | " + " | ".join(cells) + " |")
+        print(f"| {design_name(path)} | {seed} | " + " | ".join(cells) + " |")
         sys.stdout.flush()
     print()
 
@@ -372,8 +380,8 @@ def many(paths: Sequence[Path], seeds: Sequence[int]) -> None:
     )
     print("|---|---|---|---|---|---|")
     for path in paths:
-        name = path.stem
-        poses = len(load_xml_design(path).moving_bodies[0].poses)
+        name = design_name(path)
+        poses = len(read_design(path).moving_bodies[0].poses)
         inner, outer, errors = _per_seed(path, MANY_SAMPLES, MANY_ITERATIONS, MANY_JOBS, seeds)
         cpp = MANY_CPP.get(name)
         cpp_error = f"{cpp[0]:g} / {cpp[1]:g}" if cpp else "-"
@@ -383,8 +391,8 @@ def many(paths: Sequence[Path], seeds: Sequence[int]) -> None:
 
 
 def group_of(path: Path) -> str:
-    """The group a file of the original tools belongs to, by its bodies and poses."""
-    design = load_xml_design(path)
+    """The group a design file belongs to, by its bodies and poses."""
+    design = read_design(path)
     if len(design.moving_bodies) > 1:
         return "multi"
     return "many" if len(design.moving_bodies[0].poses) > 3 else "single"
@@ -419,7 +427,9 @@ def main(argv: Sequence[str] | None = None) -> None:
             raise SystemExit(f"{path}: no such file")
         found[group_of(path)].append(path)
     if args.designs:
-        found = {g: [p for p in paths if p.stem in args.designs] for g, paths in found.items()}
+        found = {
+            g: [p for p in paths if design_name(p) in args.designs] for g, paths in found.items()
+        }
 
     print(
         f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, load "
@@ -434,9 +444,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     if "multi" in args.groups and found["multi"]:
         multi(found["multi"], args.seeds)
         if args.pipeline:
-            pipeline(found["multi"])
+            pipeline(found["multi"], args.seeds)
     if "many" in args.groups:
-        missing = sorted(set(MANY_CPP) - {p.stem for p in found["many"]})
+        missing = sorted(set(MANY_CPP) - {design_name(p) for p in found["many"]})
         if found["many"]:
             many(found["many"], args.seeds)
         if missing:
