@@ -666,12 +666,16 @@ def _judge(
     peak_i = int(np.argmax(np.abs(forward)))
     peak = float(abs(forward[peak_i]))
     limit = servo.stall_torque_nm / settings.safety_factor
+    hold = _hold(linkage, plan, built, servo)
     if peak > limit:
+        # Where the servo cannot hold the poses, a stronger one (of the same gain) does
+        # not help: its advice would only lead to that failure.
+        stronger = "" if hold["failing"] else _stronger(peak, servo, settings)
         failures.append(
             f"the crank needs {peak:.2f} N m at crank {crank_deg[peak_i]:.1f} deg; with safety "
             f"factor {settings.safety_factor:g} the {servo.name} ({servo.stall_torque_nm:g} N m "
-            f"stall) allows {limit:.2f} N m; try {_stronger(peak, servo, settings)}a lower "
-            "--speed-rpm or a lighter --payload"
+            f"stall) allows {limit:.2f} N m; try {stronger}a lower --speed-rpm or a lighter "
+            "--payload"
         )
     if not contacts and valid.all() and agreement > TORQUE_AGREEMENT_TOL:
         failures.append(
@@ -680,7 +684,6 @@ def _judge(
         )
 
     # 4b. Holding the poses: how far short of each the servo stands at rest.
-    hold = _hold(linkage, plan, built, servo)
     if hold["failing"]:
         i = max(hold["failing"], key=lambda k: hold["sag_deg"][k] / hold["turn_deg"][k])
         others = [str(k + 1) for k in hold["failing"] if k != i]

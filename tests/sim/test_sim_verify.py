@@ -655,3 +655,9 @@ def test_a_crank_that_turns_too_little_for_its_load_cannot_hold_the_poses() -> N
     assert "4.00 deg turn" in result.failures[0]
     assert result.record["motion"]["max_lag_deg"] < 5.0
     assert result.record["torque"]["peak_Nm"] < result.record["torque"]["allowed_Nm"]
+
+    # Every servo linkwright knows has that gain: where the crank cannot hold its poses, the
+    # torque's failure advises no stronger one.
+    result = verify(design, short, VerifySettings(servo="xl430-w250", payloads_g={"bed": 5000.0}))
+    torque = next(f for f in result.failures if "N m stall) allows" in f)
+    assert "--servo" not in torque and any("cannot hold" in f for f in result.failures)
