@@ -223,8 +223,10 @@ def verify(
 
 def _step_limited(record: dict[str, Any]) -> bool:
     """Whether a check that measures the simulation's own error (loop closure, the bodies'
-    stray, the torque agreement) failed in ``record``: a finer step may resolve it."""
-    agreement = record["torque"]["inverse_agreement"]
+    stray, the torque agreement) failed in ``record``: a finer step may resolve it. With a
+    contact the torques are not compared (the rigid chain's inverse dynamics knows no
+    contact force), and no step makes them agree."""
+    agreement = None if record["contacts"] else record["torque"]["inverse_agreement"]
     stray = record["pose_error"]["max_mm"]
     loop = record["loop_closure"]["max_mm"]
     return (
