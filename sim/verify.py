@@ -72,8 +72,11 @@ TORQUE_AGREEMENT_TOL = 0.05
 # one of them fails, the physics is run again at half the step, up to this many times,
 # and judged on the finest run; what still fails there is not the step's.
 MAX_STEP_REFINEMENTS = 2
-# Refinement stops before a run of more steps than this (a few seconds of physics).
+# Refinement stops before a run of more steps than this (a few seconds of physics), and
+# where half the step left more than this fraction of the error: a simulation's step error
+# falls to a quarter (the stray) or a half (the torque) at half the step.
 _MAX_REFINED_STEPS = 200_000
+_CONVERGING = 0.75
 # The servo holds the crank at a pose short of it by the load's torque over its position
 # gain (the position loop has no integral term): at most this fraction of the crank's turn
 # to the nearest other pose, so that the bodies stand near their key poses, not part of
@@ -184,6 +187,7 @@ def verify(
     options = ModelOptions(servo, settings.gravity, dict(settings.payloads_g), stack)
     timing = {"build": 0.0, "simulate": 0.0, "analyse": 0.0}
     steps_s = [sim_model.TIMESTEP_S]
+    last_error = math.inf
     while True:
         t_run = time.perf_counter()
         built = build_model(design, linkage, replace(options, timestep_s=steps_s[-1]))
@@ -206,12 +210,16 @@ def verify(
         ):
             timing[key] += seconds
         finer = 0.5 * steps_s[-1]
+        error = _step_error(verification.record)
         if (
-            not _step_limited(verification.record)
+            error <= 1.0
             or len(steps_s) > MAX_STEP_REFINEMENTS
             or profile.duration_s / finer > _MAX_REFINED_STEPS
+            # Half the step took off less than a quarter of the excess: not the step's.
+            or error > _CONVERGING * last_error
         ):
             break
+        last_error = error
         steps_s.append(finer)
     verification.record["model"]["timesteps_tried_s"] = steps_s
     verification.record["timing_s"] = {
@@ -221,19 +229,19 @@ def verify(
     return verification
 
 
-def _step_limited(record: dict[str, Any]) -> bool:
-    """Whether a check that measures the simulation's own error (loop closure, the bodies'
-    stray, the torque agreement) failed in ``record``: a finer step may resolve it. With a
-    contact the torques are not compared (the rigid chain's inverse dynamics knows no
-    contact force), and no step makes them agree."""
+def _step_error(record: dict[str, Any]) -> float:
+    """The worst of the checks that measure the simulation's own error (loop closure, the
+    bodies' stray, the torque agreement) in ``record``, as a multiple of its tolerance:
+    above 1 one fails, and a finer step may resolve it. With a contact the torques are not
+    compared (the rigid chain's inverse dynamics knows no contact force), and no step
+    makes them agree."""
     agreement = None if record["contacts"] else record["torque"]["inverse_agreement"]
-    stray = record["pose_error"]["max_mm"]
-    loop = record["loop_closure"]["max_mm"]
-    return (
-        (loop is not None and loop > LOOP_TOL_MM)
-        or (stray is not None and stray > POSE_TOL_MM)
-        or (agreement is not None and agreement > TORQUE_AGREEMENT_TOL)
+    measured = (
+        (record["loop_closure"]["max_mm"], LOOP_TOL_MM),
+        (record["pose_error"]["max_mm"], POSE_TOL_MM),
+        (agreement, TORQUE_AGREEMENT_TOL),
     )
+    return max((value / tol for value, tol in measured if value is not None), default=0.0)
 
 
 def verify_folder(

@@ -602,6 +602,33 @@ def test_a_stray_beyond_the_tolerance_at_the_step_is_judged_at_a_finer_one(
     assert unreachable.record["model"]["timestep_s"] == 0.25 * model.TIMESTEP_S
 
 
+def test_a_stray_that_no_step_resolves_is_judged_after_one_finer_step(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A MuJoCo model of the four-bar with its rocker's ground pin 0.05 mm off strays from
+    the kinematics of the four-bar as drawn by the same at every step: half the step takes
+    off nothing, so verify stops there and fails, without a third run."""
+    import linkwright.sim.model as model
+    import linkwright.sim.verify as verify_module
+
+    linkage = simcases.fourbar()
+    design = simcases.fourbar_design(linkage)
+    moved = chain_linkage(
+        {**simcases.FOURBAR_XY, "r0": [80.05, 0.0]}, ["bed"], pose_angles_deg=[90.0, 150.0]
+    )
+    build = verify_module.build_model
+    monkeypatch.setattr(
+        verify_module, "build_model", lambda design, _, options: build(design, moved, options)
+    )
+    result = verify(design, linkage, FAST, plan_stack(design, moved))
+    assert not result.passed and "stray from the kinematics" in result.failures[0]
+    assert result.record["pose_error"]["max_mm"] > 0.02
+    assert result.record["model"]["timesteps_tried_s"] == [
+        model.TIMESTEP_S,
+        0.5 * model.TIMESTEP_S,
+    ]
+
+
 def _potential_slope(result: Any, linkage: Linkage, crank_deg: float) -> float:
     """dV/dtheta [N m] of gravity's potential sum(m g y) along our kinematics' path at
     ``crank_deg``, by central differences: the torque that holds the crank there at rest."""
