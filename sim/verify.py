@@ -20,6 +20,7 @@ import mujoco  # type: ignore[import-untyped]
 import numpy as np
 from numpy.typing import NDArray
 
+from linkwright.sim import model as sim_model
 from linkwright.sim.model import WORLD, BuiltModel, ModelOptions, build_model
 from linkwright.sim.servo import SERVOS, ServoRating, get_servo
 from linkwright.sim.settings import DEFAULT_SAFETY_FACTOR as DEFAULT_SAFETY_FACTOR
@@ -64,6 +65,23 @@ CONTACT_TOL_MM = 0.05
 TRACKING_TOL_DEG = 5.0
 # The inverse-dynamics torque must match the forward one to this fraction of the peak.
 TORQUE_AGREEMENT_TOL = 0.05
+# The loop closure, the bodies' stray and the torque agreement measure the simulation's
+# own error, which falls with its step (the stray as its square, the torque agreement
+# about linearly): a motion whose parts turn fast for the step exceeds them with a sound
+# linkage (power_shovel's seed 1, 0.013 mm at 0.5 ms and 0.003 mm at 0.25 ms). Where
+# one of them fails, the physics is run again at half the step, up to this many times,
+# and judged on the finest run; what still fails there is not the step's.
+MAX_STEP_REFINEMENTS = 2
+# Refinement stops before a run of more steps than this (a few seconds of physics), and
+# where half the step left more than this fraction of the error: a simulation's step error
+# falls to a quarter (the stray) or a half (the torque) at half the step.
+_MAX_REFINED_STEPS = 200_000
+_CONVERGING = 0.75
+# The servo holds the crank at a pose short of it by the load's torque over its position
+# gain (the position loop has no integral term): at most this fraction of the crank's turn
+# to the nearest other pose, so that the bodies stand near their key poses, not part of
+# the way back to the last one.
+HOLD_TOL = 0.1
 # Rests before, between and after the two legs of the motion: the servo settles under
 # gravity before it moves, and the turn-around is a clean stop.
 _REST_S = 0.25
@@ -156,9 +174,6 @@ def verify(
         )
     if stack is None:
         stack = _plan_reachable(design, linkage)
-    options = ModelOptions(servo, settings.gravity, dict(settings.payloads_g), stack)
-    built = build_model(design, linkage, options)
-    t_built = time.perf_counter()
     plan = compile_plan(linkage)
     profile = _Profile(float(angles[0]), float(angles[-1]), settings.speed_rpm)
     if profile.duration_s > MAX_SIMULATED_S:
@@ -169,26 +184,64 @@ def verify(
             f"is {profile.duration_s:.0f} s of motion to simulate, more than "
             f"{MAX_SIMULATED_S:g} s: raise the speed",
         )
-    run = _simulate(built, profile)
-    t_simulated = time.perf_counter()
-    verification = _judge(
-        design,
-        linkage,
-        plan,
-        built,
-        servo_name=servo.name,
-        run=run,
-        profile=profile,
-        settings=settings,
-    )
-    t_done = time.perf_counter()
+    options = ModelOptions(servo, settings.gravity, dict(settings.payloads_g), stack)
+    timing = {"build": 0.0, "simulate": 0.0, "analyse": 0.0}
+    steps_s = [sim_model.TIMESTEP_S]
+    last_error = math.inf
+    while True:
+        t_run = time.perf_counter()
+        built = build_model(design, linkage, replace(options, timestep_s=steps_s[-1]))
+        t_built = time.perf_counter()
+        run = _simulate(built, profile)
+        t_simulated = time.perf_counter()
+        verification = _judge(
+            design,
+            linkage,
+            plan,
+            built,
+            servo_name=servo.name,
+            run=run,
+            profile=profile,
+            settings=settings,
+        )
+        t_done = time.perf_counter()
+        for key, seconds in zip(
+            timing, (t_built - t_run, t_simulated - t_built, t_done - t_simulated), strict=True
+        ):
+            timing[key] += seconds
+        finer = 0.5 * steps_s[-1]
+        error = _step_error(verification.record)
+        if (
+            error <= 1.0
+            or len(steps_s) > MAX_STEP_REFINEMENTS
+            or profile.duration_s / finer > _MAX_REFINED_STEPS
+            # Half the step took off less than a quarter of the excess: not the step's.
+            or error > _CONVERGING * last_error
+        ):
+            break
+        last_error = error
+        steps_s.append(finer)
+    verification.record["model"]["timesteps_tried_s"] = steps_s
     verification.record["timing_s"] = {
-        "build": round(t_built - t_start, 4),
-        "simulate": round(t_simulated - t_built, 4),
-        "analyse": round(t_done - t_simulated, 4),
-        "total": round(t_done - t_start, 4),
+        **{key: round(seconds, 4) for key, seconds in timing.items()},
+        "total": round(time.perf_counter() - t_start, 4),
     }
     return verification
+
+
+def _step_error(record: dict[str, Any]) -> float:
+    """The worst of the checks that measure the simulation's own error (loop closure, the
+    bodies' stray, the torque agreement) in ``record``, as a multiple of its tolerance:
+    above 1 one fails, and a finer step may resolve it. With a contact the torques are not
+    compared (the rigid chain's inverse dynamics knows no contact force), and no step
+    makes them agree."""
+    agreement = None if record["contacts"] else record["torque"]["inverse_agreement"]
+    measured = (
+        (record["loop_closure"]["max_mm"], LOOP_TOL_MM),
+        (record["pose_error"]["max_mm"], POSE_TOL_MM),
+        (agreement, TORQUE_AGREEMENT_TOL),
+    )
+    return max((value / tol for value, tol in measured if value is not None), default=0.0)
 
 
 def verify_folder(
@@ -623,17 +676,37 @@ def _judge(
     peak_i = int(np.argmax(np.abs(forward)))
     peak = float(abs(forward[peak_i]))
     limit = servo.stall_torque_nm / settings.safety_factor
+    hold = _hold(linkage, plan, built, servo)
     if peak > limit:
+        # Where the servo cannot hold the poses, a stronger one (of the same gain) does
+        # not help: its advice would only lead to that failure.
+        stronger = "" if hold["failing"] else _stronger(peak, servo, settings)
         failures.append(
             f"the crank needs {peak:.2f} N m at crank {crank_deg[peak_i]:.1f} deg; with safety "
             f"factor {settings.safety_factor:g} the {servo.name} ({servo.stall_torque_nm:g} N m "
-            f"stall) allows {limit:.2f} N m; try {_stronger(peak, servo, settings)}a lower "
-            "--speed-rpm or a lighter --payload"
+            f"stall) allows {limit:.2f} N m; try {stronger}a lower --speed-rpm or a lighter "
+            "--payload"
         )
     if not contacts and valid.all() and agreement > TORQUE_AGREEMENT_TOL:
         failures.append(
             f"forward and inverse dynamics disagree on the crank torque by {100 * agreement:.1f}% "
             f"of its peak (allowed {100 * TORQUE_AGREEMENT_TOL:g}%)"
+        )
+
+    # 4b. Holding the poses: how far short of each the servo stands at rest.
+    if hold["failing"]:
+        i = max(hold["failing"], key=lambda k: hold["sag_deg"][k] / hold["turn_deg"][k])
+        others = [str(k + 1) for k in hold["failing"] if k != i]
+        failures.append(
+            f"the servo cannot hold pose {i + 1}"
+            + (f" (nor {', '.join(others)})" if others else "")
+            + f": the load takes {abs(hold['torque_Nm'][i]):.2f} N m at the crank there, which "
+            f"its position loop ({servo.kp_nm_per_rad:g} N m/rad) gives "
+            f"{hold['sag_deg'][i]:.2f} deg short of the pose angle, "
+            f"{100 * hold['sag_deg'][i] / hold['turn_deg'][i]:.0f}% of the crank's "
+            f"{hold['turn_deg'][i]:.2f} deg turn to the nearest pose (at most "
+            f"{100 * HOLD_TOL:g}%): the crank turns too little for its load; a lighter "
+            f"--payload, or {_ANOTHER}"
         )
 
     # 5. Transmission angle, measured on the simulated pins.
@@ -720,8 +793,34 @@ def _judge(
             "required_deg": design.search.min_transmission_deg,
         },
         "dead_centre": dead,
+        "hold": {key: value for key, value in hold.items() if key != "failing"},
     }
     return Verification(not failures, tuple(failures), record, built, trajectory, contacts)
+
+
+def _hold(
+    linkage: Linkage, plan: KinematicPlan, built: BuiltModel, servo: ServoRating
+) -> dict[str, Any]:
+    """How far short of each key pose the servo holds the crank: the static torque there
+    (inverse dynamics at rest: gravity and payloads by virtual work), and that over the
+    position gain [deg], against the crank's turn to the nearest other pose. ``failing``
+    lists the poses (0-based) held short by more than `HOLD_TOL` of that turn."""
+    angles = np.asarray(linkage.pose_angles_deg, dtype=np.float64)
+    rest = np.zeros(angles.size)
+    torque = _inverse_torque(linkage, plan, built, angles, rest, rest)
+    sag_deg = np.degrees(np.abs(torque) / servo.kp_nm_per_rad)
+    steps = np.abs(np.diff(angles))
+    turn_deg = np.minimum(np.append(steps, np.inf), np.insert(steps, 0, np.inf))
+    # A pose angle where the linkage cannot be assembled has no torque (NaN, never
+    # failing here): the dead centre's failure says why.
+    failing = [i for i in range(angles.size) if sag_deg[i] > HOLD_TOL * turn_deg[i]]
+    return {
+        "torque_Nm": [_round(float(v)) for v in torque],
+        "sag_deg": [_round(float(v), 4) for v in sag_deg],
+        "turn_deg": [round(float(v), 4) for v in turn_deg],
+        "tolerance": HOLD_TOL,
+        "failing": failing,
+    }
 
 
 def _stronger(peak_nm: float, servo: ServoRating, settings: VerifySettings) -> str:
