@@ -316,26 +316,34 @@ def test_the_page_cache_probe_tells_a_dropped_file_from_a_read_one(tmp_path: Pat
     assert cached(path)
 
 
-# Reading ahead on a warm page cache, and on a cold one (the kernels' extension, the probe,
-# dropped first where it can be): what it imported and whether it started its thread.
+# Reading ahead on a warm page cache, and on a cold one: the probe is a stand-in for the
+# kernels' extension in a folder of the test's own (the real one may be mapped by another
+# process beside the test, whose pages no advice drops), dropped from the page cache first
+# or read; what it imported and whether it started its thread.
 READ_AHEAD = textwrap.dedent(
     """
     import json, os, sys, threading
+    from pathlib import Path
     from linkwright import readahead
 
-    probe = next(readahead.libraries("kernels"), None)
-    if sys.argv[2] == "cold" and probe is not None:
+    folder = Path(sys.argv[3])
+    probe = folder / "_kernels.test.so"
+    with probe.open("wb") as file:
+        file.write(bytes(64 * 1024))
+        file.flush()
+        os.fsync(file.fileno())  # dirty pages stay in the page cache whatever is asked
+    if sys.argv[2] == "cold":
         fd = os.open(probe, os.O_RDONLY)
         os.posix_fadvise(fd, 0, 0, os.POSIX_FADV_DONTNEED)
         os.close(fd)
-    elif probe is not None:
+    else:
         probe.read_bytes()
+    readahead.KERNELS = folder
     readahead.read_ahead_for("synth")
     started = [t for t in threading.enumerate() if t.name == "readahead"]
     for thread in started:
         thread.join()
     print(json.dumps({
-        "probe": str(probe.resolve()) if probe else None,
         "started": bool(started),
         "loaded": [m for m in json.loads(sys.argv[1]) if m in sys.modules],
     }))
@@ -344,9 +352,13 @@ READ_AHEAD = textwrap.dedent(
 
 
 @pytest.mark.parametrize("cache", ["warm", "cold"])
-def test_reading_ahead_imports_nothing_and_runs_only_on_a_cold_page_cache(cache: str) -> None:
+def test_reading_ahead_imports_nothing_and_runs_only_on_a_cold_page_cache(
+    cache: str, tmp_path: Path
+) -> None:
+    if not hasattr(os, "RWF_NOWAIT"):
+        pytest.skip("no reads without waiting here: nothing is read ahead")
     done = subprocess.run(
-        [sys.executable, "-c", READ_AHEAD, json.dumps(HEAVY), cache],
+        [sys.executable, "-c", READ_AHEAD, json.dumps(HEAVY), cache, str(tmp_path)],
         capture_output=True,
         text=True,
         check=True,
@@ -354,24 +366,4 @@ def test_reading_ahead_imports_nothing_and_runs_only_on_a_cold_page_cache(cache:
     )
     result = json.loads(done.stdout)
     assert result["loaded"] == []
-    if result["probe"] is None:
-        pytest.skip("no kernels' extension here: nothing to probe")
-    if cache == "warm":
-        assert not result["started"]
-    elif not result["started"] and _mapped_elsewhere(result["probe"]):
-        # Another process (a synth beside this test) maps the extension: its pages stay in
-        # the page cache, and the probe rightly finds them there.
-        pytest.skip("the kernels' extension is mapped by another process")
-    else:
-        assert result["started"]
-
-
-def _mapped_elsewhere(path: str) -> bool:
-    """Whether a process maps ``path`` (whose pages no advice then drops)."""
-    for maps in Path("/proc").glob("[0-9]*/maps"):
-        try:
-            if path in maps.read_text():
-                return True
-        except OSError:  # a process that ended, or one not ours to read
-            continue
-    return False
+    assert result["started"] == (cache == "cold")
