@@ -22,7 +22,7 @@ from pathlib import Path
 from types import FrameType
 from typing import NoReturn
 
-from linkwright import __version__
+from linkwright import __version__, entry
 from linkwright.synthesis.errors import LinkwrightError, Terminated, stop_of
 
 # Each stage's command line, in the order of the pipeline: the module whose
@@ -183,8 +183,6 @@ for _command in ("design", "demo"):
 
 def _begin(command: str) -> None:
     """Import what ``command`` works with, then let signals stop its work cleanly."""
-    from linkwright import entry
-
     for module in _PRELOAD.get(command, ()):
         importlib.import_module(module)
     entry.work_begins()
@@ -204,6 +202,7 @@ def _handle(args: argparse.Namespace) -> int:
     except KeyboardInterrupt as exc:  # Ctrl-C, and SIGTERM and SIGHUP (`entry`)
         status, words = stop_of(exc)
         print(f"linkwright {args.command}: {words}", file=sys.stderr)
+        entry.stop_told()
         return status
     except BrokenPipeError:
         # The reader of stdout went away (`| head`): nothing left to say, and no traceback.
@@ -217,6 +216,7 @@ def _handle(args: argparse.Namespace) -> int:
             # it is the stop, not a bug.
             status, words = stop_of(stop)
             print(f"linkwright {args.command}: {words}", file=sys.stderr)
+            entry.stop_told()
             return status
         # A bug, not bad input nor a "no": exit 3, so that a script can tell the three apart.
         hint = "; run again with LINKWRIGHT_TRACEBACK=1 for the traceback"

@@ -10,6 +10,14 @@ extension's error ("ImportError: initialization failed"). Once the command's wor
 process is, so that the work stops cleanly (a servo's torque off, temporary files
 removed, worker processes stopped).
 
+A stop raised in the work can land where it is lost: in code that clears every error (a
+compiled library's own), or between a lock's acquire and the block that releases it (a
+thread pool's own locks, which the process's exit then waits on for ever). Both were seen
+once in about seventy SIGHUPs sent to a synth at random moments of its start. So for the
+commands whose work runs on thread pools (`GRACE_COMMANDS`), a stop also starts a grace
+period: if the process has not ended `STOP_GRACE_S` after it, a daemon thread ends it with
+the stop's line (if not said yet) and status.
+
 A signal the process inherited as ignored (``nohup``, a background job of a
 non-interactive shell) stays ignored, as Unix tools do; ``drive`` takes SIGINT anyway, for
 the motor's sake.
@@ -31,6 +39,8 @@ import gc
 import os
 import signal
 import sys
+import threading
+import time
 from types import FrameType
 from typing import NoReturn
 
@@ -43,9 +53,19 @@ _RAISES: dict[int, type[KeyboardInterrupt]] = {
     signal.SIGHUP: HungUp,
 }
 _starting = True
+# The commands whose stops have a grace period (their work's threads are the kernels'; a
+# path's worker processes are stopped by its own code), and its length [s]: a clean stop
+# ends a synth within a chunk's time, well under a second (the tests allow 8 s at load 8).
+GRACE_COMMANDS = frozenset({"synth", "design", "demo"})
+STOP_GRACE_S = 10.0
+# Set by a stop raised in the work of a command with a grace period: (status, words).
+_raised: list[tuple[int, str]] = []
+_raised_event = threading.Event()
+_told = False  # the stop's line has been said
 # Whether `run` holds the garbage collector until the work begins: only the command's own
 # process, not an in-process caller of `linkwright.cli.main`.
 _collector_held = False
+_own_process = False  # `run` is this process's entry (not an in-process caller of the CLI)
 
 
 def _named() -> str | None:
@@ -61,6 +81,9 @@ def _command_name() -> str:
 def _stop(signum: int, frame: FrameType | None) -> None:
     stop = _RAISES[signum]()
     if not _starting:
+        if not _raised:
+            _raised.append(stop_of(stop))
+            _raised_event.set()  # the grace period starts, where the command has one
         raise stop
     status, words = stop_of(stop)
     try:
@@ -78,11 +101,35 @@ def install_stops() -> None:
             signal.signal(signum, _stop)
 
 
+def stop_told() -> None:
+    """The command has said its stop's line (the grace period's end then says none)."""
+    global _told
+    _told = True
+
+
+def _grace() -> None:
+    """Wait for a stop raised in the work; if the process still runs `STOP_GRACE_S` after
+    it, end it with the stop's line and status."""
+    _raised_event.wait()
+    time.sleep(STOP_GRACE_S)
+    status, words = _raised[0]
+    if not _told:
+        try:
+            sys.stderr.write(f"{_command_name()}: {words}\n")
+            sys.stderr.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(status)
+
+
 def work_begins() -> None:
     """From here a signal raises where the process is, for the work to stop cleanly; and
     the garbage collector, held by `run` while the command imported its modules, runs
-    again, over what the work makes."""
+    again, over what the work makes. A command with a grace period (`GRACE_COMMANDS`) gets
+    its waiting thread here, before its work starts any other."""
     global _starting, _collector_held
+    if _own_process and _named() in GRACE_COMMANDS:
+        threading.Thread(target=_grace, name="stop-grace", daemon=True).start()
     _starting = False
     if _collector_held:
         _collector_held = False
@@ -92,7 +139,8 @@ def work_begins() -> None:
 
 def run() -> NoReturn:
     """The ``linkwright`` command (and ``python -m linkwright``)."""
-    global _collector_held
+    global _collector_held, _own_process
+    _own_process = True
     install_stops()
     if gc.isenabled():
         gc.disable()

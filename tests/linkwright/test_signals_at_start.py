@@ -56,3 +56,37 @@ def test_a_signal_during_start_up_is_one_line_and_its_status(
     assert "Traceback" not in err and "Error" not in err, err  # an import's, surfacing
     assert err.strip().endswith(word) and len(err.strip().splitlines()) == 1, err
     assert not (tmp_path / "o").exists() or not list((tmp_path / "o").iterdir())
+
+
+# A stop raised in a synth's work and then lost (`lost`: caught by code that clears every
+# error; `hung`: said, then the exit waits on a lock for ever), as `entry.run` sets it up.
+LOST_STOP = """
+import os, signal, sys, time
+sys.argv = ["linkwright", "synth"]
+from linkwright import entry
+entry._own_process = True
+entry.install_stops()
+entry.work_begins()
+try:
+    os.kill(os.getpid(), signal.SIGHUP)
+    time.sleep(5)
+except BaseException:
+    if sys.argv[-1] == "hung":
+        print("linkwright synth: hung up (SIGHUP)", file=sys.stderr, flush=True)
+        entry.stop_told()
+time.sleep(120)
+"""
+
+
+@pytest.mark.parametrize("how", ["lost", "hung"])
+def test_a_stop_lost_in_the_work_ends_the_process_after_its_grace(how: str) -> None:
+    """Its status and one line, `STOP_GRACE_S` after the signal, not the work's end or never."""
+    from linkwright.entry import STOP_GRACE_S
+
+    t0 = time.monotonic()
+    done = subprocess.run(
+        [sys.executable, "-c", LOST_STOP, how], capture_output=True, text=True, timeout=100
+    )
+    assert done.returncode == 129, done.stderr
+    assert done.stderr.splitlines() == ["linkwright synth: hung up (SIGHUP)"]
+    assert time.monotonic() - t0 >= STOP_GRACE_S
