@@ -12,8 +12,9 @@ removed, worker processes stopped).
 
 A stop raised in the work can land where it is lost: in code that clears every error (a
 compiled library's own), or between a lock's acquire and the block that releases it (a
-thread pool's own locks, which the process's exit then waits on for ever). Both were seen
-once in about seventy SIGHUPs sent to a synth at random moments of its start. So for the
+thread pool's own locks, which the process's exit then waits on for ever). The first was
+seen in a fresh clone's CI (a synth ran on to its end), the second once in sixty SIGHUPs
+sent to a synth at random moments of its start. So for the
 commands whose work runs on thread pools (`GRACE_COMMANDS`), a stop also starts a grace
 period: if the process has not ended `STOP_GRACE_S` after it, a daemon thread ends it with
 the stop's line (if not said yet) and status.
