@@ -14,10 +14,10 @@ A stop raised in the work can land where it is lost: in code that clears every e
 compiled library's own), or between a lock's acquire and the block that releases it (a
 thread pool's own locks, which the process's exit then waits on for ever). The first was
 seen in a fresh clone's CI (a synth ran on to its end), the second once in sixty SIGHUPs
-sent to a synth at random moments of its start. So for the
-commands whose work runs on thread pools (`GRACE_COMMANDS`), a stop also starts a grace
-period: if the process has not ended `STOP_GRACE_S` after it, a daemon thread ends it with
-the stop's line (if not said yet) and status.
+sent to a synth at random moments of its start. So for the commands whose work runs on
+thread pools (`GRACE_COMMANDS`), a stop also starts a grace period: if the process has not
+ended `STOP_GRACE_S` after it, a daemon thread ends it with the stop's line (if not said
+yet) and status.
 
 A signal the process inherited as ignored (``nohup``, a background job of a
 non-interactive shell) stays ignored, as Unix tools do; ``drive`` takes SIGINT anyway, for
