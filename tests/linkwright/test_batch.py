@@ -142,6 +142,10 @@ def test_bad_batch_options_are_exit_2(
     assert not (tmp_path / "out" / RESULTS).exists()
 
 
+# Alone: beside the suite's other worker (a browser test), the gripper's SCIP runs missed
+# its 30 s once on an otherwise idle machine (a fresh clone's CI, 2026-12-24); alone it
+# takes about 13 s.
+@pytest.mark.alone
 def test_a_path_batch_runs_tasks_and_a_task_that_cannot_be_met_is_its_row(
     tmp_path: Path,
 ) -> None:

@@ -81,7 +81,7 @@
  *   edit        the joint edit in progress: {source (the candidate dragged), linkage
  *               (its joints as moved, at the first pose), answer (POST
  *               /api/linkage/evaluate's evaluation of it, or null), error,
- *               pending (an evaluation is on its way)} | null
+ *               pending (an evaluation is due or on its way)} | null
  *   jointHandle(name)   page coordinates of the shown linkage's joint ``name`` (or
  *                       "guide": the end of a slider's guide), where a drag takes it
  *   live        {on, budget: {samples, iterations, candidates}, released, shown, run}:
@@ -1895,6 +1895,9 @@ let editAbort = null;
 function scheduleEvaluate(delay) {
   clearTimeout(editTimer);
   editTimer = setTimeout(evaluateEdit, delay);
+  // Pending from here, not from the request: an answer shown before the timer fires is for
+  // the joints as they were (Save waits for the one of the joints as they are).
+  if (app.edit) app.edit.pending = true;
 }
 
 /** Ask the server for the edited linkage's evaluation; a newer request withdraws this
