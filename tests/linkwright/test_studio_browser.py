@@ -1411,6 +1411,9 @@ def test_arrow_keys_nudge_the_selection_and_live_follows(page: Page, studio: Stu
     assert studio_value(page, "design.moving_bodies[0].linkage_region") == [
         [x - 5, y - 5] for x, y in region
     ]
+    # The region's live run answers first: its answer redraws the panel, and a field
+    # clicked before it would be replaced (and its focus lost) under the key press.
+    wait_for_live_answer(page)
     # A field keeps its arrows: the caret moves, the pose does not.
     page.click(tid("item-moving_bodies[0]"))
     before = studio_value(page, "design.moving_bodies[0].poses[0]")
