@@ -42,13 +42,11 @@ JOB_MODULES: dict[str, tuple[str, ...]] = {
 }
 
 
-def import_for(kinds: Iterable[str]) -> list[str]:
-    """Import what jobs of ``kinds`` import; the modules imported, in order."""
-    done: list[str] = []
+def import_for(kinds: Iterable[str]) -> None:
+    """Import what jobs of ``kinds`` import."""
     for kind in sorted(set(kinds)):
         for name in JOB_MODULES[kind]:
             importlib.import_module(name)
-            done.append(name)
         if kind == "path":
             # matplotlib, and what its first PNG loads (the Agg canvas, Pillow's plugins).
             from linkwright.synthesis.path.plot import pyplot
@@ -57,8 +55,6 @@ def import_for(kinds: Iterable[str]) -> list[str]:
             figure = plt.figure(figsize=(1, 1))
             figure.savefig(io.BytesIO(), format="png")
             plt.close(figure)
-            done.append("matplotlib.pyplot")
-    return done
 
 
 class WarmWorkers(WorkerPlugin):
@@ -71,8 +67,6 @@ class WarmWorkers(WorkerPlugin):
         if unknown:
             raise ValueError(f"no such kind of job: {', '.join(sorted(unknown))}")
         self.kinds = tuple(sorted(set(kinds)))
-        self.imported: list[str] = []
 
     async def setup(self, worker: Any) -> None:
-        loop = asyncio.get_running_loop()
-        self.imported = await loop.run_in_executor(None, import_for, self.kinds)
+        await asyncio.get_running_loop().run_in_executor(None, import_for, self.kinds)

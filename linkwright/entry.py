@@ -86,12 +86,17 @@ def _stop(signum: int, frame: FrameType | None) -> None:
             _raised.append(stop_of(stop))
             _raised_event.set()  # the grace period starts, where the command has one
         raise stop
-    status, words = stop_of(stop)
-    try:
-        sys.stderr.write(f"{_command_name()}: {words}\n")
-        sys.stderr.flush()
-    except (OSError, ValueError):  # the terminal is gone (SIGHUP): nothing to tell
-        pass
+    _end(*stop_of(stop))
+
+
+def _end(status: int, words: str | None) -> NoReturn:
+    """End the process at once with ``status``, after the line ``words`` (None: none)."""
+    if words is not None:
+        try:
+            sys.stderr.write(f"{_command_name()}: {words}\n")
+            sys.stderr.flush()
+        except (OSError, ValueError):  # the terminal is gone (SIGHUP): nothing to tell
+            pass
     os._exit(status)
 
 
@@ -114,13 +119,7 @@ def _grace() -> None:
     _raised_event.wait()
     time.sleep(STOP_GRACE_S)
     status, words = _raised[0]
-    if not _told:
-        try:
-            sys.stderr.write(f"{_command_name()}: {words}\n")
-            sys.stderr.flush()
-        except (OSError, ValueError):
-            pass
-    os._exit(status)
+    _end(status, None if _told else words)
 
 
 def work_begins() -> None:
