@@ -1411,8 +1411,7 @@ def test_arrow_keys_nudge_the_selection_and_live_follows(page: Page, studio: Stu
     assert studio_value(page, "design.moving_bodies[0].linkage_region") == [
         [x - 5, y - 5] for x, y in region
     ]
-    # The region's live run answers first: its answer redraws the panel, and a field
-    # clicked before it would be replaced (and its focus lost) under the key press.
+    # The region's live run answers first (the answer is not what this part tests).
     wait_for_live_answer(page)
     # A field keeps its arrows: the caret moves, the pose does not.
     page.click(tid("item-moving_bodies[0]"))
@@ -1429,6 +1428,45 @@ def test_arrow_keys_nudge_the_selection_and_live_follows(page: Page, studio: Stu
     page.mouse.click(*path_client(page, *first))
     page.keyboard.press("ArrowDown")
     assert studio_value(page, "path.points")[0] == pytest.approx([first[0], first[1] - 5])
+
+
+def test_a_redraw_keeps_the_focused_field_its_typed_text_and_its_caret(
+    page: Page, studio: Studio
+) -> None:
+    open_truck(page, studio)
+    page.click(tid("live"))  # off: a shown candidate hides the pose handles
+    set_budget(page)
+    synthesize(page)
+    page.click(tid("item-moving_bodies[0]"))
+    expect(page.locator(tid("edit-poses"))).to_be_visible()
+    before = studio_value(page, "design.moving_bodies[0].poses[1]")
+    page.click(tid("pose-1-x"))
+    page.keyboard.press("End")
+    page.keyboard.type("7")  # typed, not yet committed
+    typed = page.locator(tid("pose-1-x")).input_value()
+    caret = page.evaluate("document.activeElement.selectionStart")
+    # Hiding the candidate shows the handles: the panel is rebuilt without its "Edit poses"
+    # note (as it is when a candidate is shown), here without moving the focus.
+    old = page.evaluate_handle("document.activeElement")
+    page.evaluate("document.querySelector('[data-testid=\"show-result\"]').click()")
+    expect(page.locator(tid("edit-poses"))).to_have_count(0)
+    assert page.evaluate("(old) => !old.isConnected", old), "the panel was not rebuilt"
+    assert page.evaluate("document.activeElement.dataset.testid") == "pose-1-x"
+    expect(page.locator(tid("pose-1-x"))).to_have_value(typed)
+    assert page.evaluate("document.activeElement.selectionStart") == caret
+    # The old field committed its text as it went, as on leaving it: one edit.
+    moved = studio_value(page, "design.moving_bodies[0].poses[1]")
+    assert moved == {**before, "x": float(typed)}
+    # The arrows still move the caret, not the pose; more typing and Tab commit again.
+    page.keyboard.press("ArrowLeft")
+    assert studio_value(page, "design.moving_bodies[0].poses[1]") == moved
+    page.keyboard.press("End")
+    page.keyboard.press("Backspace")
+    page.keyboard.press("Tab")
+    assert studio_value(page, "design.moving_bodies[0].poses[1]") == before
+    page.locator(tid("canvas")).focus()  # the studio's undo, not the field's
+    page.keyboard.press("Control+z")
+    assert studio_value(page, "design.moving_bodies[0].poses[1]") == moved
 
 
 def test_a_bad_search_field_is_said_not_replaced(page: Page, studio: Studio) -> None:

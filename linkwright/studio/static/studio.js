@@ -647,19 +647,45 @@ function renderItems() {
 
 let selectionKey = "";
 
+/** The selection panel's make-up: what is selected, and whether a candidate hides the pose
+ * handles (its "Edit poses" note). A change of it rebuilds the panel; values alone are
+ * updated in place. */
+function panelKey(item, poseCount, pose) {
+  return `${item}|${poseCount}|${pose}|${app.handlesShown()}`;
+}
+
 function renderSelection() {
   const host = $("selection-body");
   const sel = app.selection;
   const d = app.design;
   const kind = sel.item && exists(d, sel.item) ? itemKind(sel.item) : null;
   const poses = kind && kind.type === "moving" ? d.moving_bodies[kind.body].poses || [] : [];
-  const key = kind ? `${sel.item}|${poses.length}|${sel.pose}` : "none";
+  const key = kind ? panelKey(sel.item, poses.length, sel.pose) : "none";
   if (key === selectionKey && host.childElementCount) {
     updateSelectionValues(kind, poses);
     return;
   }
   selectionKey = key;
+  // A rebuild (the pose handles hidden under a shown candidate, or shown again) must not
+  // take a field from under the user's caret. The old field commits what was typed into it
+  // as it goes, as on leaving it; its new twin, found by what it edits, takes the focus
+  // with that text and the caret where they were.
+  const focused = host.contains(document.activeElement) ? document.activeElement : null;
+  const kept = focused && focused.dataset.field ? { field: focused.dataset.field, value: focused.value, start: focused.selectionStart, end: focused.selectionEnd } : null;
   host.replaceChildren();
+  fillSelection(host, kind, poses);
+  if (!kept) return;
+  const again = [...host.querySelectorAll("input[data-field]")].find((n) => n.dataset.field === kept.field);
+  if (!again) return;
+  again.value = kept.value;
+  again.focus();
+  if (kept.start !== null) again.setSelectionRange(kept.start, kept.end);
+}
+
+/** The selection panel's fields and actions for ``kind`` (null: nothing selected). */
+function fillSelection(host, kind, poses) {
+  const sel = app.selection;
+  const d = app.design;
   if (!kind) {
     host.append(el("p", { class: "hint", text: "Nothing selected. Pick a tool and what it draws above, then draw on the canvas; click an item to select it." }));
     return;
@@ -730,7 +756,6 @@ function renderSelection() {
           onclick: () => {
             app.showResult = false;
             $("show-result").checked = false;
-            selectionKey = "";
             refresh();
           },
           text: "Edit poses",
@@ -757,7 +782,7 @@ function renderSelection() {
         onfocus: () => {
           if (app.selection.pose !== i) {
             app.selection.pose = i;
-            selectionKey = `${sel.item}|${poses.length}|${i}`;
+            selectionKey = panelKey(sel.item, poses.length, i);
             document.querySelectorAll(".poses tr.current").forEach((n) => n.classList.remove("current"));
             document.querySelector(`[data-testid="pose-row-${i}"]`)?.classList.add("current");
             sketch.render();
@@ -1638,7 +1663,6 @@ function selectCandidate(i, play = true, refit = false) {
   renderPoseErrors(c);
   renderDimensions(c);
   renderOutputs();
-  selectionKey = "";
   refresh();
   if (refit) fit();
   sketch.render();
@@ -2373,7 +2397,6 @@ function wire() {
   $("live").addEventListener("change", (e) => {
     app.live = e.target.checked;
     if (!app.live) clearTimeout(liveTimer);
-    selectionKey = "";
     refresh();
   });
   $("cancel").addEventListener("click", cancelJob);
@@ -2395,7 +2418,6 @@ function wire() {
   $("edit-revert").addEventListener("click", revertEdit);
   $("show-result").addEventListener("change", (e) => {
     app.showResult = e.target.checked;
-    selectionKey = "";
     refresh();
   });
 
