@@ -15,6 +15,7 @@ import pytest
 import shapely
 from numpy.typing import NDArray
 
+from benchmarks.exact_six_bars import motions, rocker, ternaries
 from benchmarks.many_poses import known_problem
 from linkwright.cli import main
 from linkwright.synthesis.design import Design, Weights, load_design, parse_design
@@ -675,6 +676,29 @@ def test_problems_read_off_four_bars_in_series_are_solved(seed: int) -> None:
     (series,) = [r for r in result.runs if r.topology == "series"]
     assert series.best is not None
     _recheck(design, build_linkage(problem, families["series"], series.best))
+
+
+@pytest.mark.parametrize(("make", "seed"), [(chain_linkage, 5), (series_linkage, 6)])
+def test_a_three_body_chains_rockers_are_exact_rockers_of_its_poses(make: Any, seed: int) -> None:
+    """Three poses read off a known K = 3 chain (four-bars in series): each of its ternary
+    rockers, on the frame of its loop (the chain's second on body 1), solves the exact
+    rocker's equations of `benchmarks/exact_six_bars.py` at its own q, and they give back
+    its pivot and p; a q moved by 1 mm does not."""
+    linkage, angles = _random_chain(seed, 3, 70.0, make=make)
+    design = _design_from(linkage, angles)
+    poses = [np.array([p.as_array() for p in b.poses]) for b in design.moving_bodies]
+    index = {n: i for i, n in enumerate(linkage.joint_names)}
+    rockers = ternaries("chain" if make is chain_linkage else "series", 3)
+    assert len(rockers) == 2
+    for k, (pivot, q, p, frame) in enumerate(rockers):
+        seen = poses[frame] if frame >= 0 else None
+        moves_b, moves_c = motions(poses[k], seen), motions(poses[k + 1], seen)
+        miss, at_pivot, at_p = rocker(linkage.xy[index[q]], moves_b, moves_c)
+        assert np.abs(miss).max() < 1e-6, (q, miss)
+        np.testing.assert_allclose(at_pivot, linkage.xy[index[pivot]], atol=1e-6)
+        np.testing.assert_allclose(at_p, linkage.xy[index[p]], atol=1e-6)
+        moved = rocker(linkage.xy[index[q]] + np.array([1.0, 0.0]), moves_b, moves_c)[0]
+        assert np.abs(moved).max() > 1e-3, (q, moved)
 
 
 ACCURACY_ONLY = {"accuracy": 1.0, "smoothness": 0.0, "location": 0.0, "size": 0.0}
