@@ -131,10 +131,13 @@ def exact_rockers(
     for start in rng.uniform(lo - pad, hi + pad, (starts, 2)):
         # Levenberg-Marquardt, not plain Newton: the residual has poles where the rocker
         # barely turns, and Newton's steps from most starts jump across them.
-        with np.errstate(all="ignore"):
-            fitted = least_squares(
-                lambda x: rocker(x, moves_b, moves_c)[0], start, method="lm", xtol=1e-15
-            )
+        try:
+            with np.errstate(all="ignore"):
+                fitted = least_squares(
+                    lambda x: rocker(x, moves_b, moves_c)[0], start, method="lm", xtol=1e-15
+                )
+        except (np.linalg.LinAlgError, ValueError):
+            continue  # q's three positions collinear, or a rocker that does not turn
         x = fitted.x
         exact = np.all(np.isfinite(x)) and np.linalg.norm(rocker(x, moves_b, moves_c)[0]) < 1e-6
         if exact and not any(np.linalg.norm(x - r) < 1e-3 * pad for r in found):
