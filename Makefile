@@ -17,8 +17,9 @@ export MUJOCO_GL := egl
 # early. First the venv with what the build imports (pyproject's build-system requires:
 # numba and what linkwright.synthesis.synth imports), and a setuptools that builds the
 # editable install without an isolated build environment of its own (which would install
-# numba, scipy and the rest a second time). Then everything else, beside the build on the
-# other core. pip compiles no bytecode as it installs (one core, about 40 s of CPU);
+# numba, scipy and the rest a second time). The venv's own pip (the one Python bundles)
+# installs them: upgrading it first asked the package index once more, on the set-up's
+# critical path. Then everything else, beside the build on the other core. pip compiles no bytecode as it installs (one core, about 40 s of CPU);
 # compileall does it afterwards, on the core the kernels leave free: where
 # PYTHONDONTWRITEBYTECODE is set, every test process would otherwise compile numpy, scipy
 # and the rest from source.
@@ -27,7 +28,6 @@ BUILD_REQUIRES = $(shell $(PYTHON) -c "import shlex, tomllib; print(' '.join(map
 
 $(BUILT): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet --no-compile $(BUILD_REQUIRES)
 	touch $(BUILT)
 
@@ -42,17 +42,18 @@ system-deps:
 	.ci/system-deps cc egl chromium slicer
 
 # The set-up builds the synthesis kernels ahead of time, as a wheel's build does
-# (linkwright.kernels), into the checkout (synthesis/synth/_kernels*); then numba's cache
-# (~/.cache/linkwright/), which the in-process tests run. Once per version of their
-# sources: a no-op when they are built. It needs only the build's requirements, and runs
-# from the checkout (python -m puts it first on the path), before the editable install.
+# (linkwright.kernels), into the checkout (synthesis/synth/_kernels*), and with them numba's
+# cache (~/.cache/linkwright/), which the in-process tests run (the same command completes
+# the cache where the extension is built already or no C compiler is there). Once per
+# version of their sources: a no-op when they are built. It needs only the build's
+# requirements, and runs from the checkout (python -m puts it first on the path), before
+# the editable install.
 # Then the checkout's bytecode, as an install compiles it: where PYTHONDONTWRITEBYTECODE is
 # set, a command would otherwise compile linkwright's modules from source every time (0.3 s
 # of a synth). compileall skips linked folders, so each package's own folder is named.
 kernels: $(BUILT)
 	.ci/system-deps cc
 	$(BIN)/python -m linkwright.kernels
-	$(BIN)/python -m linkwright.kernels --jit-only
 	$(BIN)/python -m compileall -q linkwright synthesis sim fabrication rig
 
 demo: kernels $(STAMP)

@@ -12,7 +12,8 @@ build), `ensure_kernels` is what the commands call before synthesis: nothing whe
 cache is complete, else one line saying what is compiled, how long it takes and that it
 happens once, then the compile.
 
-    python -m linkwright.kernels            # build the extension into the package
+    python -m linkwright.kernels            # build the extension into the package, and
+                                            # complete numba's cache
     python -m linkwright.kernels --into DIR # into DIR (a wheel's build)
     python -m linkwright.kernels --into DIR --from SRC # copied from SRC where it fits
     python -m linkwright.kernels --jit-only # only numba's cache (no C compiler needed)
@@ -284,6 +285,16 @@ def _missing_toolchain() -> str | None:
     return None
 
 
+def _complete_cache() -> None:
+    """Compile numba's cache where it is not complete, saying what and for how long."""
+    if kernels_ready():
+        print(f"numba's kernels are compiled in {cache_folder()}")
+        return
+    print(compile_notice(), flush=True)
+    seconds = compile_kernels(say=lambda line: print(line, flush=True))
+    print(f"compiled in {seconds:.0f} s into {cache_folder()}")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m linkwright.kernels", description=__doc__)
     parser.add_argument(
@@ -304,15 +315,16 @@ def main(argv: list[str] | None = None) -> int:
     # workload through numba's decorators.
     os.environ["LINKWRIGHT_KERNELS"] = "jit"
     if args.jit_only:
-        if kernels_ready():
-            print(f"numba's kernels are compiled in {cache_folder()}")
-            return 0
-        print(compile_notice(), flush=True)
-        seconds = compile_kernels(say=lambda line: print(line, flush=True))
-        print(f"compiled in {seconds:.0f} s into {cache_folder()}")
+        _complete_cache()
         return 0
+    # The checkout's own build (`make kernels`) also leaves numba's cache complete, which
+    # the in-process tests run: a build fills it on the way; where there is no build
+    # (the extension fits already, or no C compiler), it is completed here.
+    checkout = into == PACKAGE_KERNELS.resolve()
     if extension_fits(into):
         print(f"the kernels are built: {extension_file(into)}")
+        if checkout:
+            _complete_cache()
         return 0
     if args.source is not None and copy_extension(args.source, into):
         print(f"the kernels were built in {args.source}: copied")
@@ -325,6 +337,8 @@ def main(argv: list[str] | None = None) -> int:
             f"compiles them on the first synthesis ({COMPILE_ESTIMATE}, once)",
             file=sys.stderr,
         )
+        if checkout:
+            _complete_cache()
         return 0
     print(
         f"building the synthesis kernels ahead of time ({COMPILE_ESTIMATE} and 40 s more); "

@@ -166,3 +166,21 @@ def test_without_a_c_compiler_the_build_leaves_the_kernels_to_numba(
     assert "no C compiler" in err and "install gcc" in err
     assert "compiles them on the first synthesis" in err
     assert not (tmp_path / "wheel").exists()
+
+
+def test_the_checkouts_build_completes_numbas_cache_where_it_builds_nothing(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """`make kernels` runs the build alone: where the checkout's extension is built already
+    or no C compiler is there, the build still leaves numba's cache complete for the
+    in-process tests (here it is: the set-up compiled it), and says so; a wheel's build
+    (``--into``) does not touch the cache."""
+    monkeypatch.setenv(jit.MODE_VARIABLE, "jit")  # main sets it; restored after the test
+    monkeypatch.setenv("PATH", str(tmp_path / "no-bin"))
+    monkeypatch.setattr(kernels, "PACKAGE_KERNELS", tmp_path / "checkout")
+    assert kernels.main([]) == 0
+    said = capsys.readouterr()
+    assert "no C compiler" in said.err
+    assert said.out == f"numba's kernels are compiled in {jit.CACHE}\n"
+    assert kernels.main(["--into", str(tmp_path / "wheel")]) == 0
+    assert "numba's kernels" not in capsys.readouterr().out
