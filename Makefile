@@ -84,8 +84,13 @@ types: $(STAMP)
 # suite's time budget. $(1): more pytest arguments for the parallel part.
 define SUITE
 	$(BIN)/pytest -q -n 2 --dist loadfile -m "not alone" --durations 15 $(1)
-	$(BIN)/pytest -q -m alone --durations 5 || [ $$? -eq 5 ]  # 5: no test is marked alone
+	$(BIN)/pytest -q -m alone --durations 5 $(ALONE) || [ $$? -eq 5 ]  # 5: none is alone
 endef
+
+# The test files that mark tests `alone` (`pytest.mark.alone`, as a decorator or in their
+# pytestmark), found by the marker's name in their text: the `alone` part collects these
+# files only. Collecting the whole suite to select its dozen took about 9 s of one core.
+ALONE = $(shell grep -rl --include='test_*.py' 'mark\.alone' tests)
 
 # The tests that call no synthesis kernel, in-process or in a command they run (the rig's
 # and sim's: none did, by numba's compile events, 2026-12-24): `make test` runs them on
