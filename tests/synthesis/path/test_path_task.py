@@ -264,7 +264,10 @@ def test_a_curve_with_a_target_and_an_anchor_box_is_traced_within_both() -> None
         _targets_on(KNOWN, [40.0, 200.0], [0.5, 0.5]), False, _box((0.0, -5.0), (80.0, 25.0))
     )
     curve = Curve(KNOWN.coupler_curve(400), "k", task)
-    result = synthesize(curve, PathSettings(method="auto", time_limit_s=15.0, jobs=2))
+    # The search stops when the task is met (about 5 s at load 4-6 on 2 cores, 15.5 s and
+    # not met at load 12-18): the limit is the margin a loaded machine needs (load 8: a
+    # quarter of a core per process), and costs nothing where it is met sooner.
+    result = synthesize(curve, PathSettings(method="auto", time_limit_s=60.0, jobs=2))
     fb = result.fourbar
     assert result.met_threshold and fb.Q < 5.0
     assert fb.task is not None and fb.task["met"]
