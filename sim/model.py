@@ -32,6 +32,7 @@ from linkwright.sim.units import mm_to_m
 from linkwright.synthesis.design import Design
 from linkwright.synthesis.errors import InputError
 from linkwright.synthesis.geometry import FloatArray
+from linkwright.synthesis.hold import PLA_DENSITY_KG_M3 as PLA_DENSITY_KG_M3
 from linkwright.synthesis.layering import Component
 from linkwright.synthesis.linkage import Linkage
 from linkwright.synthesis.stack import Stack, column_outlines, linkage_digest, plan_stack
@@ -40,8 +41,6 @@ WORLD = "world"
 # The MuJoCo body of the servo-horn hub on the crank.
 HUB = "servo-hub"
 
-# PLA as printed: 1.24 g/cm^3 (the filament makers' figure) = 1240 kg/m^3.
-PLA_DENSITY_KG_M3 = 1240.0
 
 # The integrator and step: implicitfast integrates the servo's velocity gain and any
 # joint damping implicitly, so the stiff position loop cannot go unstable; 0.5 ms keeps

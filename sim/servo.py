@@ -13,16 +13,17 @@ import math
 from dataclasses import dataclass
 
 from linkwright.synthesis.errors import InputError
+from linkwright.synthesis.hold import POSITION_GAIN_NM_PER_RAD
 
 # The identified armature of an XM430-W350 at the output shaft: MuJoCo Menagerie's
 # ROBOTIS OP3 (robotis_op3/op3.xml, 20 x XM430-W350) fits armature 0.045 kg m^2 and
-# position gain kp 21.1 N m/rad by system identification. ROBOTIS publishes no rotor
+# position gain kp 21.1 N m/rad (`synthesis.hold`, which the search holds poses by) by
+# system identification. ROBOTIS publishes no rotor
 # inertia, so this measured figure is the best source there is.
 _XM430_ARMATURE_KGM2 = 0.045
 _XM430_GEAR_RATIO = 353.5
 _XL430_GEAR_RATIO = 258.5
 _XM540_GEAR_RATIO = 272.5
-_DEFAULT_KP_NM_PER_RAD = 21.1
 
 
 @dataclass(frozen=True, slots=True)
@@ -43,7 +44,7 @@ class ServoRating:
     no_load_rpm: float
     gear_ratio: float
     rotor_inertia_kg_m2: float
-    kp_nm_per_rad: float = _DEFAULT_KP_NM_PER_RAD
+    kp_nm_per_rad: float = POSITION_GAIN_NM_PER_RAD
 
     @property
     def no_load_rad_s(self) -> float:

@@ -41,6 +41,7 @@ from linkwright.synthesis.errors import (
     check_option,
 )
 from linkwright.synthesis.geometry import FloatArray, Pose, wrap_angle
+from linkwright.synthesis.hold import HOLD_TOL, held_short
 from linkwright.synthesis.kinematics import (
     KinematicPlan,
     body_poses,
@@ -77,11 +78,6 @@ MAX_STEP_REFINEMENTS = 2
 # falls to a quarter (the stray) or a half (the torque) at half the step.
 _MAX_REFINED_STEPS = 200_000
 _CONVERGING = 0.75
-# The servo holds the crank at a pose short of it by the load's torque over its position
-# gain (the position loop has no integral term): at most this fraction of the crank's turn
-# to the nearest other pose, so that the bodies stand near their key poses, not part of
-# the way back to the last one.
-HOLD_TOL = 0.1
 # Rests before, between and after the two legs of the motion: the servo settles under
 # gravity before it moves, and the turn-around is a clean stop.
 _REST_S = 0.25
@@ -808,12 +804,12 @@ def _hold(
     angles = np.asarray(linkage.pose_angles_deg, dtype=np.float64)
     rest = np.zeros(angles.size)
     torque = _inverse_torque(linkage, plan, built, angles, rest, rest)
-    sag_deg = np.degrees(np.abs(torque) / servo.kp_nm_per_rad)
-    steps = np.abs(np.diff(angles))
-    turn_deg = np.minimum(np.append(steps, np.inf), np.insert(steps, 0, np.inf))
-    # A pose angle where the linkage cannot be assembled has no torque (NaN, never
-    # failing here): the dead centre's failure says why.
-    failing = [i for i in range(angles.size) if sag_deg[i] > HOLD_TOL * turn_deg[i]]
+    # The rule is the search's (`synthesis.hold`); the torque here is the simulated model's.
+    # A pose angle where the linkage cannot be assembled has no torque (NaN, never failing
+    # here): the dead centre's failure says why.
+    held = held_short(angles, torque, servo.kp_nm_per_rad)
+    sag_deg, turn_deg = held.sag_deg[0], held.turn_deg[0]
+    failing = [int(i) for i in np.flatnonzero(held.failing[0])]
     return {
         "torque_Nm": [_round(float(v)) for v in torque],
         "sag_deg": [_round(float(v), 4) for v in sag_deg],

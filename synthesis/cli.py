@@ -150,6 +150,7 @@ def _synth(args: argparse.Namespace) -> int:
     from linkwright.progress import Progress
     from linkwright.synthesis.design import read_design
     from linkwright.synthesis.stage import write_synth
+    from linkwright.synthesis.synth.holding import describe_hold
     from linkwright.synthesis.synth.regions import describe_enlargement, describe_outside
     from linkwright.synthesis.synth.run import synthesize
 
@@ -174,6 +175,7 @@ def _synth(args: argparse.Namespace) -> int:
         notes = [
             *describe_enlargement(record),
             describe_outside(record),
+            describe_hold(record),
             describe_short_crank(result.linkage),
         ]
         for line in filter(None, notes):

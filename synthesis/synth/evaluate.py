@@ -1,6 +1,8 @@
 """The verdict on a batch of candidates: every hard constraint (Sec. 5) and the soft costs
 (Sec. 6), from the compiled kernels of `synthesis.synth.sweep`, cheapest first: the
-kinematic pass on every candidate, the collision sweep on its survivors only.
+kinematic pass on every candidate, the collision sweep on its survivors only, and on
+theirs, where the problem asks for it (`Problem.hold_rule`), the hold rule
+(`synthesis.synth.holding`).
 """
 
 from __future__ import annotations
@@ -12,10 +14,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from linkwright.synthesis.geometry import FloatArray
+from linkwright.synthesis.synth.holding import VERDICTS, hold_verdicts
 from linkwright.synthesis.synth.mechanisms import Family
 from linkwright.synthesis.synth.problem import Checks, Problem
 from linkwright.synthesis.synth.sampling import Candidates
-from linkwright.synthesis.synth.sweep import CONSTRAINTS, collision_batch, kinematic_batch
+from linkwright.synthesis.synth.sweep import collision_batch, kinematic_batch
 from linkwright.synthesis.synth.threads import run_chunks
 
 # `Evaluation.failed` of a candidate left unswept because its cost is not below the bound
@@ -27,7 +30,7 @@ UNSWEPT = -2
 class Evaluation:
     """The verdict on S candidates.
 
-    failed: ``(S,) int`` index into `CONSTRAINTS` of the constraint a candidate failed, -1
+    failed: ``(S,) int`` index into `VERDICTS` of the constraint a candidate failed, -1
         when it passed all, `UNSWEPT` when its cost left it out of the collision sweep.
     pose_angles_rad: ``(S, N)`` crank angle at each pose: where the linkage meets the input
         pose best, near the unwrapped atan2 of the crank with the candidate's own poses
@@ -37,6 +40,9 @@ class Evaluation:
     pose_error: ``(S, K, N, 2)`` the bodies' frame origin error [mm] and angle error [rad]
         against the input poses (NaN where failed).
     min_transmission_rad: ``(S,)`` worst transmission angle of the sweep (NaN unswept).
+    hold_fraction: ``(S,)`` how far short of its worst-held pose the servo stands, as a
+        fraction of the crank's turn to the nearest other pose (NaN where not weighed: a
+        candidate that failed before the hold rule, or a problem without it).
     stroke_mm: ``(S, 2)`` slider travel along its guide from the first pose (zeros).
     seconds: time spent in ``defects`` (the kinematic pass) and ``collision`` (the
         collision sweep, with the layering's necessary condition).
@@ -49,6 +55,7 @@ class Evaluation:
     pose_error: FloatArray
     min_transmission_rad: FloatArray
     stroke_mm: FloatArray
+    hold_fraction: FloatArray
     seconds: dict[str, float]
 
     @property
@@ -57,8 +64,8 @@ class Evaluation:
 
     def removed(self) -> dict[str, int]:
         """How many candidates each constraint removed."""
-        counts = np.bincount(self.failed[self.failed >= 0], minlength=len(CONSTRAINTS))
-        return {name: int(c) for name, c in zip(CONSTRAINTS, counts, strict=True)}
+        counts = np.bincount(self.failed[self.failed >= 0], minlength=len(VERDICTS))
+        return {name: int(c) for name, c in zip(VERDICTS, counts, strict=True)}
 
 
 def evaluate(
@@ -127,6 +134,12 @@ def evaluate(
         # Survivors are few and each is a whole sweep: smaller chunks keep both cores busy.
         run_chunks(collision, alive.size, jobs, chunk=8)
         failed[alive] = verdict
+    swept = alive[failed[alive] == -1]
+    hold_fraction = np.full(n, np.nan)
+    if problem.hold_rule and swept.size:
+        failed[swept], hold_fraction[swept] = hold_verdicts(
+            problem, family, xy[swept], phi[swept], angles[swept], checks
+        )
     done = time.perf_counter()
     valid = failed == -1
     costs[~valid] = np.nan
@@ -140,5 +153,6 @@ def evaluate(
         pose_error,
         np.where(valid, worst, np.nan),
         stroke,
+        hold_fraction,
         {"defects": middle - start, "collision": done - middle},
     )

@@ -146,13 +146,16 @@ class Problem:
     region_scale: how much the linkage regions joints are drawn in are enlarged about the
     centres of their bounding boxes (`sampling_region`), as the original tools enlarge
     them 2x and then 3x when no candidate is found; E_loc is still measured from the
-    regions as drawn (the tools' distance map is of those).
+    regions as drawn (the tools' distance map is of those). hold_rule: whether every
+    candidate is held to the servo's hold rule as it is evaluated (`synthesis.synth.holding`),
+    as a search does again where its elite failed the rule.
     """
 
     design: Design
     body_names: tuple[str, ...]
     scene: Scene
     region_scale: float = 1.0
+    hold_rule: bool = False
 
     def sampling_region(self, body: int) -> FloatArray:
         """``(R, 2) float64``: body ``body``'s linkage region [mm], enlarged by

@@ -21,6 +21,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from linkwright.synthesis import hold
 from linkwright.synthesis.design import Design
 from linkwright.synthesis.errors import DesignError, NoSolutionError
 from linkwright.synthesis.geometry import FloatArray, Pose
@@ -31,6 +32,7 @@ from linkwright.synthesis.stack import FabParams, Stack, hubless_settings, plan_
 from linkwright.synthesis.synth import jit
 from linkwright.synthesis.synth.accuracy import fit_to_poses
 from linkwright.synthesis.synth.evaluate import evaluate
+from linkwright.synthesis.synth.holding import HOLD, VERDICTS, hold_verdicts
 from linkwright.synthesis.synth.mechanisms import MECHANISMS, Family
 from linkwright.synthesis.synth.pfo import ELITE, Scored, particle_filter
 from linkwright.synthesis.synth.problem import (
@@ -42,7 +44,7 @@ from linkwright.synthesis.synth.problem import (
 )
 from linkwright.synthesis.synth.regions import REGION_SCALES, outside_record
 from linkwright.synthesis.synth.sampling import Candidates, Draws, draw_candidates, fit
-from linkwright.synthesis.synth.sweep import CONSTRAINTS, COSTS
+from linkwright.synthesis.synth.sweep import COSTS
 
 # Called before a synthesis whose kernels are not all compiled in the cache (a checkout or
 # an install that did not compile them): the command line sets it to compile them all
@@ -68,7 +70,12 @@ class Progress(Protocol):
 class FamilyRun:
     """One mechanism family's search: its winner (or None) and what it took.
 
-    best: the winner; elite: the cheapest distinct valid linkages, cheapest first.
+    best: the winner; elite: the cheapest distinct valid linkages, cheapest first;
+    closest_hold: of the samples the hold rule removed, the least shortfall at a key pose as
+    a fraction of the crank's turn to the nearest other pose (NaN: it removed none);
+    held_back: how many elite linkages the rule removed after the search; searched_again:
+    whether it removed them all, and the family was searched again with the rule on every
+    candidate (`_search_family`).
     """
 
     family: MechanismName
@@ -83,6 +90,9 @@ class FamilyRun:
     seconds: dict[str, float]
     history: list[float]
     elite: Scored | None = None
+    closest_hold: float = math.nan
+    held_back: int = 0
+    searched_again: bool = False
 
 
 @dataclass(frozen=True)
@@ -155,11 +165,50 @@ def skipped_families(design: Design) -> list[dict[str, Any]]:
 def _search_family(
     problem: Problem, family: Family, jobs: int, progress: Progress | None
 ) -> FamilyRun:
+    """The family's search, its elite held to the servo's hold rule (`holding`): the elite
+    linkages the servo cannot hold at their key poses, or that collide where it lets them sag
+    past an end pose, are removed. Where that removes them all, the family is searched again
+    with the rule on every candidate (`Problem.hold_rule`): the filter then refines linkages
+    that can be held, where the elite of a search that weighed none had none (the power
+    shovel's seeds 1 and 2: none of 64 elites, 3 to 31 of the 66 to 153 valid samples). A
+    search whose elite holds is what it was without the rule, bit for bit."""
+    run = _sampled_search(problem, family, jobs, progress)
+    if run.elite is None:
+        return run
+    checks = problem.checks(problem.design.search, problem.design.weights)
+    elite = run.elite
+    verdict, _ = hold_verdicts(
+        problem, family, elite.cand.xy, elite.cand.phi, elite.pose_angles_rad, checks
+    )
+    held = np.flatnonzero(verdict == -1)
+    if held.size or problem.hold_rule:
+        kept = elite.take(held) if held.size else None
+        return replace(
+            run,
+            elite=kept,
+            best=kept.take(np.array([0])) if kept is not None else None,
+            held_back=len(elite) - held.size,
+        )
+    told = _labelled(progress, "(hold rule)")
+    again = _sampled_search(replace(problem, hold_rule=True), family, jobs, told)
+    return replace(
+        again,
+        seconds={k: run.seconds[k] + again.seconds[k] for k in run.seconds},
+        held_back=len(elite),
+        searched_again=True,
+    )
+
+
+def _sampled_search(
+    problem: Problem, family: Family, jobs: int, progress: Progress | None
+) -> FamilyRun:
+    """The family's sampling, particle filter and polish (Sec. 4-6)."""
     design = problem.design
     search = design.search
     checks = problem.checks(search, design.weights)
     seconds = dict.fromkeys(("sampling", "defects", "collision"), 0.0)
-    removed = dict.fromkeys(CONSTRAINTS, 0)
+    removed = dict.fromkeys(VERDICTS, 0)
+    closest_hold = math.nan
     parts: list[Scored] = []
     redrawn = 0
     n_blocks = math.ceil(search.samples / BLOCK)
@@ -178,6 +227,7 @@ def _search_family(
             ev = evaluate(problem, family, cand, checks, jobs)
             for name, n in ev.removed().items():
                 removed[name] += n
+            closest_hold = float(np.fmin(closest_hold, _least(ev.hold_fraction[ev.failed == HOLD])))
             seconds["defects"] += ev.seconds["defects"]
             seconds["collision"] += ev.seconds["collision"]
             redrawn += drawn.redrawn
@@ -232,7 +282,13 @@ def _search_family(
         seconds=seconds,
         history=history,
         elite=elite,
+        closest_hold=closest_hold,
     )
+
+
+def _least(values: FloatArray) -> float:
+    """The least of ``values``, NaN where there is none."""
+    return float(np.min(values)) if values.size else math.nan
 
 
 def _block_draws(problem: Problem, family: Family, block: int) -> Draws:
@@ -734,7 +790,8 @@ def _record(
             "valid_before_collision": sum(r.valid_before_collision for r in runs),
             "valid": sum(r.valid for r in runs),
         },
-        "rejected": {name: sum(r.removed[name] for r in runs) for name in CONSTRAINTS},
+        "rejected": {name: sum(r.removed[name] for r in runs) for name in VERDICTS},
+        "hold": _hold_record(runs),
         "cost": own["cost"],
         "cost_units": (
             f"lengths in units of d / {SCENE_UNITS_PER_D:g} (the paper's scene units), E_acc's "
@@ -761,6 +818,21 @@ def _record(
     }
 
 
+def _hold_record(runs: tuple[FamilyRun, ...]) -> dict[str, Any]:
+    """What the hold rule (`synthesis.synth.holding`) took: how many elite linkages it
+    removed after the search, the families it searched again with the rule on every
+    candidate, and how many samples and particle filter proposals it removed there; its
+    tolerance and the servo's gain."""
+    return {
+        "elites_rejected": sum(r.held_back for r in runs),
+        "searched_again": [r.topology for r in runs if r.searched_again],
+        "rejected": sum(r.removed["hold"] for r in runs),
+        "pfo_rejected": sum(r.pfo_removed.get("hold", 0) for r in runs),
+        "tolerance": hold.HOLD_TOL,
+        "gain_Nm_per_rad": hold.POSITION_GAIN_NM_PER_RAD,
+    }
+
+
 def _pose_errors(problem: Problem, best: Scored) -> dict[str, list[dict[str, float]]]:
     """Per body and key pose: how far the winner leaves the body's frame origin [mm] and
     how far it turns it [deg] from the input pose."""
@@ -775,7 +847,7 @@ def _pose_errors(problem: Problem, best: Scored) -> dict[str, list[dict[str, flo
 
 
 # What to relax when a constraint removed the candidates that got furthest (the last, in
-# `CONSTRAINTS` order, that removed any).
+# `VERDICTS` order, that removed any).
 _RELAX = {
     "degenerate": "larger linkage regions, the fitted joints crowd together",
     "order": "poses spread more evenly along the motion",
@@ -788,6 +860,8 @@ _RELAX = {
     "along the motion, not only at the poses, or linkage regions away from them",
     "layering": "linkage regions that let the links spread apart, so that a depth "
     "ordering keeps them from colliding",
+    "hold": "key poses farther apart along the motion, so that the crank turns more between "
+    "them, lighter (smaller) bodies, or linkage regions that give the crank a longer lever",
 }
 
 
@@ -795,20 +869,28 @@ def _no_solution_message(
     design: Design, runs: tuple[FamilyRun, ...], attempts: list[dict[str, Any]]
 ) -> str:
     parts = []
-    removed = dict.fromkeys(CONSTRAINTS, 0)
+    removed = dict.fromkeys(VERDICTS, 0)
     for r in runs:
         counts = ", ".join(f"{name} {n}" for name, n in r.removed.items() if n)
         parts.append(f"{r.topology}: {r.samples} samples, removed by {counts or 'nothing'}")
         for name, n in r.removed.items():
             removed[name] += n
     # The last two constraints that removed any: those the candidates that got furthest met.
-    late = [name for name in CONSTRAINTS if removed[name]][-2:][::-1]
+    late = [name for name in VERDICTS if removed[name]][-2:][::-1]
     if late:
         relax = "; ".join(f"{name}: {_RELAX[name]}" for name in late)
         advice = f"the candidates that got furthest failed {' and, before it, '.join(late)}"
         advice += f" (to relax {relax}); or try more samples (--samples)"
     else:
         advice = "try more samples (--samples)"
+    closest = _least(np.array([r.closest_hold for r in runs if np.isfinite(r.closest_hold)]))
+    if removed["hold"] and math.isfinite(closest):
+        advice = (
+            f"the hold rule removed {removed['hold']}: the servo's position loop "
+            f"({hold.POSITION_GAIN_NM_PER_RAD:g} N m/rad) would stand short of a key pose by more "
+            f"than {100 * hold.HOLD_TOL:g}% of the crank's turn to the nearest other pose, the "
+            f"closest by {100 * closest:.0f}%; " + advice
+        )
     scales = [f"{a['scale']:g}x" for a in attempts[1:]]
     enlarged = (
         f", nor with the linkage regions enlarged {' and then '.join(scales)} about their "

@@ -14,8 +14,10 @@ import simcases
 from shapely.geometry import LineString, Polygon
 
 from linkwright.cli import main
+from linkwright.sim.model import ModelOptions, build_model
 from linkwright.sim.servo import SERVOS
-from linkwright.sim.verify import VerificationError, VerifySettings, _tree_qpos, verify
+from linkwright.sim.verify import VerificationError, VerifySettings, _hold, _tree_qpos, verify
+from linkwright.synthesis import hold
 from linkwright.synthesis.design import Design, save_design
 from linkwright.synthesis.geometry import transform_points
 from linkwright.synthesis.kinematics import compile_plan, solve
@@ -643,6 +645,33 @@ def _potential_slope(result: Any, linkage: Linkage, crank_deg: float) -> float:
         mujoco.mj_kinematics(m, d)
         energy.append(float(np.sum(m.body_mass * 9.81 * d.xipos[:, 1])))
     return (energy[1] - energy[0]) / (theta[1] - theta[0])
+
+
+@pytest.mark.parametrize(
+    ("case", "tolerance"),
+    [("fourbar", 0.05), ("slider_crank", 0.2)],
+)
+def test_the_searchs_holding_torque_is_verifys_within_what_it_leaves_unweighed(
+    case: str, tolerance: float
+) -> None:
+    """The search weighs a linkage's bodies and link plates from the design alone
+    (`synthesis.hold`); verify weighs the printed model, pins, caps, columns and the hub
+    with them. On the four-bar, whose bed carries most of the load, the two torques at the
+    pose angles agree within 5% of the larger; on the slider-crank, whose carriage the
+    search does not weigh, within 20%. Both go through one rule (`hold.held_short`)."""
+    linkage = getattr(simcases, case)()
+    design = (
+        simcases.fourbar_design(linkage) if case == "fourbar" else simcases.slider_design(linkage)
+    )
+    built = build_model(design, linkage, ModelOptions())
+    servo = SERVOS["xm430-w350"]
+    simulated = _hold(linkage, compile_plan(linkage), built, servo)
+    searched = hold.linkage_hold(design, linkage, servo.kp_nm_per_rad)
+    torque = np.array(simulated["torque_Nm"])
+    assert np.abs(searched.torque_nm[0] - torque).max() <= tolerance * np.abs(torque).max()
+    assert [bool(f) for f in searched.failing[0]] == [
+        i in simulated["failing"] for i in range(torque.size)
+    ]
 
 
 def test_a_crank_that_turns_too_little_for_its_load_cannot_hold_the_poses() -> None:

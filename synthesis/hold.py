@@ -1,0 +1,159 @@
+"""Whether the crank's servo can hold a linkage at its key poses, from our kinematics alone.
+
+A Dynamixel's position loop has no integral term: at rest it stands short of its goal by the
+load's static torque over its position gain. A key pose is held where that shortfall is at
+most `HOLD_TOL` of the crank's turn to the nearest other pose (`held_short`); verify judges
+the simulated model by that rule, and the search rejects the candidates that break it
+(`synthesis.synth.evaluate`).
+
+The search has no printed parts to weigh, so `static_torque_nm` weighs what synthesis knows:
+each moving body as a prism of its outline (`FabParams.body_height_mm` thick) and each link as
+plates `FabParams.link_width_mm` wide and `FabParams.link_height_mm` thick, one from its first
+joint to each other joint, all of PLA, in the plane's gravity (verify's default, without
+payloads). The torque is gravity's potential V(theta) differenced along the crank, tau =
+dV/dtheta (virtual work: the loop forces do no work along the motion). Pins, caps, columns and
+the servo hub are left out; `tests/synthesis/test_hold.py` bounds what that leaves out against
+verify's figure.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+
+from linkwright.synthesis.design import Design
+from linkwright.synthesis.fab_params import FabParams
+from linkwright.synthesis.geometry import FloatArray
+from linkwright.synthesis.kinematics import (
+    Configuration,
+    KinematicPlan,
+    compile_plan,
+    slider_direction,
+    solve,
+)
+from linkwright.synthesis.linkage import Linkage
+
+# A held pose stands short of its goal by at most this fraction of the crank's turn to the
+# nearest other pose, so that the bodies stand near their key poses, not part of the way
+# back to the last one.
+HOLD_TOL = 0.1
+# The proportional gain of a Dynamixel X-series position loop [N m/rad] at its shipped
+# Position P Gain (800): MuJoCo Menagerie's ROBOTIS OP3 (robotis_op3/op3.xml, 20 x
+# XM430-W350) identifies kp 21.1 N m/rad by system identification. Every servo that
+# `sim.servo` rates has this gain, so the search needs no servo's name to use it.
+POSITION_GAIN_NM_PER_RAD = 21.1
+# PLA as printed: 1.24 g/cm^3 (the filament makers' figure) = 1240 kg/m^3.
+PLA_DENSITY_KG_M3 = 1240.0
+# The plane's gravity [m/s^2], along -y: the linkage stands upright, as verify's default.
+GRAVITY_M_S2 = 9.81
+# Finite-difference step on the crank for dV/dtheta [rad].
+_FD_RAD = 1e-4
+_KG_PER_MM3 = PLA_DENSITY_KG_M3 * 1e-9
+
+
+@dataclass(frozen=True)
+class Hold:
+    """How far short of each key pose the servo holds the crank, for S linkages.
+
+    torque_nm: the static torque at each pose angle ``(S, N)`` (NaN where a linkage cannot
+    be assembled); sag_deg: that over the position gain; turn_deg: the crank's turn to the
+    nearest other pose; failing: ``(S, N) bool``, the poses held short by more than
+    `HOLD_TOL` of that turn (never where the torque is NaN).
+    """
+
+    torque_nm: FloatArray
+    sag_deg: FloatArray
+    turn_deg: FloatArray
+    failing: np.ndarray
+
+    def fraction(self) -> FloatArray:
+        """``(S,)``: the worst pose's shortfall as a fraction of its turn (NaN: no torque)."""
+        ratio = self.sag_deg / self.turn_deg
+        finite = np.isfinite(ratio)
+        return np.where(finite.any(axis=-1), np.max(np.where(finite, ratio, 0.0), axis=-1), np.nan)
+
+
+def held_short(pose_angles_deg: FloatArray, torque_nm: FloatArray, gain_nm_per_rad: float) -> Hold:
+    """The `Hold` of S linkages whose static torques at their pose angles ``(S, N)`` are
+    ``torque_nm (S, N)``: one rule for verify's simulated torques and the search's own."""
+    angles = np.atleast_2d(np.asarray(pose_angles_deg, dtype=np.float64))
+    torque = np.atleast_2d(np.asarray(torque_nm, dtype=np.float64))
+    sag_deg = np.degrees(np.abs(torque) / gain_nm_per_rad)
+    steps = np.abs(np.diff(angles, axis=-1))
+    far = np.full((angles.shape[0], 1), np.inf)
+    turn_deg = np.minimum(np.concatenate([steps, far], -1), np.concatenate([far, steps], -1))
+    with np.errstate(invalid="ignore"):
+        failing = sag_deg > HOLD_TOL * turn_deg
+    return Hold(torque, sag_deg, turn_deg, failing)
+
+
+def static_torque_nm(
+    design: Design,
+    template: Linkage,
+    plan: KinematicPlan,
+    xy: FloatArray,
+    crank_rad: FloatArray,
+    direction: FloatArray | None,
+) -> FloatArray:
+    """``(S, A)``: the crank torque [N m] that holds each of S linkages at rest at its crank
+    angles ``crank_rad (S, A)`` against the gravity of its bodies and links (module
+    docstring). template: the linkages' topology (its links and ground joints); xy ``(S, J,
+    2)``: their joints at the first pose [mm]; direction ``(S, 2)``: slider guides, or None."""
+    crank = np.asarray(crank_rad, dtype=np.float64)
+    low, high = (
+        _potential_j(design, template, xy, solve(plan, xy, crank + dh, direction))
+        for dh in (-_FD_RAD, _FD_RAD)
+    )
+    return (high - low) / (2 * _FD_RAD)
+
+
+def linkage_hold(design: Design, linkage: Linkage, gain_nm_per_rad: float) -> Hold:
+    """The `Hold` (S = 1) of ``linkage`` at its pose angles, by `static_torque_nm`."""
+    angles = np.asarray(linkage.pose_angles_deg, dtype=np.float64)[None]
+    direction = slider_direction(linkage)
+    torque = static_torque_nm(
+        design, linkage, compile_plan(linkage), linkage.xy[None], np.radians(angles), direction
+    )
+    return held_short(angles, torque, gain_nm_per_rad)
+
+
+def _potential_j(
+    design: Design, template: Linkage, xy: FloatArray, conf: Configuration
+) -> FloatArray:
+    """``(S, A)``: gravity's potential [J] of the moving parts of S linkages in the
+    configurations ``conf`` (NaN where a linkage cannot be assembled)."""
+    joints = conf.joints  # (S, A, J, 2)
+    params = FabParams()
+    index = {name: i for i, name in enumerate(template.joint_names)}
+    grounded = {j.name for j in template.joints if j.ground}
+    bodies = {b.name: b for b in design.moving_bodies}
+    plate_kg_per_mm = params.link_width_mm * params.link_height_mm * _KG_PER_MM3
+    moment = np.zeros(joints.shape[:2])  # the sum of mass [kg] x height [mm]
+    for link in template.links:
+        i0 = index[link.joints[0]]
+        for other in link.joints[1:]:
+            if link.joints[0] in grounded and other in grounded:
+                continue
+            i1 = index[other]
+            length = np.hypot(*(xy[:, i1] - xy[:, i0]).T)  # (S,)
+            moment += (
+                plate_kg_per_mm * length[:, None] * 0.5 * (joints[..., i0, 1] + joints[..., i1, 1])
+            )
+        if link.body is None:
+            continue
+        moving = bodies[link.body]
+        outline = shapely.polygons(moving.poses[0].apply(moving.polygon))
+        mass = float(shapely.area(outline)) * params.body_height_mm * _KG_PER_MM3
+        centre = shapely.get_coordinates(shapely.centroid(outline))[0]
+        # The body's centre moves rigidly with its link, placed by the link's first two joints.
+        j1 = index[link.joints[1]]
+        v0 = xy[:, j1] - xy[:, i0]  # (S, 2)
+        v = joints[..., j1, :] - joints[..., i0, :]  # (S, A, 2)
+        turn = np.arctan2(v[..., 1], v[..., 0]) - np.arctan2(v0[:, 1], v0[:, 0])[:, None]
+        rel = centre - xy[:, i0]  # (S, 2)
+        y = joints[..., i0, 1] + np.sin(turn) * rel[:, None, 0] + np.cos(turn) * rel[:, None, 1]
+        moment += mass * y
+    potential = GRAVITY_M_S2 * moment * 1e-3
+    return np.where(conf.valid, potential, np.nan)
