@@ -4,9 +4,10 @@ and the collision sweep past the end poses reaches as far as the servo sags ther
 A candidate that survives the collision sweep is weighed (`synthesis.hold`): where the
 servo's position loop would stand short of a key pose by more than ``HOLD_TOL`` of the
 crank's turn to the nearest other pose, the candidate fails `HOLD`, as verify would fail it.
-One that holds its poses but sags farther than `END_MARGIN_DEG` at its first or last pose
-is swept again with that sag as its end margin, so that a contact of the linkage at rest,
-short of or past its end pose, is the search's to see.
+One that holds its poses is swept again past its first and last pose by its sag there on
+top of `END_MARGIN_DEG` (the servo sags, and overshoots on its way: verify saw the wall
+bed's crank 0.95 deg past its last pose where it sags 0.94 deg), so that a contact of the
+linkage at rest is the search's to see.
 """
 
 from __future__ import annotations
@@ -26,18 +27,23 @@ from linkwright.synthesis.synth.sweep import CONSTRAINTS, collision_batch
 # the last a candidate meets.
 VERDICTS = (*CONSTRAINTS, "hold")
 HOLD = len(CONSTRAINTS)
+# The search weighs no pins, caps, columns or servo hub: its torque was 4-12% under verify's
+# on the winners of the multi-body design files (benchmarks/RESULTS.md), so it holds a
+# candidate to its own torque raised by this factor.
+UNWEIGHED = 1.15
 
 
 def candidate_hold(
     problem: Problem, family: Family, xy: FloatArray, phi: FloatArray, angles: FloatArray
 ) -> hold.Hold:
-    """The `Hold` of S candidates of ``family``: joints ``xy (S, J, 2)``, slider angles
-    ``phi (S,)`` and pose angles ``angles (S, N)`` [rad]."""
+    """The `Hold` of S candidates of ``family`` (joints ``xy (S, J, 2)``, slider angles
+    ``phi (S,)``, pose angles ``angles (S, N)`` [rad]) at their torque raised by
+    `UNWEIGHED`."""
     direction = np.stack([np.cos(phi), np.sin(phi)], axis=-1) if family.has_slider else None
     torque = hold.static_torque_nm(
         problem.design, family.template, family.plan, xy, angles, direction
     )
-    return hold.held_short(np.degrees(angles), torque, hold.POSITION_GAIN_NM_PER_RAD)
+    return hold.held_short(np.degrees(angles), UNWEIGHED * torque, hold.POSITION_GAIN_NM_PER_RAD)
 
 
 def hold_verdicts(
@@ -49,13 +55,13 @@ def hold_verdicts(
     checks: Checks,
 ) -> tuple[np.ndarray, FloatArray]:
     """For S candidates that passed the collision sweep: ``(S,)`` verdicts (-1, `HOLD`, or
-    what their sweep to the servo's sag past the end poses found) and ``(S,)`` the worst
+    what their sweep past the end poses by the servo's sag found) and ``(S,)`` the worst
     pose's shortfall as a fraction of its turn (`synthesis.hold.Hold.fraction`)."""
     held = candidate_hold(problem, family, xy, phi, angles)
     verdict = np.where(held.failing.any(axis=-1), HOLD, -1).astype(np.int64)
     end_sag = np.fmax(held.sag_deg[:, 0], held.sag_deg[:, -1])
-    for i in np.flatnonzero((verdict == -1) & (end_sag > END_MARGIN_DEG)):
-        margin = checks._replace(end_margin_rad=math.radians(float(end_sag[i])))
+    for i in np.flatnonzero((verdict == -1) & (end_sag > 0.0)):
+        margin = checks._replace(end_margin_rad=math.radians(END_MARGIN_DEG + float(end_sag[i])))
         out = np.full(1, -1, dtype=np.int64)
         collision_batch(
             xy[i : i + 1],

@@ -139,7 +139,8 @@ def test_the_collision_sweep_past_the_last_pose_reaches_as_far_as_the_servo_sags
     """A fixed pin just past where the four-bar's body ends its motion: 2 deg of crank past
     the last pose, beyond the sweep's `END_MARGIN_DEG`. At the servo's gain the body sags
     far less than that and the candidate is kept; with a gain that leaves it 4 deg short at
-    its last pose (7% of its 60 deg turn, which the rule allows) the sweep reaches the pin."""
+    its last pose (with the search's 15% for what it does not weigh, 8% of its 60 deg turn,
+    which the rule allows) the sweep reaches the pin."""
     start = chain_linkage(GRASHOF, ["body1"]).first_crank_angle_deg
     angles = start + np.array([0.0, 60.0, 120.0])
     linkage = chain_linkage(GRASHOF, ["body1"], pose_angles_deg=angles)
