@@ -4,10 +4,10 @@ and the collision sweep past the end poses reaches as far as the servo sags ther
 A candidate that survives the collision sweep is weighed (`synthesis.hold`): where the
 servo's position loop would stand short of a key pose by more than ``HOLD_TOL`` of the
 crank's turn to the nearest other pose, the candidate fails `HOLD`, as verify would fail it.
-One that holds its poses is swept again past its first and last pose by its sag there on
-top of `END_MARGIN_DEG` (the servo sags, and overshoots on its way: verify saw the wall
-bed's crank 0.95 deg past its last pose where it sags 0.94 deg), so that a contact of the
-linkage at rest is the search's to see.
+One that holds its poses but sags farther than `END_MARGIN_DEG` at its first or last pose
+is swept again with that sag as its end margin, so that a contact of the linkage at rest,
+short of or past its end pose, is the search's to see (the wall bed's seed 2: verify's crank
+0.95 deg past its last pose, where the servo sags 0.94 deg).
 """
 
 from __future__ import annotations
@@ -60,8 +60,8 @@ def hold_verdicts(
     held = candidate_hold(problem, family, xy, phi, angles)
     verdict = np.where(held.failing.any(axis=-1), HOLD, -1).astype(np.int64)
     end_sag = np.fmax(held.sag_deg[:, 0], held.sag_deg[:, -1])
-    for i in np.flatnonzero((verdict == -1) & (end_sag > 0.0)):
-        margin = checks._replace(end_margin_rad=math.radians(END_MARGIN_DEG + float(end_sag[i])))
+    for i in np.flatnonzero((verdict == -1) & (end_sag > END_MARGIN_DEG)):
+        margin = checks._replace(end_margin_rad=math.radians(float(end_sag[i])))
         out = np.full(1, -1, dtype=np.int64)
         collision_batch(
             xy[i : i + 1],
