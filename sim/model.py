@@ -32,7 +32,7 @@ from linkwright.sim.units import mm_to_m
 from linkwright.synthesis.design import Design
 from linkwright.synthesis.errors import InputError
 from linkwright.synthesis.geometry import FloatArray
-from linkwright.synthesis.hold import PLA_DENSITY_KG_M3 as PLA_DENSITY_KG_M3
+from linkwright.synthesis.hold_rule import PLA_DENSITY_KG_M3 as PLA_DENSITY_KG_M3
 from linkwright.synthesis.layering import Component
 from linkwright.synthesis.linkage import Linkage
 from linkwright.synthesis.stack import Stack, column_outlines, linkage_digest, plan_stack
