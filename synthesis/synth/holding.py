@@ -27,7 +27,7 @@ from linkwright.synthesis.synth.sweep import CONSTRAINTS, collision_batch
 # the last a candidate meets.
 VERDICTS = (*CONSTRAINTS, "hold")
 HOLD = len(CONSTRAINTS)
-# The search weighs no pins, caps, columns or servo hub: its torque was 4-12% under verify's
+# The search weighs no pins, caps, columns or servo hub: its torque was up to 13% under verify's
 # on the winners of the multi-body design files (benchmarks/RESULTS.md), so it holds a
 # candidate to its own torque raised by this factor.
 UNWEIGHED = 1.15
