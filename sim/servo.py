@@ -17,8 +17,8 @@ from linkwright.synthesis.hold_rule import POSITION_GAIN_NM_PER_RAD
 
 # The identified armature of an XM430-W350 at the output shaft: MuJoCo Menagerie's
 # ROBOTIS OP3 (robotis_op3/op3.xml, 20 x XM430-W350) fits armature 0.045 kg m^2 and
-# position gain kp 21.1 N m/rad (`synthesis.hold_rule`, which the search holds poses by) by
-# system identification. ROBOTIS publishes no rotor
+# position gain kp 21.1 N m/rad by system identification (the gain is
+# `synthesis.hold_rule`'s, which the search holds poses by). ROBOTIS publishes no rotor
 # inertia, so this measured figure is the best source there is.
 _XM430_ARMATURE_KGM2 = 0.045
 _XM430_GEAR_RATIO = 353.5
