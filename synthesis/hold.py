@@ -93,9 +93,9 @@ def static_torque_nm(
     docstring). template: the linkages' topology (its links and ground joints); xy ``(S, J,
     2)``: their joints at the first pose [mm]; direction ``(S, 2)``: slider guides, or None."""
     crank = np.asarray(crank_rad, dtype=np.float64)
+    parts = _weighed_parts(design, template, xy)
     low, high = (
-        _potential_j(design, template, xy, solve(plan, xy, crank + dh, direction))
-        for dh in (-_FD_RAD, _FD_RAD)
+        _potential_j(parts, solve(plan, xy, crank + dh, direction)) for dh in (-_FD_RAD, _FD_RAD)
     )
     return (high - low) / (2 * _FD_RAD)
 
@@ -110,18 +110,38 @@ def linkage_hold(design: Design, linkage: Linkage, gain_nm_per_rad: float) -> Ho
     return held_short(angles, torque, gain_nm_per_rad)
 
 
-def _potential_j(
-    design: Design, template: Linkage, xy: FloatArray, conf: Configuration
-) -> FloatArray:
-    """``(S, A)``: gravity's potential [J] of the moving parts of S linkages in the
-    configurations ``conf`` (NaN where a linkage cannot be assembled)."""
-    joints = conf.joints  # (S, A, J, 2)
+@dataclass(frozen=True)
+class _Plate:
+    """A link's plate between joints ``i0`` and ``i1``, ``kg (S,)`` for S linkages."""
+
+    i0: int
+    i1: int
+    kg: FloatArray
+
+
+@dataclass(frozen=True)
+class _Body:
+    """A moving body of ``kg`` that moves rigidly with the link on joints ``i0`` and ``i1``:
+    its centre at ``rel (S, 2)`` from joint i0, and the direction [rad] ``(S,)`` from i0 to
+    i1, at the first pose."""
+
+    i0: int
+    i1: int
+    kg: float
+    rel: FloatArray
+    first_rad: FloatArray
+
+
+def _weighed_parts(design: Design, template: Linkage, xy: FloatArray) -> list[_Plate | _Body]:
+    """What `_potential_j` weighs of S linkages ``xy (S, J, 2)`` of ``template``'s topology
+    (module docstring), link by link: weighed once for both of `static_torque_nm`'s
+    configurations."""
     params = FabParams()
     index = {name: i for i, name in enumerate(template.joint_names)}
     grounded = {j.name for j in template.joints if j.ground}
     bodies = {b.name: b for b in design.moving_bodies}
     plate_kg_per_mm = params.link_width_mm * params.link_height_mm * _KG_PER_MM3
-    moment = np.zeros(joints.shape[:2])  # the sum of mass [kg] x height [mm]
+    parts: list[_Plate | _Body] = []
     for link in template.links:
         i0 = index[link.joints[0]]
         for other in link.joints[1:]:
@@ -129,22 +149,33 @@ def _potential_j(
                 continue
             i1 = index[other]
             length = np.hypot(*(xy[:, i1] - xy[:, i0]).T)  # (S,)
-            moment += (
-                plate_kg_per_mm * length[:, None] * 0.5 * (joints[..., i0, 1] + joints[..., i1, 1])
-            )
+            parts.append(_Plate(i0, i1, plate_kg_per_mm * length))
         if link.body is None:
             continue
         moving = bodies[link.body]
         outline = shapely.polygons(moving.poses[0].apply(moving.polygon))
         mass = float(shapely.area(outline)) * params.body_height_mm * _KG_PER_MM3
         centre = shapely.get_coordinates(shapely.centroid(outline))[0]
-        # The body's centre moves rigidly with its link, placed by the link's first two joints.
         j1 = index[link.joints[1]]
         v0 = xy[:, j1] - xy[:, i0]  # (S, 2)
-        v = joints[..., j1, :] - joints[..., i0, :]  # (S, A, 2)
-        turn = np.arctan2(v[..., 1], v[..., 0]) - np.arctan2(v0[:, 1], v0[:, 0])[:, None]
-        rel = centre - xy[:, i0]  # (S, 2)
-        y = joints[..., i0, 1] + np.sin(turn) * rel[:, None, 0] + np.cos(turn) * rel[:, None, 1]
-        moment += mass * y
+        parts.append(_Body(i0, j1, mass, centre - xy[:, i0], np.arctan2(v0[:, 1], v0[:, 0])))
+    return parts
+
+
+def _potential_j(parts: list[_Plate | _Body], conf: Configuration) -> FloatArray:
+    """``(S, A)``: gravity's potential [J] of the weighed ``parts`` of S linkages in the
+    configurations ``conf`` (NaN where a linkage cannot be assembled)."""
+    joints = conf.joints  # (S, A, J, 2)
+    moment = np.zeros(joints.shape[:2])  # the sum of mass [kg] x height [mm]
+    for part in parts:
+        if isinstance(part, _Plate):
+            moment += part.kg[:, None] * 0.5 * (joints[..., part.i0, 1] + joints[..., part.i1, 1])
+            continue
+        # The body's centre moves rigidly with its link, placed by the link's first two joints.
+        v = joints[..., part.i1, :] - joints[..., part.i0, :]  # (S, A, 2)
+        turn = np.arctan2(v[..., 1], v[..., 0]) - part.first_rad[:, None]
+        rel_x, rel_y = part.rel[:, None, 0], part.rel[:, None, 1]
+        y = joints[..., part.i0, 1] + np.sin(turn) * rel_x + np.cos(turn) * rel_y
+        moment += part.kg * y
     potential = GRAVITY_M_S2 * moment * 1e-3
     return np.where(conf.valid, potential, np.nan)
