@@ -313,9 +313,11 @@ def test_task_options_replace_the_files_and_bad_ones_are_exit_2(tmp_path: Path) 
     assert not out.exists()
 
 
-# Not alone: SCIP's restarts of the targets models each get the CPU a first answer needs,
-# their wall time stretched by the share of a core the search had (`cpu_share`), where a
-# share of the wall time alone found nothing in 90 s under the suite's own load.
+# Alone: SCIP's restarts of the targets models each get the CPU a first answer needs, their
+# wall time stretched by the share of a core the search had (`cpu_share`), but the time to
+# the task is heavy-tailed: beside the suite's other worker it took 54, 68 and 81 s of its
+# 90 s in three fresh clones' CI (2026-12-24), and 2-44 s on 2 idle cores.
+@pytest.mark.alone
 def test_the_gripper_example_meets_its_tolerances_and_draws_the_pair(tmp_path: Path) -> None:
     out = tmp_path / "out"
     src = GRIPPER
