@@ -171,8 +171,13 @@ def _search_family(
     with the rule on every candidate (`Problem.hold_rule`): the filter then refines linkages
     that can be held, where the elite of a search that weighed none had none (the power
     shovel's seeds 1 and 2: none of 64 elites, 3 to 31 of the 66 to 153 valid samples). A
-    search whose elite holds is what it was without the rule, bit for bit."""
-    run = _sampled_search(problem, family, jobs, progress)
+    search whose elite holds is what it was without the rule, bit for bit.
+
+    The search again draws and fits the same samples (their draws are seeded, the rule is
+    the last check a candidate meets), so it starts from this search's valid samples with the
+    rule applied to them (`_held_samples`) rather than sampling twice."""
+    sampled = _sample(problem, family, jobs, progress)
+    run = _refine(problem, family, sampled, jobs, progress)
     if run.elite is None:
         return run
     checks = problem.checks(problem.design.search, problem.design.weights)
@@ -190,7 +195,8 @@ def _search_family(
             held_back=len(elite) - held.size,
         )
     told = _labelled(progress, "(hold rule)")
-    again = _sampled_search(replace(problem, hold_rule=True), family, jobs, told)
+    ruled = replace(problem, hold_rule=True)
+    again = _refine(ruled, family, _held_samples(ruled, family, sampled, checks), jobs, told)
     return replace(
         again,
         seconds={k: run.seconds[k] + again.seconds[k] for k in run.seconds},
@@ -199,13 +205,23 @@ def _search_family(
     )
 
 
-def _sampled_search(
-    problem: Problem, family: Family, jobs: int, progress: Progress | None
-) -> FamilyRun:
-    """The family's sampling, particle filter and polish (Sec. 4-6)."""
-    design = problem.design
-    search = design.search
-    checks = problem.checks(search, design.weights)
+@dataclass(frozen=True)
+class _Sampled:
+    """A family's sampling (Sec. 4-5): its valid samples ``scored``, how many each
+    constraint removed, the least hold shortfall among those the hold rule removed (NaN:
+    none), the perturbations redrawn, and the seconds of its stages."""
+
+    scored: Scored
+    removed: dict[str, int]
+    closest_hold: float
+    redrawn: int
+    seconds: dict[str, float]
+
+
+def _sample(problem: Problem, family: Family, jobs: int, progress: Progress | None) -> _Sampled:
+    """The family's samples, drawn and fitted block by block and checked (Sec. 4-5)."""
+    search = problem.design.search
+    checks = problem.checks(search, problem.design.weights)
     seconds = dict.fromkeys(("sampling", "defects", "collision"), 0.0)
     removed = dict.fromkeys(VERDICTS, 0)
     closest_hold = math.nan
@@ -240,7 +256,40 @@ def _sampled_search(
                     removed=dict(removed),
                     valid=sum(len(part) for part in parts),
                 )
-    scored = Scored.concat(parts)
+    return _Sampled(Scored.concat(parts), removed, closest_hold, redrawn, seconds)
+
+
+def _held_samples(problem: Problem, family: Family, sampled: _Sampled, checks: Any) -> _Sampled:
+    """``sampled`` as the sampling of ``problem`` (its `Problem.hold_rule` on) would have
+    found it: the hold rule is the last check `evaluate` makes, on the candidates the rest
+    kept, so those are the samples that pass it, with what it removed counted. The time it
+    took counts as the collision stage's, as in `evaluate`."""
+    t0 = time.perf_counter()
+    s = sampled.scored
+    verdict, fraction = hold_verdicts(
+        problem, family, s.cand.xy, s.cand.phi, s.pose_angles_rad, checks
+    )
+    removed = dict(sampled.removed)
+    for code in verdict[verdict >= 0]:
+        removed[VERDICTS[code]] += 1
+    seconds = dict.fromkeys(sampled.seconds, 0.0)
+    seconds["collision"] = time.perf_counter() - t0
+    return _Sampled(
+        s.take(np.flatnonzero(verdict == -1)),
+        removed,
+        _least(fraction[verdict == HOLD]),
+        sampled.redrawn,
+        seconds,
+    )
+
+
+def _refine(
+    problem: Problem, family: Family, sampled: _Sampled, jobs: int, progress: Progress | None
+) -> FamilyRun:
+    """The particle filter and the polish (Sec. 6) of a family's valid samples."""
+    search = problem.design.search
+    checks = problem.checks(search, problem.design.weights)
+    scored = sampled.scored
     t0 = time.perf_counter()
     rng = np.random.default_rng(
         np.random.SeedSequence([search.seed, family.mechanism.seed_code, _PFO_STREAM])
@@ -268,21 +317,20 @@ def _sampled_search(
         polished = Scored.concat([elite, scored.ranked(ELITE)]).ranked(2 * ELITE)
         elite = _polish(problem, family, polished, checks, jobs)
         history.append(float(elite.total[0]))
-    seconds["pfo"] = time.perf_counter() - t0
     return FamilyRun(
         family=family.name,
         topology=family.topology,
         best=elite.take(np.array([0])) if elite is not None else None,
-        removed=removed,
+        removed=sampled.removed,
         pfo_removed=pfo_removed,
         samples=search.samples,
-        redrawn=redrawn,
-        valid_before_collision=len(scored) + removed["collision"],
+        redrawn=sampled.redrawn,
+        valid_before_collision=len(scored) + sampled.removed["collision"],
         valid=len(scored),
-        seconds=seconds,
+        seconds={**sampled.seconds, "pfo": time.perf_counter() - t0},
         history=history,
         elite=elite,
-        closest_hold=closest_hold,
+        closest_hold=sampled.closest_hold,
     )
 
 

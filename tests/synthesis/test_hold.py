@@ -19,8 +19,9 @@ from linkwright.synthesis.errors import NoSolutionError
 from linkwright.synthesis.fab_params import FabParams
 from linkwright.synthesis.kinematics import body_poses, compile_plan, solve
 from linkwright.synthesis.linkage import Linkage, chain_linkage
+from linkwright.synthesis.synth import run
 from linkwright.synthesis.synth.evaluate import evaluate
-from linkwright.synthesis.synth.holding import VERDICTS
+from linkwright.synthesis.synth.holding import VERDICTS, hold_verdicts
 from linkwright.synthesis.synth.mechanisms import MECHANISMS
 from linkwright.synthesis.synth.problem import END_MARGIN_DEG, make_problem
 from linkwright.synthesis.synth.run import synthesize
@@ -184,3 +185,37 @@ def test_the_collision_sweep_past_the_last_pose_reaches_as_far_as_the_servo_sags
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(hold, "POSITION_GAIN_NM_PER_RAD", gain)
         assert verdict() == "collision"
+
+
+def test_the_search_again_starts_from_the_samples_that_sampling_with_the_rule_keeps() -> None:
+    """Where the rule removes the whole elite, the family is searched again with the rule on
+    every candidate, from the first search's valid samples with the rule applied to them
+    (`run._held_samples`) instead of sampling again. At a gain that removes some samples
+    but not all, those are the samples, counts and closest shortfall that sampling with the
+    rule on finds: the same joints row for row, the same removals by constraint."""
+    linkage = chain_linkage(GRASHOF, ["body1"])
+    start = linkage.first_crank_angle_deg
+    design = _design_from(
+        linkage, start + np.array([0.0, 60.0, 120.0]), search={"samples": 3000, "seed": 4}
+    )
+    problem = make_problem(design)
+    ruled = replace(problem, hold_rule=True)
+    family = MECHANISMS["chain"].family(problem.body_names)
+    checks = problem.checks(design.search, design.weights)
+    first = run._sample(problem, family, 1, None)
+    assert first.removed["hold"] == 0 and math.isnan(first.closest_hold)
+    # The gain at which the median valid sample's worst pose is held short by the rule's
+    # tolerance: about half of them fail.
+    s = first.scored
+    fraction = hold_verdicts(problem, family, s.cand.xy, s.cand.phi, s.pose_angles_rad, checks)[1]
+    assert fraction.size == len(s) > 20
+    gain = hold.POSITION_GAIN_NM_PER_RAD * float(np.median(fraction)) / hold.HOLD_TOL
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(hold, "POSITION_GAIN_NM_PER_RAD", gain)
+        held = run._held_samples(ruled, family, first, checks)
+        again = run._sample(ruled, family, 1, None)
+    assert 0 < len(held.scored) < len(s)
+    assert held.removed == again.removed and held.removed["hold"] > 0
+    assert held.closest_hold == again.closest_hold > hold.HOLD_TOL
+    np.testing.assert_array_equal(held.scored.cand.xy, again.scored.cand.xy)
+    np.testing.assert_array_equal(held.scored.total, again.scored.total)
