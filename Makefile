@@ -93,10 +93,21 @@ endef
 # files only. Collecting the whole suite to select its dozen took about 9 s of one core.
 ALONE = $(shell grep -rl --include='test_*.py' 'mark\.alone' tests)
 
-# The tests that call no synthesis kernel, in-process or in a command they run (the rig's
-# and sim's: none did, by numba's compile events, 2026-12-24): `make test` runs them on
-# the core the kernels' build leaves free, and the parallel part without them.
-EARLY := tests/rig tests/sim
+# The tests that call no synthesis kernel, in-process or in a command they run: `make test`
+# runs them on the core the kernels' build leaves free, and the parallel part without them.
+# Each file but sim's verify was run alone with an empty numba cache and no extension, and
+# wrote no kernel to it (2026-12-24). Of tests/sim/test_sim_verify.py one test,
+# test_fourbar_trajectory_matches_the_kinematics, uses two small geom kernels: it loads them
+# from the cache the build is filling, or compiles them if the build has not yet (0.8 s of
+# the test in a fresh clone's CI at load 12). test_signals_at_start.py calls no kernel
+# either, but it interrupts a command's start-up, which must be the extension's, as
+# installed: it stays with the rest.
+EARLY := tests/rig tests/sim tests/fabrication/test_features.py \
+	tests/linkwright/test_docs.py tests/linkwright/test_flags.py \
+	tests/linkwright/test_studio_jobs.py tests/synthesis/test_design.py \
+	tests/synthesis/test_grashof.py tests/synthesis/test_kinematics.py \
+	tests/synthesis/test_linkage.py tests/synthesis/test_motion.py \
+	tests/synthesis/path/test_drawn_curves.py tests/synthesis/path/test_path_curve.py
 
 early: $(STAMP)
 	$(BIN)/pytest -q -m "not alone" --durations 5 $(EARLY)
