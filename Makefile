@@ -95,11 +95,12 @@ ALONE = $(shell grep -rl --include='test_*.py' 'mark\.alone' tests)
 
 # The tests that call no synthesis kernel, in-process or in a command they run: `make test`
 # runs them on the core the kernels' build leaves free, and the parallel part without them.
-# Each file but sim's verify was run alone with an empty numba cache and no extension, and
-# wrote no kernel to it (2026-12-24). Of tests/sim/test_sim_verify.py one test,
-# test_fourbar_trajectory_matches_the_kinematics, uses two small geom kernels: it loads them
-# from the cache the build is filling, or compiles them if the build has not yet (0.8 s of
-# the test in a fresh clone's CI at load 12). test_signals_at_start.py calls no kernel
+# Run with an empty numba cache and no extension (2026-12-24: the eleven files after tests/sim
+# one by one, tests/sim with each test's new kernels noted, then all of them together), they
+# wrote no kernel but in one test: tests/sim/test_sim_verify.py's
+# test_fourbar_trajectory_matches_the_kinematics uses two small geom kernels, which it loads
+# from the cache the build is filling, or compiles if the build has not yet (0.8 s of the
+# test in a fresh clone's CI at load 12). test_signals_at_start.py calls no kernel
 # either, but it interrupts a command's start-up, which must be the extension's, as
 # installed: it stays with the rest.
 EARLY := tests/rig tests/sim tests/fabrication/test_features.py \
