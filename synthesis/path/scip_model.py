@@ -355,12 +355,24 @@ def solve_global(
     task: Task | None = None,
     direction: int = 1,
     seed: int = 0,
+    cpu_limit_s: float | None = None,
+    lp: bool = True,
 ) -> GlobalResult:
     """Build and solve one model within ``time_limit_s``; warm-started from ``warm`` if it fits.
 
     ``general``: the general four-bar's model (`build_model`); a collinear warm start is
     the general four-bar with CE_normal 0. ``task``, ``direction``: as `build_model`;
     ``seed``: SCIP's random seed shift.
+
+    ``cpu_limit_s``: SCIP counts this process's CPU time instead, and stops at the smaller
+    of the two limits: a run then does the same work on a loaded machine, only slower, and
+    its wall time is the caller's to bound (a portfolio kills its processes at its deadline).
+    Only for a process of its own: SCIP's CPU clock counts every thread of the process.
+
+    ``lp`` False: SCIP solves no LP relaxation; it branches on pseudo solutions, and its NLP
+    heuristic runs at once. For a task of targets alone, whose exact answers hold the dual
+    bound at 0 while SCIP separates cuts at the root for seconds before that heuristic
+    runs, the first answer can come ten times sooner (benchmarks/RESULTS.md).
 
     A warm start outside the model's e bound or area band widens them to admit it,
     so SCIP starts from the local answer and can only improve on it.
@@ -392,7 +404,13 @@ def solve_global(
                 band = (min(lo, got * (1 - 1e-6)), max(hi, got * (1 + 1e-6)))
     pm = build_model(t, configuration, area, security, e_upper, band, general, task, direction)
     m = pm.model
-    m.setParam("limits/time", max(0.1, time_limit_s - (time.monotonic() - start)))
+    limit_s = max(0.1, time_limit_s - (time.monotonic() - start))
+    if cpu_limit_s is not None:
+        m.setParam("timing/clocktype", 1)  # CPU time
+        limit_s = min(limit_s, cpu_limit_s)
+    m.setParam("limits/time", limit_s)
+    if not lp:
+        m.setParam("lp/solvefreq", -1)
     m.setParam("parallel/maxnthreads", 1)
     if seed:
         # SCIP's time to a first solution of these nonconvex models is heavy-tailed
