@@ -38,6 +38,7 @@ from linkwright.synthesis.path.sampling import feature_samples
 from linkwright.synthesis.path.scip_model import (
     CONFIGURATIONS,
     E_UPPER,
+    Configuration,
     release_thread,
     solve_global,
     stop_thread,
@@ -54,11 +55,18 @@ GA_SAMPLE_NUMBERS = (6, 7, 8)
 LOCAL_SHARE = 0.5
 LOCAL_SHARE_GENERAL = 0.9
 # In auto, for a task of targets alone, the local stage's time [s] before the global stage;
-# the time [s] each SCIP run should have (a run that solves the gripper takes 0.4-0.5 s),
-# and at most how many seeds each model is run with, as many as fit in the time left.
+# the CPU time [s] each SCIP run should have, and at most how many seeds each model is run
+# with, as many as fit in the time left. A run's work to its first answer is fixed by its
+# seed: on the gripper, in SCIP's CPU clock, 0.44-1.52 s (median 0.85 s) for the seeds that
+# found one within 2 s, 27 of 52 (benchmarks/RESULTS.md); at 0.8 s a run, most were cut
+# off just short of their answer, and the search to the task was heavy-tailed.
 TARGETS_LOCAL_S = 1.0
-TARGETS_MODEL_S = 0.8
+TARGETS_MODEL_S = 1.6
 TARGETS_RESTARTS = 64
+# Before those runs, each model once without LP relaxations (`solve_global`'s ``lp``), this
+# CPU time [s] each: on the gripper, (left, +1) found an exact answer in 0.05-0.13 s so for
+# all 18 seeds tried, where with LPs 8 of 15 found one within 2 s.
+TARGETS_NO_LP_S = 0.5
 # That time is the CPU a run needs: on a loaded machine a thread gets a share of a core, and
 # the runs get that much more wall time each, and fewer of them. The share is this thread's
 # CPU time over the wall time of the local stage, which runs on it alone, taken as 1 when
@@ -296,6 +304,12 @@ def may_fork() -> bool:
     return not mp.current_process().daemon
 
 
+def on_threads(threads: bool) -> bool:
+    """Whether `run_portfolio` runs its tasks on threads: when asked (``threads``), and
+    where this process may not fork."""
+    return threads or not may_fork()
+
+
 def run_portfolio(
     tasks: list[tuple[Callable[..., Any], dict[str, Any]]],
     jobs: int,
@@ -312,7 +326,7 @@ def run_portfolio(
     to stop. At the end every task still running is stopped, and so is any task still
     running `_GRACE_S` after ``deadline``, its answer lost.
     """
-    runner: _Processes | _Threads = _Threads() if threads or not may_fork() else _Processes()
+    runner: _Processes | _Threads = _Threads() if on_threads(threads) else _Processes()
     pending = list(range(len(tasks)))
     running: dict[int, Any] = {}
     reported: list[Any] = []  # processes that sent their answer, perhaps not yet ended
@@ -491,35 +505,55 @@ def synthesize(
         # exact answers at these few sample points, since no area constraint holds for it,
         # and at 10 points SCIP found nothing better than Q 24 % in 5 s on a drawn bean.
         tasks: list[tuple[Callable[..., Any], dict[str, Any]]] = []
-        keys: list[tuple[int, str, int, int]] = []
+        keys: list[tuple[int, str, int, int, bool]] = []
         # Targets alone: few tiny models, whose time to a first answer is heavy-tailed,
         # so each is run again with other SCIP seeds, each run a short share of the time.
-        variants = len(CONFIGURATIONS) * len(_directions(task))
+        variants = len(_variants(task))
         available = cpu_share(local_cpu, local_wall)
         left = search_end - time.monotonic()
         restarts = range(1 if traced else restart_count(left, settings.jobs, variants, available))
+        if not traced:
+            for configuration, direction in _variants(task):
+                no_lp: dict[str, Any] = {
+                    "targets": samples[0],
+                    "configuration": configuration,
+                    "area": None,
+                    "security": settings.security,
+                    "e_upper": 1.0,
+                    "task": task,
+                    "direction": direction,
+                    "seed": settings.seed * TARGETS_RESTARTS,
+                    "lp": False,
+                }
+                if not on_threads(settings.threads):
+                    no_lp["cpu_limit_s"] = TARGETS_NO_LP_S
+                tasks.append((solve_global, no_lp))
+                keys.append((0, configuration, direction, 0, False))
         for n, seed in ((n, seed) for seed in restarts for n in sample_numbers):
-            for configuration in CONFIGURATIONS:
-                for direction in _directions(task):
-                    kwargs: dict[str, Any] = {
-                        "targets": samples[n],
-                        "configuration": configuration,
-                        "area": area,
-                        "warm": collinear if seed == 0 else None,
-                        "security": settings.security,
-                        "task": task,
-                        "direction": direction,
-                        # --seed shifts SCIP's seeds too: another run, another luck.
-                        "seed": seed + settings.seed * TARGETS_RESTARTS,
-                    }
-                    if seed % 2:  # restarts alternate the error bound: the task's own, 0.1
-                        kwargs["e_upper"] = 1.0
-                    tasks.append((solve_global, kwargs))
-                    keys.append((n, configuration, direction, seed))
+            for configuration, direction in _variants(task):
+                kwargs: dict[str, Any] = {
+                    "targets": samples[n],
+                    "configuration": configuration,
+                    "area": area,
+                    "warm": collinear if seed == 0 else None,
+                    "security": settings.security,
+                    "task": task,
+                    "direction": direction,
+                    # --seed shifts SCIP's seeds too: another run, another luck.
+                    "seed": seed + settings.seed * TARGETS_RESTARTS,
+                }
+                if seed % 2:  # restarts alternate the error bound: the task's own, 0.1
+                    kwargs["e_upper"] = 1.0
+                if not traced and not on_threads(settings.threads):
+                    # Each run its CPU time, however loaded the machine: measured by this
+                    # thread's share of a core, it got half of it at load 5-11 on 2 cores.
+                    kwargs["cpu_limit_s"] = TARGETS_MODEL_S
+                tasks.append((solve_global, kwargs))
+                keys.append((n, configuration, direction, seed, True))
         scip_records: list[dict[str, Any]] = []
 
         def on_global(index: int, result: Any) -> bool:
-            n, configuration, direction, seed = keys[index]
+            n, configuration, direction, seed, lp = keys[index]
             merit: Merit = (math.inf, math.inf)
             branch = 1
             if result.params is not None:
@@ -534,21 +568,52 @@ def synthesize(
                 "warm_started": result.warm_started,
                 "Q": None if math.isinf(q) or not traced else q,
                 "time_s": result.time_s,
+                # When the answer came, from the search's start [s] (as the four-bar's time_s).
+                "at_s": time.monotonic() - start,
             }
             if task is not None:
                 record["direction"] = direction
                 record["seed"] = seed
+                record["lp"] = lp
                 record["violation"] = None if math.isinf(merit[0]) else merit[0]
             scip_records.append(record)
             attempts.append(Attempt("global", n, configuration, q, result.time_s, record))
             if result.params is not None:
                 best.offer(result.params, branch, merit, "global")
+                if polish_on_arrival and merit[0] == 0.0 and not done():
+                    # An answer that meets the task is polished now, while the other
+                    # models run, rather than after every model's slice has run.
+                    t0 = time.monotonic()
+                    polish_global(result.params, branch, search_end - t0)
+                    record["polish"] = {"met": done(), "time_s": time.monotonic() - t0}
             return done()
 
+        def polish_global(params: FloatArray, branch: int, lm_s: float) -> None:
+            """The local stage's LM (seeded, short: at most 2 s and ``lm_s``) from a global
+            answer, the better four-bar offered as ``global+local``."""
+            polished_from.append(params)
+            polish = local_search(
+                norm,
+                replace(local_settings, starts=256, refine=16),
+                min(lm_s, 2.0),
+                threshold,
+                params[None],
+                [branch],
+                task=task,
+            )
+            best.offer(polish.params, polish.branch, polish.merit, "global+local")
+
+        # For a task of targets alone SCIP's answers that meet it are polished as they come
+        # (the model's own bound on the worst error is the tolerance, the threshold's a
+        # twentieth of it); on a curve the global answer is polished after the portfolio,
+        # whose models all get their share of the time.
+        polish_on_arrival = settings.method == "auto" and not traced
+        polished_from: list[FloatArray] = []
         run_portfolio(tasks, max(1, settings.jobs), search_end, on_global, settings.threads)
         if scip_records:
             best.scip = {
                 "models": scip_records,
+                "models_planned": len(tasks),
                 # The strongest claim SCIP made: the lowest e it proved optimal for a model.
                 "best_bound_e": max(r["bound_e"] for r in scip_records),
                 "e_units": "squared distance in the normalised frame (curve 4 units wide)"
@@ -571,18 +636,10 @@ def synthesize(
             settings.method == "auto"
             and best.params is not None
             and best.stage == "global"
+            and not any(np.array_equal(p, best.params) for p in polished_from)
             and lm_s > 0.05
         ):
-            polish = local_search(
-                norm,
-                replace(local_settings, starts=256, refine=16),
-                lm_s,
-                threshold,
-                best.params[None],
-                [best.branch],
-                task=task,
-            )
-            best.offer(polish.params, polish.branch, polish.merit, "global+local")
+            polish_global(best.params, best.branch, lm_s)
 
     if settings.method == "ga":
         assert dense is not None
@@ -715,6 +772,17 @@ def restart_count(left_s: float, jobs: int, variants: int, share: float) -> int:
 def _directions(task: Task | None) -> tuple[int, ...]:
     """The crank's turning ways the global model tries: both when the order is kept."""
     return (1, -1) if task is not None and task.ordered else (1,)
+
+
+def _variants(task: Task | None) -> list[tuple[Configuration, int]]:
+    """The global model's (configuration, turning way) pairs in the order they are run:
+    with both ways, any two in a row differ in both, so that the first two (two jobs' first
+    wave) try each configuration and each way. Which pairs have answers depends on the
+    task: on the gripper only (left, +1) and (right, -1) found one in 2 s of CPU."""
+    ways = _directions(task)
+    if len(ways) == 1:
+        return [(configuration, ways[0]) for configuration in CONFIGURATIONS]
+    return [*zip(CONFIGURATIONS, ways, strict=True), *zip(CONFIGURATIONS, ways[::-1], strict=True)]
 
 
 # Time each SCIP model of the infeasibility search may take [s]; the share of the time limit
