@@ -512,6 +512,16 @@ def synthesize(
         available = cpu_share(local_cpu, local_wall)
         left = search_end - time.monotonic()
         restarts = range(1 if traced else restart_count(left, settings.jobs, variants, available))
+
+        def run_time(cpu_s: float) -> dict[str, Any]:
+            """How long a run of a task of targets alone may take: ``cpu_s`` of CPU in a
+            process of its own (measured by this thread's share of a core, before the
+            workers ran, the runs got half of what was planned at load 5-11 on 2 cores), or,
+            on threads, whose CPU SCIP cannot tell apart, that over the share."""
+            if on_threads(settings.threads):
+                return {"most_s": cpu_s / available}
+            return {"most_s": cpu_s, "cpu_clock": True}
+
         if not traced:
             for configuration, direction in _variants(task):
                 no_lp: dict[str, Any] = {
@@ -524,9 +534,8 @@ def synthesize(
                     "direction": direction,
                     "seed": settings.seed * TARGETS_RESTARTS,
                     "lp": False,
+                    **run_time(TARGETS_NO_LP_S),
                 }
-                if not on_threads(settings.threads):
-                    no_lp["cpu_limit_s"] = TARGETS_NO_LP_S
                 tasks.append((solve_global, no_lp))
                 keys.append((0, configuration, direction, 0, False))
         for n, seed in ((n, seed) for seed in restarts for n in sample_numbers):
@@ -544,10 +553,8 @@ def synthesize(
                 }
                 if seed % 2:  # restarts alternate the error bound: the task's own, 0.1
                     kwargs["e_upper"] = 1.0
-                if not traced and not on_threads(settings.threads):
-                    # Each run its CPU time, however loaded the machine: measured by this
-                    # thread's share of a core, it got half of it at load 5-11 on 2 cores.
-                    kwargs["cpu_limit_s"] = TARGETS_MODEL_S
+                if not traced:
+                    kwargs.update(run_time(TARGETS_MODEL_S))
                 tasks.append((solve_global, kwargs))
                 keys.append((n, configuration, direction, seed, True))
         scip_records: list[dict[str, Any]] = []
@@ -776,9 +783,9 @@ def _directions(task: Task | None) -> tuple[int, ...]:
 
 def _variants(task: Task | None) -> list[tuple[Configuration, int]]:
     """The global model's (configuration, turning way) pairs in the order they are run:
-    with both ways, any two in a row differ in both, so that the first two (two jobs' first
-    wave) try each configuration and each way. Which pairs have answers depends on the
-    task: on the gripper only (left, +1) and (right, -1) found one in 2 s of CPU."""
+    with both ways, the first two differ in both, and so do the last two, so that two
+    jobs' first wave tries each configuration and each way. Which pairs have answers
+    depends on the task: on the gripper only (left, +1) and (right, -1) found one in 2 s."""
     ways = _directions(task)
     if len(ways) == 1:
         return [(configuration, ways[0]) for configuration in CONFIGURATIONS]

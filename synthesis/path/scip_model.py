@@ -355,7 +355,8 @@ def solve_global(
     task: Task | None = None,
     direction: int = 1,
     seed: int = 0,
-    cpu_limit_s: float | None = None,
+    most_s: float | None = None,
+    cpu_clock: bool = False,
     lp: bool = True,
 ) -> GlobalResult:
     """Build and solve one model within ``time_limit_s``; warm-started from ``warm`` if it fits.
@@ -364,10 +365,11 @@ def solve_global(
     the general four-bar with CE_normal 0. ``task``, ``direction``: as `build_model`;
     ``seed``: SCIP's random seed shift.
 
-    ``cpu_limit_s``: SCIP counts this process's CPU time instead, and stops at the smaller
-    of the two limits: a run then does the same work on a loaded machine, only slower, and
-    its wall time is the caller's to bound (a portfolio kills its processes at its deadline).
-    Only for a process of its own: SCIP's CPU clock counts every thread of the process.
+    ``most_s``: at most this long, whatever ``time_limit_s`` leaves. ``cpu_clock``: both
+    limits are of this process's CPU time (SCIP's CPU clock), not wall time: a run then does
+    the same work on a loaded machine, only slower, and its wall time is the caller's to
+    bound (a portfolio kills its processes at its deadline). Only for a process of its own:
+    SCIP's CPU clock counts every thread of the process.
 
     ``lp`` False: SCIP solves no LP relaxation; it branches on pseudo solutions, and its NLP
     heuristic runs at once. For a task of targets alone, whose exact answers hold the dual
@@ -405,10 +407,9 @@ def solve_global(
     pm = build_model(t, configuration, area, security, e_upper, band, general, task, direction)
     m = pm.model
     limit_s = max(0.1, time_limit_s - (time.monotonic() - start))
-    if cpu_limit_s is not None:
+    if cpu_clock:
         m.setParam("timing/clocktype", 1)  # CPU time
-        limit_s = min(limit_s, cpu_limit_s)
-    m.setParam("limits/time", limit_s)
+    m.setParam("limits/time", limit_s if most_s is None else min(limit_s, most_s))
     if not lp:
         m.setParam("lp/solvefreq", -1)
     m.setParam("parallel/maxnthreads", 1)
