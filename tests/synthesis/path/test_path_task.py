@@ -19,6 +19,7 @@ from linkwright.cli import main
 from linkwright.synthesis.errors import CurveError
 from linkwright.synthesis.path.constraints import (
     MET_TOLERANCE_MM,
+    Scorer,
     in_cyclic_order,
     nearest_approach,
     report,
@@ -32,11 +33,17 @@ from linkwright.synthesis.path.portfolio import (
     TARGETS_MODEL_S,
     TARGETS_RESTARTS,
     PathSettings,
+    _variants,
     cpu_share,
     restart_count,
     synthesize,
 )
-from linkwright.synthesis.path.scip_model import add_solution, build_model, solution_values
+from linkwright.synthesis.path.scip_model import (
+    add_solution,
+    build_model,
+    solution_values,
+    solve_global,
+)
 from linkwright.synthesis.path.task import Target, Task, parse_task
 
 GRIPPER = Path(__file__).resolve().parents[3] / "linkwright" / "examples" / "gripper" / "curve.json"
@@ -225,6 +232,46 @@ def test_targets_alone_read_off_a_known_four_bar_are_met(method: str) -> None:
     # The report is the four-bar's own: checked again from the written parameters.
     again = report(task, result.fourbar.params, result.fourbar.branch)
     assert again["met"] and again["worst_ratio"] == pytest.approx(rec["worst_ratio"], abs=1e-6)
+
+
+def test_without_lp_relaxations_scip_meets_a_known_task() -> None:
+    """The targets read off KNOWN, solved without LP relaxations (as the portfolio's first
+    runs of a task of targets alone are): SCIP's four-bar meets every constraint of the
+    task, as our own measure of it (`Scorer`) counts, in the right configuration turning
+    counter-clockwise (an exact answer in 0.1 s of CPU; 1.2 s with LPs)."""
+    task, _, _ = _normalised(_known_task(link=(10.0, 120.0)))
+    result = solve_global(
+        np.zeros((0, 2)), "right", None, 300.0, e_upper=1.0, task=task, direction=1,
+        most_s=20.0, cpu_clock=True, lp=False,
+    )  # fmt: skip
+    assert result.params is not None, result.status
+    (violation, worst), _ = Scorer(None, task).best_branch(result.params)
+    assert violation == 0.0 and worst <= 1.0
+
+
+def test_two_jobs_first_models_try_each_configuration_and_turning_way() -> None:
+    variants = _variants(_known_task())
+    assert sorted(variants) == [("left", -1), ("left", 1), ("right", -1), ("right", 1)]
+    # Two jobs run them two by two: each pair has both configurations and both ways.
+    for (c0, d0), (c1, d1) in (variants[:2], variants[2:]):
+        assert c0 != c1 and d0 != d1
+    # Without the order, the crank's way is free: one way, both configurations.
+    assert _variants(Task(_known_task().targets)) == [("left", 1), ("right", 1)]
+
+
+def test_the_gripper_search_stops_at_the_first_answer_that_meets_the_task() -> None:
+    """One job, so the models report one by one: the last model run is the first whose
+    answer (SCIP's own or, polished as it arrived, the local LM's from it) met the task
+    within the threshold, and the models planned after it did not run."""
+    result = synthesize(load_curve(GRIPPER), PathSettings(time_limit_s=60.0, jobs=1))
+    assert result.met_threshold
+    scip = result.fourbar.scip
+    assert scip is not None, "the local stage alone met the gripper's task"
+    *before, last = scip["models"]
+    assert len(scip["models"]) < scip["models_planned"]
+    assert last["violation"] == 0.0 and last.get("polish", {"met": True})["met"]
+    assert all(m["violation"] != 0.0 or not m["polish"]["met"] for m in before), before
+    assert [m["at_s"] for m in scip["models"]] == sorted(m["at_s"] for m in scip["models"])
 
 
 def test_the_share_of_a_core_is_cpu_over_wall_within_its_bounds() -> None:
