@@ -7,8 +7,10 @@ portfolio's answers are time-stamped as they arrive (`run_portfolio`'s ``on_resu
 wrapped before the command line runs), so each SCIP record of fourbar.json gets the time
 since the process started. With several ``--python`` (the interpreters of two checkouts'
 venvs, e.g. main and a branch), the runs alternate between them, run by run, so both see
-the same load. The machine's load average is read before each run. Writes one JSON line a
-run to ``--out`` and a table on stdout; nothing else outside a temporary folder.
+the same load; ``--vary-seed`` gives run i ``--seed i`` (SCIP's seeds and the local
+stage's), so that the runs are not all one luck. The machine's load average is read before
+each run. Writes one JSON line a run to ``--out`` and a table on stdout; nothing else
+outside a temporary folder.
 
     .venv/bin/python benchmarks/gripper_path.py --runs 20 --time-limit 60 \\
         --python new=.venv/bin/python --python main=/work/main-tree/.venv/bin/python
@@ -59,12 +61,13 @@ def load_average() -> float:
     return os.getloadavg()[0]
 
 
-def one_run(python: str, out: Path, time_limit: float, jobs: int) -> dict[str, Any]:
+def one_run(python: str, out: Path, time_limit: float, jobs: int, seed: int) -> dict[str, Any]:
     """One measured run of the command into ``out``: its stage, times and first answer."""
     stamps = out.with_suffix(".stamps.json")
     env = {**os.environ, "STAMPS": str(stamps)}
     argv = [python, "-c", _STAMPING, "path", str(GRIPPER), "-o", str(out),
-            "--time-limit", f"{time_limit:g}", "--jobs", str(jobs)]  # fmt: skip
+            "--time-limit", f"{time_limit:g}", "--jobs", str(jobs),
+            "--seed", str(seed)]  # fmt: skip
     load = load_average()
     t0 = time.monotonic()
     done = subprocess.run(
@@ -118,14 +121,18 @@ def main() -> None:
         help="LABEL=PATH of an interpreter whose linkwright to run (repeat to alternate)",
     )
     parser.add_argument("--out", type=Path, default=Path("gripper_path.jsonl"))
+    parser.add_argument(
+        "--vary-seed", action="store_true", help="run i passes --seed i (default: --seed 0)"
+    )
     args = parser.parse_args()
     pythons = [p.split("=", 1) for p in args.python] or [["this", sys.executable]]
     rows: dict[str, list[dict[str, Any]]] = {label: [] for label, _ in pythons}
     with tempfile.TemporaryDirectory() as tmp, args.out.open("a") as log:
         for run in range(args.runs):
             for label, python in pythons:
-                row = {"label": label, "run": run, **one_run(
-                    python, Path(tmp) / f"{label}-{run}", args.time_limit, args.jobs
+                seed = run if args.vary_seed else 0
+                row = {"label": label, "run": run, "seed": seed, **one_run(
+                    python, Path(tmp) / f"{label}-{run}", args.time_limit, args.jobs, seed
                 )}  # fmt: skip
                 rows[label].append(row)
                 log.write(json.dumps(row) + "\n")

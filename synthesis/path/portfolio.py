@@ -57,15 +57,15 @@ LOCAL_SHARE_GENERAL = 0.9
 # In auto, for a task of targets alone, the local stage's time [s] before the global stage;
 # the CPU time [s] each SCIP run should have, and at most how many seeds each model is run
 # with, as many as fit in the time left. A run's work to its first answer is fixed by its
-# seed: on the gripper, in SCIP's CPU clock, 0.44-1.52 s (median 0.85 s) for the seeds that
-# found one within 2 s, 27 of 52 (benchmarks/RESULTS.md); at 0.8 s a run, most were cut
-# off just short of their answer, and the search to the task was heavy-tailed.
+# seed: on the gripper, in SCIP's CPU clock, 0.44-1.52 s (median 0.77 s) for the 16 of 68
+# runs that found one within 2 s (benchmarks/RESULTS.md); at 0.8 s a run, counted from the
+# process's start, most of those were cut off just short of their answer.
 TARGETS_LOCAL_S = 1.0
 TARGETS_MODEL_S = 1.6
 TARGETS_RESTARTS = 64
 # Before those runs, each model once without LP relaxations (`solve_global`'s ``lp``), this
 # CPU time [s] each: on the gripper, (left, +1) found an exact answer in 0.05-0.13 s so for
-# all 18 seeds tried, where with LPs 8 of 15 found one within 2 s.
+# all 18 seeds tried, where with LPs 8 of 17 found one within 2 s.
 TARGETS_NO_LP_S = 0.5
 # That time is the CPU a run needs: on a loaded machine a thread gets a share of a core, and
 # the runs get that much more wall time each, and fewer of them. The share is this thread's
