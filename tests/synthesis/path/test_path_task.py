@@ -360,17 +360,18 @@ def test_task_options_replace_the_files_and_bad_ones_are_exit_2(tmp_path: Path) 
     assert not out.exists()
 
 
-# Alone: SCIP's restarts of the targets models each get the CPU a first answer needs, their
-# wall time stretched by the share of a core the search had (`cpu_share`), but the time to
-# the task is heavy-tailed: beside the suite's other worker it took 54, 68 and 81 s of its
-# 90 s in three fresh clones' CI (2026-12-24), and 2-44 s on 2 idle cores.
+# Alone: with the SCIP restarts alone, each cut off at 0.8 s of wall time over the share of a
+# core the search had, the time to the task was heavy-tailed: beside the suite's other worker
+# it took 54, 68 and 81 s of its 90 s in three fresh clones' CI (2026-12-24), and 2-44 s on
+# 2 idle cores. Since each model runs first without LP relaxations (the gripper's exact
+# answer in 0.1 s of CPU), it took 6.8 s at load 12-15 (benchmarks/RESULTS.md); whether it
+# may leave the `alone` runs is the lead's call.
 @pytest.mark.alone
 def test_the_gripper_example_meets_its_tolerances_and_draws_the_pair(tmp_path: Path) -> None:
     out = tmp_path / "out"
     src = GRIPPER
-    # The search stops when the task is met (about 2 s on 2 idle cores): the limit is the
-    # margin SCIP's heavy-tailed first answer needs at load 8, where it gets a quarter of
-    # a core per process.
+    # The search stops when the task is met (2-4 s of search at load 12-17): the limit is
+    # the margin for a loaded machine, where each process gets a share of a core.
     assert main(["path", str(src), "-o", str(out), "--time-limit", "90", "--jobs", "2"]) == 0
     fb = load_fourbar(out / "fourbar.json")
     curve = load_curve(src)
