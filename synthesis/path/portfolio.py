@@ -586,10 +586,12 @@ def synthesize(
             scip_records.append(record)
             attempts.append(Attempt("global", n, configuration, q, result.time_s, record))
             if result.params is not None:
+                better = merit < best.merit
                 best.offer(result.params, branch, merit, "global")
-                if polish_on_arrival and merit[0] == 0.0 and not done():
+                if polish_on_arrival and better and merit[0] == 0.0 and not done():
                     # An answer that meets the task is polished now, while the other
-                    # models run, rather than after every model's slice has run.
+                    # models run, rather than after every model's slice has run; only one
+                    # better than the best so far, since the portfolio waits for the polish.
                     t0 = time.monotonic()
                     polish_global(result.params, branch, search_end - t0)
                     record["polish"] = {"met": done(), "time_s": time.monotonic() - t0}
