@@ -360,13 +360,13 @@ def test_task_options_replace_the_files_and_bad_ones_are_exit_2(tmp_path: Path) 
     assert not out.exists()
 
 
-# Alone: with the SCIP restarts alone, each cut off at 0.8 s of wall time over the share of a
-# core the search had, the time to the task was heavy-tailed: beside the suite's other worker
-# it took 54, 68 and 81 s of its 90 s in three fresh clones' CI (2026-12-24), and 2-44 s on
-# 2 idle cores. Since each model runs first without LP relaxations (the gripper's exact
-# answer in 0.1 s of CPU), it took 6.8 s at load 12-15 (benchmarks/RESULTS.md); whether it
-# may leave the `alone` runs is the lead's call.
-@pytest.mark.alone
+# With the SCIP restarts alone, each cut off at 0.8 s of wall time over the share of a core
+# the search had, the time to the task was heavy-tailed: beside the suite's other worker it
+# took 54, 68 and 81 s of its 90 s in three fresh clones' CI (2026-12-24), and 2-44 s on 2
+# idle cores, so it ran `alone`. Since each model runs first without LP relaxations (the
+# gripper's exact answer in 0.1 s of CPU), it took 6.8 s at load 12-15 and the search 1.4-5.1
+# s in 33 runs at load 2-17 (benchmarks/RESULTS.md): it runs with the rest again, its 90 s
+# the margin for a loaded machine.
 def test_the_gripper_example_meets_its_tolerances_and_draws_the_pair(tmp_path: Path) -> None:
     out = tmp_path / "out"
     src = GRIPPER
