@@ -39,6 +39,16 @@ from linkwright.synthesis.kinematics import (
 )
 from linkwright.synthesis.linkage import Linkage
 
+# The search weighs no pins, caps, columns or servo hub: its torque was up to 13% under verify's
+# on the winners of the multi-body design files (benchmarks/RESULTS.md), so it holds a
+# candidate to its own torque raised by this factor.
+UNWEIGHED = 1.15
+# The motion is checked for collisions this far past the first and the last pose angle, by
+# the search's collision sweep and by the depth ordering (`end_margin_deg`): a servo holds an
+# end pose against the load with a proportional error and overshoots it (verify saw 0.11 deg
+# on the wall bed), and a body that ends its motion just clear of the floor must not then
+# reach it.
+END_MARGIN_DEG = 0.5
 # Finite-difference step on the crank for dV/dtheta [rad].
 _FD_RAD = 1e-4
 _KG_PER_MM3 = PLA_DENSITY_KG_M3 * 1e-9
@@ -100,14 +110,38 @@ def static_torque_nm(
     return (high - low) / (2 * _FD_RAD)
 
 
-def linkage_hold(design: Design, linkage: Linkage, gain_nm_per_rad: float) -> Hold:
-    """The `Hold` (S = 1) of ``linkage`` at its pose angles, by `static_torque_nm`."""
+def linkage_hold(
+    design: Design, linkage: Linkage, gain_nm_per_rad: float, raised_by: float = 1.0
+) -> Hold:
+    """The `Hold` (S = 1) of ``linkage`` at its pose angles, by `static_torque_nm` raised by
+    ``raised_by`` (`UNWEIGHED`: as the search holds it)."""
     angles = np.asarray(linkage.pose_angles_deg, dtype=np.float64)[None]
     direction = slider_direction(linkage)
     torque = static_torque_nm(
         design, linkage, compile_plan(linkage), linkage.xy[None], np.radians(angles), direction
     )
-    return held_short(angles, torque, gain_nm_per_rad)
+    return held_short(angles, raised_by * torque, gain_nm_per_rad)
+
+
+def end_margin_deg(held: Hold) -> FloatArray:
+    """``(S,)``: how far past its first and its last pose angle [deg] the motion of each of
+    S linkages is checked for collisions, the search's sweep and the depth ordering's alike:
+    `END_MARGIN_DEG`, or the servo's sag at either end pose (``held.sag_deg``, at the
+    search's raised torque) where that is farther. The servo sags toward one side, which
+    the sign of the torque gives, but by the overshoot's margin either way; both sides get
+    the larger, as the search sweeps them."""
+    sag = held.sag_deg
+    return np.fmax(END_MARGIN_DEG, np.fmax(sag[:, 0], sag[:, -1]))
+
+
+def linkage_end_margin_deg(design: Design, linkage: Linkage) -> float:
+    """`end_margin_deg` of ``linkage`` as the search reckons it: its torque raised by
+    `UNWEIGHED`, at the servo's position gain. 0 for a linkage without two pose angles,
+    whose sweep is a whole turn."""
+    if linkage.pose_angles_deg.size < 2:
+        return 0.0
+    held = linkage_hold(design, linkage, POSITION_GAIN_NM_PER_RAD, UNWEIGHED)
+    return float(end_margin_deg(held)[0])
 
 
 @dataclass(frozen=True)

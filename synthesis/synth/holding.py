@@ -5,9 +5,10 @@ A candidate that survives the collision sweep is weighed (`synthesis.hold`): whe
 servo's position loop would stand short of a key pose by more than ``HOLD_TOL`` of the
 crank's turn to the nearest other pose, the candidate fails `HOLD`, as verify would fail it.
 One that holds its poses but sags farther than `END_MARGIN_DEG` at its first or last pose
-is swept again with that sag as its end margin, so that a contact of the linkage at rest,
-short of or past its end pose, is the search's to see (the wall bed's seed 2: verify's crank
-0.95 deg past its last pose, where the servo sags 0.94 deg).
+is swept again that far past both (`synthesis.hold.end_margin_deg`, which the depth
+ordering sweeps too), so that a contact of the linkage at rest, short of or past its end
+pose, is the search's to see (the wall bed's seed 2: verify's crank 0.95 deg past its last
+pose, where the servo sags 0.94 deg).
 """
 
 from __future__ import annotations
@@ -19,18 +20,15 @@ import numpy as np
 
 from linkwright.synthesis import hold
 from linkwright.synthesis.geometry import FloatArray
+from linkwright.synthesis.hold import END_MARGIN_DEG, UNWEIGHED
 from linkwright.synthesis.synth.mechanisms import Family
-from linkwright.synthesis.synth.problem import END_MARGIN_DEG, Checks, Problem
+from linkwright.synthesis.synth.problem import Checks, Problem
 from linkwright.synthesis.synth.sweep import CONSTRAINTS, collision_batch
 
 # The verdicts of `synthesis.synth.evaluate`: the kernels' constraints, then the hold rule,
 # the last a candidate meets.
 VERDICTS = (*CONSTRAINTS, "hold")
 HOLD = len(CONSTRAINTS)
-# The search weighs no pins, caps, columns or servo hub: its torque was up to 13% under verify's
-# on the winners of the multi-body design files (benchmarks/RESULTS.md), so it holds a
-# candidate to its own torque raised by this factor.
-UNWEIGHED = 1.15
 
 
 def candidate_hold(
@@ -59,9 +57,9 @@ def hold_verdicts(
     pose's shortfall as a fraction of its turn (`synthesis.hold.Hold.fraction`)."""
     held = candidate_hold(problem, family, xy, phi, angles)
     verdict = np.where(held.failing.any(axis=-1), HOLD, -1).astype(np.int64)
-    end_sag = np.fmax(held.sag_deg[:, 0], held.sag_deg[:, -1])
-    for i in np.flatnonzero((verdict == -1) & (end_sag > END_MARGIN_DEG)):
-        margin = checks._replace(end_margin_rad=math.radians(float(end_sag[i])))
+    past = hold.end_margin_deg(held)
+    for i in np.flatnonzero((verdict == -1) & (past > END_MARGIN_DEG)):
+        margin = checks._replace(end_margin_rad=math.radians(float(past[i])))
         out = np.full(1, -1, dtype=np.int64)
         collision_batch(
             xy[i : i + 1],

@@ -13,6 +13,7 @@ import shapely
 
 from linkwright.synthesis.design import Design, SearchSettings, Weights
 from linkwright.synthesis.geometry import FloatArray, transform_points
+from linkwright.synthesis.hold import END_MARGIN_DEG
 from linkwright.synthesis.layering import LayeringSettings
 from linkwright.synthesis.linkage import MIN_JOINT_SPACING_MM
 from linkwright.synthesis.synth.geom import Field, Polygons, distance_field, pack_polygons
@@ -60,11 +61,6 @@ POSE_MISS_EXTENT = 0.5
 # The continuous collision test may leave a penetration this deep unseen between two crank
 # steps; MuJoCo reports contacts from 0.05 mm.
 CONTACT_DEPTH_MM = 0.02
-# The collision sweep runs this far past the first and the last pose angle: a servo holds an
-# end pose against the load with a proportional error and overshoots it (verify saw 0.11 deg
-# on the wall bed), and a body that ends its motion just clear of the floor must not then
-# reach it.
-END_MARGIN_DEG = 0.5
 # Bisections of a crank step whose two ends cannot prove it free (2**5 = 32 sub-steps).
 BISECTIONS = 5
 # Edges of a body are halved for the field's cull down to pieces this many field cells
@@ -121,7 +117,7 @@ class Checks(NamedTuple):
     step_rad: the crank step of the sweep; min_transmission_rad: Sec. 5.4's bound;
     shortest_mm: least distance between two joints; reach_d, min_pose_step_rad: see the
     module constants; depth_mm, bisections, end_margin_rad: the continuous collision test
-    (`END_MARGIN_DEG`); units: scene
+    (`synthesis.hold.END_MARGIN_DEG`); units: scene
     units per d, accuracy_units: E_acc's; weights: ``(4,)`` Eq. 14's (accuracy, smoothness,
     location, size).
     """

@@ -17,12 +17,13 @@ from linkwright.synthesis import hold
 from linkwright.synthesis.design import Design, parse_design
 from linkwright.synthesis.errors import NoSolutionError
 from linkwright.synthesis.fab_params import FabParams
+from linkwright.synthesis.hold import END_MARGIN_DEG
 from linkwright.synthesis.kinematics import body_poses, compile_plan, solve
 from linkwright.synthesis.linkage import Linkage, chain_linkage
 from linkwright.synthesis.synth.evaluate import evaluate
 from linkwright.synthesis.synth.holding import VERDICTS
 from linkwright.synthesis.synth.mechanisms import MECHANISMS
-from linkwright.synthesis.synth.problem import END_MARGIN_DEG, make_problem
+from linkwright.synthesis.synth.problem import make_problem
 from linkwright.synthesis.synth.run import synthesize
 from linkwright.synthesis.synth.sampling import Candidates
 from tests.synthesis.test_synth import GRASHOF, SQUARE, _design_from

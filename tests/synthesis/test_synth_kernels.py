@@ -15,6 +15,7 @@ import shapely
 
 from linkwright.synthesis.design import load_design
 from linkwright.synthesis.geometry import Pose
+from linkwright.synthesis.hold import END_MARGIN_DEG
 from linkwright.synthesis.kinematics import body_poses, compile_plan, slider_direction, solve
 from linkwright.synthesis.layering import is_layerable
 from linkwright.synthesis.linkage import Linkage, chain_linkage, series_linkage
@@ -29,7 +30,7 @@ from linkwright.synthesis.synth.jit import STALE_CACHE_S, prune_stale_caches
 from linkwright.synthesis.synth.layers import layering_conflict
 from linkwright.synthesis.synth.mechanisms import MECHANISMS
 from linkwright.synthesis.synth.polygons import inner_point
-from linkwright.synthesis.synth.problem import END_MARGIN_DEG, make_problem
+from linkwright.synthesis.synth.problem import make_problem
 from linkwright.synthesis.synth.sampling import Candidates, sample_candidates
 from linkwright.synthesis.synth.stepper import place, prepare
 from linkwright.synthesis.synth.sweep import (
