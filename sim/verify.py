@@ -346,7 +346,8 @@ class _Profile:
         and the transmission angle are judged there only: a servo's position loop runs the
         crank a tenth of a degree or two past a pose as it stops, which no linkage is
         designed for, and which any contact there still shows. synth's depth ordering
-        sweeps the same range."""
+        sweeps past the end poses, as far as its collision sweep does
+        (`synthesis.hold.end_margin_deg`), so that no two plates on one layer meet there."""
         u = (
             np.asarray(crank_rad) / self.span_rad
             if self.span_rad

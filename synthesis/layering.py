@@ -25,6 +25,7 @@ from shapely.ops import nearest_points
 from linkwright.synthesis.design import Design
 from linkwright.synthesis.errors import AssemblyError, LinkageError, NoSolutionError
 from linkwright.synthesis.geometry import FloatArray, transform_points
+from linkwright.synthesis.hold import linkage_end_margin_deg
 from linkwright.synthesis.kinematics import compile_plan, slider_direction, solve
 from linkwright.synthesis.linkage import Linkage
 from linkwright.synthesis.synth.geom import footprint_gaps
@@ -302,7 +303,11 @@ def layering_problem(
 ) -> LayeringProblem:
     """Components, pins and the Eq. 16-19 constraints of ``linkage``, from a 2D sweep.
 
-    The crank turns from the first to the last pose angle. Recorded, as in the paper: a
+    The crank turns from the first to the last pose angle, and past both as far as the
+    search's collision sweep checks the motion (`synthesis.hold.linkage_end_margin_deg`: the
+    servo's overshoot, or its sag under the load where farther), where verify's physics turns
+    it too, so that two plates that meet only there are not put on one layer (where the
+    linkage stops assembling first, as far as it assembles). Recorded, as in the paper: a
     plate over the attachment point of a connector (Eq. 16), a plate over a pin it is not
     on (Eq. 17), plates that share a pin (Eq. 18-19); also two plates that overlap at any
     sampled angle (the paper's "links that cross at the first pose", at every pose: two
@@ -324,7 +329,8 @@ def layering_problem(
     ):
         crank_deg, joints = before.crank_deg, before.joints
     else:
-        crank_deg, joints = _sample(linkage, settings)
+        past = assembled_past_deg(linkage, linkage_end_margin_deg(design, linkage))
+        crank_deg, joints = _sample(linkage, settings, past)
     components, pins = _components(design, linkage, joints, settings)
     world = _world(linkage, components, pins, joints)
     sweep = _Sweep(linkage, settings.max_step_mm, crank_deg, joints, settings.margin_mm, before)
@@ -544,12 +550,49 @@ def frame_motions(
     return motions
 
 
-def sweep_angles_deg(linkage: Linkage, n: int) -> FloatArray:
-    """``(n,)`` crank angles (deg) from the first to the last pose angle (a full turn without)."""
+def sweep_angles_deg(
+    linkage: Linkage, n: int, past_deg: tuple[float, float] = (0.0, 0.0)
+) -> FloatArray:
+    """``(A,)`` crank angles (deg): ``n`` from the first to the last pose angle (a full turn
+    without two), and, at the same spacing or finer, ``past_deg`` before the first and after
+    the last, each end of them a sample. The pose angles are samples."""
     angles = linkage.pose_angles_deg
     first = float(angles[0]) if angles.size else linkage.first_crank_angle_deg
     last = float(angles[-1]) if angles.size > 1 else first + 360.0
-    return np.linspace(first, last, n)
+    inner = np.linspace(first, last, n)
+    step = abs(last - first) / max(n - 1, 1)
+    sign = 1.0 if last >= first else -1.0
+
+    def beyond(past: float) -> FloatArray:
+        """``(m,)`` offsets from an end pose outward, the farthest ``past``, 0 excluded."""
+        if past <= 0.0 or step <= 0.0:
+            return np.zeros(0)
+        m = math.ceil(past / step)
+        return past * np.arange(1, m + 1) / m
+
+    before, after = beyond(past_deg[0]), beyond(past_deg[1])
+    return np.concatenate([first - sign * before[::-1], inner, last + sign * after])
+
+
+def assembled_past_deg(linkage: Linkage, past_deg: float) -> tuple[float, float]:
+    """How far past its first and its last pose angle [deg] ``linkage`` assembles, up to
+    ``past_deg`` each (to a 64th of it): a linkage whose loop opens just past an end pose
+    cannot turn there, in verify's physics or on the bench."""
+    angles = linkage.pose_angles_deg
+    if past_deg <= 0.0 or angles.size < 2:
+        return 0.0, 0.0
+    sign = 1.0 if angles[-1] >= angles[0] else -1.0
+    offsets = past_deg * np.arange(1, 65) / 64
+    crank = np.concatenate([angles[0] - sign * offsets, angles[-1] + sign * offsets])
+    plan = compile_plan(linkage)
+    valid = solve(plan, linkage.xy, np.radians(crank), slider_direction(linkage)).valid[0]
+
+    def reach(ok: NDArray[np.bool_]) -> float:
+        """The farthest offset before the first one that does not assemble."""
+        n = int(np.argmin(ok)) if not ok.all() else ok.size
+        return float(offsets[n - 1]) if n else 0.0
+
+    return reach(valid[:64]), reach(valid[64:])
 
 
 def solve_joints(linkage: Linkage, crank_deg: FloatArray) -> FloatArray:
@@ -562,15 +605,18 @@ def solve_joints(linkage: Linkage, crank_deg: FloatArray) -> FloatArray:
     return conf.joints[0]
 
 
-def _sample(linkage: Linkage, settings: LayeringSettings) -> tuple[FloatArray, FloatArray]:
-    """Crank angles fine enough that no joint moves more than ``max_step_mm`` between two."""
+def _sample(
+    linkage: Linkage, settings: LayeringSettings, past_deg: tuple[float, float]
+) -> tuple[FloatArray, FloatArray]:
+    """Crank angles fine enough that no joint moves more than ``max_step_mm`` between two,
+    from ``past_deg`` before the first pose to as far after the last."""
     coarse = sweep_angles_deg(linkage, _MIN_SAMPLES)
     joints = solve_joints(linkage, coarse)
     step = np.hypot(*np.diff(joints, axis=0).transpose(2, 0, 1))  # (A-1, J)
     travel = float(np.max(step)) if step.size else 0.0
     n = math.ceil((_MIN_SAMPLES - 1) * travel / settings.max_step_mm) + 1
     n = int(np.clip(n, _MIN_SAMPLES, _MAX_SAMPLES))
-    crank_deg = sweep_angles_deg(linkage, n)
+    crank_deg = sweep_angles_deg(linkage, n, past_deg)
     return crank_deg, solve_joints(linkage, crank_deg)
 
 
@@ -765,7 +811,7 @@ def _constraints(
     column = 0.5 * settings.link_width_mm
 
     def when(hits: NDArray[np.bool_]) -> str:
-        return _when(hits, crank_deg)
+        return _when(hits, crank_deg, linkage)
 
     # A pin rises from its connector (the anchor), so the connector is lowest on it.
     for pin in pins:
@@ -870,9 +916,8 @@ def _hub_constraints(
             continue
         hits = sweep.near(other.name, world.segments[other.name], "hub", hub_fp)
         if np.any(hits):
-            out.append(
-                Below(other.name, crank, f"passes under the servo hub, {_when(hits, crank_deg)}")
-            )
+            when = _when(hits, crank_deg, linkage)
+            out.append(Below(other.name, crank, f"passes under the servo hub, {when}"))
     for pin in pins:
         if crank not in pin.components or linkage.crank.ground in pin.joints:
             continue
@@ -891,12 +936,30 @@ def _hub_constraints(
     return out
 
 
-def _when(hits: NDArray[np.bool_], crank_deg: FloatArray) -> str:
-    """Where a sweep's ``(A,)`` ``hits`` begin, for a constraint's reason."""
-    first = int(np.argmax(hits))
-    if first == 0:
-        return "overlap at the first pose"
-    return f"overlap at crank {crank_deg[first]:.1f} deg"
+def _when(hits: NDArray[np.bool_], crank_deg: FloatArray, linkage: Linkage) -> str:
+    """Where a sweep's ``(A,)`` ``hits`` begin between the poses, for a constraint's reason,
+    or, where they meet only past an end pose, how far past it."""
+    angles = linkage.pose_angles_deg
+    if angles.size < 2:
+        inside = np.ones(crank_deg.shape, dtype=np.bool_)
+    else:
+        lo, hi = sorted((float(angles[0]), float(angles[-1])))
+        inside = (crank_deg >= lo) & (crank_deg <= hi)
+    between = hits & inside
+    if np.any(between):
+        first = int(np.argmax(between))
+        if first == int(np.argmax(inside)):
+            return "overlap at the first pose"
+        return f"overlap at crank {crank_deg[first]:.1f} deg"
+    # Only past an end pose: the nearest such sample to that pose.
+    at = np.flatnonzero(hits)
+    start, end = float(angles[0]), float(angles[-1])
+    off_first, off_last = np.abs(crank_deg[at] - start), np.abs(crank_deg[at] - end)
+    if off_first.min() <= off_last.min():
+        i, pose, past = at[np.argmin(off_first)], "first", float(off_first.min())
+    else:
+        i, pose, past = at[np.argmin(off_last)], "last", float(off_last.min())
+    return f"overlap at crank {crank_deg[i]:.1f} deg, {past:.2f} deg past the {pose} pose"
 
 
 def _carriage_footprint(

@@ -9,8 +9,10 @@ third rule ties them together: a plate that passes over a pin it is not on lies 
 above that pin's whole stack (Eq. 17), so once it is forced above (below) one plate of the
 stack, it is above (below) all of them. The plates here are the links, the connectors and
 the slider's guide (its axis; not its arm to the fixed body), swept at the synthesis's
-crank steps; a cycle in the relations this forces leaves no ordering. Leaving rules and
-footprint out only drops relations, so the test never rejects a linkage that has one.
+crank steps, its end margins past the first and the last pose among them, as the ordering
+sweeps them (`synthesis.hold.end_margin_deg`); a cycle in the relations this forces leaves
+no ordering. Leaving rules and footprint out only drops relations, so the test never
+rejects a linkage that has one.
 """
 
 from __future__ import annotations

@@ -833,8 +833,8 @@ def collision_pass(
 ) -> int:
     """-1, or `COLLISION` where one candidate (which passed `kinematic_pass`) collides
     from its first pose angle to its last (``angles (N,)``) and ``checks.end_margin_rad``
-    past either end, or `LAYERING` where its links could not be stacked between its first
-    and last pose (`synthesis.synth.layers`), or `ASSEMBLY` where a loop opens in a margin.
+    past either end, or `LAYERING` where its links could not be stacked over that motion
+    (`synthesis.synth.layers`), or `ASSEMBLY` where a loop opens in a margin.
 
     The clearances are measured at every 16th step first (`_first_look`), so that a gross
     collision is found at once. Then the sweep advances: a subject that had clearance c at
@@ -959,8 +959,9 @@ def collision_pass(
             top += 1
             stack[top, 0], stack[top, 1], stack[top, 2] = sa, mid, level + 1
         bound[:] = clear[b]
-    last = n_steps - ends
-    if layering_conflict(xy, ux, uy, joints[ends:last], frame[ends:last], fam, scene):
+    # The stack is judged over the whole sweep, the end margins too: the depth ordering
+    # sweeps as far past the end poses (`synthesis.layering.layering_problem`).
+    if layering_conflict(xy, ux, uy, joints[:n_steps], frame[:n_steps], fam, scene):
         return LAYERING
     return -1
 

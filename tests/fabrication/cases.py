@@ -65,8 +65,9 @@ def _design(
     return design, linked
 
 
-def four_bar() -> tuple[Design, Linkage]:
-    """A crank-rocker (crank 22, coupler 70, rocker 50, ground 60 mm) lifting a panel."""
+def four_bar(sweep_deg: float = 120.0) -> tuple[Design, Linkage]:
+    """A crank-rocker (crank 22, coupler 70, rocker 50, ground 60 mm) lifting a panel, its
+    crank from 90 deg to 90 + ``sweep_deg``."""
     q0, r0 = np.array([0.0, 0.0]), np.array([60.0, 0.0])
     p1 = q0 + 22.0 * np.array([0.0, 1.0])
     q1 = _circle_intersection(p1, 70.0, r0, 50.0, -1.0)
@@ -82,7 +83,7 @@ def four_bar() -> tuple[Design, Linkage]:
         [base],
         {"panel": panel},
         {"panel": Pose(float(p1[0]), float(p1[1]), angle)},
-        120.0,
+        sweep_deg,
     )
 
 

@@ -282,3 +282,65 @@ def test_the_compiled_footprint_gaps_are_numpys_bit_for_bit_and_shapelys_to_a_na
                 for j in range(sb)
             )
             assert abs(gaps[s] - geos) < 1e-9, (s, gaps[s], geos)
+
+
+def _four_bar_gap_mm(sweep_deg: float, crank_deg: float) -> float:
+    """How far the four-bar's ground connector at q0 (its arm, from its column to the pin)
+    stands from the panel's column at p1 at ``crank_deg``, both a link width across, by
+    shapely on our kinematics: the pair of plates that meet first as the crank turns on."""
+    import shapely
+
+    from linkwright.synthesis.kinematics import compile_plan, solve
+
+    design, linkage = cases.four_bar(sweep_deg)
+    half = 0.5 * LayeringSettings().link_width_mm
+    inset = LayeringSettings().connector_inset_mm
+    xy = {j.name: j.xy for j in linkage.joints}
+    panel = design.moving_body("panel")
+    outline = panel.poses[0].apply(panel.polygon)
+    column = connector_attachment(outline, xy["p1"], inset)
+    arm = shapely.LineString(
+        [connector_attachment(design.fixed_bodies[0].polygon, xy["q0"], inset), xy["q0"]]
+    )
+    conf = solve(compile_plan(linkage), linkage.xy, np.radians([crank_deg]), None)
+    moved = conf.joints[0, 0]
+    p1, q1 = moved[linkage.joint_index("p1")], moved[linkage.joint_index("q1")]
+    turn = np.arctan2(*(q1 - p1)[::-1]) - np.arctan2(*(xy["q1"] - xy["p1"])[::-1])
+    c, s = np.cos(turn), np.sin(turn)
+    centre = p1 + np.array([[c, -s], [s, c]]) @ (column - xy["p1"])
+    return float(arm.distance(shapely.Point(centre))) - 2 * half
+
+
+def test_plates_that_meet_only_just_past_the_last_pose_get_different_layers() -> None:
+    """verify's servo turns the crank past the end poses (it overshoots, it sags under the
+    load), and the search's collision sweep checks the motion that far (`END_MARGIN_DEG`):
+    so does the depth ordering. The four-bar's last pose is put 0.25 deg short of where the
+    panel's column at p1 comes within the printing margin of the ground connector's arm at
+    q0, so that the two stay apart between the poses and meet only past the last one. The
+    sweep must record that the panel's connector lies below the ground connector (Eq. 16),
+    and the solved stack honour it; a sweep that ends at the last pose records nothing of
+    the two."""
+    from linkwright.synthesis.hold import END_MARGIN_DEG, linkage_end_margin_deg
+
+    margin = LayeringSettings().margin_mm
+    lo, hi = 100.0, 120.0  # the gap is above the margin at 190 deg, below it at 210
+    assert _four_bar_gap_mm(120.0, 90.0 + lo) > margin > _four_bar_gap_mm(120.0, 90.0 + hi)
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _four_bar_gap_mm(120.0, 90.0 + mid) > margin else (lo, mid)
+    sweep = lo - 0.25
+    design, linkage = cases.four_bar(sweep)
+    assert linkage_end_margin_deg(design, linkage) == END_MARGIN_DEG  # the panel sags less
+    assert _four_bar_gap_mm(sweep, 90.0 + sweep) > margin  # clear at the last pose
+    assert _four_bar_gap_mm(sweep, 90.0 + sweep + END_MARGIN_DEG) < margin  # not past it
+
+    problem = layering_problem(design, linkage)
+    assert problem.crank_deg[-1] == pytest.approx(90.0 + sweep + END_MARGIN_DEG)
+    below = [
+        c
+        for c in problem.constraints
+        if isinstance(c, Below) and c.parts == ("connector:panel@p1", "connector:base@q0")
+    ]
+    assert below and "past the last pose" in below[0].reason
+    levels = solve_layering(problem).levels
+    assert levels["connector:panel@p1"] < levels["connector:base@q0"]
