@@ -331,11 +331,33 @@ class ServoBus:
             2: self._packet.read2ByteTxRx,
             4: self._packet.read4ByteTxRx,
         }
-        raw = self._call(
-            f"read {name} ({item.address})",
-            lambda: readers[item.size_bytes](port, self.dxl_id, item.address),
-            unpack=_value_result,
-        )
+
+        rejected: list[int] = []
+
+        def unpack(values: tuple[int, ...]) -> tuple[int, int, int]:
+            raw, result, error = values
+            # A setting holds only what its writes accept, so a value outside its range is
+            # another request's reply that came late (Protocol 2.0 replies name no address):
+            # retried as a corrupt reply, not taken as a reading.
+            value = item.decode(raw.to_bytes(item.size_bytes, "little"))
+            if result == COMM_SUCCESS and item.access == "RW" and not item.accepts(value):
+                rejected.append(value)
+                return raw, COMM_RX_CORRUPT, error
+            return raw, result, error
+
+        try:
+            raw = self._call(
+                f"read {name} ({item.address})",
+                lambda: readers[item.size_bytes](port, self.dxl_id, item.address),
+                unpack=unpack,
+            )
+        except CommunicationError as exc:
+            if not rejected:
+                raise
+            raise CommunicationError(
+                f"{exc}; its replies held {rejected[-1]}, outside {name}'s range "
+                f"{item.minimum}..{item.maximum} ({item.unit})"
+            ) from exc
         return item.decode(raw.to_bytes(item.size_bytes, "little"))
 
     def write(self, name: str, value: int) -> None:

@@ -90,7 +90,7 @@ class VirtualServo:
     Runs in a background thread (`start`/`stop`, or a ``with`` block). Instructions
     from the host are executed byte-exactly as the e-manual describes; see the
     docs/guide/drive.md for what is simplified. Thread-safe inspection and fault injection:
-    `read_item`, `crank_angle_deg`, `fault_no_reply`, `fault_corrupt_crc`,
+    `read_item`, `crank_angle_deg`, `fault_no_reply`, `fault_corrupt_crc`, `fault_stale_read`,
     `fault_overload`, `fault_voltage_drop`.
     """
 
@@ -156,6 +156,9 @@ class VirtualServo:
         self._pending_write: tuple[int, bytes] | None = None
         self._no_reply = False
         self._corrupt_crc = False
+        # fault_stale_read: how many reads still answer with the read before's data, and it.
+        self._stale_reads = 0
+        self._last_read: bytes | None = None
         self._forced_errors = 0
         self._parser = p.PacketParser()
         self._master = -1
@@ -243,6 +246,13 @@ class VirtualServo:
         """Send every status packet with a wrong CRC."""
         with self._lock:
             self._corrupt_crc = enabled
+
+    def fault_stale_read(self, count: int = 1) -> None:
+        """Answer the next ``count`` reads with the data of the read before each, when as
+        long: a late reply taken for the next request's (Protocol 2.0 replies name no
+        address), as a starved or buffered line delivers it."""
+        with self._lock:
+            self._stale_reads = count
 
     def fault_overload(self) -> None:
         """Raise the overload bit in Hardware Error Status, as a jammed crank would."""
@@ -597,6 +607,10 @@ class VirtualServo:
                 return self._status(p.ERR_INSTRUCTION, inst), None
             address, length = _u16(params, 0), _u16(params, 2)
             error, data = self._read(address, length)
+            last, self._last_read = self._last_read, data
+            if self._stale_reads and last is not None and len(last) == len(data):
+                self._stale_reads -= 1
+                data = last
             return self._status(error, inst, data), None
         if inst in (p.INST_WRITE, p.INST_REG_WRITE):
             if len(params) < 3:

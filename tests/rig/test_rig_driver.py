@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -99,3 +100,34 @@ def test_latency_timer_warning(tmp_path: Path) -> None:
     (device / "latency_timer").write_text("1\n")
     assert latency_timer_warning("/dev/ttyUSB0", sysfs_root=tmp_path) is None
     assert latency_timer_warning("/dev/pts/3", sysfs_root=tmp_path) is None
+
+
+def test_a_late_reply_read_as_a_settings_value_is_read_again(servo: VirtualServo) -> None:
+    """A reply that comes late is taken for the next request's (Protocol 2.0 replies name
+    no address): the virtual servo answers a read of Min Voltage Limit with the data of the
+    Model Number read before it, as long. A setting holds only what its writes accept, so
+    the driver reads it again rather than take 1020 for a voltage limit (95-160, 0.1 V)."""
+    with ServoBus(servo.port_name, FAST_BPS, 1) as dxl:
+        model_number = dxl.read("model_number")
+        assert not dxl.model["min_voltage_limit"].accepts(model_number)
+        servo.fault_stale_read()
+        assert dxl.read("min_voltage_limit") == servo.read_item("min_voltage_limit") != 1020
+
+
+def test_a_setting_that_never_reads_inside_its_range_says_so(servo: VirtualServo) -> None:
+    """Where every reply holds a value the setting's range rules out (here the driver's
+    table narrowed to 200-300 against the servo's 95), the read fails after its retries,
+    naming the value and the range rather than only a corrupt packet."""
+    with ServoBus(servo.port_name, FAST_BPS, 1) as dxl:
+        model = dxl.model
+        narrowed = tuple(
+            replace(i, minimum=200, maximum=300, default=250)
+            if i.name == "min_voltage_limit"
+            else i
+            for i in model.items
+        )
+        dxl._model = replace(model, items=narrowed)
+        with pytest.raises(
+            CommunicationError, match=r"held 95, outside min_voltage_limit's range 200\.\.300"
+        ):
+            dxl.read("min_voltage_limit")
