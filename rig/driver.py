@@ -336,17 +336,17 @@ class ServoBus:
 
         def unpack(values: tuple[int, ...]) -> tuple[int, int, int]:
             raw, result, error = values
+            value = item.decode(raw.to_bytes(item.size_bytes, "little"))
             # A setting holds only what its writes accept, so a value outside its range is
             # another request's reply that came late (Protocol 2.0 replies name no address):
             # retried as a corrupt reply, not taken as a reading.
-            value = item.decode(raw.to_bytes(item.size_bytes, "little"))
             if result == COMM_SUCCESS and item.access == "RW" and not item.accepts(value):
                 rejected.append(value)
-                return raw, COMM_RX_CORRUPT, error
-            return raw, result, error
+                return value, COMM_RX_CORRUPT, error
+            return value, result, error
 
         try:
-            raw = self._call(
+            return self._call(
                 f"read {name} ({item.address})",
                 lambda: readers[item.size_bytes](port, self.dxl_id, item.address),
                 unpack=unpack,
@@ -358,7 +358,6 @@ class ServoBus:
                 f"{exc}; its replies held {rejected[-1]}, outside {name}'s range "
                 f"{item.minimum}..{item.maximum} ({item.unit})"
             ) from exc
-        return item.decode(raw.to_bytes(item.size_bytes, "little"))
 
     def write(self, name: str, value: int) -> None:
         """Write one item; EEPROM items only with torque off (checked before sending)."""
